@@ -1,0 +1,45 @@
+# lego-min: two commands set up everything from a fresh Debian 12/13 machine.
+#   make quickstart   install, then run the course pipeline at quick scale
+#   make test         install, then the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+# The CPU wheel of torch lies on this machine's disk; an unpinned torch would pull a multi-GB CUDA build.
+TORCH  ?= torch==2.13.0
+
+export VK_ICD_FILENAMES ?= $(if $(wildcard /usr/share/vulkan/icd.d/lvp_icd.json),$(if $(shell command -v nvidia-smi),,/usr/share/vulkan/icd.d/lvp_icd.json),)
+
+.PHONY: install quickstart test test-fast chapters notebooks doctor clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/setup_system.sh
+	bash scripts/setup_system.sh
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q "$(TORCH)"
+	$(BIN)/python -m pip install -q -e .
+	touch $(STAMP)
+
+quickstart: $(STAMP)
+	$(BIN)/lego-min pipeline --profile quick
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not graded"
+
+# The unit tests only, without the simulator-heavy ones.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+chapters: $(STAMP)
+	$(BIN)/lego-min course build
+
+notebooks: $(STAMP)
+	$(BIN)/lego-min course notebook
+
+doctor: $(STAMP)
+	$(BIN)/lego-min doctor
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,0 +1,55 @@
+"""The `lego-min` command line.
+
+Each sub-command lives next to the code it drives and is imported only when it is used, so
+`lego-min toys` does not pay for importing torch and ManiSkill. A command is a function
+`run(argv: list[str], prog: str) -> int | None` that parses its own arguments, normally with
+`tyro.cli(SomeConfig, args=argv, prog=prog)` on a plain dataclass.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> ("module:function", one-line help). Order is the order the course meets them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "doctor": ("lego_min.doctor:run", "check Python, torch, numpy, ManiSkill, CPU rendering and the YCB assets"),
+    "toys": ("lego_min.toys.cli:run", "sample Cézanne toys, export STL/meshes, draw the gallery (chapter 1)"),
+    "collect": ("lego_min.sim.cli:run_collect", "collect grasp demonstrations in ManiSkill (chapter 2)"),
+    "render": ("lego_min.sim.cli:run_render", "render observations for collected demos by replaying env states"),
+    "pretrain": ("lego_min.vision.cli:run_pretrain", "MAE-pretrain the ViT on toy demo frames (chapter 3)"),
+    "features": ("lego_min.vision.cli:run_features", "build the frozen-encoder feature cache (chapter 3)"),
+    "train": ("lego_min.policy.cli:run_train", "train the LEGO policy (chapter 4)"),
+    "eval": ("lego_min.policy.cli:run_eval", "closed-loop zero-shot evaluation on ycb16 (chapter 5)"),
+    "pipeline": ("lego_min.pipeline:run", "run the whole course pipeline at a profile's scale (quick, course, paper)"),
+    "course": ("lego_min.course.cli:run_course", "build student chapters from solutions/, write notebooks"),
+    "grade": ("lego_min.course.cli:run_grade", "grade a chapter's exercises and print the score table"),
+}
+
+
+def _usage() -> str:
+    width = max(len(name) for name in COMMANDS)
+    lines = ["usage: lego-min <command> [options]", "", "commands:"]
+    lines += [f"  {name:<{width}}  {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += ["", "Run 'lego-min <command> --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in {"-h", "--help", "help"}:
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"lego-min: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
+        return 2
+    target, _ = COMMANDS[name]
+    module_name, function_name = target.split(":")
+    function = getattr(importlib.import_module(module_name), function_name)
+    result = function(rest, prog=f"lego-min {name}")
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,32 @@
+"""Where lego-min reads its inputs and writes its outputs.
+
+Every location can be moved with an environment variable, so a course cluster or a CI job can point the
+kit elsewhere without touching code:
+
+    LEGO_DATA   generated outputs (toys, demos, checkpoints, reports); default: <repo>/data
+    LEGO_YCB    the ycb16 evaluation objects; default: <repo>/../shared/assets/ycb16
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def data_dir() -> Path:
+    """Root folder for generated outputs (created on first use)."""
+    path = Path(os.environ.get("LEGO_DATA", REPO_ROOT / "data")).expanduser()
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def ycb_dir() -> Path:
+    """Folder holding the ycb16 objects and their manifest.json (not created: it is read-only data)."""
+    return Path(os.environ.get("LEGO_YCB", REPO_ROOT.parent / "shared" / "assets" / "ycb16")).expanduser()
+
+
+def quick_mode() -> bool:
+    """True when LEGO_QUICK is set to a true value: chapters and pipelines then run at their small sizes."""
+    return os.environ.get("LEGO_QUICK", "").strip().lower() in {"1", "true", "yes", "on"}
