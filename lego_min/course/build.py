@@ -1,0 +1,131 @@
+"""Generate the student chapters from the solutions (nbgrader-style solution regions).
+
+In `solutions/NN_slug.py` an exercise is a region inside a function:
+
+    ### BEGIN SOLUTION Exercise 1.2: sample a point uniformly inside a ring's wall
+    ## Hint: lines starting with a double hash are kept for the student.
+    ...the reference answer...
+    ### END SOLUTION
+
+The student version keeps the hint lines and replaces the rest of the region with
+`raise NotImplementedError("Exercise 1.2: sample a point uniformly inside a ring's wall")`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from lego_min.paths import REPO_ROOT
+
+SOLUTIONS_DIR = REPO_ROOT / "solutions"
+CHAPTERS_DIR = REPO_ROOT / "chapters"
+
+_BEGIN = re.compile(r"^(?P<indent>\s*)### BEGIN SOLUTION(?P<rest>.*)$")
+_END = re.compile(r"^\s*### END SOLUTION\s*$")
+_EXERCISE = re.compile(r"^\s*Exercise (?P<id>\d+\.\d+):\s*(?P<task>\S.*?)\s*$")
+_HINT = re.compile(r"^\s*## ")
+_CHAPTER_FILE = re.compile(r"^(?P<number>\d{2})_[a-z0-9_]+\.py$")
+
+GENERATED_NOTICE = (
+    "# GENERATED FILE: made by `lego-min course build` from solutions/{name}; do not edit it by hand.\n"
+    "# Fill in the exercises (each raises NotImplementedError) and check them with `lego-min grade {number}`.\n"
+)
+
+
+class ChapterFormatError(ValueError):
+    """A solution file whose exercise markers cannot be turned into a student chapter."""
+
+
+@dataclass(frozen=True)
+class Exercise:
+    id: str  # "1.2"
+    task: str  # one line: what the student implements
+    chapter: int
+    line: int  # 1-based line of the BEGIN marker in the solution file
+
+    @property
+    def marker(self) -> str:
+        """The pytest marker of this exercise's graded tests, e.g. 'ex1_2'."""
+        return "ex" + self.id.replace(".", "_")
+
+
+def chapter_number(path: Path) -> int:
+    match = _CHAPTER_FILE.match(path.name)
+    if not match:
+        raise ChapterFormatError(f"{path}: chapter files are named NN_slug.py (e.g. 01_toys.py)")
+    return int(match["number"])
+
+
+def solution_files(solutions_dir: Path = SOLUTIONS_DIR) -> list[Path]:
+    return sorted(p for p in Path(solutions_dir).glob("[0-9][0-9]_*.py"))
+
+
+def _parse(text: str, path: Path) -> tuple[list[Exercise], list[str]]:
+    """Return the exercises of a solution file and its student version's lines."""
+    number = chapter_number(path)
+    exercises: list[Exercise] = []
+    out: list[str] = []
+    region: Exercise | None = None
+    indent = ""
+    hints: list[str] = []
+    for lineno, line in enumerate(text.splitlines(keepends=True), start=1):
+        begin = _BEGIN.match(line.rstrip("\n"))
+        if begin:
+            if region is not None:
+                raise ChapterFormatError(f"{path}:{lineno}: BEGIN SOLUTION inside the region opened at line {region.line}")
+            header = _EXERCISE.match(begin["rest"])
+            if not header:
+                raise ChapterFormatError(
+                    f"{path}:{lineno}: write the marker as '### BEGIN SOLUTION Exercise {number}.M: <one-line task>'"
+                )
+            ex_id = header["id"]
+            if int(ex_id.split(".")[0]) != number:
+                raise ChapterFormatError(f"{path}:{lineno}: Exercise {ex_id} is in chapter {number}; number it {number}.M")
+            if any(e.id == ex_id for e in exercises):
+                raise ChapterFormatError(f"{path}:{lineno}: Exercise {ex_id} is defined twice; each id is unique")
+            region = Exercise(id=ex_id, task=header["task"], chapter=number, line=lineno)
+            indent, hints = begin["indent"], []
+            exercises.append(region)
+            continue
+        if _END.match(line.rstrip("\n")):
+            if region is None:
+                raise ChapterFormatError(f"{path}:{lineno}: END SOLUTION without a BEGIN SOLUTION")
+            message = f"Exercise {region.id}: {region.task}"
+            out.extend(hints)
+            out.append(f"{indent}raise NotImplementedError({message!r})\n")
+            region = None
+            continue
+        if region is None:
+            out.append(line)
+        elif _HINT.match(line):
+            hints.append(line)
+    if region is not None:
+        raise ChapterFormatError(f"{path}:{region.line}: BEGIN SOLUTION for Exercise {region.id} is never closed")
+    return exercises, out
+
+
+def find_exercises(path: Path) -> list[Exercise]:
+    path = Path(path)
+    return _parse(path.read_text(encoding="utf-8"), path)[0]
+
+
+def build_chapter(path: Path) -> str:
+    """The student version of one solution file, as text."""
+    path = Path(path)
+    _, lines = _parse(path.read_text(encoding="utf-8"), path)
+    notice = GENERATED_NOTICE.format(name=path.name, number=chapter_number(path))
+    return notice + "".join(lines)
+
+
+def build_chapters(solutions_dir: Path = SOLUTIONS_DIR, out_dir: Path = CHAPTERS_DIR) -> list[Path]:
+    """Write chapters/NN_slug.py for every solution; returns the files written."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for source in solution_files(solutions_dir):
+        target = out_dir / source.name
+        target.write_text(build_chapter(source), encoding="utf-8")
+        written.append(target)
+    return written

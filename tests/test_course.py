@@ -1,0 +1,129 @@
+"""The course machinery: generated chapters, exercise ids, and graded tests with teeth both ways."""
+
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+
+from lego_min.course.build import ChapterFormatError, build_chapter, find_exercises, solution_files
+from lego_min.course.grading import run_graded_tests
+from lego_min.course.loader import load_chapter
+from lego_min.course.notebook import percent_to_notebook
+from lego_min.paths import REPO_ROOT
+
+SOLUTION = textwrap.dedent(
+    '''\
+    # %% [markdown]
+    # # A chapter
+
+    # %%
+    def area(r):
+        """Area of a disc."""
+        ### BEGIN SOLUTION Exercise 9.1: compute the area of a disc of radius r
+        ## Hint: pi r squared.
+        import math
+        return math.pi * r * r
+        ### END SOLUTION
+
+
+    if __name__ == "__main__":
+        print(area(2.0))
+    '''
+)
+
+
+def write(tmp_path, text, name="09_demo.py"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_build_replaces_region_keeps_hints_and_indentation(tmp_path):
+    student = build_chapter(write(tmp_path, SOLUTION))
+    assert "GENERATED FILE" in student.splitlines()[0]
+    assert "math.pi" not in student
+    assert "    ## Hint: pi r squared.\n" in student
+    assert "    raise NotImplementedError('Exercise 9.1: compute the area of a disc of radius r')\n" in student
+    assert 'print(area(2.0))' in student
+    compile(student, "student.py", "exec")
+
+
+def test_find_exercises_reads_ids_and_tasks(tmp_path):
+    [exercise] = find_exercises(write(tmp_path, SOLUTION))
+    assert (exercise.id, exercise.marker, exercise.chapter) == ("9.1", "ex9_1", 9)
+    assert exercise.task == "compute the area of a disc of radius r"
+
+
+@pytest.mark.parametrize(
+    "broken, complaint",
+    [
+        (SOLUTION.replace("    ### END SOLUTION\n", ""), "never closed"),
+        (SOLUTION.replace("Exercise 9.1: compute", "Exercise 3.1: compute"), "in chapter 9"),
+        (SOLUTION.replace(" Exercise 9.1: compute the area of a disc of radius r", ""), "BEGIN SOLUTION Exercise 9.M"),
+        (SOLUTION.replace("### BEGIN SOLUTION Exercise 9.1: compute the area of a disc of radius r\n", ""), "without a BEGIN"),
+    ],
+)
+def test_malformed_markers_are_named(tmp_path, broken, complaint):
+    with pytest.raises(ChapterFormatError, match=complaint):
+        build_chapter(write(tmp_path, broken))
+
+
+def test_notebook_has_markdown_and_code_cells():
+    notebook = percent_to_notebook(SOLUTION)
+    kinds = [cell.cell_type for cell in notebook.cells]
+    assert kinds == ["markdown", "code"]
+    assert notebook.cells[0].source == "# A chapter"
+
+
+def test_chapters_are_in_sync_with_solutions():
+    stale = []
+    for source in solution_files():
+        chapter = REPO_ROOT / "chapters" / source.name
+        if not chapter.exists() or chapter.read_text() != build_chapter(source):
+            stale.append(source.name)
+    assert not stale, f"chapters/ out of date for {stale}: run `lego-min course build` and commit"
+    orphans = {p.name for p in (REPO_ROOT / "chapters").glob("[0-9][0-9]_*.py")} - {s.name for s in solution_files()}
+    assert not orphans, f"chapters without a solution: {sorted(orphans)}"
+
+
+def test_student_chapters_import_without_running_their_main_cells():
+    for source in solution_files():
+        load_chapter(int(source.name[:2]), "chapters")
+
+
+@pytest.fixture(scope="module")
+def graded_on_solutions():
+    return run_graded_tests(None, "solutions")
+
+
+@pytest.fixture(scope="module")
+def graded_on_chapters():
+    return run_graded_tests(None, "chapters")
+
+
+def test_every_exercise_has_graded_tests_and_each_chapter_4_to_9_exercises(graded_on_solutions):
+    graded = {r.exercise for r in graded_on_solutions.results}
+    for source in solution_files():
+        ids = {e.id for e in find_exercises(source)}
+        assert 4 <= len(ids) <= 9, f"{source.name} has {len(ids)} exercises; a chapter has 4 to 9"
+        missing = sorted(ids - graded)
+        assert not missing, f"{source.name}: exercises without a graded test: {missing}"
+    unknown = graded - {e.id for s in solution_files() for e in find_exercises(s)}
+    assert not unknown, f"graded tests for exercises that do not exist: {sorted(unknown)}"
+
+
+def test_graded_tests_give_full_marks_on_solutions(graded_on_solutions):
+    report = graded_on_solutions
+    assert report.results, "no graded tests ran"
+    failed = [f"{r.nodeid}: {r.outcome} {r.message}" for r in report.results if not r.passed]
+    assert not failed, "graded tests that do not pass on solutions/:\n" + "\n".join(failed)
+    assert report.earned == report.possible > 0
+
+
+def test_graded_tests_all_fail_on_untouched_chapters(graded_on_chapters, graded_on_solutions):
+    report = graded_on_chapters
+    assert {r.nodeid for r in report.results} == {r.nodeid for r in graded_on_solutions.results}
+    toothless = [r.nodeid for r in report.results if r.outcome != "failed"]
+    assert not toothless, f"graded tests that do not fail on the untouched chapters: {toothless}"
+    assert report.earned == 0
