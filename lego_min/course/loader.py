@@ -31,9 +31,13 @@ def load_chapter(number: int, source: str = "chapters", root: Path = REPO_ROOT) 
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses and pickling look modules up here
+    # No __pycache__ beside the chapters: chapters/ holds exactly what `lego-min course build` writes.
+    dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
     try:
         spec.loader.exec_module(module)
     except Exception:
         sys.modules.pop(name, None)
         raise
+    finally:
+        sys.dont_write_bytecode = dont_write
     return module
