@@ -1,0 +1,529 @@
+"""Closed-loop zero-shot evaluation of a LEGO policy (the paper's simulation protocol, appendix "Evaluation").
+
+Each object is placed at the 16 points of a 4x4 grid (x, y in {-0.075, -0.025, 0.025, 0.075} m around the
+workspace centre), its yaw drawn from a seed. At every control step the two policy cameras are rendered, the
+ground-truth target mask is taken, the frozen encoder pools the object features and the policy (through
+`PolicyRunner`) sees the step. Every `execute_steps` steps the policy's newest K-step chunk replaces the
+plan, which is then run open loop. A trial succeeds when the object is lifted above the success height
+(0.3 m) before `max_steps` control steps.
+
+The paper does not say how much of each chunk is executed; we default to 8 of K=16 (replan at half the
+chunk), a common choice for action-chunking policies that keeps some reactivity.
+
+Episodes run in worker processes (spawn); each finished episode is appended to `episodes.jsonl`, so an
+interrupted run restarts where it stopped. Output (in `out`): `eval_info.json` (lerobot-eval style
+`per_episode` and `aggregated`), `eval_table.md`, per-episode videos and a highlights video.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.policy import stats
+
+EPISODES_FILE = "episodes.jsonl"
+CONFIG_FILE = "eval_config.json"
+INFO_FILE = "eval_info.json"
+TABLE_FILE = "eval_table.md"
+HIGHLIGHTS_FILE = "highlights.mp4"
+GRID_SIZE = 16  # the paper's 4x4 grid
+
+
+@dataclass
+class EvalConfig:
+    """Closed-loop evaluation of one policy checkpoint."""
+
+    checkpoint: Path
+    """policy checkpoint folder written by `lego-min train` (config.json, model.safetensors, normalization.json)"""
+    objects: tuple[str, ...] = ("ycb16",)
+    """'ycb16' (the 16 YCB objects), 'toys' (the training toys, an in-distribution check) or object ids"""
+    episodes_per_object: int = 16
+    """trials per object: the first n grid placements; more than 16 repeats the grid with new yaws"""
+    execute_steps: int = 8
+    """actions of each predicted K-step chunk run open loop before the policy's next chunk is used"""
+    max_steps: int = 200
+    """time limit in control steps"""
+    workers: int = 1
+    """parallel worker processes (spawn); 1 runs in this process"""
+    out: Path | None = None
+    """output folder; default: <checkpoint>/eval_<objects>"""
+    seed: int = 0
+    """base seed: grid yaws and episode seeds derive from it and the object id"""
+    encoder_checkpoint: Path | None = None
+    """override the encoder checkpoint recorded in the policy checkpoint"""
+    toys_path: Path | None = None
+    """toys JSON for 'toys' / toy ids; default: the pipeline's toys file"""
+    record_per_object: int = 1
+    """episodes per object saved as a video (the first placements); 0 disables videos"""
+    video_stride: int = 2
+    """keep every n-th frame in the videos"""
+    threads_per_worker: int = 1
+    """torch threads in each worker"""
+    image_size: int | None = None
+    """camera resolution; default: the one the encoder was trained at"""
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The protocol's small pieces (chapter 5 re-derives them as exercises).
+
+
+def stable_seed(*parts) -> int:
+    """A 31-bit seed from strings/ints, stable across processes and Python runs (unlike hash())."""
+    return zlib.crc32(":".join(str(p) for p in parts).encode()) & 0x7FFFFFFF
+
+
+def chunk_schedule(t: int, execute_steps: int) -> tuple[int, int]:
+    """At control step t: (index of the chunk in use, index of the action inside it).
+
+    A new chunk is taken at t = 0, execute_steps, 2 * execute_steps, ... and run open loop in between.
+    """
+    if execute_steps < 1:
+        raise ValueError(f"execute_steps must be >= 1, got {execute_steps}")
+    return t // execute_steps, t % execute_steps
+
+
+def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> list[dict]:
+    """Every trial to run: episode_ix, object_id, placement (grid index), grid_round, grid_seed, seed."""
+    if episodes_per_object < 1:
+        raise ValueError(f"episodes_per_object must be >= 1, got {episodes_per_object}")
+    plan = []
+    for i, object_id in enumerate(object_ids):
+        for j in range(episodes_per_object):
+            grid_round = j // GRID_SIZE
+            plan.append(
+                {
+                    "episode_ix": i * episodes_per_object + j,
+                    "object_id": object_id,
+                    "placement": j % GRID_SIZE,
+                    "grid_round": grid_round,
+                    "grid_seed": stable_seed(seed, object_id, "grid", grid_round),
+                    "seed": stable_seed(seed, object_id, "episode", j),
+                }
+            )
+    return plan
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Objects and the policy.
+
+
+def _default_toys_path() -> Path:
+    from lego_min.paths import data_dir
+
+    return data_dir() / "toys" / "toys.json"
+
+
+def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None = None) -> list[str]:
+    """Expand 'ycb16' / 'toys' and check explicit ids; returns object ids (toys as 'toy:<toy_id>')."""
+    from lego_min.sim import ycb16_ids
+
+    ycb = list(ycb16_ids())
+    ids: list[str] = []
+    toys = None
+    for name in names:
+        if name == "ycb16":
+            ids += ycb
+        elif name == "toys":
+            toys = toys if toys is not None else _load_toys(toys_path)
+            ids += [f"toy:{t.toy_id}" for t in toys]
+        elif name in ycb:
+            ids.append(name)
+        else:
+            toys = toys if toys is not None else _load_toys(toys_path, missing_ok=True)
+            toy_id = name.removeprefix("toy:")
+            if toys and any(t.toy_id == toy_id for t in toys):
+                ids.append(f"toy:{toy_id}")
+            else:
+                raise ValueError(
+                    f"unknown object {name!r}: use 'ycb16', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
+                    f"or a toy id from {toys_path or _default_toys_path()}"
+                )
+    if not ids:
+        raise ValueError("no objects to evaluate: pass --objects ycb16, toys or object ids")
+    return list(dict.fromkeys(ids))  # keep order, drop repeats
+
+
+def _load_toys(toys_path: Path | None, missing_ok: bool = False):
+    from lego_min.toys import load_toys
+
+    path = Path(toys_path) if toys_path else _default_toys_path()
+    if not path.exists():
+        if missing_ok:
+            return []
+        raise FileNotFoundError(f"no toys file at {path}: run `lego-min toys` first or pass --toys-path")
+    return load_toys(path)
+
+
+def object_spec(object_id: str, toys_path: Path | None = None):
+    """The sim's ObjectSpec for an id from `resolve_objects`."""
+    from lego_min.sim import ObjectSpec
+
+    if object_id.startswith("toy:"):
+        toy_id = object_id.removeprefix("toy:")
+        toy = next((t for t in _load_toys(toys_path) if t.toy_id == toy_id), None)
+        if toy is None:
+            raise ValueError(f"toy {toy_id!r} is not in {toys_path or _default_toys_path()}")
+        return ObjectSpec.toy(toy)
+    return ObjectSpec.ycb(object_id)
+
+
+def load_runner(checkpoint: Path, encoder_checkpoint: Path | None = None):
+    """PolicyRunner for a checkpoint, with the frozen encoder the policy was trained on."""
+    from lego_min.policy import load_policy_runner
+
+    return load_policy_runner(Path(checkpoint), encoder_checkpoint=encoder_checkpoint)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# One episode.
+
+
+def _to_bool(value) -> bool:
+    return bool(np.asarray(value.cpu() if hasattr(value, "cpu") else value).reshape(-1)[0])
+
+
+def _to_float(value) -> float:
+    return float(np.asarray(value.cpu() if hasattr(value, "cpu") else value, dtype=float).reshape(-1)[0])
+
+
+def _placement_dict(placement) -> dict:
+    if dataclasses.is_dataclass(placement):
+        return {k: float(v) if np.isscalar(v) else v for k, v in dataclasses.asdict(placement).items()}
+    return {"value": repr(placement)}
+
+
+def run_episode(
+    env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2
+) -> dict:
+    """Run one closed-loop trial; returns success, steps, sum_reward, timings and (if record) video frames."""
+    from lego_min.sim import POLICY_CAMERAS, observe
+
+    env.reset(seed=seed, options={"placement": placement})
+    runner.reset()
+    timing = {"render_s": 0.0, "policy_s": 0.0, "physics_s": 0.0}
+    frames: list[np.ndarray] = []
+    chunk = None
+    success, sum_reward, steps = False, 0.0, 0
+    for t in range(max_steps):
+        t0 = time.perf_counter()
+        obs = observe(env)
+        rgb = {cam: obs.rgb[cam] for cam in POLICY_CAMERAS}
+        mask = {cam: obs.mask[cam] for cam in POLICY_CAMERAS}
+        t1 = time.perf_counter()
+        chunk_ix, action_ix = chunk_schedule(t, execute_steps)
+        if action_ix == 0:
+            chunk = np.asarray(runner.act(rgb, mask, obs.state))
+            if execute_steps > len(chunk):
+                raise ValueError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
+        else:
+            runner.observe(rgb, mask, obs.state)  # keep the policy's C-step history complete
+        t2 = time.perf_counter()
+        _, reward, terminated, truncated, info = env.step(chunk[action_ix].astype(np.float32))
+        t3 = time.perf_counter()
+        timing["render_s"] += t1 - t0
+        timing["policy_s"] += t2 - t1
+        timing["physics_s"] += t3 - t2
+        steps = t + 1
+        if reward is not None:
+            sum_reward += _to_float(reward)
+        if record and t % max(1, video_stride) == 0:
+            frames.append(np.concatenate([rgb[cam] for cam in POLICY_CAMERAS], axis=1))
+        success = _to_bool(info["success"]) if "success" in info else _to_bool(env.unwrapped.evaluate()["success"])
+        if success or _to_bool(truncated):
+            break
+    result = {"success": success, "steps": steps, "sum_reward": sum_reward, **timing}
+    if record:
+        result["frames"] = frames
+    return result
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Workers: each keeps its runner and the env of the object it is on.
+
+_WORKER: dict = {}
+
+
+def _init_worker(config: dict) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", str(config["threads_per_worker"]))
+    import torch
+
+    from lego_min.rendering import configure_vulkan
+
+    configure_vulkan()
+    torch.set_num_threads(int(config["threads_per_worker"]))
+    _WORKER.clear()
+    _WORKER["config"] = config
+    _WORKER["runner"] = load_runner(Path(config["checkpoint"]), config["encoder_checkpoint"])
+    _WORKER["env"], _WORKER["env_object"] = None, None
+
+
+def _env_for(object_id: str):
+    from lego_min.sim import SceneConfig, make_env
+
+    if _WORKER["env_object"] != object_id:
+        if _WORKER["env"] is not None:
+            _WORKER["env"].close()
+        config = _WORKER["config"]
+        scene = SceneConfig(image_size=config["image_size"]) if config["image_size"] else SceneConfig()
+        _WORKER["env"] = make_env(object_spec(object_id, config["toys_path"]), scene)
+        _WORKER["env_object"] = object_id
+    return _WORKER["env"]
+
+
+def _run_task(task: dict) -> dict:
+    from lego_min.sim import evaluation_grid
+
+    config = _WORKER["config"]
+    env = _env_for(task["object_id"])
+    placement = evaluation_grid(task["grid_seed"])[task["placement"]]
+    record = task["placement"] < config["record_per_object"] and task["grid_round"] == 0
+    t0 = time.perf_counter()
+    result = run_episode(
+        env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
+        config["video_stride"],
+    )
+    frames = result.pop("frames", None)
+    episode = {**task, **result, "placement_pose": _placement_dict(placement), "time_s": time.perf_counter() - t0}
+    if frames:
+        episode["video"] = _write_video(Path(config["out"]) / "videos", task, result["success"], frames)
+    return episode
+
+
+def _write_video(folder: Path, task: dict, success: bool, frames: list[np.ndarray]) -> str:
+    import imageio.v2 as imageio
+
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"ep{task['episode_ix']:04d}_{task['object_id'].replace(':', '_')}_p{task['placement']:02d}_{'success' if success else 'fail'}.mp4"
+    imageio.mimwrite(folder / name, frames, fps=10, macro_block_size=1)
+    return str(Path("videos") / name)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The whole evaluation.
+
+
+def _fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
+    """What the stored episodes depend on: a resumed run must match it."""
+    return {
+        "checkpoint": str(Path(cfg.checkpoint).resolve()),
+        "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
+        "objects": object_ids,
+        "execute_steps": cfg.execute_steps,
+        "max_steps": cfg.max_steps,
+        "seed": cfg.seed,
+        "image_size": cfg.image_size,
+    }
+
+
+def _read_done(path: Path) -> dict[tuple[str, int], dict]:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if not line.strip():
+                continue
+            try:
+                episode = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by an interruption: that episode runs again
+            done[(episode["object_id"], int(episode["episode_ix"]))] = episode
+    return done
+
+
+def default_out(cfg: EvalConfig) -> Path:
+    return Path(cfg.checkpoint) / ("eval_" + "_".join(o.replace(":", "_") for o in cfg.objects)[:60])
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run (or resume) the evaluation; writes and returns the eval_info dict."""
+    checkpoint = Path(cfg.checkpoint)
+    if not (checkpoint / "config.json").exists():
+        raise FileNotFoundError(f"{checkpoint} is not a policy checkpoint (no config.json): run `lego-min train` first")
+    if cfg.execute_steps < 1 or cfg.max_steps < 1 or cfg.workers < 1:
+        raise ValueError("execute_steps, max_steps and workers must all be >= 1")
+    out = Path(cfg.out) if cfg.out else default_out(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    object_ids = resolve_objects(cfg.objects, cfg.toys_path)
+    fingerprint = _fingerprint(cfg, object_ids)
+    config_path = out / CONFIG_FILE
+    if config_path.exists():
+        stored = json.loads(config_path.read_text())["fingerprint"]
+        if stored != fingerprint:
+            changed = sorted(k for k in fingerprint if stored.get(k) != fingerprint[k])
+            raise ValueError(
+                f"{out} holds an evaluation with a different {', '.join(changed)}: pass another --out or delete it"
+            )
+    config_path.write_text(json.dumps({"fingerprint": fingerprint, "config": _jsonable(cfg)}, indent=2))
+
+    plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed)
+    episodes_path = out / EPISODES_FILE
+    done = _read_done(episodes_path)
+    todo = [task for task in plan if (task["object_id"], task["episode_ix"]) not in done]
+    if done:
+        print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} episodes already done")
+    worker_config = {
+        "checkpoint": str(checkpoint),
+        "encoder_checkpoint": str(cfg.encoder_checkpoint) if cfg.encoder_checkpoint else None,
+        "toys_path": str(cfg.toys_path) if cfg.toys_path else None,
+        "execute_steps": cfg.execute_steps,
+        "max_steps": cfg.max_steps,
+        "record_per_object": cfg.record_per_object,
+        "video_stride": cfg.video_stride,
+        "threads_per_worker": cfg.threads_per_worker,
+        "image_size": cfg.image_size,
+        "out": str(out),
+    }
+    t0 = time.perf_counter()
+    if todo:
+        with episodes_path.open("a") as sink:
+            for episode in _run_all(todo, worker_config, min(cfg.workers, len(todo))):
+                sink.write(json.dumps(episode) + "\n")
+                sink.flush()
+                done[(episode["object_id"], episode["episode_ix"])] = episode
+                print(
+                    f"  episode {episode['episode_ix']:4d} {episode['object_id']:<24} placement {episode['placement']:2d}: "
+                    f"{'success' if episode['success'] else 'fail   '} in {episode['steps']:3d} steps "
+                    f"({episode['time_s']:.1f} s)  [{len(done)}/{len(plan)}]",
+                    flush=True,
+                )
+    eval_s = time.perf_counter() - t0
+    wanted = {(t["object_id"], t["episode_ix"]) for t in plan}
+    episodes = sorted((e for k, e in done.items() if k in wanted), key=lambda e: e["episode_ix"])
+    info = build_info(episodes, cfg, fingerprint, eval_s, len(todo))
+    info["video_paths"] = [e["video"] for e in episodes if e.get("video")]
+    highlights = write_highlights(out, episodes)
+    if highlights:
+        info["highlights_video"] = highlights
+    (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+    (out / TABLE_FILE).write_text(markdown_table(info))
+    return info
+
+
+def _run_all(todo: list[dict], worker_config: dict, workers: int):
+    """Yield finished episodes, in this process (workers == 1) or from a spawn pool."""
+    if workers <= 1:
+        saved = dict(_WORKER)
+        _init_worker(worker_config)
+        try:
+            for task in todo:
+                yield _run_task(task)
+        finally:
+            if _WORKER.get("env") is not None:
+                _WORKER["env"].close()
+            _WORKER.clear()
+            _WORKER.update(saved)
+        return
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # fork would copy SAPIEN's render state and torch threads
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(worker_config,)) as pool:
+        yield from pool.imap_unordered(_run_task, todo, chunksize=1)
+
+
+def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s: float, n_run: int) -> dict:
+    """eval_info.json: lerobot-eval's per_episode / aggregated, plus per_object, config and seeds."""
+    per_episode = [
+        {
+            "episode_ix": e["episode_ix"],
+            "object_id": e["object_id"],
+            "placement": e["placement"],
+            "placement_pose": e.get("placement_pose"),
+            "sum_reward": e.get("sum_reward"),
+            "success": bool(e["success"]),
+            "seed": e["seed"],
+            "grid_seed": e["grid_seed"],
+            "steps": e["steps"],
+            "time_s": e.get("time_s"),
+        }
+        for e in episodes
+    ]
+    aggregated = stats.aggregate(per_episode, seed=cfg.seed) if per_episode else {"pc_success": None}
+    total_steps = sum(e["steps"] for e in episodes)
+    split = {k: sum(e.get(k, 0.0) for e in episodes) for k in ("render_s", "policy_s", "physics_s")}
+    aggregated.update(
+        {
+            "eval_s": eval_s,
+            "eval_ep_s": eval_s / n_run if n_run else None,
+            "step_ms": {k.removesuffix("_s"): 1000 * v / max(1, total_steps) for k, v in split.items()},
+        }
+    )
+    return {
+        "per_episode": per_episode,
+        "aggregated": aggregated,
+        "per_object": stats.per_object_summary(per_episode) if per_episode else {},
+        "config": _jsonable(cfg),
+        "fingerprint": fingerprint,
+        "protocol": {
+            "grid": "4x4, x and y in {-0.075, -0.025, 0.025, 0.075} m, yaw from grid_seed",
+            "success": "object lifted above the scene's success height before max_steps",
+            "execute_steps": cfg.execute_steps,
+            "max_steps": cfg.max_steps,
+            "per_object_ci": "Wilson score, 95%",
+            "mean_ci": aggregated.get("ci_method"),
+        },
+        "seeds": {"base": cfg.seed, "episodes": [e["seed"] for e in per_episode]},
+    }
+
+
+def _jsonable(cfg: EvalConfig) -> dict:
+    return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
+
+
+def markdown_table(info: dict) -> str:
+    """Per-object success with Wilson intervals, and the mean with its bootstrap interval."""
+    lines = ["| object | success | 95% CI (Wilson) | trials |", "|---|---:|---:|---:|"]
+    for object_id, row in info["per_object"].items():
+        lines.append(
+            f"| {object_id} | {row['pc_success']:.1f}% | {row['ci_low']:.1f} - {row['ci_high']:.1f} | {row['n_episodes']} |"
+        )
+    agg = info["aggregated"]
+    if agg.get("pc_success") is not None:
+        lines.append(
+            f"| **mean over objects** | **{agg['pc_success']:.1f}%** | {agg['ci_low']:.1f} - {agg['ci_high']:.1f} (bootstrap) "
+            f"| {agg['n_episodes']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_highlights(out: Path, episodes: list[dict], per_outcome: int = 2) -> str | None:
+    """Concatenate up to `per_outcome` successful and failed episode videos into highlights.mp4."""
+    import imageio.v2 as imageio
+
+    chosen = [e for e in episodes if e.get("video") and e["success"]][:per_outcome]
+    chosen += [e for e in episodes if e.get("video") and not e["success"]][:per_outcome]
+    frames = []
+    for episode in chosen:
+        path = out / episode["video"]
+        if path.exists():
+            clip = list(imageio.mimread(path, memtest=False))
+            frames += clip + [np.zeros_like(clip[0])] * 3  # a short black gap between episodes
+    if not frames:
+        return None
+    imageio.mimwrite(out / HIGHLIGHTS_FILE, frames, fps=10, macro_block_size=1)
+    return HIGHLIGHTS_FILE
+
+
+# ----------------------------------------------------------------------------------------------------------
+
+
+def run_eval_cli(argv: list[str], prog: str) -> int:
+    """`lego-min eval`: parse EvalConfig, evaluate, print the table."""
+    import tyro
+
+    from lego_min.rendering import configure_vulkan
+
+    configure_vulkan()
+    cfg = tyro.cli(EvalConfig, args=argv, prog=prog)
+    info = evaluate(cfg)
+    out = Path(cfg.out) if cfg.out else default_out(cfg)
+    print(markdown_table(info))
+    print(f"wrote {out / INFO_FILE}, {out / TABLE_FILE}" + (f", {out / HIGHLIGHTS_FILE}" if info.get("highlights_video") else ""))
+    return 0

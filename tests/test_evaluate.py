@@ -1,0 +1,93 @@
+"""Evaluation: statistics on hand cases, the episode plan and chunk schedule, one real episode, resume."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lego_min.policy import stats
+from lego_min.policy.evaluate import chunk_schedule, episode_plan, stable_seed
+
+
+# ---- statistics -----------------------------------------------------------------------------------------
+
+
+def test_wilson_matches_hand_computed_values():
+    # 8/16 at 95%: centre 0.5, half-width 1.96 * sqrt(1/64 + 1.96^2/1024) / (1 + 1.96^2/16) = 0.2200
+    lo, hi = stats.wilson_interval(8, 16)
+    assert lo == pytest.approx(0.2800, abs=2e-4) and hi == pytest.approx(0.7200, abs=2e-4)
+    lo, hi = stats.wilson_interval(0, 16)
+    assert lo == 0.0 and hi == pytest.approx(0.1936, abs=2e-4)
+    lo, hi = stats.wilson_interval(16, 16)
+    assert hi == 1.0 and lo == pytest.approx(1 - 0.1936, abs=2e-4)
+    # wider at higher confidence, narrower with more trials
+    assert np.diff(stats.wilson_interval(8, 16, 0.99)) > np.diff(stats.wilson_interval(8, 16, 0.95))
+    assert np.diff(stats.wilson_interval(80, 160)) < np.diff(stats.wilson_interval(8, 16))
+
+
+@pytest.mark.parametrize("k, n", [(-1, 4), (5, 4), (0, 0)])
+def test_wilson_rejects_bad_counts(k, n):
+    with pytest.raises(ValueError):
+        stats.wilson_interval(k, n)
+
+
+def _episodes(outcomes: dict[str, list[int]]):
+    return [
+        {"object_id": o, "placement": j, "success": bool(s), "steps": 10, "sum_reward": None}
+        for o, seq in outcomes.items()
+        for j, s in enumerate(seq)
+    ]
+
+
+def test_aggregate_is_mean_over_objects_with_intervals_around_it():
+    episodes = _episodes({"a": [1] * 4, "b": [0] * 4 + [1] * 4})  # rates 1.0 and 0.5, unequal counts
+    agg = stats.aggregate(episodes)
+    assert agg["pc_success"] == pytest.approx(75.0)  # mean of rates, not 8/12 = 66.7
+    assert agg["pc_success_episodes"] == pytest.approx(100 * 8 / 12)
+    assert agg["ci_low"] <= 75.0 <= agg["ci_high"] and agg["ci_high"] <= 100.0
+    # normal approximation: se = sqrt(0 + 0.25/8) / 2
+    se = math.sqrt(0.25 / 8) / 2
+    assert agg["ci_normal_low"] == pytest.approx(100 * (0.75 - 1.959964 * se), abs=1e-3)
+    summary = stats.per_object_summary(episodes)
+    assert summary["b"]["n_success"] == 4 and summary["b"]["pc_success"] == 50.0
+    assert summary["b"]["ci_low"] == pytest.approx(100 * stats.wilson_interval(4, 8)[0])
+
+
+def test_bootstrap_is_degenerate_when_every_object_is_certain():
+    lo, hi = stats.bootstrap_mean_ci({"a": [1, 1, 1], "b": [0, 0]})
+    assert lo == hi == 0.5
+
+
+def test_paired_difference_counts_discordant_pairs():
+    a = _episodes({"x": [1, 1, 0, 1], "y": [1, 0]})
+    b = _episodes({"x": [1, 0, 0, 0], "y": [0, 1]})
+    d = stats.paired_difference(a, b)
+    assert d["n_pairs"] == 6 and d["a_only"] == 3 and d["b_only"] == 1
+    assert d["diff"] == pytest.approx(100 * np.mean([2 / 4, 0.0]))
+    with pytest.raises(ValueError, match="share no"):
+        stats.paired_difference(a, _episodes({"z": [1]}))
+
+
+# ---- protocol pieces ------------------------------------------------------------------------------------
+
+
+def test_chunk_schedule_replans_every_execute_steps():
+    assert [chunk_schedule(t, 8) for t in (0, 7, 8, 17)] == [(0, 0), (0, 7), (1, 0), (2, 1)]
+    assert [chunk_schedule(t, 1)[1] for t in range(3)] == [0, 0, 0]
+    with pytest.raises(ValueError):
+        chunk_schedule(0, 0)
+
+
+def test_episode_plan_is_stable_per_object_and_covers_the_grid():
+    plan = episode_plan(["a", "b"], 16, seed=0)
+    assert [p["episode_ix"] for p in plan] == list(range(32))
+    assert sorted(p["placement"] for p in plan if p["object_id"] == "a") == list(range(16))
+    # an object's trials do not depend on which other objects are evaluated
+    alone = episode_plan(["b"], 16, seed=0)
+    assert [p["seed"] for p in alone] == [p["seed"] for p in plan if p["object_id"] == "b"]
+    assert len({p["seed"] for p in plan}) == 32
+    # more than 16 trials repeat the grid with a new yaw seed
+    long = episode_plan(["a"], 20, seed=0)
+    assert long[16]["placement"] == 0 and long[16]["grid_seed"] != long[0]["grid_seed"]
+    assert stable_seed(0, "a") == stable_seed(0, "a") != stable_seed(1, "a")
