@@ -1,0 +1,37 @@
+"""The ManiSkill side of lego-min (chapter 2): the LegoPick-v1 scene, its objects and cameras.
+
+Names are imported on first use, so `import lego_min.sim` stays cheap (no SAPIEN / ManiSkill start-up).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    # scene (env.py, objects.py, cameras.py, observe.py)
+    "ENV_ID": "lego_min.sim.env",
+    "LegoPickEnv": "lego_min.sim.env",
+    "SceneConfig": "lego_min.sim.env",
+    "Placement": "lego_min.sim.env",
+    "evaluation_grid": "lego_min.sim.env",
+    "make_env": "lego_min.sim.env",
+    "ObjectSpec": "lego_min.sim.objects",
+    "ycb16_ids": "lego_min.sim.objects",
+    "collision_mesh": "lego_min.sim.objects",
+    "stable_poses": "lego_min.sim.objects",
+    "POLICY_CAMERAS": "lego_min.sim.cameras",
+    "ALL_CAMERAS": "lego_min.sim.cameras",
+    "Observation": "lego_min.sim.observe",
+    "observe": "lego_min.sim.observe",
+    "render_camera_grid": "lego_min.sim.observe",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'lego_min.sim' has no attribute {name!r}")

@@ -1,0 +1,58 @@
+"""What the policy sees: camera images, the target's mask, and the robot's 8-D state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Observation:
+    rgb: dict[str, np.ndarray]  # camera -> uint8 (H, W, 3)
+    mask: dict[str, np.ndarray]  # camera -> bool (H, W), the target object only
+    state: np.ndarray  # float32 (8,): 7 arm joint positions + gripper opening (sum of both fingers, m)
+    camera_params: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # intrinsic_cv, extrinsic_cv, cam2world_gl
+
+
+def robot_state(env) -> np.ndarray:
+    """7 arm joint positions and the gripper opening (the two finger joints summed), float32 (8,)."""
+    qpos = env.unwrapped.agent.robot.get_qpos()[0].cpu().numpy()
+    return np.concatenate([qpos[:7], [qpos[7] + qpos[8]]]).astype(np.float32)
+
+
+def _numpy(x) -> np.ndarray:
+    return x[0].cpu().numpy() if hasattr(x, "cpu") else np.asarray(x[0])
+
+
+def observe(env, obs: dict | None = None) -> Observation:
+    """Images, target masks and state of a LegoPick env (pass `obs` from reset/step to skip re-rendering)."""
+    base = env.unwrapped
+    if obs is None:
+        obs = base.get_obs()
+    if "sensor_data" not in obs:
+        raise ValueError(f"observe() needs camera images: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
+    rgb, mask, params = {}, {}, {}
+    for name, data in obs["sensor_data"].items():
+        if "rgb" not in data:
+            continue
+        rgb[name] = _numpy(data["rgb"])[..., :3].astype(np.uint8)
+        if "segmentation" in data:
+            mask[name] = _numpy(data["segmentation"])[..., 0] == base.target_seg_id
+        if "sensor_param" in obs and name in obs["sensor_param"]:
+            params[name] = {k: _numpy(v) for k, v in obs["sensor_param"][name].items()}
+    return Observation(rgb=rgb, mask=mask, state=robot_state(env), camera_params=params)
+
+
+def render_camera_grid(env, observation: Observation | None = None, show_mask: bool = True) -> np.ndarray:
+    """One image: each camera's RGB side by side, and below it the target mask tinted over the image."""
+    observation = observation if observation is not None else observe(env)
+    rows = [np.concatenate([observation.rgb[c] for c in observation.rgb], axis=1)]
+    if show_mask and observation.mask:
+        tinted = []
+        for c, image in observation.rgb.items():
+            overlay = (image * 0.35).astype(np.uint8)
+            overlay[observation.mask[c]] = (0.5 * image[observation.mask[c]] + [0, 127, 0]).astype(np.uint8)
+            tinted.append(overlay)
+        rows.append(np.concatenate(tinted, axis=1))
+    return np.concatenate(rows, axis=0)
