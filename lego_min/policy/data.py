@@ -1,0 +1,189 @@
+"""Training windows (history of C steps, chunk of K actions) from per-episode feature sequences.
+
+A feature source is anything with `episode_ids` and `load_episode(id) -> dict(features=(T, n, D) or
+tokens=(T, n, 1+N, D), state=(T, 8), action=(T, 8))` -- the contract of lego_min.vision.FeatureCache.
+Observation t is what the policy saw before applying action t, so the sample at step t pairs the
+observations t-C+1 .. t with the actions t .. t+K-1:
+  - steps before the episode's start repeat the first frame (the robot stood still before it began);
+  - chunk steps past the end repeat the final action and are masked out of the loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from lego_min.policy.normalize import Normalizer, to_delta
+
+ACTION_MODES = ("absolute", "delta")
+
+
+class FeatureSource(Protocol):
+    episode_ids: list
+
+    def load_episode(self, episode_id) -> dict: ...
+
+
+def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame indices of the history (C,), action indices of the chunk (K,) and the chunk's valid mask (K,)."""
+    if not 0 <= t < length:
+        raise IndexError(f"step t={t} outside an episode of length {length}.")
+    history_idx = np.clip(np.arange(t - history + 1, t + 1), 0, None)
+    chunk_steps = np.arange(t, t + chunk)
+    return history_idx, np.clip(chunk_steps, None, length - 1), chunk_steps < length
+
+
+@dataclass
+class InMemoryFeatures:
+    """A feature source held in memory: {episode_id: dict(features|tokens, state, action)} plus metadata."""
+
+    episodes: dict
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def episode_ids(self) -> list:
+        return list(self.episodes)
+
+    def load_episode(self, episode_id) -> dict:
+        return self.episodes[episode_id]
+
+
+def synthetic_features(
+    n_episodes: int = 8,
+    length: int = 40,
+    n_cams: int = 2,
+    feature_dim: int = 32,
+    n_tokens: int | None = None,
+    seed: int = 0,
+) -> InMemoryFeatures:
+    """Learnable stand-in for a feature cache: each episode drives the joints from home towards a goal that the
+    vision features encode (a fixed random projection of the goal per camera, plus noise), then closes the
+    gripper. A policy can only predict the chunk by reading the goal from the features.
+    With n_tokens, returns tokens (T, n, 1+n_tokens, D) whose mean over tokens carries the same signal.
+    """
+    rng = np.random.default_rng(seed)
+    home = np.array([0.0, 0.2, 0.0, -2.0, 0.0, 2.2, 0.8], dtype=np.float32)
+    projection = rng.normal(size=(n_cams, 8, feature_dim)).astype(np.float32)
+    episodes = {}
+    for e in range(n_episodes):
+        goal = home + rng.uniform(-0.5, 0.5, size=7).astype(np.float32)
+        T = int(length + rng.integers(-length // 4, length // 4 + 1))
+        progress = np.clip(np.arange(T + 1) / (0.7 * T), 0, 1)[:, None]
+        joints = home + (goal - home) * (3 * progress**2 - 2 * progress**3)  # smooth-step
+        gripper = np.where(np.arange(T + 1) < 0.75 * T, 0.08, 0.0)[:, None]  # open, then closed
+        trajectory = np.concatenate([joints, gripper], axis=1).astype(np.float32)
+        state, action = trajectory[:-1], trajectory[1:].copy()
+        action[:, 7] /= 2  # the gripper command is a per-finger target, the state their sum
+        goal_code = np.concatenate([goal - home, [0.0]]).astype(np.float32)
+        features = np.einsum("a,nad->nd", goal_code, projection)[None].repeat(T, axis=0)
+        features += 0.05 * rng.normal(size=features.shape).astype(np.float32)
+        episode = {"state": state, "action": action}
+        if n_tokens is None:
+            episode["features"] = features.astype(np.float32)
+        else:
+            noise = rng.normal(size=(T, n_cams, 1 + n_tokens, feature_dim)).astype(np.float32)
+            episode["tokens"] = features[:, :, None] + noise - noise.mean(axis=2, keepdims=True)
+        episodes[f"synthetic_{e:03d}"] = episode
+    meta = {"encoder": "synthetic", "pooling": "attn" if n_tokens else "synthetic", "cameras": ["left", "right"][:n_cams]}
+    return InMemoryFeatures(episodes, meta)
+
+
+def open_feature_cache(path: Path):
+    """The lego_min.vision FeatureCache stored in folder `path`, with a clear error when it is not one."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"feature cache {path} does not exist; build one with `lego-min features --dataset DIR ...` (chapter 3)."
+        )
+    from lego_min.vision import FeatureCache
+
+    return FeatureCache(path)
+
+
+class WindowDataset:
+    """Every (history, chunk) window of every episode, gathered into batches with numpy indexing.
+
+    All episodes are concatenated into flat arrays once; a window is then just rows of index arrays,
+    which makes a batch a handful of fancy-indexing calls instead of thousands of small copies.
+    """
+
+    def __init__(self, source: FeatureSource, history: int, chunk: int, action_mode: str = "absolute", episode_ids=None):
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
+        self.history, self.chunk, self.action_mode = history, chunk, action_mode
+        self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)
+        if not self.episode_ids:
+            raise ValueError("the feature source has no episodes to train on.")
+        vision, states, actions, hist_rows, chunk_rows, valid, starts = [], [], [], [], [], [], []
+        offset = 0
+        for eid in self.episode_ids:
+            ep = source.load_episode(eid)
+            key = "tokens" if "tokens" in ep else "features"
+            if key not in ep:
+                raise KeyError(f"episode {eid!r} has neither 'features' nor 'tokens' (keys: {sorted(ep)}).")
+            T = len(ep["state"])
+            if len(ep[key]) != T or len(ep["action"]) != T:
+                raise ValueError(f"episode {eid!r}: {key}, state and action lengths differ.")
+            vision.append(np.asarray(ep[key], dtype=np.float32))
+            states.append(np.asarray(ep["state"], dtype=np.float32))
+            actions.append(np.asarray(ep["action"], dtype=np.float32))
+            for t in range(T):
+                h, c, v = window_indices(T, t, history, chunk)
+                hist_rows.append(h + offset)
+                chunk_rows.append(c + offset)
+                valid.append(v)
+                starts.append(t + offset)
+            offset += T
+        self.input_kind = "tokens" if vision[0].ndim == 4 else "features"
+        self.vision = np.concatenate(vision)
+        self.states = np.concatenate(states)
+        self.actions = np.concatenate(actions)
+        self.history_rows = np.stack(hist_rows)  # (N, C) rows into the flat arrays
+        self.chunk_rows = np.stack(chunk_rows)  # (N, K)
+        self.valid = np.stack(valid)  # (N, K) bool
+        self.current_rows = np.asarray(starts)  # (N,) row of the current step t
+        self.normalizer: Normalizer | None = None
+
+    def __len__(self) -> int:
+        return len(self.current_rows)
+
+    @property
+    def n_cams(self) -> int:
+        return self.vision.shape[1]
+
+    @property
+    def feature_dim(self) -> int:
+        return self.vision.shape[-1]
+
+    def targets(self, indices) -> np.ndarray:
+        """Raw (unnormalised) target chunks (B, K, 8) in this dataset's action mode."""
+        chunk = self.actions[self.chunk_rows[indices]]
+        if self.action_mode == "delta":
+            chunk = to_delta(chunk, self.states[self.current_rows[indices]])
+        return chunk
+
+    def fit_normalizer(self) -> Normalizer:
+        """Statistics of all states and of all valid target actions; stored on the dataset and returned."""
+        all_targets = self.targets(np.arange(len(self)))[self.valid]
+        self.normalizer = Normalizer.fit(self.states, all_targets, self.action_mode)
+        return self.normalizer
+
+    def batch(self, indices) -> dict[str, torch.Tensor]:
+        """vision (B, C, n, D[, L]), state (B, C, 8), action (B, K, 8) normalised, mask (B, K)."""
+        if self.normalizer is None:
+            raise RuntimeError("call fit_normalizer() (or set .normalizer) before drawing batches.")
+        indices = np.asarray(indices)
+        norm = self.normalizer
+        return {
+            "vision": torch.from_numpy(self.vision[self.history_rows[indices]]),
+            "state": torch.from_numpy(norm.normalize_state(self.states[self.history_rows[indices]]).astype(np.float32)),
+            "action": torch.from_numpy(norm.normalize_action(self.targets(indices)).astype(np.float32)),
+            "mask": torch.from_numpy(self.valid[indices]),
+        }
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return {k: v[0] for k, v in self.batch([index]).items()}

@@ -1,0 +1,137 @@
+"""PolicyRunner: run a trained policy step by step on raw observations, with no simulator in sight.
+
+The runner owns the C-step history, so a real robot loop needs only cameras, masks and joint readings:
+
+    runner = PolicyRunner("data/policy/checkpoints/last")
+    runner.reset()                                   # at the start of every episode
+    chunk = runner.act(rgb, mask, state)             # (K, 8) absolute joint targets + gripper
+
+Until C observations have arrived, the history is padded by repeating the first one, exactly as the training
+windows pad episode starts (lego_min.policy.data.window_indices).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
+from lego_min.policy.normalize import from_delta
+
+DEFAULT_CAMERAS = ("left", "right")
+
+
+def load_frozen_encoder(features_meta: dict):
+    """The VisionEncoder named in a policy's config.json ("features": encoder_checkpoint, pooling, image_size)."""
+    path = features_meta.get("encoder_checkpoint")
+    if not path:
+        raise ValueError(
+            "the policy checkpoint records no encoder checkpoint (config.json features.encoder_checkpoint); "
+            "pass the encoder it was trained with: PolicyRunner(checkpoint_dir, encoder=VisionEncoder(...))."
+        )
+    if not Path(path).exists():
+        raise FileNotFoundError(f"encoder checkpoint {path} (recorded in the policy's config.json) does not exist.")
+    from lego_min.vision import VisionEncoder
+    from lego_min.vision.pretrained import load_encoder
+
+    vit, _ = load_encoder(path, image_size=features_meta.get("image_size"))
+    kwargs = {"patch_threshold": features_meta["patch_threshold"]} if "patch_threshold" in features_meta else {}
+    return VisionEncoder(vit, pooling=features_meta.get("pooling", "detpool"), **kwargs).eval()
+
+
+class PolicyRunner:
+    """Frozen encoder + trained policy + the observation history; `act` returns absolute actions (K, 8)."""
+
+    def __init__(self, checkpoint_dir: str | Path, encoder=None, device: str = "cpu"):
+        self.model, self.config, self.normalizer = load_policy(checkpoint_dir)
+        self.device = torch.device(device)
+        self.model.to(self.device)
+        self.policy_config = self.model.config
+        features_meta = self.config.get("features", {})
+        self.cameras = tuple(features_meta.get("cameras") or DEFAULT_CAMERAS)
+        if len(self.cameras) != self.policy_config.n_cams:
+            raise CheckpointMismatchError(
+                f"config.json names cameras {self.cameras} but the policy reads {self.policy_config.n_cams}."
+            )
+        self.encoder = encoder if encoder is not None else load_frozen_encoder(features_meta)
+        dim = getattr(self.encoder, "dim", None)
+        if dim is not None and dim != self.policy_config.feature_dim:
+            raise CheckpointMismatchError(
+                f"the encoder gives {dim}-D features but the policy in {checkpoint_dir} was trained on "
+                f"{self.policy_config.feature_dim}-D ones (encoder in config.json: {features_meta.get('encoder')})."
+            )
+        if self.encoder is not None and hasattr(self.encoder, "to"):
+            self.encoder.to(self.device).eval()
+        self.reset()
+
+    @property
+    def history(self) -> int:
+        return self.policy_config.history
+
+    def reset(self) -> None:
+        """Forget the history: call at the start of every episode."""
+        self._vision: deque[torch.Tensor] = deque(maxlen=self.history)
+        self._states: deque[torch.Tensor] = deque(maxlen=self.history)
+
+    @torch.no_grad()
+    def encode(self, rgb: dict, mask: dict) -> torch.Tensor:
+        """Both policy cameras in one encoder call: (n_cams, D) features or (n_cams, 1+N, D) tokens."""
+        missing = [c for c in self.cameras if c not in rgb or c not in mask]
+        if missing:
+            raise KeyError(f"observation lacks camera(s) {missing}; the policy needs rgb and mask for {self.cameras}.")
+        images = np.stack([np.asarray(rgb[c]) for c in self.cameras])
+        masks = torch.from_numpy(np.stack([np.asarray(mask[c], dtype=bool) for c in self.cameras]))
+        if self.policy_config.input_kind == "tokens":
+            return self.encoder.tokens(images, masks)
+        return self.encoder(images, masks)
+
+    @torch.no_grad()
+    def act(self, rgb: dict, mask: dict, state) -> np.ndarray:
+        """rgb {cam: (H,W,3) uint8}, mask {cam: (H,W) bool}, state (8,) -> (K, 8) absolute actions."""
+        return self.act_features(self.encode(rgb, mask), state)
+
+    @torch.no_grad()
+    def observe(self, rgb: dict, mask: dict, state) -> None:
+        """Add a step to the history without predicting (between replans, while a chunk is executed)."""
+        self.observe_features(self.encode(rgb, mask), state)
+
+    @torch.no_grad()
+    def observe_features(self, vision, state) -> None:
+        """observe() from already encoded features (n_cams, D) (or tokens) of the current step."""
+        state = self._check_state(state)
+        self._vision.append(torch.as_tensor(vision, dtype=torch.float32, device=self.device))
+        self._states.append(torch.from_numpy(self.normalizer.normalize_state(state).astype(np.float32)))
+
+    @torch.no_grad()
+    def act_features(self, vision, state) -> np.ndarray:
+        """act() from already encoded features (n_cams, D) (or tokens) of the current step."""
+        state = self._check_state(state)
+        self.observe_features(vision, state)
+        pad = self.history - len(self._vision)  # before C steps have passed, repeat the first observation
+        vision_history = torch.stack([self._vision[0]] * pad + list(self._vision))[None]
+        state_history = torch.stack([self._states[0]] * pad + list(self._states))[None].to(self.device)
+        normalized = self.model(vision_history, state_history)[0].cpu().numpy()
+        actions = self.normalizer.denormalize_action(normalized)
+        if self.normalizer.action_mode == "delta":
+            actions = from_delta(actions, state)
+        return actions.astype(np.float32)
+
+    def _check_state(self, state) -> np.ndarray:
+        state = np.asarray(state, dtype=np.float32)
+        if state.shape != (self.policy_config.state_dim,):
+            raise ValueError(f"state must be ({self.policy_config.state_dim},) joints + gripper, got {state.shape}.")
+        return state
+
+
+def load_policy_runner(checkpoint_dir: str | Path, encoder_checkpoint: str | Path | None = None, device: str = "cpu"):
+    """PolicyRunner with the encoder recorded in the checkpoint, or the one at `encoder_checkpoint` instead."""
+    encoder = None
+    if encoder_checkpoint is not None:
+        from lego_min.policy.checkpoint import read_config
+
+        meta = {**read_config(checkpoint_dir).get("features", {}), "encoder_checkpoint": str(encoder_checkpoint)}
+        encoder = load_frozen_encoder(meta)
+    return PolicyRunner(checkpoint_dir, encoder=encoder, device=device)

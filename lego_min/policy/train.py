@@ -1,0 +1,285 @@
+"""Train the LEGO policy from a feature cache: AdamW, linear warm-up then cosine decay, chunked L1 loss.
+
+Paper (App. training details): lr 5e-4, weight decay 0.01, 900 epochs with 30 warm-up epochs, batch 512 on
+eight GPUs. Here the run is a fixed number of optimiser steps sized for a laptop CPU; the warm-up keeps the
+paper's proportion by default (1/30 of the run). The vision encoder is frozen, so training reads pre-computed
+features (lego-min features) and never touches an image.
+
+Output folder:
+    <out>/checkpoints/<step>/   config.json, model.safetensors, normalization.json, training_state.pt
+    <out>/checkpoints/last      symlink to the newest checkpoint
+    <out>/log.csv, <out>/loss.png
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from lego_min.policy.checkpoint import (
+    TRAINING_STATE_FILE,
+    CheckpointMismatchError,
+    config_differences,
+    load_state_dict_strict,
+    policy_config_from_dict,
+    read_config,
+    save_checkpoint,
+)
+from lego_min.policy.data import ACTION_MODES, FeatureSource, WindowDataset, open_feature_cache
+from lego_min.policy.model import PRESETS, LegoPolicy, PolicyConfig, chunked_l1_loss
+from lego_min.policy.normalize import Normalizer
+
+LOG_COLUMNS = ("step", "epoch", "loss", "lr", "grad_norm", "elapsed_s")
+
+
+@dataclass
+class TrainConfig:
+    """Options of `lego-min train`. Sizes default to a run of a few minutes on a laptop CPU."""
+
+    features: Path | None = None  # feature cache folder written by `lego-min features`
+    out: Path | None = None  # output folder; default <data_dir>/policy
+    preset: str | None = None  # transformer size by name: tiny, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    action_mode: str = "absolute"  # "absolute" (paper) or "delta" (the paper's ablation)
+    steps: int = 2000
+    batch_size: int = 64
+    lr: float = 5e-4
+    weight_decay: float = 0.01
+    warmup_steps: int | None = None  # default: steps // 30, the paper's 30 of 900 epochs
+    min_lr: float = 0.0
+    grad_clip: float = 1.0
+    seed: int = 0
+    num_threads: int = 0  # torch threads; 0 = all cores up to 8
+    save_every: int = 0  # also checkpoint every N steps (0: only at the end)
+    resume: bool = False  # continue from <out>/checkpoints/last
+    resume_from: Path | None = None  # or from this checkpoint folder (writes into out)
+    overwrite: bool = False  # allow writing into an out folder that already has checkpoints
+    progress: bool = True  # tqdm progress bar
+
+    def resolved_out(self) -> Path:
+        if self.out is not None:
+            return Path(self.out)
+        from lego_min.paths import data_dir
+
+        return data_dir() / "policy"
+
+    def resolved_warmup(self) -> int:
+        return self.steps // 30 if self.warmup_steps is None else self.warmup_steps
+
+
+def warmup_cosine(step: int, total_steps: int, warmup_steps: int, min_ratio: float = 0.0) -> float:
+    """Learning-rate multiplier: linear ramp over warmup_steps, then cosine from 1 down to min_ratio at the end."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def build_optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with weight decay on matrices only: decaying LayerNorm gains and biases only hurts (as in nanoGPT)."""
+    decay = [p for p in model.parameters() if p.dim() >= 2]
+    no_decay = [p for p in model.parameters() if p.dim() < 2]
+    groups = [{"params": decay, "weight_decay": config.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    return torch.optim.AdamW(groups, lr=config.lr)
+
+
+def batch_indices(step: int, n_samples: int, batch_size: int, seed: int) -> np.ndarray:
+    """Window indices of a step: epoch e is a permutation seeded by (seed, e), so any step can be re-drawn.
+
+    That makes a resumed run draw exactly the batches the uninterrupted run would have drawn.
+    """
+    per_epoch = max(1, n_samples // batch_size)
+    epoch, position = divmod(step, per_epoch)
+    permutation = np.random.default_rng([seed, epoch]).permutation(n_samples)
+    return permutation[position * batch_size : (position + 1) * batch_size]
+
+
+def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
+    policy = config.policy
+    if config.preset is not None:
+        if config.preset not in PRESETS:
+            raise ValueError(f"unknown preset {config.preset!r}; choose one of {sorted(PRESETS)}.")
+        width, depth, heads = PRESETS[config.preset]
+        policy = dataclasses.replace(policy, width=width, depth=depth, heads=heads)
+    # What the model reads is decided by the data, not by flags.
+    return dataclasses.replace(
+        policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind
+    )
+
+
+def _features_meta(config: TrainConfig, source) -> dict:
+    meta = dict(getattr(source, "meta", None) or {})
+    meta["cache"] = None if config.features is None else str(config.features)
+    return meta
+
+
+def _resume_checkpoint(config: TrainConfig, out: Path) -> Path | None:
+    if config.resume_from is not None:
+        return Path(config.resume_from)
+    if config.resume:
+        last = out / "checkpoints" / "last"
+        if not last.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint at {last}; train once without --resume first.")
+        return last.resolve()
+    return None
+
+
+def write_log(rows: list[dict], out: Path) -> None:
+    with open(out / "log.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot_loss(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["step"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, [r["loss"] for r in rows], lw=1, label="train L1 (normalised)")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("chunked L1 loss")
+    lr_ax = ax.twinx()
+    lr_ax.plot(steps, [r["lr"] for r in rows], color="tab:orange", lw=1, alpha=0.6)
+    lr_ax.set_ylabel("learning rate", color="tab:orange")
+    ax.set_title("LEGO policy training")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
+    """Train a policy; returns the final checkpoint folder. `source` replaces config.features (e.g. in memory)."""
+    if config.action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode={config.action_mode!r}; choose one of {ACTION_MODES}.")
+    if config.steps < 1 or config.batch_size < 1:
+        raise ValueError("steps and batch_size must be at least 1.")
+    if source is None:
+        if config.features is None:
+            raise ValueError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
+        source = open_feature_cache(config.features)
+    out = config.resolved_out()
+    resume_from = _resume_checkpoint(config, out)
+    if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
+        raise FileExistsError(f"{out} already holds checkpoints; pass --resume to continue, --overwrite, or another --out.")
+    if resume_from is None and config.overwrite and (out / "checkpoints").exists():
+        shutil.rmtree(out / "checkpoints")  # stale checkpoints of an older run would mix with this one's
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.num_threads or min(os.cpu_count() or 1, 8))
+    try:
+        return _train(config, source, out, resume_from)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None) -> Path:
+    torch.manual_seed(config.seed)
+    policy = config.policy
+    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode)
+    policy_config = _policy_config(config, dataset)
+    model = LegoPolicy(policy_config)
+    optimizer = build_optimizer(model, config)
+    warmup = config.resolved_warmup()
+    min_ratio = config.min_lr / config.lr
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: warmup_cosine(s, config.steps, warmup, min_ratio)
+    )
+    start_step, rows = 0, []
+    if resume_from is None:
+        normalizer = dataset.fit_normalizer()
+    else:
+        saved = read_config(resume_from)
+        differences = config_differences(policy_config_from_dict(saved["policy"]), policy_config)
+        if differences:
+            raise CheckpointMismatchError(f"cannot resume from {resume_from}: " + "; ".join(differences))
+        state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False)
+        if state["n_windows"] != len(dataset):
+            raise CheckpointMismatchError(
+                f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "
+                f"these features give {len(dataset)}."
+            )
+        load_state_dict_strict(model, state["model"], str(resume_from / TRAINING_STATE_FILE))
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["torch_rng"])
+        start_step, rows = state["step"], state["log"]
+        normalizer = Normalizer.load(resume_from / "normalization.json")
+        dataset.normalizer = normalizer
+
+    run_config = {
+        "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
+        "features": _features_meta(config, source),
+    }
+    print(
+        f"training LegoPolicy ({model.num_parameters() / 1e6:.2f}M parameters, width={policy_config.width} "
+        f"depth={policy_config.depth}, input={policy_config.input_kind}) on {len(dataset)} windows from "
+        f"{len(dataset.episode_ids)} episodes, {config.action_mode} actions, steps {start_step}->{config.steps}"
+    )
+
+    def save(step: int) -> Path:
+        training_state = {
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "step": step,
+            "log": rows,
+            "n_windows": len(dataset),
+        }
+        path = save_checkpoint(out / "checkpoints" / f"{step:06d}", model, normalizer, {**run_config, "step": step}, training_state)
+        last = out / "checkpoints" / "last"
+        if last.is_symlink() or last.exists():
+            last.unlink()
+        last.symlink_to(path.name)
+        write_log(rows, out)
+        plot_loss(rows, out / "loss.png")
+        return path
+
+    out.mkdir(parents=True, exist_ok=True)
+    model.train()
+    started = time.perf_counter()
+    bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps, disable=not config.progress)
+    path = None
+    for step in bar:
+        batch = dataset.batch(batch_indices(step, len(dataset), config.batch_size, config.seed))
+        pred = model(batch["vision"], batch["state"])
+        loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        lr = optimizer.param_groups[0]["lr"]
+        optimizer.step()
+        scheduler.step()
+        rows.append(
+            {
+                "step": step + 1,
+                "epoch": round((step + 1) * config.batch_size / len(dataset), 3),
+                "loss": loss.item(),
+                "lr": lr,
+                "grad_norm": grad_norm.item(),
+                "elapsed_s": round(time.perf_counter() - started, 3),
+            }
+        )
+        if step % 10 == 0:
+            bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
+        if config.save_every and (step + 1) % config.save_every == 0 and step + 1 < config.steps:
+            save(step + 1)
+    path = save(config.steps)
+    bar.close()
+    print(f"final loss {rows[-1]['loss']:.4f}; checkpoint {path}")
+    return path

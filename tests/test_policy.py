@@ -1,0 +1,294 @@
+"""lego_min.policy: shapes, masking, the loss, windows, normalisation, training, checkpoints, the runner."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from lego_min.policy import (
+    CheckpointMismatchError,
+    LegoPolicy,
+    Normalizer,
+    PolicyConfig,
+    PolicyRunner,
+    TrainConfig,
+    WindowDataset,
+    chunked_l1_loss,
+    from_delta,
+    load_policy,
+    policy_config_from_preset,
+    synthetic_features,
+    to_delta,
+    train,
+    warmup_cosine,
+    window_indices,
+)
+
+TINY = PolicyConfig(width=32, depth=1, heads=2, history=4, chunk=3, feature_dim=16)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def losses(out: Path) -> list[float]:
+    with open(out / "log.csv") as f:
+        return [float(row["loss"]) for row in csv.DictReader(f)]
+
+
+def tiny_train_config(out: Path, **overrides) -> TrainConfig:
+    fields = dict(out=out, steps=30, batch_size=16, num_threads=1, progress=False, policy=TINY)
+    fields.update(overrides)
+    return TrainConfig(**fields)
+
+
+# --- model ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("causal", [False, True])
+def test_policy_maps_history_to_chunk(causal):
+    config = PolicyConfig(**{**TINY.__dict__, "causal": causal})
+    model = LegoPolicy(config)
+    out = model(torch.randn(5, 4, 2, 16), torch.randn(5, 4, 8))
+    assert out.shape == (5, 3, 8)
+    assert torch.isfinite(out).all()
+
+
+def test_policy_rejects_wrong_shapes_with_a_clear_message():
+    model = LegoPolicy(TINY)
+    with pytest.raises(ValueError, match=r"\(B, C, 2, 16\)"):
+        model(torch.randn(2, 4, 2, 15), torch.randn(2, 4, 8))
+    with pytest.raises(ValueError, match="state"):
+        model(torch.randn(2, 4, 2, 16), torch.randn(2, 5, 8))
+
+
+def test_policy_reads_only_its_history_and_the_last_token_sees_every_step():
+    model = LegoPolicy(TINY).eval()
+    vision, state = torch.randn(1, 4, 2, 16), torch.randn(1, 4, 8)
+    base = model(vision, state)
+    changed = vision.clone()
+    changed[0, 0] = torch.randn(2, 16)  # the oldest step of the history
+    assert not torch.allclose(model(changed, state), base)
+
+
+def test_vit_b_preset_has_the_papers_size():
+    config = policy_config_from_preset("vit-b", feature_dim=192)
+    blocks = sum(p.numel() for p in LegoPolicy(config).blocks.parameters())
+    assert 84e6 < blocks < 86e6  # 12 ViT-B blocks, 7.08M each (paper: 86M)
+
+
+def test_policy_from_tokens_uses_trained_attention_pools():
+    pytest.importorskip("lego_min.vision")
+    config = PolicyConfig(**{**TINY.__dict__, "input_kind": "tokens"})
+    model = LegoPolicy(config)
+    assert len(model.pools) == 2  # one per camera
+    out = model(torch.randn(3, 4, 2, 5, 16), torch.randn(3, 4, 8))
+    assert out.shape == (3, 3, 8)
+    out.abs().sum().backward()
+    assert model.pools[0].query.grad is not None and model.pools[0].query.grad.abs().sum() > 0
+    shared = LegoPolicy(PolicyConfig(**{**config.__dict__, "attn_pool_per_camera": False}))
+    assert len(shared.pools) == 1
+
+
+# --- loss and windows ------------------------------------------------------------------------------------
+
+
+def test_chunked_l1_loss_on_a_hand_computed_case():
+    pred = torch.tensor([[[1.0, 2.0], [3.0, 4.0], [9.0, 9.0]]])  # (B=1, K=3, A=2)
+    target = torch.tensor([[[0.0, 0.0], [3.0, 2.0], [0.0, 0.0]]])
+    mask = torch.tensor([[True, True, False]])
+    # valid errors: |1|+|2|+|0|+|2| = 5 over 2 steps x 2 dims
+    assert chunked_l1_loss(pred, target, mask).item() == pytest.approx(5 / 4)
+    # masked steps do not count, whatever they hold
+    pred[0, 2] = 1000.0
+    assert chunked_l1_loss(pred, target, mask).item() == pytest.approx(5 / 4)
+    assert chunked_l1_loss(pred, target, torch.ones(1, 3, dtype=torch.bool)).item() == pytest.approx(
+        (5 + 2000 - 0) / 6
+    )
+
+
+def test_window_indices_pad_the_start_and_repeat_the_end():
+    history, chunk, valid = window_indices(length=5, t=1, history=4, chunk=3)
+    assert history.tolist() == [0, 0, 0, 1]
+    assert chunk.tolist() == [1, 2, 3] and valid.all()
+    history, chunk, valid = window_indices(length=5, t=4, history=4, chunk=3)
+    assert history.tolist() == [1, 2, 3, 4]
+    assert chunk.tolist() == [4, 4, 4]
+    assert valid.tolist() == [True, False, False]
+    with pytest.raises(IndexError):
+        window_indices(length=5, t=5, history=4, chunk=3)
+
+
+def test_window_dataset_batches_follow_the_episode():
+    source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
+    dataset = WindowDataset(source, history=4, chunk=3)
+    lengths = [len(source.load_episode(e)["state"]) for e in source.episode_ids]
+    assert len(dataset) == sum(lengths)
+    dataset.fit_normalizer()
+    first = source.load_episode(source.episode_ids[0])
+    batch = dataset.batch([0, lengths[0] - 1])
+    assert batch["vision"].shape == (2, 4, 2, 16) and batch["state"].shape == (2, 4, 8)
+    assert batch["action"].shape == (2, 3, 8) and batch["mask"].shape == (2, 3)
+    np.testing.assert_allclose(batch["vision"][0, 0], first["features"][0])  # start padded with frame 0
+    np.testing.assert_allclose(batch["vision"][0, -1], first["features"][0])
+    assert batch["mask"][1].tolist() == [True, False, False]  # last step of episode 0: chunk runs past its end
+    end = dataset.normalizer.denormalize_action(batch["action"][1].numpy())
+    np.testing.assert_allclose(end, np.repeat(first["action"][-1:], 3, axis=0), atol=1e-5)
+
+
+# --- normalisation --------------------------------------------------------------------------------------
+
+
+def test_normalizer_mean_std_on_joints_minmax_on_gripper():
+    rng = np.random.default_rng(0)
+    states = rng.normal(1.0, 2.0, size=(1000, 8)).astype(np.float32)
+    states[:, 7] = rng.choice([0.0, 0.08], size=1000)
+    states[:, 6] = 0.5  # a joint that never moves
+    norm = Normalizer.fit(states, states)
+    z = norm.normalize_state(states)
+    np.testing.assert_allclose(z[:, :6].mean(0), 0, atol=1e-5)
+    np.testing.assert_allclose(z[:, :6].std(0), 1, atol=1e-4)
+    assert z[:, 7].min() == pytest.approx(-1) and z[:, 7].max() == pytest.approx(1)
+    assert np.isfinite(z[:, 6]).all() and np.abs(z[:, 6]).max() < 1e-3
+    np.testing.assert_allclose(norm.denormalize_action(norm.normalize_action(states)), states, atol=1e-5)
+    again = Normalizer.from_dict(json.loads(json.dumps(norm.to_dict())))
+    np.testing.assert_array_equal(again.state_scale, norm.state_scale)
+
+
+def test_delta_actions_keep_the_gripper_absolute_and_invert():
+    actions = np.arange(2 * 8, dtype=np.float32).reshape(2, 8)
+    state = np.full(8, 10.0, dtype=np.float32)
+    delta = to_delta(actions, state)
+    np.testing.assert_allclose(delta[:, :7], actions[:, :7] - 10)
+    np.testing.assert_allclose(delta[:, 7], actions[:, 7])
+    np.testing.assert_allclose(from_delta(delta, state), actions)
+
+
+def test_warmup_then_cosine_schedule():
+    assert warmup_cosine(0, 100, 10) == pytest.approx(0.1)
+    assert warmup_cosine(9, 100, 10) == pytest.approx(1.0)
+    assert warmup_cosine(55, 100, 10) == pytest.approx(0.5)
+    assert warmup_cosine(100, 100, 10) == pytest.approx(0.0)
+    assert warmup_cosine(100, 100, 10, min_ratio=0.1) == pytest.approx(0.1)
+
+
+# --- training, checkpoints -------------------------------------------------------------------------------
+
+
+def test_tiny_dataset_overfits_tenfold(tmp_path):
+    source = synthetic_features(n_episodes=2, length=24, feature_dim=32)
+    policy = PolicyConfig(width=64, depth=2, heads=2, history=4, chunk=4)
+    train(tiny_train_config(tmp_path, steps=300, lr=2e-3, policy=policy), source=source)
+    curve = losses(tmp_path)
+    assert len(curve) == 300
+    assert np.mean(curve[-10:]) < np.mean(curve[:5]) / 10
+    assert (tmp_path / "loss.png").stat().st_size > 0
+
+
+def test_same_seed_same_losses_other_seed_other_losses(tmp_path):
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "a", seed=1), source=source)
+    train(tiny_train_config(tmp_path / "b", seed=1), source=source)
+    train(tiny_train_config(tmp_path / "c", seed=2), source=source)
+    assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    assert losses(tmp_path / "a") != losses(tmp_path / "c")
+
+
+def test_checkpoint_has_lerobot_files_and_loads(tmp_path):
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    checkpoint = train(tiny_train_config(tmp_path), source=source)
+    for name in ("config.json", "model.safetensors", "normalization.json", "training_state.pt"):
+        assert (checkpoint / name).exists(), name
+    assert (tmp_path / "checkpoints" / "last").resolve() == checkpoint.resolve()
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["policy"]["feature_dim"] == 16 and config["train"]["lr"] == 5e-4
+    assert config["features"]["cameras"] == ["left", "right"]
+    model, _, normalizer = load_policy(checkpoint)
+    assert isinstance(model, LegoPolicy) and normalizer.action_mode == "absolute"
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(tiny_train_config(tmp_path), source=source)
+
+
+def test_resume_continues_exactly_where_the_run_stopped(tmp_path):
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "full", save_every=15), source=source)
+    half = tmp_path / "full" / "checkpoints" / "000015"
+    assert half.exists()
+    train(tiny_train_config(tmp_path / "resumed", resume_from=half), source=source)
+    full, resumed = losses(tmp_path / "full"), losses(tmp_path / "resumed")
+    assert len(resumed) == 30
+    np.testing.assert_allclose(resumed, full, rtol=1e-6)
+    # --resume continues <out>/checkpoints/last: at the last step already, it only re-saves
+    train(tiny_train_config(tmp_path / "resumed", resume=True), source=source)
+    assert len(losses(tmp_path / "resumed")) == 30
+
+
+def test_mismatched_checkpoints_name_what_differs(tmp_path):
+    source = synthetic_features(n_episodes=2, length=16, feature_dim=16)
+    checkpoint = train(tiny_train_config(tmp_path / "run"), source=source)
+    with pytest.raises(CheckpointMismatchError, match="feature_dim=16.*feature_dim=32"):
+        load_policy(checkpoint, feature_dim=32)
+    with pytest.raises(CheckpointMismatchError, match="width"):
+        train(tiny_train_config(tmp_path / "run", resume=True, policy=PolicyConfig(**{**TINY.__dict__, "width": 64})), source=source)
+
+    weights = load_file(str(checkpoint / "model.safetensors"))
+    del weights["head.bias"]
+    save_file(weights, str(checkpoint / "model.safetensors"))
+    with pytest.raises(CheckpointMismatchError, match=r"missing keys \['head.bias'\]"):
+        load_policy(checkpoint)
+
+    config = json.loads((checkpoint / "config.json").read_text())
+    config["policy"]["chunk"] = 5
+    (checkpoint / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointMismatchError, match=r"head.weight: \(24, 32\) in checkpoint vs \(40, 32\)"):
+        load_policy(checkpoint)
+    config["policy"]["n_experts"] = 3
+    (checkpoint / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointMismatchError, match="n_experts"):
+        load_policy(checkpoint)
+    with pytest.raises(FileNotFoundError, match="not a policy checkpoint"):
+        load_policy(tmp_path)
+
+
+# --- runner ----------------------------------------------------------------------------------------------
+
+
+def test_runner_pads_history_like_training_windows(tmp_path):
+    source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
+    checkpoint = train(tiny_train_config(tmp_path, action_mode="delta"), source=source)
+    model, _, normalizer = load_policy(checkpoint)
+    dataset = WindowDataset(source, history=4, chunk=3, action_mode="delta")
+    dataset.normalizer = normalizer
+    runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())  # features are given, the encoder is unused
+    episode = source.load_episode(source.episode_ids[0])
+    for t in range(6):  # the first steps are padded, later ones slide the window
+        got = runner.act_features(episode["features"][t], episode["state"][t])
+        with torch.no_grad():
+            batch = dataset.batch([t])
+            expected = normalizer.denormalize_action(model(batch["vision"], batch["state"])[0].numpy())
+        expected = from_delta(expected, episode["state"][t])  # delta chunk -> absolute
+        assert got.shape == (3, 8)
+        np.testing.assert_allclose(got, expected, atol=1e-5)
+    runner.reset()
+    np.testing.assert_allclose(
+        runner.act_features(episode["features"][5], episode["state"][5]),
+        PolicyRunner(checkpoint, encoder=torch.nn.Identity()).act_features(episode["features"][5], episode["state"][5]),
+    )
+    with pytest.raises(ValueError, match="state must be"):
+        runner.act_features(episode["features"][0], np.zeros(7))
+
+
+def test_runner_refuses_a_checkpoint_without_an_encoder(tmp_path):
+    checkpoint = train(tiny_train_config(tmp_path), source=synthetic_features(n_episodes=2, length=12, feature_dim=16))
+    with pytest.raises(ValueError, match="encoder"):
+        PolicyRunner(checkpoint)
