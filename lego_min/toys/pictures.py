@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -120,9 +121,11 @@ def scene_html(toys: list[Toy], path, max_toys: int = 25, spacing: float = 0.05)
 
     One row per number of primitives, about max_toys / 5 toys a row.
     """
-    import meshcat
-    from meshcat import commands, geometry
-    from meshcat.path import Path as SceneryPath
+    with warnings.catch_warnings():  # importing meshcat imports its zmq server, which warns about tornado
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import meshcat
+        from meshcat import commands, geometry
+        from meshcat.path import Path as SceneryPath
 
     if not toys:
         raise ValueError("scene_html needs at least one toy")
