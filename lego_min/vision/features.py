@@ -1,0 +1,206 @@
+"""The frozen-encoder feature cache: every frame's pooled feature computed once, stored beside the dataset.
+
+The encoder is frozen for control (as in the paper, which uses MVP's pretrained ViT-L unchanged), so a frame's
+feature never changes during policy training. Computing it once per (encoder, pooling, ...) turns policy
+training into reading small arrays. Layout:
+
+    <dataset>/features/<pooling>-<key>/
+        meta.json      everything the features depend on (the key is a hash of it) + shapes
+        features.h5    ep_<episode_id>/{features | tokens, visible, state, action}
+
+`key` hashes the encoder weights' digest (after loading and any pos-embed interpolation, so the same weights in
+two file formats share a cache), the ViT config, pooling, patch threshold, image size, cameras, mask source and
+CACHE_VERSION (bump it when the computation changes). Change any of them and a new folder is built; the old
+one is left for you to delete. Episodes are added on demand, so caching a subset first and the rest later works.
+
+Attention pooling ("attn"): its query is trained with the policy, so no fixed feature exists. We store the
+encoder's output tokens instead, float16, (T, n_cams, 1+N, D) -- about 50 kB a frame at the default size,
+fine at course scale; training then runs only the small AttentionPool, not the ViT. (With ViT-L at 256 px it
+is 1 MB a frame: train end-to-end through the frozen encoder instead at that scale.)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import dataset_root, episode_ids, open_dataset
+from .masks import DEFAULT_PATCH_THRESHOLD, GroundTruthMask, MaskSource, mask_source_from_name
+from .pooling import POOLINGS, VisionEncoder
+from .pretrained import load_encoder, state_dict_digest
+
+CACHE_VERSION = 1
+# Mirrors lego_min.sim.POLICY_CAMERAS (not imported: that would load ManiSkill just to read two names).
+POLICY_CAMERAS = ("left", "right")
+FEATURES_FILE = "features.h5"
+META_FILE = "meta.json"
+
+
+def cache_key(spec: dict) -> str:
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _group(episode_id) -> str:
+    return f"ep_{episode_id}"
+
+
+@dataclass
+class FeatureCache:
+    """A built cache folder. `load_episode(id) -> dict(features (T,n_cams,D) | tokens (T,n_cams,1+N,D),
+    visible (T,n_cams) bool, state (T,8), action (T,8))`, all numpy."""
+
+    path: Path
+
+    def __post_init__(self):
+        self.path = Path(self.path)
+        meta_path = self.path / META_FILE
+        if not meta_path.exists():
+            raise FileNotFoundError(f"{self.path} is not a feature cache (no {META_FILE}); build one with "
+                                    "`lego-min features` or build_feature_cache().")
+        self.meta = json.loads(meta_path.read_text())
+        self.spec = self.meta["spec"]
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    @property
+    def pooling(self) -> str:
+        return self.spec["pooling"]
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(self.spec["cameras"])
+
+    @property
+    def kind(self) -> str:
+        """"features" (pooled, float32) or "tokens" (output tokens for attention pooling, float16)."""
+        return self.meta["kind"]
+
+    @property
+    def dim(self) -> int:
+        return self.meta["dim"]
+
+    @property
+    def episode_ids(self) -> list[str]:
+        import h5py
+
+        path = self.path / FEATURES_FILE
+        if not path.exists():
+            return []
+        with h5py.File(path, "r") as f:
+            return [name[3:] for name in f if f[name].attrs.get("complete", False)]
+
+    def __contains__(self, episode_id) -> bool:
+        return str(episode_id) in self.episode_ids
+
+    def __len__(self) -> int:
+        return len(self.episode_ids)
+
+    def load_episode(self, episode_id) -> dict[str, np.ndarray]:
+        import h5py
+
+        with h5py.File(self.path / FEATURES_FILE, "r") as f:
+            name = _group(episode_id)
+            if name not in f or not f[name].attrs.get("complete", False):
+                raise KeyError(f"episode {episode_id!r} is not in the cache {self.path}; run build_feature_cache "
+                               "with this dataset (it adds missing episodes).")
+            return {key: f[name][key][()] for key in (self.kind, "visible", "state", "action")}
+
+
+def _frame_masks(source: MaskSource, rgb: np.ndarray, gt: np.ndarray | None, episode_id, camera) -> np.ndarray:
+    if isinstance(source, GroundTruthMask):
+        if gt is None:
+            raise ValueError(f"episode {episode_id} has no mask for camera {camera!r}; pick another mask source.")
+        return np.asarray(gt, dtype=bool)
+    return np.stack([source(rgb[t], gt_mask=None if gt is None else gt[t],
+                            frame_key=zlib.crc32(f"{episode_id}/{camera}/{t}".encode())) for t in range(len(rgb))])
+
+
+@torch.inference_mode()
+def encode_frames(encoder: VisionEncoder, rgb: np.ndarray, masks: np.ndarray, batch_size: int = 64,
+                  tokens: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (M,H,W,3) uint8 + masks (M,H,W) -> (features (M,D) float32 or tokens (M,1+N,D) float16, visible)."""
+    outputs, visible = [], []
+    for start in range(0, len(rgb), batch_size):
+        images, m = rgb[start:start + batch_size], masks[start:start + batch_size]
+        if tokens:
+            outputs.append(encoder.tokens(images, m).to(torch.float16).cpu().numpy())
+            visible.append(m.reshape(len(m), -1).any(axis=1))
+        else:
+            out = encoder.encode(images, m)
+            outputs.append(out.features.float().cpu().numpy())
+            visible.append(out.visible.cpu().numpy())
+    return np.concatenate(outputs), np.concatenate(visible)
+
+
+def build_feature_cache(dataset, encoder_checkpoint, pooling: str = "detpool", cameras=POLICY_CAMERAS,
+                        patch_threshold: float = DEFAULT_PATCH_THRESHOLD, mask_source: str | MaskSource = "gt",
+                        image_size: int | None = None, batch_size: int = 64, device: str = "cpu",
+                        progress: bool = True) -> FeatureCache:
+    """Compute (or complete) the cache of `dataset` (DemoDataset or folder) for this encoder and pooling.
+
+    `encoder_checkpoint`: a `lego-min pretrain` folder, an MAE/MVP `.pth` or a timm state dict.
+    Returns the FeatureCache (usable as a path: `os.fspath(cache)` is its folder).
+    """
+    from tqdm.auto import tqdm
+
+    if pooling not in POOLINGS:
+        raise ValueError(f"unknown pooling {pooling!r}; choose one of {POOLINGS}.")
+    source = mask_source_from_name(mask_source) if isinstance(mask_source, str) else mask_source
+    ds = open_dataset(dataset, image_size=image_size or 128)
+    image_size = image_size or getattr(ds, "image_size", None) or 128
+    vit, report = load_encoder(encoder_checkpoint, image_size=image_size)
+    encoder = VisionEncoder(vit, "mean" if pooling == "attn" else pooling, patch_threshold).to(device).eval()
+    store_tokens = pooling == "attn"
+    spec = {
+        "version": CACHE_VERSION,
+        "encoder_digest": state_dict_digest(vit),
+        "vit": vit.config.to_dict(),
+        "pooling": pooling,
+        # the threshold and mask source change only the detpool computation, but are kept for every pooling
+        # so one spelling of the spec always gives one key
+        "patch_threshold": patch_threshold,
+        "image_size": image_size,
+        "cameras": list(cameras),
+        "mask_source": source.name,
+    }
+    folder = dataset_root(ds) / "features" / f"{pooling}-{cache_key(spec)}"
+    folder.mkdir(parents=True, exist_ok=True)
+    meta = {"spec": spec, "kind": "tokens" if store_tokens else "features", "dim": vit.config.width,
+            "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
+            "encoder_load": report.summary()}
+    (folder / META_FILE).write_text(json.dumps(meta, indent=2))
+
+    import h5py
+
+    todo = [e for e in episode_ids(ds)]
+    with h5py.File(folder / FEATURES_FILE, "a") as f:
+        todo = [e for e in todo if not (_group(e) in f and f[_group(e)].attrs.get("complete", False))]
+        for episode_id in tqdm(todo, desc=f"features {pooling}", disable=not progress or not todo):
+            episode = ds.load_episode(episode_id)
+            per_camera, visible = [], []
+            for camera in cameras:
+                if camera not in episode["rgb"]:
+                    raise KeyError(f"camera {camera!r} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
+                rgb = np.asarray(episode["rgb"][camera])
+                gt = episode.get("mask", {}).get(camera)
+                masks = _frame_masks(source, rgb, gt, episode_id, camera)
+                out, vis = encode_frames(encoder, rgb, masks, batch_size, tokens=store_tokens)
+                per_camera.append(out)
+                visible.append(vis)
+            name = _group(episode_id)
+            if name in f:  # an interrupted earlier build
+                del f[name]
+            group = f.create_group(name)
+            group.create_dataset(meta["kind"], data=np.stack(per_camera, axis=1))
+            group.create_dataset("visible", data=np.stack(visible, axis=1))
+            group.create_dataset("state", data=np.asarray(episode["state"], dtype=np.float32))
+            group.create_dataset("action", data=np.asarray(episode["action"], dtype=np.float32))
+            group.attrs["complete"] = True
+    return FeatureCache(folder)
