@@ -292,3 +292,66 @@ def test_runner_refuses_a_checkpoint_without_an_encoder(tmp_path):
     checkpoint = train(tiny_train_config(tmp_path), source=synthetic_features(n_episodes=2, length=12, feature_dim=16))
     with pytest.raises(ValueError, match="encoder"):
         PolicyRunner(checkpoint)
+
+
+# --- with the real vision pipeline: feature cache -> training -> runner on images ------------------------------
+
+
+class FramesDataset:
+    """A demo dataset held in memory (DemoDataset's `records` + `load_episode`): synthetic table-top frames
+    from lego_min.vision.synthetic and the joint trajectories of synthetic_features."""
+
+    def __init__(self, root: Path, n_episodes: int = 2, length: int = 8, size: int = 32):
+        from lego_min.vision.synthetic import synthetic_scene
+
+        self.dataset_dir, self.image_size = root, size
+        trajectories = synthetic_features(n_episodes=n_episodes, length=length, feature_dim=4)
+        self.records, self.episodes = [], {}
+        for i, eid in enumerate(trajectories.episode_ids):
+            ep = trajectories.load_episode(eid)
+            T = len(ep["state"])
+            scenes = {cam: synthetic_scene(10 * i + c, size) for c, cam in enumerate(("left", "right"))}
+            self.episodes[i] = {
+                "rgb": {cam: np.repeat(rgb[None], T, axis=0) for cam, (rgb, _) in scenes.items()},
+                "mask": {cam: np.repeat(mask[None], T, axis=0) for cam, (_, mask) in scenes.items()},
+                "state": ep["state"],
+                "action": ep["action"],
+            }
+            self.records.append({"episode_id": i, "toy_id": f"toy_{i}", "length": T})
+
+    def load_episode(self, episode_id):
+        return self.episodes[int(episode_id)]
+
+
+@pytest.mark.parametrize("pooling", ["detpool", "attn"])
+def test_trains_from_a_feature_cache_and_acts_on_images(tmp_path, pooling):
+    vision = pytest.importorskip("lego_min.vision")
+    torch.manual_seed(0)
+    vit = vision.ViT(vision.ViTConfig(image_size=32, patch_size=16, width=64, depth=1, heads=1))
+    torch.save(vit.state_dict(), tmp_path / "vit.pth")
+    dataset = FramesDataset(tmp_path / "demos")
+    cache = vision.build_feature_cache(dataset, tmp_path / "vit.pth", pooling=pooling, progress=False)
+
+    policy = PolicyConfig(width=32, depth=1, heads=2, history=4, chunk=3)
+    checkpoint = train(tiny_train_config(tmp_path / "policy", features=cache.path, steps=5, policy=policy))
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["features"]["pooling"] == pooling and config["features"]["encoder_checkpoint"].endswith("vit.pth")
+    assert config["policy"]["input_kind"] == ("tokens" if pooling == "attn" else "features")
+    assert config["policy"]["feature_dim"] == 64
+
+    runner = PolicyRunner(checkpoint)  # rebuilds the frozen encoder from config.json
+    episode = dataset.load_episode(0)
+    rgb = {cam: frames[0] for cam, frames in episode["rgb"].items()}
+    mask = {cam: frames[0] for cam, frames in episode["mask"].items()}
+    chunk = runner.act(rgb, mask, episode["state"][0])
+    assert chunk.shape == (3, 8) and np.isfinite(chunk).all()
+    # the same step through the cached features gives the same chunk: runner and training agree
+    cached = cache.load_episode(0)[("tokens" if pooling == "attn" else "features")][0]
+    runner.reset()
+    np.testing.assert_allclose(runner.act_features(cached.astype(np.float32), episode["state"][0]), chunk, atol=2e-2)
+    with pytest.raises(KeyError, match="right"):
+        runner.act({"left": rgb["left"]}, mask, episode["state"][0])
+
+    other = vision.VisionEncoder(vision.ViT(vision.ViTConfig(image_size=32, patch_size=16, width=64, depth=1, heads=1)))
+    with pytest.raises(CheckpointMismatchError, match="weights differ"):
+        PolicyRunner(checkpoint, encoder=other)

@@ -128,7 +128,7 @@ class WindowDataset:
             T = len(ep["state"])
             if len(ep[key]) != T or len(ep["action"]) != T:
                 raise ValueError(f"episode {eid!r}: {key}, state and action lengths differ.")
-            vision.append(np.asarray(ep[key], dtype=np.float32))
+            vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
             states.append(np.asarray(ep["state"], dtype=np.float32))
             actions.append(np.asarray(ep["action"], dtype=np.float32))
             for t in range(T):
@@ -179,7 +179,7 @@ class WindowDataset:
         indices = np.asarray(indices)
         norm = self.normalizer
         return {
-            "vision": torch.from_numpy(self.vision[self.history_rows[indices]]),
+            "vision": torch.from_numpy(self.vision[self.history_rows[indices]].astype(np.float32, copy=False)),
             "state": torch.from_numpy(norm.normalize_state(self.states[self.history_rows[indices]]).astype(np.float32)),
             "action": torch.from_numpy(norm.normalize_action(self.targets(indices)).astype(np.float32)),
             "mask": torch.from_numpy(self.valid[indices]),

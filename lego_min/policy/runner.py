@@ -38,8 +38,26 @@ def load_frozen_encoder(features_meta: dict):
     from lego_min.vision.pretrained import load_encoder
 
     vit, _ = load_encoder(path, image_size=features_meta.get("image_size"))
+    pooling = features_meta.get("pooling", "detpool")
+    # attention pooling: the cache holds full-attention output tokens; the trained pool lives in the policy
     kwargs = {"patch_threshold": features_meta["patch_threshold"]} if "patch_threshold" in features_meta else {}
-    return VisionEncoder(vit, pooling=features_meta.get("pooling", "detpool"), **kwargs).eval()
+    return VisionEncoder(vit, pooling="mean" if pooling == "attn" else pooling, **kwargs).eval()
+
+
+def check_encoder_digest(encoder, features_meta: dict) -> None:
+    """Refuse an encoder whose weights differ from the ones the training features were computed with."""
+    expected = features_meta.get("encoder_digest")
+    vit = getattr(encoder, "vit", None)
+    if expected is None or vit is None:
+        return
+    from lego_min.vision.pretrained import state_dict_digest
+
+    if state_dict_digest(vit) != expected:
+        raise CheckpointMismatchError(
+            f"the encoder's weights differ from those the policy's features were computed with "
+            f"(encoder_checkpoint in config.json: {features_meta.get('encoder_checkpoint')}); "
+            "pass the encoder the policy was trained on."
+        )
 
 
 class PolicyRunner:
@@ -61,9 +79,10 @@ class PolicyRunner:
         if dim is not None and dim != self.policy_config.feature_dim:
             raise CheckpointMismatchError(
                 f"the encoder gives {dim}-D features but the policy in {checkpoint_dir} was trained on "
-                f"{self.policy_config.feature_dim}-D ones (encoder in config.json: {features_meta.get('encoder')})."
+                f"{self.policy_config.feature_dim}-D ones (encoder in config.json: {features_meta.get('encoder_checkpoint')})."
             )
-        if self.encoder is not None and hasattr(self.encoder, "to"):
+        check_encoder_digest(self.encoder, features_meta)
+        if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()
         self.reset()
 

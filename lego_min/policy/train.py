@@ -118,9 +118,13 @@ def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
 
 
 def _features_meta(config: TrainConfig, source) -> dict:
+    """What the features came from, flat, for config.json (the runner rebuilds the encoder from it)."""
     meta = dict(getattr(source, "meta", None) or {})
-    meta["cache"] = None if config.features is None else str(config.features)
-    return meta
+    spec = meta.pop("spec", {})  # a lego_min.vision FeatureCache: spec = everything its key depends on
+    flat = {**spec, **{k: v for k, v in meta.items() if k != "encoder_load"}}
+    path = getattr(source, "path", config.features)
+    flat["cache"] = None if path is None else str(path)
+    return flat
 
 
 def _resume_checkpoint(config: TrainConfig, out: Path) -> Path | None:
