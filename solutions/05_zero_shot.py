@@ -84,7 +84,7 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
 # ## 5.2 The evaluation grid
 #
 # Sixteen placements: the Cartesian product of `GRID_OFFSETS` for x and y (x in the outer loop), each with a
-# yaw drawn uniformly from [-pi, pi) by `np.random.default_rng(seed)` in the same order. The seed makes the
+# yaw drawn uniformly from [0, 2 pi) by `np.random.default_rng(seed)` in the same order. The seed makes the
 # yaws reproducible, so two policies are tested on exactly the same 16 trials — which is what makes the
 # paired comparison of 5.6 possible.
 
@@ -94,9 +94,9 @@ def grid_placements(seed: int) -> list[tuple[float, float, float]]:
     """The 16 (x, y, yaw) placements of the paper's 4x4 evaluation grid."""
     ### BEGIN SOLUTION Exercise 5.2: the 4x4 evaluation grid with seeded yaws
     ## Hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
-    ## Hint: draw all 16 yaws at once with rng.uniform(-np.pi, np.pi, size=16).
+    ## Hint: draw all 16 yaws at once with rng.uniform(0.0, 2 * np.pi, size=16).
     rng = np.random.default_rng(seed)
-    yaws = rng.uniform(-np.pi, np.pi, size=len(GRID_OFFSETS) ** 2)
+    yaws = rng.uniform(0.0, 2 * np.pi, size=len(GRID_OFFSETS) ** 2)
     return [(x, y, float(yaw)) for (x, y), yaw in zip(itertools.product(GRID_OFFSETS, GRID_OFFSETS), yaws)]
     ### END SOLUTION
 

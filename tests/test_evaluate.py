@@ -91,3 +91,85 @@ def test_episode_plan_is_stable_per_object_and_covers_the_grid():
     long = episode_plan(["a"], 20, seed=0)
     assert long[16]["placement"] == 0 and long[16]["grid_seed"] != long[0]["grid_seed"]
     assert stable_seed(0, "a") == stable_seed(0, "a") != stable_seed(1, "a")
+
+
+# ---- closed loop, in the simulator -----------------------------------------------------------------------
+
+
+def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
+    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would."""
+    import torch
+    from safetensors.torch import save_file
+
+    from lego_min.policy import LegoPolicy, Normalizer, policy_config_from_preset, save_checkpoint
+    from lego_min.vision.vit import ViT, ViTConfig
+
+    torch.manual_seed(0)
+    vit = ViT(ViTConfig(image_size=image_size, patch_size=16, width=64, depth=1, heads=1))
+    encoder = root / "encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(encoder))
+    kind = "tokens" if pooling == "attn" else "features"
+    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8)
+    # statistics around the Panda's rest pose, so the untrained policy commands plausible joint targets
+    rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
+    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
+    features = {"encoder_checkpoint": str(encoder), "pooling": pooling, "image_size": image_size, "cameras": ["left", "right"]}
+    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states), {"features": features})
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    return make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
+    from lego_min.policy.evaluate import EvalConfig, evaluate
+
+    out = tmp_path / "eval"
+    cfg = EvalConfig(checkpoint=tiny_checkpoint, objects=("011_banana",), episodes_per_object=1, max_steps=6,
+                     execute_steps=4, out=out, record_per_object=1, video_stride=1)
+    info = evaluate(cfg)
+    (episode,) = info["per_episode"]
+    assert {"episode_ix", "object_id", "placement", "sum_reward", "success", "seed", "steps"} <= set(episode)
+    assert episode["object_id"] == "011_banana" and episode["placement"] == 0 and episode["steps"] == 6
+    assert isinstance(episode["success"], bool) and not episode["success"]  # random weights do not grasp
+    agg = info["aggregated"]
+    assert agg["pc_success"] == 0.0 and agg["n_episodes"] == 1 and agg["ci_low"] == 0.0 and agg["ci_high"] == 0.0
+    assert info["per_object"]["011_banana"]["ci_high"] > 50.0  # Wilson: one failure says little
+    saved = json.loads((out / "eval_info.json").read_text())
+    assert saved["per_episode"] == info["per_episode"] and saved["config"]["execute_steps"] == 4
+    assert "011_banana" in (out / "eval_table.md").read_text()
+    assert (out / saved["video_paths"][0]).stat().st_size > 0 and (out / "highlights.mp4").exists()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_resume_skips_finished_episodes_and_reruns_a_cut_line(tiny_checkpoint, tmp_path):
+    from lego_min.policy.evaluate import EvalConfig, evaluate
+
+    out = tmp_path / "eval"
+    base = dict(checkpoint=tiny_checkpoint, objects=("056_tennis_ball",), max_steps=4, out=out, record_per_object=0)
+    evaluate(EvalConfig(episodes_per_object=1, **base))
+    first = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(first) == 1
+    with (out / "episodes.jsonl").open("a") as f:
+        f.write('{"episode_ix": 1, "object_id": "056_ten')  # an interruption cut this line
+    info = evaluate(EvalConfig(episodes_per_object=3, workers=2, **base))  # two spawn workers for the rest
+    lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()[1:] if line.endswith("}")]
+    assert (out / "episodes.jsonl").read_text().splitlines()[0] == first[0]  # the finished one was not rerun
+    assert sorted(e["episode_ix"] for e in lines) == [1, 2]
+    assert [e["episode_ix"] for e in info["per_episode"]] == [0, 1, 2]
+    with pytest.raises(ValueError, match="max_steps"):
+        evaluate(EvalConfig(episodes_per_object=3, **{**base, "max_steps": 5}))
+
+
+def test_bad_inputs_are_named(tmp_path):
+    from lego_min.policy.evaluate import EvalConfig, evaluate, resolve_objects
+
+    with pytest.raises(FileNotFoundError, match="lego-min train"):
+        evaluate(EvalConfig(checkpoint=tmp_path))
+    with pytest.raises(ValueError, match="unknown object 'no_such_thing'"):
+        resolve_objects(["no_such_thing"], toys_path=tmp_path / "none.json")
+    assert resolve_objects(["ycb16"])[:2] == ["001_chips_can", "002_master_chef_can"]

@@ -177,10 +177,16 @@ def object_spec(object_id: str, toys_path: Path | None = None):
 
 
 def load_runner(checkpoint: Path, encoder_checkpoint: Path | None = None):
-    """PolicyRunner for a checkpoint, with the frozen encoder the policy was trained on."""
-    from lego_min.policy import load_policy_runner
+    """PolicyRunner for a checkpoint, with the frozen encoder recorded in its config.json (or the override)."""
+    from lego_min.policy.checkpoint import read_config
+    from lego_min.policy.runner import PolicyRunner, load_frozen_encoder
 
-    return load_policy_runner(Path(checkpoint), encoder_checkpoint=encoder_checkpoint)
+    encoder = None
+    if encoder_checkpoint is not None:
+        features = dict(read_config(checkpoint).get("features", {}))
+        features["encoder_checkpoint"] = str(encoder_checkpoint)
+        encoder = load_frozen_encoder(features)
+    return PolicyRunner(checkpoint, encoder=encoder)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -204,40 +210,46 @@ def _placement_dict(placement) -> dict:
 def run_episode(
     env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2
 ) -> dict:
-    """Run one closed-loop trial; returns success, steps, sum_reward, timings and (if record) video frames."""
-    from lego_min.sim import POLICY_CAMERAS, observe
+    """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
-    env.reset(seed=seed, options={"placement": placement})
+    The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
+    returns is used only at the replanning steps of `chunk_schedule`.
+    """
+    from lego_min.sim import observe
+
+    cameras = runner.cameras
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=seed, options={"placement": placement})
     runner.reset()
-    timing = {"render_s": 0.0, "policy_s": 0.0, "physics_s": 0.0}
+    timing = {"env_s": time.perf_counter() - t0, "encoder_s": 0.0, "policy_s": 0.0}
     frames: list[np.ndarray] = []
     chunk = None
     success, sum_reward, steps = False, 0.0, 0
     for t in range(max_steps):
         t0 = time.perf_counter()
-        obs = observe(env)
-        rgb = {cam: obs.rgb[cam] for cam in POLICY_CAMERAS}
-        mask = {cam: obs.mask[cam] for cam in POLICY_CAMERAS}
+        observation = observe(env, obs)  # the images rendered by the last reset/step
+        rgb = {cam: observation.rgb[cam] for cam in cameras}
+        mask = {cam: observation.mask[cam] for cam in cameras}
+        features = runner.encode(rgb, mask)
         t1 = time.perf_counter()
-        chunk_ix, action_ix = chunk_schedule(t, execute_steps)
+        prediction = runner.act_features(features, observation.state)
+        _, action_ix = chunk_schedule(t, execute_steps)
         if action_ix == 0:
-            chunk = np.asarray(runner.act(rgb, mask, obs.state))
+            chunk = np.asarray(prediction)
             if execute_steps > len(chunk):
                 raise ValueError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
-        else:
-            runner.observe(rgb, mask, obs.state)  # keep the policy's C-step history complete
         t2 = time.perf_counter()
-        _, reward, terminated, truncated, info = env.step(chunk[action_ix].astype(np.float32))
+        obs, reward, terminated, truncated, info = env.step(chunk[action_ix].astype(np.float32))
         t3 = time.perf_counter()
-        timing["render_s"] += t1 - t0
+        timing["encoder_s"] += t1 - t0
         timing["policy_s"] += t2 - t1
-        timing["physics_s"] += t3 - t2
+        timing["env_s"] += t3 - t2  # physics and the rendering of the next observation
         steps = t + 1
         if reward is not None:
             sum_reward += _to_float(reward)
         if record and t % max(1, video_stride) == 0:
-            frames.append(np.concatenate([rgb[cam] for cam in POLICY_CAMERAS], axis=1))
-        success = _to_bool(info["success"]) if "success" in info else _to_bool(env.unwrapped.evaluate()["success"])
+            frames.append(np.concatenate([rgb[cam] for cam in cameras], axis=1))
+        success = _to_bool(info["success"])
         if success or _to_bool(truncated):
             break
     result = {"success": success, "steps": steps, "sum_reward": sum_reward, **timing}
@@ -267,15 +279,20 @@ def _init_worker(config: dict) -> None:
 
 
 def _env_for(object_id: str):
+    """The worker's one env, switched to `object_id` (LegoPick rebuilds its scene on an 'object' option)."""
     from lego_min.sim import SceneConfig, make_env
 
-    if _WORKER["env_object"] != object_id:
-        if _WORKER["env"] is not None:
-            _WORKER["env"].close()
-        config = _WORKER["config"]
-        scene = SceneConfig(image_size=config["image_size"]) if config["image_size"] else SceneConfig()
-        _WORKER["env"] = make_env(object_spec(object_id, config["toys_path"]), scene)
-        _WORKER["env_object"] = object_id
+    config = _WORKER["config"]
+    spec = object_spec(object_id, config["toys_path"])
+    if _WORKER["env"] is None:
+        runner = _WORKER["runner"]
+        image_size = config["image_size"] or runner.config.get("features", {}).get("image_size") or 128
+        scene = SceneConfig(image_size=int(image_size), cameras=tuple(runner.cameras))
+        # the time limit is ours: max_steps, not the registered default
+        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config["max_steps"] + 1)
+    elif _WORKER["env_object"] != object_id:
+        _WORKER["env"].reset(options={"object": spec})
+    _WORKER["env_object"] = object_id
     return _WORKER["env"]
 
 
@@ -384,6 +401,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     t0 = time.perf_counter()
     if todo:
         with episodes_path.open("a") as sink:
+            if episodes_path.stat().st_size and not episodes_path.read_bytes().endswith(b"\n"):
+                sink.write("\n")  # close a line cut by an interruption, so the next record starts clean
             for episode in _run_all(todo, worker_config, min(cfg.workers, len(todo))):
                 sink.write(json.dumps(episode) + "\n")
                 sink.flush()
@@ -447,7 +466,7 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
     ]
     aggregated = stats.aggregate(per_episode, seed=cfg.seed) if per_episode else {"pc_success": None}
     total_steps = sum(e["steps"] for e in episodes)
-    split = {k: sum(e.get(k, 0.0) for e in episodes) for k in ("render_s", "policy_s", "physics_s")}
+    split = {k: sum(e.get(k, 0.0) for e in episodes) for k in ("env_s", "encoder_s", "policy_s")}
     aggregated.update(
         {
             "eval_s": eval_s,
