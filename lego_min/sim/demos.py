@@ -1,0 +1,507 @@
+"""Automatic grasp demonstrations: plan and execute one pick, and collect many with workers and resume.
+
+One demo: reset the env on a toy, sample antipodal grasps on its collision mesh (`grasps.py`), plan with
+mplib (`planner.py`) to a pre-grasp pose above, descend along the approach axis, close, lift; every
+motion is sent as absolute pd_joint_pos targets. Only episodes that end lifted above the env's success
+height are kept, and demos of the same toy prefer grasps far from those used before (diverse grasps).
+
+Collection (`collect_demos`): toys are split across `--shard i/n` and then across spawned worker
+processes, each with its own env. Each finished episode is written crash-safely to its own file
+(`recording.write_episode`), so a killed run loses at most the episode in flight and a restart skips the
+episodes already on disk. At the end the files are merged into ManiSkill's trajectories.h5/.json.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.sim.grasps import GraspConfig, Grasp, diverse_order, offset_pose, outside_jaw, sample_grasps
+from lego_min.sim.planner import ArmPlanner, PlannerConfig
+from lego_min.sim import recording
+
+FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
+
+
+@dataclass
+class DemoConfig:
+    """How one demonstration is planned and executed."""
+
+    pregrasp_distance: float = 0.08  # metres above (behind) the grasp along the approach axis
+    lift_margin: float = 0.06  # lift the object this far beyond the success height
+    close_steps: int = 8  # control steps (20 Hz) with the gripper closing, arm still
+    settle_steps: int = 3  # control steps holding a waypoint so the PD arm catches up before the next phase
+    hold_steps: int = 4  # steps at the top before success is judged
+    max_candidates: int = 6  # grasp candidates tried (planned) per reset
+    max_executions: int = 2  # candidates executed in physics per reset (each one costs a fresh reset)
+    table_obstacle: bool = True  # add the table top to the planner's obstacles
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+
+@dataclass
+class DemoResult:
+    """What happened in one attempt (one reset + one executed grasp)."""
+
+    success: bool
+    reason: str  # "ok" or one of FAILURE_REASONS
+    actions: np.ndarray | None = None
+    env_states: dict | None = None
+    success_flags: np.ndarray | None = None
+    grasp: Grasp | None = None
+    failures: dict = field(default_factory=dict)  # reason -> count for the candidates rejected before it
+    plan_seconds: float = 0.0
+    sim_seconds: float = 0.0
+
+
+def gripper_targets(env) -> tuple[float, float]:
+    """(open, closed) gripper action values of the env's pd_joint_pos controller."""
+    space = env.action_space
+    return float(space.high[-1]), float(space.low[-1])
+
+
+def lift_success(object_height: float, success_height: float) -> bool:
+    """The env's success predicate: the object's centre of mass above the success height (table top z=0)."""
+    return bool(object_height > success_height)
+
+
+def object_pose_matrix(env) -> np.ndarray:
+    """4x4 world pose of the target object."""
+    return env.unwrapped.obj.pose.sp.to_transformation_matrix()
+
+
+def object_world_mesh(env):
+    """The target's collision mesh and centre of mass in the world frame."""
+    from lego_min.sim.objects import object_geometry
+
+    base = env.unwrapped
+    geometry = object_geometry(base.obj_spec)
+    pose = object_pose_matrix(env)
+    mesh = geometry.mesh.copy()
+    mesh.apply_transform(pose)
+    com = pose[:3, :3] @ geometry.center_mass + pose[:3, 3]
+    return mesh, com
+
+
+def table_points(center=(0.0, 0.0), half_size=0.3, spacing=0.02, z=-0.005) -> np.ndarray:
+    """A grid of obstacle points just under the table top around the workspace (not under the robot base)."""
+    xs = np.arange(center[0] - half_size, center[0] + half_size + 1e-9, spacing)
+    ys = np.arange(center[1] - half_size, center[1] + half_size + 1e-9, spacing)
+    grid = np.stack(np.meshgrid(xs, ys, [z], indexing="ij"), -1).reshape(-1, 3)
+    return grid[grid[:, 0] > -0.4]
+
+
+def _current_qpos(env) -> np.ndarray:
+    return env.unwrapped.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
+
+
+class _Recorder:
+    """Steps the env with absolute targets and keeps actions and env states for the trajectory file."""
+
+    def __init__(self, env):
+        self.env = env
+        self.actions: list[np.ndarray] = []
+        self.states = [env.unwrapped.get_state_dict()]
+        self.success: list[bool] = []
+
+    def step(self, arm: np.ndarray, gripper: float) -> dict:
+        action = np.append(np.asarray(arm, np.float32), np.float32(gripper)).astype(np.float32)
+        _, _, _, _, info = self.env.step(action)
+        self.actions.append(action)
+        self.states.append(self.env.unwrapped.get_state_dict())
+        self.success.append(bool(np.asarray(info["success"]).reshape(-1)[0]))
+        return info
+
+    def follow(self, positions: np.ndarray, gripper: float, settle: int = 0) -> dict | None:
+        info = None
+        for q in positions:
+            info = self.step(q, gripper)
+        for _ in range(settle):
+            info = self.step(positions[-1], gripper)
+        return info
+
+
+def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig) -> DemoResult:
+    """Plan the first feasible candidate(s), execute in physics, return the first that lifts the object.
+
+    The env must be freshly reset; a failed execution leaves it dirty, so at most one execution is done
+    here (the caller resets and calls again with the remaining candidates).
+    """
+    base = env.unwrapped
+    open_value, closed_value = gripper_targets(env)
+    failures: dict[str, int] = {}
+    t0 = time.perf_counter()
+    start = _current_qpos(env)
+    if config.table_obstacle:
+        mesh, _ = object_world_mesh(env)
+        cloud = np.concatenate([mesh.sample(400), table_points(base.scene_config.workspace_center)])
+    else:
+        cloud = object_world_mesh(env)[0].sample(400)
+    planner.set_obstacles(cloud)
+    chosen = None
+    for grasp in candidates[: config.max_candidates]:
+        grasp_pose = grasp.matrix()
+        pre = planner.plan_to(offset_pose(grasp_pose, config.pregrasp_distance), start)
+        if not pre.ok:
+            failures[pre.status] = failures.get(pre.status, 0) + 1
+            continue
+        at_pre = np.concatenate([pre.positions[-1], start[7:]])
+        # the descent may touch only what lies between the open fingers (the part being grasped)
+        planner.set_obstacles(outside_jaw(cloud, grasp_pose))
+        approach = planner.plan_to(grasp_pose, at_pre, avoid_obstacles=True, allow_rrt=False)
+        planner.set_obstacles(cloud)
+        if not approach.ok:
+            failures["approach_fail"] = failures.get("approach_fail", 0) + 1
+            continue
+        chosen = (grasp, pre, approach)
+        break
+    plan_seconds = time.perf_counter() - t0
+    if chosen is None:
+        reason = max(failures, key=failures.get) if failures else "no_grasp"
+        return DemoResult(False, reason, failures=failures, plan_seconds=plan_seconds)
+
+    grasp, pre, approach = chosen
+    t1 = time.perf_counter()
+    rec = _Recorder(env)
+    rec.follow(pre.positions, open_value, config.settle_steps)
+    rec.follow(approach.positions, open_value, config.settle_steps)
+    hold = approach.positions[-1]
+    for _ in range(config.close_steps):
+        rec.step(hold, closed_value)
+    sim_seconds = time.perf_counter() - t1
+
+    t2 = time.perf_counter()
+    lift_height = base.scene_config.success_height + config.lift_margin - float(base.evaluate()["object_height"][0])
+    lift_pose = grasp.matrix()
+    lift_pose[2, 3] += max(lift_height, 0.05)
+    lift = planner.plan_to(lift_pose, _current_qpos(env), avoid_obstacles=False, allow_rrt=False)
+    plan_seconds += time.perf_counter() - t2
+    if not lift.ok:
+        failures["lift_plan_fail"] = failures.get("lift_plan_fail", 0) + 1
+        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+    t3 = time.perf_counter()
+    info = rec.follow(lift.positions, closed_value, config.hold_steps)
+    sim_seconds += time.perf_counter() - t3
+    height = float(np.asarray(info["object_height"]).reshape(-1)[0])
+    if lift_success(height, base.scene_config.success_height):
+        return DemoResult(True, "ok", np.stack(rec.actions), recording.stack_states(rec.states), np.array(rec.success),
+                          grasp, failures, plan_seconds, sim_seconds)
+    lifted = float(np.asarray(info["lifted_height"]).reshape(-1)[0])
+    reason = "slipped" if lifted > 0.02 else "missed"
+    failures[reason] = failures.get(reason, 0) + 1
+    return DemoResult(False, reason, grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+
+
+@dataclass
+class ToyStats:
+    """Planning statistics of one toy."""
+
+    toy_id: str
+    n_primitives: int
+    attempts: int = 0  # resets (each with one executed grasp at most)
+    successes: int = 0
+    failures: dict = field(default_factory=dict)
+    plan_seconds: float = 0.0
+    sim_seconds: float = 0.0
+
+    def add(self, result: DemoResult) -> None:
+        self.attempts += 1
+        self.successes += int(result.success)
+        for reason, count in result.failures.items():
+            self.failures[reason] = self.failures.get(reason, 0) + count
+        self.plan_seconds += result.plan_seconds
+        self.sim_seconds += result.sim_seconds
+
+
+def demo_seed(base_seed: int, toy_index: int, demo_index: int, attempt: int) -> int:
+    """A distinct, reproducible reset seed per (toy, demo, attempt)."""
+    return int(np.random.SeedSequence([base_seed, toy_index, demo_index, attempt]).generate_state(1)[0] % (2**31))
+
+
+def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_toy: int, first_episode_id: int,
+                      config: DemoConfig, skip: set[int], base_seed: int = 0, max_attempts_per_demo: int = 6,
+                      on_episode=None) -> ToyStats:
+    """Collect `demos_per_toy` successful demos of one toy; `on_episode(Episode)` stores each one."""
+    from lego_min.sim.objects import ObjectSpec
+
+    spec = ObjectSpec.toy(toy)
+    stats = ToyStats(toy.toy_id, toy.n_primitives)
+    used_local: list[np.ndarray] = []  # grasp centres of earlier demos, object frame
+    first_reset = True
+    for demo_index in range(demos_per_toy):
+        episode_id = first_episode_id + demo_index
+        if episode_id in skip:
+            continue
+        for attempt in range(max_attempts_per_demo):
+            seed = demo_seed(base_seed, toy_index, demo_index, attempt)
+            options = {"object": spec} if first_reset else {}
+            env.reset(seed=seed, options=options)
+            first_reset = False
+            rng = np.random.default_rng(seed)
+            t0 = time.perf_counter()
+            mesh, com = object_world_mesh(env)
+            grasps = sample_grasps(mesh, com, table_z=0.0, config=config.grasp, rng=rng)
+            world_from_object = object_pose_matrix(env)
+            ordered = diverse_order(grasps, used_local, world_from_object, rng)
+            grasp_seconds = time.perf_counter() - t0
+            result = plan_and_execute(env, planner, ordered, config) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
+            result.plan_seconds += grasp_seconds
+            stats.add(result)
+            if not result.success:
+                continue
+            local = np.linalg.inv(world_from_object) @ np.append(result.grasp.center, 1.0)
+            used_local.append(local[:3])
+            base = env.unwrapped
+            episode = recording.Episode(
+                episode_id=episode_id,
+                toy_id=toy.toy_id,
+                n_primitives=toy.n_primitives,
+                demo_index=demo_index,
+                reset_kwargs={"seed": seed, "options": {"placement": base.placement.to_dict()}},
+                env_kwargs=env_kwargs_for(spec, base.scene_config),
+                actions=result.actions,
+                env_states=result.env_states,
+                success=result.success_flags,
+                info=dict(
+                    attempt=attempt,
+                    grasp=dict(center_object=local[:3].tolist(), width=result.grasp.width, score=result.grasp.score,
+                               approach=result.grasp.approach.tolist(), closing=result.grasp.closing.tolist()),
+                    plan_seconds=result.plan_seconds, sim_seconds=result.sim_seconds,
+                ),
+            )
+            if on_episode is not None:
+                on_episode(episode)
+            break
+    return stats
+
+
+def env_kwargs_for(spec, scene_config) -> dict:
+    """JSON-able kwargs that rebuild the scene: the object spec and the scene config."""
+    scene = asdict(scene_config)
+    scene["cameras"] = list(scene["cameras"])
+    return dict(obj=spec.to_dict(), scene_config=scene, control_mode="pd_joint_pos")
+
+
+# --------------------------------------------------------------------------------------------------
+# Collection over many toys
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class CollectConfig:
+    """A collection run (also the `lego-min collect` options)."""
+
+    out: Path
+    toys: str = "paper"  # "paper" (the 250), an integer N (first N of the paper set), or a toys .json
+    demos_per_toy: int = 4
+    workers: int = 1
+    shard: str = "0/1"  # "i/n": this job collects toys i, i+n, i+2n, ...
+    render: bool = False  # render observations_<size>.h5 after planning
+    image_size: int = 128
+    cameras: tuple[str, ...] = ("left", "right")
+    seed: int = 0
+    max_attempts_per_demo: int = 6
+    progress: bool = True
+
+
+def parse_shard(shard: str) -> tuple[int, int]:
+    try:
+        index, count = (int(x) for x in str(shard).split("/"))
+    except ValueError:
+        raise ValueError(f"--shard must look like i/n (e.g. 0/4), got {shard!r}") from None
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"--shard {shard!r}: need n >= 1 and 0 <= i < n")
+    return index, count
+
+
+def resolve_toys(toys: str) -> list:
+    """'paper' -> the paper's 250 toys; 'N' -> the first N of them; a path -> lego_min.toys.load_toys."""
+    from lego_min.toys import load_toys, paper_toy_set
+
+    text = str(toys)
+    if text == "paper":
+        return paper_toy_set()
+    if text.isdigit():
+        everything = paper_toy_set()
+        if not 1 <= int(text) <= len(everything):
+            raise ValueError(f"--toys {text}: choose 1..{len(everything)} toys of the paper set, or pass a toys .json")
+        return everything[: int(text)]
+    path = Path(text).expanduser()
+    if not path.is_file():
+        raise FileNotFoundError(f"--toys {text!r}: not 'paper', a number, or an existing toys .json (see `lego-min toys`)")
+    return load_toys(path)
+
+
+def _make_planning_env():
+    from lego_min.sim.env import SceneConfig, make_env
+
+    # planning needs no pixels: no cameras, no rendering
+    return make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None)
+
+
+def _worker(args) -> list[dict]:
+    """One worker process: its own env and planner, a list of (toy_index, toy_dict)."""
+    out, jobs, demos_per_toy, config_dict, skip, seed, max_attempts, queue = args
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    from lego_min.toys import Toy
+
+    config = DemoConfig(**config_dict) if config_dict else DemoConfig()
+    env = _make_planning_env()
+    env.reset(seed=0)
+    planner = ArmPlanner(env, config.planner)
+    all_stats = []
+    for toy_index, toy_dict in jobs:
+        toy = Toy.from_dict(toy_dict)
+
+        def store(episode, _queue=queue):
+            recording.write_episode(out, episode)
+            if _queue is not None:
+                _queue.put(("episode", episode.toy_id))
+
+        stats = collect_toy_demos(env, planner, toy, toy_index, demos_per_toy, toy_index * demos_per_toy, config,
+                                  set(skip), seed, max_attempts, on_episode=store)
+        stats_dict = asdict(stats)
+        recording.atomic_write_text(Path(out) / "stats" / f"{toy.toy_id}.json", json.dumps(stats_dict))
+        all_stats.append(stats_dict)
+        if queue is not None:
+            queue.put(("toy", toy.toy_id))
+    env.close()
+    return all_stats
+
+
+def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) -> Path:
+    """Collect (or resume) a demo dataset; returns the dataset folder. See the module docstring."""
+    out = Path(config.out).expanduser()
+    (out / "stats").mkdir(parents=True, exist_ok=True)
+    shard_index, shard_count = parse_shard(config.shard)
+    if config.demos_per_toy < 1 or config.workers < 1:
+        raise ValueError("--demos-per-toy and --workers must be >= 1")
+    toys = resolve_toys(config.toys)
+    _check_run_matches(out, config, toys)
+    mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
+    done = recording.completed_episode_ids(out)
+    todo = [(i, t) for i, t in mine if any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
+    wanted = len(mine) * config.demos_per_toy
+    already = sum(1 for i, _ in mine for d in range(config.demos_per_toy) if i * config.demos_per_toy + d in done)
+    demo_dict = asdict(demo_config) if demo_config is not None else None
+    if demo_dict is not None:  # nested dataclasses travel as dicts; rebuild them in the worker
+        demo_dict["grasp"] = GraspConfig(**demo_dict["grasp"])
+        demo_dict["planner"] = PlannerConfig(**demo_dict["planner"])
+    t0 = time.perf_counter()
+    if todo:
+        _run_workers(out, todo, config, demo_dict, done, wanted, already)
+    seconds = time.perf_counter() - t0
+    summarize(out, toys, mine, config, seconds)
+    if config.render:
+        from lego_min.sim.replay import render_observations
+
+        render_observations(out, image_size=config.image_size, cameras=config.cameras, workers=config.workers,
+                            progress=config.progress)
+    return out
+
+
+def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
+    """A resumed run must use the same toys and demos per toy, or episode ids would mean other things."""
+    run_file = out / "run.json"
+    current = dict(toys=[t.toy_id for t in toys], demos_per_toy=config.demos_per_toy, seed=config.seed)
+    if run_file.exists():
+        previous = recording.read_json(run_file)
+        if previous != current:
+            raise ValueError(
+                f"{out} holds a collection with other settings ({run_file}: demos_per_toy="
+                f"{previous.get('demos_per_toy')}, {len(previous.get('toys', []))} toys, seed {previous.get('seed')}). "
+                "Use another --out folder, or the same --toys/--demos-per-toy/--seed to resume."
+            )
+    else:
+        recording.atomic_write_text(run_file, json.dumps(current))
+
+
+def _split(jobs: list, n: int) -> list[list]:
+    return [jobs[i::n] for i in range(n) if jobs[i::n]]
+
+
+def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=wanted, initial=already, desc="demos", unit="demo", disable=not config.progress)
+    if config.workers == 1:
+        class _BarQueue:
+            def put(self, item):
+                if item[0] == "episode":
+                    bar.update(1)
+        _worker((str(out), todo, config.demos_per_toy, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
+        bar.close()
+        return
+    context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
+    with context.Manager() as manager:
+        queue = manager.Queue()
+        chunks = _split(todo, config.workers)
+        with context.Pool(len(chunks)) as pool:
+            pending = pool.map_async(_worker, [(str(out), c, config.demos_per_toy, demo_dict, sorted(done), config.seed,
+                                                config.max_attempts_per_demo, queue) for c in chunks])
+            while not pending.ready() or not queue.empty():
+                try:
+                    kind, _ = queue.get(timeout=0.5)
+                except Exception:
+                    continue
+                if kind == "episode":
+                    bar.update(1)
+            pending.get()  # re-raise a worker's exception here
+    bar.close()
+
+
+def summarize(out: Path, toys: list, mine: list, config: CollectConfig, seconds: float) -> dict:
+    """Merge episodes into the ManiSkill files, write stats.json and print per-toy and per-size stats."""
+    from lego_min.sim.env import ENV_ID, MAX_EPISODE_STEPS
+
+    index = recording.finalize(out, env_info=dict(env_id=ENV_ID, max_episode_steps=MAX_EPISODE_STEPS,
+                                                  env_kwargs=dict(control_mode="pd_joint_pos", obs_mode="none")))
+    per_toy = {}
+    for toy in toys:
+        path = out / "stats" / f"{toy.toy_id}.json"
+        if path.exists():
+            per_toy[toy.toy_id] = recording.read_json(path)
+    by_size: dict[int, dict] = {}
+    totals = dict(attempts=0, successes=0, failures={})
+    for s in per_toy.values():
+        row = by_size.setdefault(s["n_primitives"], dict(toys=0, attempts=0, successes=0))
+        row["toys"] += 1
+        row["attempts"] += s["attempts"]
+        row["successes"] += s["successes"]
+        totals["attempts"] += s["attempts"]
+        totals["successes"] += s["successes"]
+        for reason, count in s["failures"].items():
+            totals["failures"][reason] = totals["failures"].get(reason, 0) + count
+    for row in by_size.values():
+        row["success_rate"] = row["successes"] / max(row["attempts"], 1)
+    stats = dict(
+        episodes=len(index), wanted=len(toys) * config.demos_per_toy, this_run_seconds=seconds,
+        totals=totals, by_n_primitives={str(k): by_size[k] for k in sorted(by_size)}, per_toy=per_toy,
+        missing=[t.toy_id for t in toys if sum(1 for r in index if r["toy_id"] == t.toy_id) < config.demos_per_toy],
+    )
+    recording.atomic_write_text(out / "stats.json", json.dumps(stats, indent=1))
+    if config.progress:
+        print(format_stats(stats))
+    return stats
+
+
+def format_stats(stats: dict) -> str:
+    lines = [f"{stats['episodes']} / {stats['wanted']} demos on disk"]
+    tot = stats["totals"]
+    lines.append(f"attempts {tot['attempts']}, successes {tot['successes']}, candidate failures {tot['failures']}")
+    lines.append("n_primitives  toys  attempts  successes  success/attempt")
+    for k, row in stats["by_n_primitives"].items():
+        lines.append(f"{k:>12}  {row['toys']:>4}  {row['attempts']:>8}  {row['successes']:>9}  {row['success_rate']:>15.2f}")
+    if stats["missing"]:
+        lines.append(f"toys short of demos (gave up after max attempts): {stats['missing'][:10]}{' ...' if len(stats['missing']) > 10 else ''}")
+    return "\n".join(lines)
