@@ -23,7 +23,7 @@ class TabletopCamera:
     azimuth: float  # around z from +x (the robot looks along +x); positive is the robot's left
     elevation: float  # above the table plane
     distance: float  # metres from the target
-    fov: float = math.radians(42)  # vertical field of view; small-ish so a 5-10 cm object covers several patches
+    fov: float = math.radians(38)  # vertical field of view; small-ish so a 5-10 cm object covers several patches
 
     def eye(self, target) -> np.ndarray:
         c = math.cos(self.elevation)
@@ -33,8 +33,8 @@ class TabletopCamera:
 
 # Beside and slightly in front of the robot's base (azimuth +-120 deg), like DROID's two ZED cameras.
 DEFAULT_TABLETOP_CAMERAS: dict[str, TabletopCamera] = {
-    "left": TabletopCamera(azimuth=math.radians(120), elevation=math.radians(40), distance=0.62),
-    "right": TabletopCamera(azimuth=math.radians(-120), elevation=math.radians(40), distance=0.62),
+    "left": TabletopCamera(azimuth=math.radians(120), elevation=math.radians(40), distance=0.6),
+    "right": TabletopCamera(azimuth=math.radians(-120), elevation=math.radians(40), distance=0.6),
 }
 
 # The wrist camera sits where the Panda's RealSense mount is (panda_v3.urdf: camera_link relative to panda_hand)

@@ -33,10 +33,11 @@ from lego_min.sim.objects import ObjectSpec, build_actor, object_geometry, stabl
 ENV_ID = "LegoPick-v1"
 MAX_EPISODE_STEPS = 200  # 10 s at the 20 Hz control rate
 ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)  # ManiSkill's table-top tasks put the Panda here
-# The rest pose of ManiSkill's table-top tasks: the hand points down above the workspace, gripper open.
-REST_QPOS = np.array([0.0, math.pi / 8, 0.0, -math.pi * 5 / 8, 0.0, math.pi * 3 / 4, math.pi / 4, 0.04, 0.04])
+# PickSingleYCB's start pose: the hand points down 0.32 m above the workspace (fingertips ~0.30 m), gripper
+# open, so that it clears tall objects (the chips can stands 0.25 m; the table-top tasks' usual pose does not).
+REST_QPOS = np.array([0.0, 0.0, 0.0, -math.pi * 2 / 3, 0.0, math.pi * 2 / 3, math.pi / 4, 0.04, 0.04])
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid (App. "Simulation evaluation")
-DROP_GAP = 0.002  # the object starts this far above the table, so it never starts in contact
+DROP_GAP = 0.0005  # the object starts this far above the table: no initial contact, no bounce
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class SceneConfig:
     distractors: int = 0  # extra toys on the table (never the target)
     distractor_seed: int = 0
     render_robot_lowpoly: bool = True  # cameras draw a decimated Panda (same kinematics and collisions)
-    settle_steps: int = 10  # physics steps (100 Hz) at reset so the object comes to rest
+    settle_steps: int = 20  # physics steps (100 Hz) at reset so the object comes to rest
     robot_init_qpos_noise: float = 0.02
     shader: str = "minimal"  # ManiSkill's cheapest shader; supports rgb + segmentation
 
@@ -129,7 +130,6 @@ class LegoPickEnv(BaseEnv):
     """Pick one object (an ObjectSpec) off the table and lift it above `SceneConfig.success_height`."""
 
     SUPPORTED_ROBOTS = ["panda", "panda_lowpoly"]
-    SUPPORTED_OBS_MODES = ("none", "state", "state_dict", "sensor_data", "rgb", "rgb+segmentation", "segmentation")
 
     def __init__(self, *args, obj=None, scene_config: SceneConfig | None = None, robot_uids=None, **kwargs):
         self.scene_config = scene_config if scene_config is not None else SceneConfig()
@@ -283,7 +283,7 @@ def _rot_z(angle: float) -> np.ndarray:
 
 def _pose_from_matrix(matrix: np.ndarray) -> Pose:
     p = sapien.Pose(matrix)
-    return Pose.create_from_pq(p=torch.tensor([p.p], dtype=torch.float32), q=torch.tensor([p.q], dtype=torch.float32))
+    return Pose.create_from_pq(p=torch.as_tensor(np.array([p.p]), dtype=torch.float32), q=torch.as_tensor(np.array([p.q]), dtype=torch.float32))
 
 
 def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:

@@ -274,16 +274,46 @@ def collision_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
     return object_geometry(spec).mesh
 
 
-def stable_poses(spec: ObjectSpec, max_poses: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """Resting poses on a plane: (n, 4, 4) transforms putting the object on z=0, and their probabilities."""
+def tipping_angle(hull: trimesh.Trimesh, center_mass: np.ndarray, transform: np.ndarray, tol: float = 5e-4) -> float:
+    """How far (rad) the object resting in `transform` must tilt before its centre of mass leaves the support."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    vertices = trimesh.transform_points(hull.vertices, transform)
+    com = trimesh.transform_points(center_mass[None], transform)[0]
+    support = vertices[vertices[:, 2] < vertices[:, 2].min() + tol, :2]
+    if len(support) < 3:
+        return 0.0
+    try:
+        edges = ConvexHull(support).equations  # rows (nx, ny, offset): n . x + offset <= 0 inside
+    except QhullError:  # collinear support: a line contact
+        return 0.0
+    margin = float(np.min(-(edges[:, :2] @ com[:2] + edges[:, 2])))
+    return math.atan2(max(margin, 0.0), max(com[2] - vertices[:, 2].min(), 1e-6))
+
+
+def stable_poses(spec: ObjectSpec, max_poses: int = 8, min_tipping_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """Resting poses on a plane: (n, 4, 4) transforms putting the object on z=0, and their probabilities.
+
+    trimesh's quasi-static probabilities come from the convex hull; a can lying on its side splits its
+    probability over the thin facets of its hull and rolls off any of them at a touch. So only poses that
+    must tilt by `min_tipping_deg` to topple are kept (the steadiest one when none is that steady: balls).
+    """
     geometry = object_geometry(spec)
     hull = geometry.mesh.convex_hull
-    transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=geometry.center_mass)
+    center_mass = geometry.center_mass
+    transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=center_mass)
     if len(transforms) == 0:  # degenerate hull: keep the object as it is, bottom on the plane
         transforms = np.eye(4)[None].copy()
         transforms[0, 2, 3] = -hull.bounds[0, 2]
         probs = np.ones(1)
-    order = np.argsort(-probs)[:max_poses]
+    angles = np.array([tipping_angle(hull, center_mass, t) for t in transforms])
+    steady = angles >= math.radians(min_tipping_deg)
+    if not steady.any():
+        steady = angles == angles.max()
+    transforms, probs = transforms[steady].copy(), probs[steady]
+    for t in transforms:  # centre of mass over the origin: a placement's x, y is where the object's mass is
+        t[:2, 3] -= trimesh.transform_points(center_mass[None], t)[0, :2]
+    order = np.argsort(-probs, kind="stable")[:max_poses]
     probs = probs[order] / probs[order].sum()
     return transforms[order], probs
 

@@ -1,0 +1,197 @@
+"""The LegoPick-v1 scene: objects of every source build, render with a target mask, and rest stably."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lego_min.sim.env import GRID_OFFSETS, Placement, evaluation_grid  # noqa: E402  (imports SAPIEN)
+from lego_min.sim.objects import ObjectSpec, stable_poses, ycb16_ids
+from lego_min.toys import PRIMITIVE_RANGES, Primitive, Toy, sample_toy
+
+MID_SIZE = {kind: {k: (lo + hi) / 2 for k, (lo, hi) in fields.items()} for kind, fields in PRIMITIVE_RANGES.items()}
+TILTED = (math.cos(0.3), math.sin(0.3), 0.0, 0.0)  # 0.6 rad about x: the object frame is not the table's
+
+
+def one_primitive_toy(kind: str) -> Toy:
+    return Toy(toy_id=f"single_{kind}", seed=0, color="blue", primitives=[Primitive(kind, MID_SIZE[kind], quaternion=TILTED)])
+
+
+def five_primitive_toy() -> Toy:
+    return sample_toy(11, n_primitives=5, color="blue")
+
+
+@pytest.fixture(scope="module")
+def env():
+    from lego_min.sim import SceneConfig, make_env
+
+    env = make_env(ObjectSpec.toy(one_primitive_toy("cuboid")), SceneConfig(cameras=("left", "right")))
+    yield env
+    env.close()
+
+
+def reset_observe(env, spec: ObjectSpec, seed: int = 0, placement=None):
+    from lego_min.sim import observe
+
+    options = {"object": spec}
+    if placement is not None:
+        options["placement"] = placement
+    obs, _ = env.reset(seed=seed, options=options)
+    return observe(env, obs)
+
+
+def check_views(observation, name: str):
+    for camera in ("left", "right"):
+        rgb, mask = observation.rgb[camera], observation.mask[camera]
+        assert rgb.shape == (128, 128, 3) and rgb.dtype == np.uint8, name
+        assert mask.shape == (128, 128) and mask.dtype == bool, name
+        assert mask.sum() >= 20, f"{name}: the target covers only {mask.sum()} pixels of the {camera} camera"
+        assert mask.mean() < 0.5, f"{name}: the {camera} mask covers half the image: it is not the target alone"
+        assert rgb.std() > 5, f"{name}: the {camera} image is flat"
+
+
+def hold_still_and_measure(env, seconds: float = 1.0) -> float:
+    """How far (m) the object's centre moves while the robot holds its start pose."""
+    base = env.unwrapped
+    start = base.obj.pose.p[0].clone()
+    hold = base.agent.robot.get_qpos()[0, :8].clone()
+    for _ in range(int(seconds * base.control_freq)):
+        env.step(hold)
+    return float((base.obj.pose.p[0] - start).norm())
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["cuboid", "sphere", "cylinder", "ring", "five"])
+def test_toys_render_with_mask_and_rest(env, kind):
+    toy = five_primitive_toy() if kind == "five" else one_primitive_toy(kind)
+    observation = reset_observe(env, ObjectSpec.toy(toy), seed=1)
+    check_views(observation, toy.toy_id)
+    for camera in ("left", "right"):  # the mask is where the blue toy is drawn (the table is brown)
+        r, g, b = observation.rgb[camera][observation.mask[camera]].astype(float).mean(0)
+        assert b > r + 20, f"{toy.toy_id}: masked pixels of {camera} are not the blue toy (mean rgb {r:.0f} {g:.0f} {b:.0f})"
+    assert env.unwrapped.evaluate()["object_height"].item() < 0.15, "the toy should lie on the table after reset"
+    moved = hold_still_and_measure(env)
+    assert moved < 0.01, f"{toy.toy_id} moved {moved * 100:.1f} cm in 1 s after reset: not at rest"
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_every_ycb16_object_renders_with_mask(env):
+    ids = ycb16_ids()
+    assert len(ids) == 16
+    for object_id in ids:
+        observation = reset_observe(env, ObjectSpec.ycb(object_id), seed=2)
+        check_views(observation, object_id)
+        height = env.unwrapped.evaluate()["object_height"].item()
+        assert 0.0 < height < 0.2, f"{object_id}: centre of mass {height:.3f} m above the table after reset"
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("object_id", ["001_chips_can", "011_banana", "056_tennis_ball"])
+def test_ycb_objects_rest_stably(env, object_id):
+    reset_observe(env, ObjectSpec.ycb(object_id), seed=3)
+    moved = hold_still_and_measure(env)
+    assert moved < 0.01, f"{object_id} moved {moved * 100:.1f} cm in 1 s after reset"
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_placement_success_and_grasp_flags(env):
+    import torch
+    from mani_skill.utils.structs.pose import Pose
+
+    base = env.unwrapped
+    target = Placement(0.075, -0.025, 1.0)
+    observation = reset_observe(env, ObjectSpec.ycb("061_foam_brick"), seed=4, placement=target)
+    com = base._object_com()[0].cpu().numpy()
+    np.testing.assert_allclose(com[:2], [target.x, target.y], atol=0.01)  # workspace centre is (0, 0)
+    assert observation.state.shape == (8,) and observation.state.dtype == np.float32
+    assert observation.state[7] == pytest.approx(0.08, abs=0.005)  # the gripper starts open: 2 x 0.04 m
+    info = base.evaluate()
+    assert not info["success"].item() and not info["grasped"].item()
+    # lift the brick far above the threshold (teleport): success, but not grasped
+    pose = base.obj.pose
+    base.obj.set_pose(Pose.create_from_pq(p=pose.p + torch.tensor([0.0, 0.0, 0.4]), q=pose.q))
+    info = base.evaluate()
+    assert info["success"].item() and not info["grasped"].item()
+    assert info["lifted_height"].item() == pytest.approx(0.4, abs=0.01)
+    params = observation.camera_params["left"]
+    assert params["intrinsic_cv"].shape == (3, 3) and params["extrinsic_cv"].shape == (3, 4)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_same_seed_same_episode(env):
+    spec = ObjectSpec.toy(five_primitive_toy())
+    reset_observe(env, spec, seed=5)
+    first = env.unwrapped.obj.pose.raw_pose.clone()
+    reset_observe(env, spec, seed=6)
+    other = env.unwrapped.obj.pose.raw_pose.clone()
+    reset_observe(env, spec, seed=5)
+    again = env.unwrapped.obj.pose.raw_pose.clone()
+    assert np.allclose(first.numpy(), again.numpy(), atol=1e-4)
+    assert not np.allclose(first.numpy(), other.numpy(), atol=1e-3)
+
+
+def test_evaluation_grid_is_the_papers_4x4():
+    grid = evaluation_grid(seed=0)
+    assert len(grid) == 16
+    assert sorted({p.x for p in grid}) == list(GRID_OFFSETS) == [-0.075, -0.025, 0.025, 0.075]
+    assert sorted({(p.x, p.y) for p in grid}) == sorted((x, y) for x in GRID_OFFSETS for y in GRID_OFFSETS)
+    assert [p.yaw for p in evaluation_grid(0)] == [p.yaw for p in grid]  # yaw from the seed
+    assert [p.yaw for p in evaluation_grid(1)] != [p.yaw for p in grid]
+    assert all(0 <= p.yaw < 2 * math.pi for p in grid)
+    assert Placement.coerce(grid[3].to_dict()) == grid[3]  # survives a JSON round trip (demo reset_kwargs)
+
+
+def test_missing_ycb_assets_say_where_they_looked(tmp_path, monkeypatch):
+    with pytest.raises(FileNotFoundError, match="manifest.json") as error:
+        ObjectSpec.ycb("001_chips_can", root=tmp_path)
+    assert str(tmp_path) in str(error.value) and "LEGO_YCB" in str(error.value)
+    with pytest.raises(KeyError, match="002_master_chef_can"):
+        ObjectSpec.ycb("999_not_an_object")
+    from lego_min.sim import objects
+
+    monkeypatch.setattr(objects, "maniskill_ycb_dir", lambda: tmp_path / "mani_skill2_ycb")
+    with pytest.raises(FileNotFoundError, match="download_asset ycb") as error:
+        ObjectSpec.maniskill_ycb("011_banana")
+    assert str(tmp_path / "mani_skill2_ycb" / "info_pick_v0.json") in str(error.value)
+
+
+def test_stable_poses_rest_on_the_plane_with_mass_over_the_origin():
+    from lego_min.sim.objects import collision_mesh, object_geometry
+
+    for spec in (ObjectSpec.toy(one_primitive_toy("ring")), ObjectSpec.ycb("001_chips_can")):
+        transforms, probs = stable_poses(spec)
+        assert len(transforms) >= 1 and probs.sum() == pytest.approx(1.0)
+        mesh, com = collision_mesh(spec), object_geometry(spec).center_mass
+        for t in transforms:
+            assert mesh.copy().apply_transform(t).bounds[0, 2] == pytest.approx(0.0, abs=1e-6)
+            placed = t[:3, :3] @ com + t[:3, 3]
+            assert np.allclose(placed[:2], 0.0, atol=1e-6)
+    # a standing can, never one lying on its side (it would roll away)
+    transforms, _ = stable_poses(ObjectSpec.ycb("001_chips_can"))
+    assert all(abs(t[2, 2]) > 0.99 for t in transforms)
+
+
+def test_object_spec_round_trip():
+    spec = ObjectSpec.toy(five_primitive_toy())
+    assert ObjectSpec.from_dict(spec.to_dict()) == spec
+    assert ObjectSpec.from_dict(ObjectSpec.ycb("011_banana").to_dict()) == ObjectSpec.ycb("011_banana")
+    with pytest.raises(ValueError, match="source"):
+        ObjectSpec.from_dict({"object_id": "x"})
+
+
+def test_lowpoly_decimation_keeps_the_shape():
+    import trimesh
+
+    from lego_min.sim.lowpoly import cluster_decimate
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20480 faces
+    small = cluster_decimate(sphere, cell=0.01)
+    assert len(small.faces) < len(sphere.faces) / 10
+    assert np.allclose(small.bounds, sphere.bounds, atol=0.01)
