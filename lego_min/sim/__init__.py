@@ -24,6 +24,20 @@ _EXPORTS = {
     "Observation": "lego_min.sim.observe",
     "observe": "lego_min.sim.observe",
     "render_camera_grid": "lego_min.sim.observe",
+    # demonstrations (grasps.py, planner.py, demos.py, recording.py, replay.py, dataset.py)
+    "GraspConfig": "lego_min.sim.grasps",
+    "Grasp": "lego_min.sim.grasps",
+    "sample_grasps": "lego_min.sim.grasps",
+    "is_antipodal": "lego_min.sim.grasps",
+    "ArmPlanner": "lego_min.sim.planner",
+    "PlannerConfig": "lego_min.sim.planner",
+    "DemoConfig": "lego_min.sim.demos",
+    "CollectConfig": "lego_min.sim.demos",
+    "collect_demos": "lego_min.sim.demos",
+    "plan_and_execute": "lego_min.sim.demos",
+    "render_observations": "lego_min.sim.replay",
+    "DemoDataset": "lego_min.sim.dataset",
+    "DatasetError": "lego_min.sim.recording",
 }
 
 __all__ = sorted(_EXPORTS)

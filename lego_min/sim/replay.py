@@ -1,0 +1,178 @@
+"""Observations for recorded demos, rendered by replaying their env states.
+
+Planning runs without cameras (fast); images are made afterwards by setting the simulator to each
+recorded state and rendering. So a dataset can be re-rendered at another image size or lighting without
+planning again. Output: `observations_<size>.h5` with, per episode, `traj_<id>/rgb/<camera>` (T,H,W,3)
+uint8, `traj_<id>/mask/<camera>` (T,H,W) bool, `traj_<id>/state` (T,8) and `traj_<id>/action` (T,8)
+float32. Observation t is the state before action t (env states 0 .. T-1).
+
+Like collection, rendering writes one file per episode first (crash-safe, resumable), then merges.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from lego_min.sim import recording
+
+DEFAULT_CAMERAS = ("left", "right")
+
+
+@dataclass
+class RenderTiming:
+    episodes: int = 0
+    frames: int = 0
+    seconds: float = 0.0
+
+
+def observations_path(dataset_dir: Path, image_size: int) -> Path:
+    return Path(dataset_dir) / f"observations_{int(image_size)}.h5"
+
+
+def make_render_env(record: dict, image_size: int, cameras, scene_overrides: dict | None = None):
+    """An env with cameras that rebuilds the episode's scene from its recorded env kwargs."""
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+
+    kwargs = record["env_kwargs"]
+    scene = dict(kwargs["scene_config"])
+    scene.update(image_size=int(image_size), cameras=tuple(cameras), **(scene_overrides or {}))
+    return make_env(ObjectSpec.from_dict(kwargs["obj"]), SceneConfig(**scene), obs_mode="rgb+segmentation")
+
+
+def render_episode(env, record: dict, data: dict) -> dict:
+    """rgb/mask per camera, state and action of one episode, by replaying its env states in `env`."""
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.sim.observe import observe
+
+    base = env.unwrapped
+    env.reset(seed=record["reset_kwargs"].get("seed"),
+              options={"object": ObjectSpec.from_dict(record["env_kwargs"]["obj"]), **record["reset_kwargs"].get("options", {})})
+    length = len(data["actions"])
+    rgb: dict[str, list] = {}
+    mask: dict[str, list] = {}
+    states = []
+    for t in range(length):
+        base.set_state_dict(recording.state_at(data["env_states"], t))
+        observation = observe(env, base.get_obs())
+        for camera, image in observation.rgb.items():
+            rgb.setdefault(camera, []).append(image)
+            mask.setdefault(camera, []).append(observation.mask[camera])
+        states.append(observation.state)
+    return dict(
+        rgb={c: np.stack(v) for c, v in rgb.items()},
+        mask={c: np.stack(v) for c, v in mask.items()},
+        state=np.stack(states).astype(np.float32),
+        action=np.asarray(data["actions"], np.float32),
+    )
+
+
+def _write_observation_file(path: Path, episode_id: int, obs: dict) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as handle:
+        _write_obs_group(handle.create_group(f"traj_{episode_id}"), obs)
+    os.replace(tmp, path)
+
+
+def _write_obs_group(group: h5py.Group, obs: dict) -> None:
+    for camera, frames in obs["rgb"].items():
+        # gzip on image sequences, like ManiSkill's RecordEpisode
+        group.create_dataset(f"rgb/{camera}", data=frames, compression="gzip", compression_opts=4, chunks=(1, *frames.shape[1:]))
+        group.create_dataset(f"mask/{camera}", data=obs["mask"][camera], compression="gzip", compression_opts=4)
+    group.create_dataset("state", data=obs["state"])
+    group.create_dataset("action", data=obs["action"])
+
+
+def _render_worker(args) -> RenderTiming:
+    dataset_dir, episode_ids, image_size, cameras, scene_overrides, queue = args
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    dataset_dir = Path(dataset_dir)
+    _, records = recording.load_trajectories(dataset_dir)
+    parts = dataset_dir / f"obs_parts_{image_size}"
+    env = None
+    timing = RenderTiming()
+    for episode_id in episode_ids:
+        record = records[episode_id]
+        data = recording.read_trajectory(dataset_dir, episode_id)
+        if env is None:
+            env = make_render_env(record, image_size, cameras, scene_overrides)
+        t0 = time.perf_counter()
+        obs = render_episode(env, record, data)
+        timing.seconds += time.perf_counter() - t0
+        timing.frames += len(obs["action"]) * len(cameras)
+        timing.episodes += 1
+        _write_observation_file(parts / f"ep_{episode_id:06d}.h5", episode_id, obs)
+        if queue is not None:
+            queue.put(1)
+    if env is not None:
+        env.close()
+    return timing
+
+
+def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAMERAS, workers: int = 1,
+                        scene_overrides: dict | None = None, progress: bool = True) -> Path:
+    """Render (or resume rendering) observations_<image_size>.h5 for every episode of a dataset."""
+    from tqdm.auto import tqdm
+
+    dataset_dir = Path(dataset_dir)
+    _, records = recording.load_trajectories(dataset_dir)
+    parts = dataset_dir / f"obs_parts_{image_size}"
+    parts.mkdir(exist_ok=True)
+    for tmp in parts.glob("*.tmp*"):
+        tmp.unlink()
+    done = {int(p.stem.split("_")[1]) for p in parts.glob("ep_*.h5")}
+    todo = sorted(set(records) - done)
+    bar = tqdm(total=len(records), initial=len(records) - len(todo), desc=f"render {image_size}px", unit="demo", disable=not progress)
+    timing = RenderTiming()
+    if todo and workers <= 1:
+        class _Bar:
+            def put(self, n):
+                bar.update(n)
+        timing = _render_worker((str(dataset_dir), todo, image_size, tuple(cameras), scene_overrides, _Bar()))
+    elif todo:
+        # episodes of one toy go to the same worker, so each worker rebuilds the scene as rarely as possible
+        by_toy: dict[str, list[int]] = {}
+        for i in todo:
+            by_toy.setdefault(records[i]["toy_id"], []).append(i)
+        chunks = [[] for _ in range(workers)]
+        for k, ids in enumerate(by_toy.values()):
+            chunks[k % workers].extend(ids)
+        chunks = [c for c in chunks if c]
+        context = mp.get_context("spawn")
+        with context.Manager() as manager:
+            queue = manager.Queue()
+            with context.Pool(len(chunks)) as pool:
+                pending = pool.map_async(_render_worker, [(str(dataset_dir), c, image_size, tuple(cameras), scene_overrides, queue) for c in chunks])
+                while not pending.ready() or not queue.empty():
+                    try:
+                        bar.update(queue.get(timeout=0.5))
+                    except Exception:
+                        continue
+                for t in pending.get():
+                    timing.episodes += t.episodes
+                    timing.frames += t.frames
+                    timing.seconds += t.seconds
+    bar.close()
+    out = observations_path(dataset_dir, image_size)
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as merged:
+        for episode_id in sorted(records):
+            with recording.open_h5(parts / f"ep_{episode_id:06d}.h5") as part:
+                part.copy(part[f"traj_{episode_id}"], merged, name=f"traj_{episode_id}")
+        merged.attrs["image_size"] = int(image_size)
+        merged.attrs["cameras"] = list(cameras)
+    os.replace(tmp, out)
+    recording.atomic_write_text(dataset_dir / f"render_{image_size}.json", __import__("json").dumps(
+        dict(episodes=timing.episodes, frames=timing.frames, seconds=timing.seconds,
+             ms_per_frame=1000 * timing.seconds / max(timing.frames, 1), cameras=list(cameras))))
+    return out
