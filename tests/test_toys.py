@@ -192,6 +192,7 @@ def test_json_round_trip(tmp_path, paper):
     "edit, message",
     [
         (lambda d: d["primitives"][1].update(kind="cone"), r"primitives\[1\]\.kind must be one of"),
+        (lambda d: d["primitives"][1].update(kind=["sphere"]), r"primitives\[1\]\.kind must be one of"),
         (lambda d: d["primitives"][2]["size"].update(wall=0.03), r"primitives\[2\]\.size\.wall = 0\.03 m is out of range; allowed \[0\.006, 0\.018\]"),
         (lambda d: d["primitives"][0]["size"].update(length=12.0), r"metres, not centimetres"),
         (lambda d: d["primitives"][1]["size"].update(diameter=float("nan")), r"primitives\[1\]\.size\.diameter must be finite"),
@@ -328,3 +329,8 @@ def test_make_toy_assets_and_cli(tmp_path):
     assert "<script src=" not in html  # the viewer is embedded: the page opens offline
     with pytest.raises(SystemExit):
         run(["--out", str(tmp_path), "--set", "many"], prog="lego-min toys")
+    from lego_min.toys.assets import make_toy_assets
+
+    with pytest.raises(ValueError, match="bed_mm"):
+        make_toy_assets(tmp_path / "bad", toys, bed_mm=-1.0)
+    assert not (tmp_path / "bad").exists()  # checked before anything is written

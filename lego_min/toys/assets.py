@@ -30,6 +30,10 @@ def make_toy_assets(
     """
     if not toys:
         raise ValueError("make_toy_assets needs at least one toy")
+    if gallery_max < 1 or scene_max < 1:
+        raise ValueError(f"gallery_max and scene_max must be at least 1, got {gallery_max} and {scene_max}")
+    if not bed_mm > 0 or not min_wall_mm >= 0:
+        raise ValueError(f"bed_mm must be > 0 and min_wall_mm >= 0 (millimetres), got {bed_mm} and {min_wall_mm}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"toys": save_toys(toys, out / "toys.json"), "meshes": out / "meshes"}

@@ -30,11 +30,15 @@ class ToysConfig:
     color: Literal["red", "green", "blue", "yellow"] | None = None
     """one colour for every toy (ablation)"""
     gallery_per_row: int = 8
+    """toys per row of gallery.png (one row per number of primitives)"""
     scene_max: int = 25
+    """toys on the meshcat page scene.html"""
     bed_mm: float = 256.0
+    """printer build volume (a cube, mm): bigger toys are scaled down to fit"""
     min_wall_mm: float = 1.2
-    no_stl: bool = False
-    """skip the print-ready STL files"""
+    """ring walls thinner than this after scaling are listed in print_report.json"""
+    stl: bool = True
+    """write the print-ready STL files and print_report.json"""
 
 
 def run(argv: list[str], prog: str) -> int:
@@ -57,7 +61,7 @@ def run(argv: list[str], prog: str) -> int:
         raise SystemExit(f"{prog}: the filters leave no toys; relax --exclude-kind / --n-primitives")
     paths = make_toy_assets(
         out, toys, gallery_max=config.gallery_per_row, scene_max=config.scene_max,
-        bed_mm=config.bed_mm, min_wall_mm=config.min_wall_mm, stl=not config.no_stl,
+        bed_mm=config.bed_mm, min_wall_mm=config.min_wall_mm, stl=config.stl,
     )
     groups = ", ".join(f"{k}: {v}" for k, v in count_groups(toys).items() if v)
     print(f"{len(toys)} toys ({groups}) in {time.perf_counter() - started:.1f} s")

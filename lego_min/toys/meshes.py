@@ -8,6 +8,7 @@ concatenated; slicers merge overlapping shells when printing, but the volume the
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -86,8 +87,12 @@ class MassProperties:
 
 def toy_mass_properties(toy: Toy, density: float = PLA_DENSITY, mesh: trimesh.Trimesh | None = None) -> MassProperties:
     """Mass, centre of mass and inertia of the solid toy (needs the union for overlaps to count once)."""
-    mesh = toy_mesh(toy) if mesh is None else mesh
-    mesh = mesh.copy()
+    if mesh is None and toy.n_primitives > 1 and not boolean_union_available():
+        warnings.warn(
+            "trimesh has no boolean engine (pip install manifold3d): overlapping primitives are counted twice "
+            "in the mass", stacklevel=2,
+        )
+    mesh = (toy_mesh(toy) if mesh is None else mesh).copy()
     mesh.density = density
     return MassProperties(
         mass=float(mesh.mass),

@@ -56,7 +56,7 @@ def _finite_vector(value, length: int, where: str) -> tuple[float, ...]:
 
 def check_size(kind: str, size, where: str = "primitive") -> dict[str, float]:
     """Validate a primitive's kind and size; return the size as a plain dict of floats in metres."""
-    if kind not in PRIMITIVE_RANGES:
+    if not isinstance(kind, str) or kind not in PRIMITIVE_RANGES:
         raise ValueError(f"{where}.kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
     if not isinstance(size, dict):
         raise ValueError(f"{where}.size must be a dict with fields {list(PRIMITIVE_RANGES[kind])}, got {size!r}")
