@@ -50,15 +50,20 @@ def draw_toy(ax, toy: Toy, mesh: trimesh.Trimesh | None = None, label: bool = Tr
     mesh = (toy_mesh(toy, COARSE) if mesh is None else mesh).copy()
     mesh.apply_transform(stable_rest_transform(mesh))
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
-    colors = shaded_faces(mesh, toy.rgba)
+    elev, azim = np.deg2rad(22.0), np.deg2rad(-58.0)
+    eye = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    # Back-face culling: matplotlib sorts polygons by depth only, so hidden faces can poke through; a
+    # closed mesh never shows faces turned away from the camera.
+    front = mesh.face_normals @ eye > 0
+    colors = shaded_faces(mesh, toy.rgba)[front]
     # Edges drawn in the face colour hide the hairline seams between triangles.
-    ax.add_collection3d(Poly3DCollection(mesh.triangles, facecolors=colors, edgecolors=colors, linewidths=0.25))
+    ax.add_collection3d(Poly3DCollection(mesh.triangles[front], facecolors=colors, edgecolors=colors, linewidths=0.6))
     half = float(np.max(mesh.extents)) / 2 * 0.85
     ax.set_xlim(-half, half)
     ax.set_ylim(-half, half)
     ax.set_zlim(-half, half)
     ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=22, azim=-58)
+    ax.view_init(elev=22.0, azim=-58.0)
     ax.set_axis_off()
     if label:
         size_cm = float(np.max(mesh.extents)) * 100
