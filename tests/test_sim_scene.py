@@ -195,3 +195,27 @@ def test_lowpoly_decimation_keeps_the_shape():
     small = cluster_decimate(sphere, cell=0.01)
     assert len(small.faces) < len(sphere.faces) / 10
     assert np.allclose(small.bounds, sphere.bounds, atol=0.01)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_distractors_stand_apart_and_stay_out_of_the_mask():
+    from lego_min.sim import SceneConfig, make_env, observe
+
+    env = make_env(ObjectSpec.toy(one_primitive_toy("cylinder")), SceneConfig(cameras=("left",), distractors=2))
+    try:
+        obs, _ = env.reset(seed=0)
+        base = env.unwrapped
+        assert len(base.distractor_actors) == 2
+        target_mask = observe(env, obs).mask["left"]
+        segmentation = obs["sensor_data"]["left"]["segmentation"][0, ..., 0].numpy()
+        distractor_ids = {int(a._objs[0].per_scene_id) for a in base.distractor_actors}
+        assert any((segmentation == i).any() for i in distractor_ids), "no distractor is in view"
+        assert not np.isin(segmentation[target_mask], list(distractor_ids)).any()
+        target_xy = base.obj.pose.p[0, :2]
+        for actor in base.distractor_actors:
+            assert float((actor.pose.p[0, :2] - target_xy).norm()) > 0.05
+            assert 0.0 < actor.pose.p[0, 2].item() < 0.2  # on the table
+        assert hold_still_and_measure(env) < 0.01
+    finally:
+        env.close()

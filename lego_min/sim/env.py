@@ -227,7 +227,9 @@ class LegoPickEnv(BaseEnv):
             self.placement = placement
             self.obj.set_pose(_pose_from_matrix(self._rest_matrix(self.rest_poses, self.rest_probs, placement, rng)))
             for actor, (poses, probs), where in zip(
-                self.distractor_actors, self.distractor_rest, _distractor_spots(len(self.distractor_actors), placement, rng)
+                self.distractor_actors,
+                self.distractor_rest,
+                _distractor_spots(self.obj_spec, self.distractor_specs, placement, rng),
             ):
                 actor.set_pose(_pose_from_matrix(self._rest_matrix(poses, probs, where, rng)))
             self._settle(qpos)
@@ -302,13 +304,22 @@ def _distractor_specs(cfg: SceneConfig) -> list[ObjectSpec]:
     return [ObjectSpec.toy(sample_toy(cfg.distractor_seed + i, toy_id=f"distractor_{i}")) for i in range(cfg.distractors)]
 
 
-def _distractor_spots(n: int, target: Placement, rng) -> list[Placement]:
-    """Spots on a circle around the target, far enough (0.15 m) not to touch a typical toy."""
+def _reach_radius(spec: ObjectSpec) -> float:
+    """Farthest point of the object from its centre of mass, in any pose."""
+    geometry = object_geometry(spec)
+    return float(np.linalg.norm(geometry.mesh.convex_hull.vertices - geometry.center_mass, axis=1).max())
+
+
+def _distractor_spots(target: ObjectSpec, distractors: list[ObjectSpec], placement: Placement, rng) -> list[Placement]:
+    """Spots around the target, spread in angle and far enough apart that no two objects touch."""
     start = rng.uniform(0, 2 * math.pi)
+    r_target = _reach_radius(target)
     spots = []
-    for i in range(n):
-        angle = start + 2 * math.pi * i / max(n, 1)
-        spots.append(Placement(target.x + 0.15 * math.cos(angle), target.y + 0.15 * math.sin(angle), float(rng.uniform(0, 2 * math.pi))))
+    for i, spec in enumerate(distractors):
+        angle = start + 2 * math.pi * i / len(distractors)
+        distance = r_target + _reach_radius(spec) + 0.01
+        x, y = placement.x + distance * math.cos(angle), placement.y + distance * math.sin(angle)
+        spots.append(Placement(x, y, float(rng.uniform(0, 2 * math.pi))))
     return spots
 
 
