@@ -41,7 +41,7 @@ def save_checkpoint(
     path.mkdir(parents=True, exist_ok=True)
     full = {"type": "lego_policy", "format_version": FORMAT_VERSION, **config, "policy": dataclasses.asdict(model.config)}
     (path / CONFIG_FILE).write_text(json.dumps(full, indent=2, default=str))
-    save_file({k: v.detach().contiguous() for k, v in model.state_dict().items()}, str(path / WEIGHTS_FILE))
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path / WEIGHTS_FILE))
     normalizer.save(path / NORMALIZATION_FILE)
     if training_state is not None:
         torch.save(training_state, path / TRAINING_STATE_FILE)

@@ -60,6 +60,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     seed: int = 0
     num_threads: int = 0  # torch threads; 0 = all cores up to 8
+    device: str = "cpu"  # "cuda" for paper-size runs; the checkpoint is the same either way
     save_every: int = 0  # also checkpoint every N steps (0: only at the end)
     resume: bool = False  # continue from <out>/checkpoints/last
     resume_from: Path | None = None  # or from this checkpoint folder (writes into out)
@@ -196,7 +197,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     policy = config.policy
     dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode)
     policy_config = _policy_config(config, dataset)
-    model = LegoPolicy(policy_config)
+    device = torch.device(config.device)
+    model = LegoPolicy(policy_config).to(device)
     optimizer = build_optimizer(model, config)
     warmup = config.resolved_warmup()
     min_ratio = config.min_lr / config.lr
@@ -211,13 +213,13 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         differences = config_differences(policy_config_from_dict(saved["policy"]), policy_config)
         if differences:
             raise CheckpointMismatchError(f"cannot resume from {resume_from}: " + "; ".join(differences))
-        state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False)
+        state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
         if state["n_windows"] != len(dataset):
             raise CheckpointMismatchError(
                 f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "
                 f"these features give {len(dataset)}."
             )
-        load_state_dict_strict(model, state["model"], str(resume_from / TRAINING_STATE_FILE))
+        load_state_dict_strict(model, {k: v.to(device) for k, v in state["model"].items()}, str(resume_from / TRAINING_STATE_FILE))
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["torch_rng"])
@@ -261,6 +263,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     path = None
     for step in bar:
         batch = dataset.batch(batch_indices(step, len(dataset), config.batch_size, config.seed))
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         pred = model(batch["vision"], batch["state"])
         loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
         optimizer.zero_grad(set_to_none=True)
