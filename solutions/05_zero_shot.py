@@ -236,7 +236,7 @@ if __name__ == "__main__":
 # ## Our table beside the paper's
 #
 # Our column is one dataset size (the profile's number of demos). Each of our numbers comes with a 95%
-# bootstrap interval over trials; the paper's numbers have none (65 objects x 16 trials = 1040 trials per cell,
+# Wilson interval over all trials; the paper's numbers have none (65 objects x 16 trials = 1040 trials per cell,
 # so theirs would be about ±3 points wide; ours, with 16 objects, about twice that at best).
 
 # %%

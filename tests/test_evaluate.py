@@ -46,6 +46,9 @@ def test_aggregate_is_mean_over_objects_with_intervals_around_it():
     assert agg["pc_success"] == pytest.approx(75.0)  # mean of rates, not 8/12 = 66.7
     assert agg["pc_success_episodes"] == pytest.approx(100 * 8 / 12)
     assert agg["ci_low"] <= 75.0 <= agg["ci_high"] and agg["ci_high"] <= 100.0
+    lo, hi = stats.wilson_interval(9, 12)  # round(0.75 * 12) of 12 trials
+    assert (agg["ci_low"], agg["ci_high"]) == pytest.approx((100 * lo, 100 * hi))
+    assert agg["ci_bootstrap_low"] <= 75.0 <= agg["ci_bootstrap_high"]
     # normal approximation: se = sqrt(0 + 0.25/8) / 2
     se = math.sqrt(0.25 / 8) / 2
     assert agg["ci_normal_low"] == pytest.approx(100 * (0.75 - 1.959964 * se), abs=1e-3)
@@ -136,8 +139,8 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     assert episode["object_id"] == "011_banana" and episode["placement"] == 0 and episode["steps"] == 6
     assert isinstance(episode["success"], bool) and not episode["success"]  # random weights do not grasp
     agg = info["aggregated"]
-    assert agg["pc_success"] == 0.0 and agg["n_episodes"] == 1 and agg["ci_low"] == 0.0 and agg["ci_high"] == 0.0
-    assert info["per_object"]["011_banana"]["ci_high"] > 50.0  # Wilson: one failure says little
+    assert agg["pc_success"] == 0.0 and agg["n_episodes"] == 1 and agg["ci_low"] == 0.0
+    assert agg["ci_high"] == pytest.approx(100 * stats.wilson_interval(0, 1)[1])  # one failure says little
     saved = json.loads((out / "eval_info.json").read_text())
     assert saved["per_episode"] == info["per_episode"] and saved["config"]["execute_steps"] == 4
     assert "011_banana" in (out / "eval_table.md").read_text()

@@ -124,7 +124,7 @@ def _default_toys_path() -> Path:
 
 def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None = None) -> list[str]:
     """Expand 'ycb16' / 'toys' and check explicit ids; returns object ids (toys as 'toy:<toy_id>')."""
-    from lego_min.sim import ycb16_ids
+    from lego_min.sim.objects import ycb16_ids
 
     ycb = list(ycb16_ids())
     ids: list[str] = []
@@ -165,7 +165,7 @@ def _load_toys(toys_path: Path | None, missing_ok: bool = False):
 
 def object_spec(object_id: str, toys_path: Path | None = None):
     """The sim's ObjectSpec for an id from `resolve_objects`."""
-    from lego_min.sim import ObjectSpec
+    from lego_min.sim.objects import ObjectSpec
 
     if object_id.startswith("toy:"):
         toy_id = object_id.removeprefix("toy:")
@@ -215,7 +215,7 @@ def run_episode(
     The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
     returns is used only at the replanning steps of `chunk_schedule`.
     """
-    from lego_min.sim import observe
+    from lego_min.sim.observe import observe  # the package attribute `observe` can be the submodule
 
     cameras = runner.cameras
     t0 = time.perf_counter()
@@ -280,7 +280,7 @@ def _init_worker(config: dict) -> None:
 
 def _env_for(object_id: str):
     """The worker's one env, switched to `object_id` (LegoPick rebuilds its scene on an 'object' option)."""
-    from lego_min.sim import SceneConfig, make_env
+    from lego_min.sim.env import SceneConfig, make_env
 
     config = _WORKER["config"]
     spec = object_spec(object_id, config["toys_path"])
@@ -297,7 +297,7 @@ def _env_for(object_id: str):
 
 
 def _run_task(task: dict) -> dict:
-    from lego_min.sim import evaluation_grid
+    from lego_min.sim.env import evaluation_grid
 
     config = _WORKER["config"]
     env = _env_for(task["object_id"])
@@ -487,6 +487,7 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
             "max_steps": cfg.max_steps,
             "per_object_ci": "Wilson score, 95%",
             "mean_ci": aggregated.get("ci_method"),
+            "mean_ci_alternatives": [aggregated.get("ci_bootstrap_method"), "stratified normal approximation"],
         },
         "seeds": {"base": cfg.seed, "episodes": [e["seed"] for e in per_episode]},
     }
@@ -497,7 +498,7 @@ def _jsonable(cfg: EvalConfig) -> dict:
 
 
 def markdown_table(info: dict) -> str:
-    """Per-object success with Wilson intervals, and the mean with its bootstrap interval."""
+    """Per-object success with Wilson intervals, and the mean over objects with its interval."""
     lines = ["| object | success | 95% CI (Wilson) | trials |", "|---|---:|---:|---:|"]
     for object_id, row in info["per_object"].items():
         lines.append(
@@ -506,7 +507,7 @@ def markdown_table(info: dict) -> str:
     agg = info["aggregated"]
     if agg.get("pc_success") is not None:
         lines.append(
-            f"| **mean over objects** | **{agg['pc_success']:.1f}%** | {agg['ci_low']:.1f} - {agg['ci_high']:.1f} (bootstrap) "
+            f"| **mean over objects** | **{agg['pc_success']:.1f}%** | {agg['ci_low']:.1f} - {agg['ci_high']:.1f} (Wilson, all trials) "
             f"| {agg['n_episodes']} |"
         )
     return "\n".join(lines) + "\n"

@@ -6,10 +6,12 @@ An evaluation is a set of Bernoulli trials: each object is tried at a fixed set 
 - per object, a binomial proportion from 16 trials: the Wilson score interval, which stays inside [0, 1] and
   keeps close to its nominal coverage at small n and at rates near 0 or 1 (where the normal approximation
   collapses to a zero-width interval);
-- for the mean over objects (the number the paper reports), a stratified bootstrap: resample the episodes
-  *within* each object, recompute the mean of the per-object rates. This keeps the design (every object has
-  its own number of trials) and treats the object set as fixed, which is what "success on these 16 YCB
-  objects" means. A normal approximation of the same quantity is given beside it.
+- for the mean over objects (the number the paper reports): the Wilson interval of that mean with n = all
+  trials. With the protocol's equal trials per object the mean over objects is the pooled rate, and for a
+  fixed object set the pooled binomial variance bounds the stratified one from above, so this interval is a
+  little conservative -- and, unlike the bootstrap, it does not collapse to zero width when every trial
+  failed (the common case for small CPU runs). Beside it we give the stratified bootstrap (episodes
+  resampled within objects) and the stratified normal approximation.
 """
 
 from __future__ import annotations
@@ -109,16 +111,21 @@ def aggregate(episodes: Sequence[Mapping], confidence: float = 0.95, n_resamples
     if not episodes:
         raise ValueError("no finished episodes to aggregate")
     groups = group_by_object(episodes)
+    mean = mean_over_objects(groups)
+    wilson = wilson_interval(round(mean * len(episodes)), len(episodes), confidence)
     boot = bootstrap_mean_ci(groups, confidence, n_resamples, seed)
     normal = normal_mean_ci(groups, confidence)
     rewards = [e["sum_reward"] for e in episodes if e.get("sum_reward") is not None]
     steps = [e["steps"] for e in episodes if e.get("steps") is not None]
     return {
-        "pc_success": 100.0 * mean_over_objects(groups),
+        "pc_success": 100.0 * mean,
         "pc_success_episodes": 100.0 * float(np.mean([bool(e["success"]) for e in episodes])),
-        "ci_low": 100.0 * boot[0],
-        "ci_high": 100.0 * boot[1],
-        "ci_method": f"stratified bootstrap over episodes within objects, {n_resamples} resamples, seed {seed}",
+        "ci_low": 100.0 * wilson[0],
+        "ci_high": 100.0 * wilson[1],
+        "ci_method": "Wilson score interval of the mean over objects with n = all trials",
+        "ci_bootstrap_low": 100.0 * boot[0],
+        "ci_bootstrap_high": 100.0 * boot[1],
+        "ci_bootstrap_method": f"stratified bootstrap over episodes within objects, {n_resamples} resamples, seed {seed}",
         "ci_normal_low": 100.0 * normal[0],
         "ci_normal_high": 100.0 * normal[1],
         "confidence": confidence,

@@ -1,0 +1,372 @@
+"""`lego-min pipeline`: the whole course in one command, at the scale of a profile.
+
+    toys -> demos (collect + render) -> MAE pretraining -> feature caches (one per pooling)
+         -> policies (one per pooling) -> closed-loop evaluation (one per pooling) -> report.md
+
+Everything lands under data_dir()/runs/<profile>/. Each finished step writes steps/<step>.json (its outputs
+and how long it took); a rerun skips the steps whose record and outputs exist, so an interrupted pipeline
+continues where it stopped (and the steps that resume internally, collection, training and evaluation,
+continue mid-step).
+
+Profiles (sizes, and the time on a 2-core laptop CPU):
+  smoke   2 toys x 1 demo, tiny everything; what the tests and `LEGO_QUICK=1` chapter 5 use (~2-3 min)
+  quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`, < 20 min)
+  course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements
+  paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
+          900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"]` notes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from lego_min.paths import data_dir
+
+POOLINGS_ALL = ("detpool", "attn", "cls", "mean")
+STEPS = ("toys", "demos", "pretrain", "features", "train", "eval", "report")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Every size of a pipeline run."""
+
+    name: str
+    n_toys: int  # toys of the paper set, the first n (250 = the paper's set)
+    demos_per_toy: int
+    image_size: int = 128
+    collect_workers: int = 1
+    # MAE pretraining of the encoder on the demo frames
+    vit_preset: str = "tiny-128"
+    mae_steps: int = 2000
+    mae_batch: int = 64
+    encoder_init: str | None = None  # start from an MAE / MVP checkpoint (the paper: MVP ViT-L)
+    # policy
+    policy_preset: str = "small"
+    history: int = 16
+    chunk: int = 16
+    policy_steps: int = 2000
+    policy_epochs: float | None = None  # if set, steps = epochs * training windows / batch (the paper: 900)
+    policy_batch: int = 64
+    poolings: tuple[str, ...] = POOLINGS_ALL
+    # evaluation
+    eval_objects: tuple[str, ...] = ("ycb16",)
+    episodes_per_object: int = 16
+    execute_steps: int = 8
+    max_steps: int = 200
+    eval_workers: int = 2
+    threads: int = 1  # torch threads per process: the machine is shared and the workers are processes
+    notes: str = ""
+
+    @property
+    def n_demos(self) -> int:
+        return self.n_toys * self.demos_per_toy
+
+
+PROFILES: dict[str, Profile] = {
+    "smoke": Profile(
+        name="smoke", n_toys=2, demos_per_toy=1, image_size=64, mae_steps=20, mae_batch=16, policy_preset="tiny",
+        policy_steps=30, policy_batch=32, poolings=("detpool", "mean"), eval_objects=("061_foam_brick",),
+        episodes_per_object=2, max_steps=40, eval_workers=1,
+        notes="the smallest run that exercises every step; its numbers mean nothing",
+    ),
+    "quick": Profile(
+        name="quick", n_toys=8, demos_per_toy=2, mae_steps=200, mae_batch=32, policy_preset="tiny",
+        policy_steps=300, policy_batch=64, poolings=("detpool", "mean"),
+        eval_objects=("061_foam_brick", "005_tomato_soup_can", "009_gelatin_box", "056_tennis_ball"),
+        episodes_per_object=4, max_steps=150, eval_workers=2,
+        notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
+    ),
+    "course": Profile(
+        name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1500, mae_batch=64,
+        policy_preset="small", policy_steps=3000, policy_batch=64, poolings=POOLINGS_ALL,
+        eval_objects=("ycb16",), episodes_per_object=16, max_steps=200, eval_workers=2,
+        notes="the paper's 250 toys with 500 demos (its smallest-but-one column), four poolings, ycb16 x 16",
+    ),
+    "paper": Profile(
+        name="paper", n_toys=250, demos_per_toy=10, image_size=256, collect_workers=16, vit_preset="vit-l",
+        mae_steps=0, mae_batch=64, policy_preset="vit-b", policy_epochs=900, policy_batch=512,
+        poolings=POOLINGS_ALL, eval_objects=("ycb16",), episodes_per_object=16, max_steps=200, eval_workers=16,
+        threads=0,
+        notes=(
+            "the paper's sizes (2500 demos, MVP ViT-L encoder, ViT-B policy, 900 epochs, batch 512, lr 5e-4, "
+            "wd 0.01, 30 warm-up epochs). Pass --encoder-init with the MVP ViT-L .pth (nothing is downloaded). "
+            "lego_min.policy.train has no DDP: training runs in one process on one device (set --device), "
+            "not on the paper's 8 GPUs with torchrun."
+        ),
+    ),
+}
+
+
+@dataclass
+class PipelineConfig:
+    """`lego-min pipeline` options."""
+
+    profile: Literal["smoke", "quick", "course", "paper"] = "quick"
+    """the sizes: smoke (tests), quick (make quickstart), course (the chapter 5 table), paper (GPU)"""
+    root: Path | None = None
+    """run folder; default: data_dir()/runs/<profile>"""
+    encoder_init: Path | None = None
+    """MAE/MVP checkpoint to start the encoder from (required by the paper profile)"""
+    until: Literal["toys", "demos", "pretrain", "features", "train", "eval", "report"] = "report"
+    """stop after this step"""
+    redo: tuple[str, ...] = ()
+    """steps to run again even though their outputs exist (e.g. --redo eval report)"""
+    eval_workers: int | None = None
+    """override the profile's evaluation workers"""
+    device: str = "cpu"
+    """torch device for pretraining, features and training"""
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The run folder.
+
+
+@dataclass
+class Run:
+    name: str
+    root: Path
+
+    def step_file(self, step: str) -> Path:
+        return self.root / "steps" / f"{step}.json"
+
+    def record(self, step: str) -> dict | None:
+        path = self.step_file(step)
+        return json.loads(path.read_text()) if path.exists() else None
+
+    def outputs(self, step: str) -> dict:
+        """What a finished step produced; a clear error if it has not run."""
+        record = self.record(step)
+        if record is None:
+            raise RuntimeError(f"step {step!r} has not finished in {self.root}: run the pipeline up to it first")
+        return record["outputs"]
+
+    def eval_dir(self, pooling: str) -> Path:
+        return self.root / "eval" / pooling
+
+    def eval_infos(self) -> dict[str, Path]:
+        """{pooling: eval_info.json} for the poolings evaluated so far, in the paper's order."""
+        found = {p: self.eval_dir(p) / "eval_info.json" for p in POOLINGS_ALL}
+        return {p: path for p, path in found.items() if path.exists()}
+
+    @property
+    def finished(self) -> bool:
+        return self.record("eval") is not None and bool(self.eval_infos())
+
+
+def run_dir(profile: str) -> Path:
+    return data_dir() / "runs" / profile
+
+
+def find_finished_run(names=("course", "quick", "smoke")) -> Run | None:
+    """The first of the named profiles whose pipeline has finished its evaluations, or None."""
+    for name in names:
+        run = Run(name, run_dir(name))
+        if run.finished:
+            return run
+    return None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The steps. Each returns a dict of its outputs (paths as strings); run_profile times and records it.
+
+
+def step_toys(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.toys import paper_toy_set
+    from lego_min.toys.assets import make_toy_assets
+
+    toys = paper_toy_set()[: profile.n_toys]
+    paths = make_toy_assets(run.root / "toys", toys, stl=False)  # STL files are for printing, not for the sim
+    return {"toys_json": str(paths["toys"]), "n_toys": len(toys), "gallery": str(paths.get("gallery", ""))}
+
+
+def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.sim.demos import CollectConfig, collect_demos
+
+    out = collect_demos(
+        CollectConfig(
+            out=run.root / "demos",
+            toys=run.outputs("toys")["toys_json"],
+            demos_per_toy=profile.demos_per_toy,
+            workers=profile.collect_workers,
+            render=True,
+            image_size=profile.image_size,
+            progress=False,
+        )
+    )
+    from lego_min.sim.dataset import DemoDataset
+
+    dataset = DemoDataset(out, image_size=profile.image_size)
+    return {"dataset": str(out), "n_demos": len(dataset), "n_frames": int(sum(r["length"] for r in dataset.records))}
+
+
+def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.vision import PretrainConfig, pretrain
+
+    init = config.encoder_init or profile.encoder_init
+    if profile.mae_steps == 0 and init is None:
+        raise ValueError(
+            f"the {profile.name!r} profile starts from a pretrained encoder and trains no MAE itself: pass "
+            "--encoder-init PATH (e.g. MVP's ViT-L .pth; nothing is downloaded)"
+        )
+    out = run.root / "encoder"
+    if profile.mae_steps == 0:
+        return {"encoder": str(init), "mae_steps": 0}
+    pretrain(
+        PretrainConfig(
+            data=run.outputs("demos")["dataset"], out=str(out), steps=profile.mae_steps, batch_size=profile.mae_batch,
+            model=profile.vit_preset, image_size=profile.image_size, init=str(init) if init else None,
+            threads=profile.threads, device=config.device, progress=False,
+        )
+    )
+    return {"encoder": str(out), "mae_steps": profile.mae_steps}
+
+
+def step_features(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.vision import build_feature_cache
+
+    caches = {}
+    for pooling in profile.poolings:
+        cache = build_feature_cache(
+            run.outputs("demos")["dataset"], run.outputs("pretrain")["encoder"], pooling=pooling,
+            image_size=profile.image_size, device=config.device, progress=False,
+        )
+        caches[pooling] = os.fspath(cache)
+    return {"caches": caches}
+
+
+def policy_steps(profile: Profile, n_frames: int) -> int:
+    """Training steps: the profile's, or epochs x windows / batch (one window per demo frame)."""
+    if profile.policy_epochs is None:
+        return profile.policy_steps
+    return max(1, math.ceil(profile.policy_epochs * n_frames / profile.policy_batch))
+
+
+def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.policy import PolicyConfig, TrainConfig, train
+
+    steps = policy_steps(profile, run.outputs("demos")["n_frames"])
+    checkpoints = {}
+    for pooling, cache in run.outputs("features")["caches"].items():
+        out = run.root / "policies" / pooling
+        resume = (out / "checkpoints").exists() and not fresh
+        checkpoints[pooling] = str(
+            train(
+                TrainConfig(
+                    features=Path(cache), out=out, preset=profile.policy_preset,
+                    policy=PolicyConfig(history=profile.history, chunk=profile.chunk), steps=steps,
+                    batch_size=profile.policy_batch, num_threads=profile.threads, resume=resume, overwrite=not resume,
+                    progress=False,
+                )
+            )
+        )
+    return {"checkpoints": checkpoints, "steps": steps}
+
+
+def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.policy.evaluate import EvalConfig, evaluate
+
+    import shutil
+
+    results = {}
+    for pooling, checkpoint in run.outputs("train")["checkpoints"].items():
+        if fresh and run.eval_dir(pooling).exists():
+            shutil.rmtree(run.eval_dir(pooling))  # episodes of an older policy must not be resumed
+        info = evaluate(
+            EvalConfig(
+                checkpoint=Path(checkpoint), objects=profile.eval_objects,
+                episodes_per_object=profile.episodes_per_object, execute_steps=profile.execute_steps,
+                max_steps=profile.max_steps, workers=config.eval_workers or profile.eval_workers,
+                out=run.eval_dir(pooling), threads_per_worker=max(1, profile.threads),
+            )
+        )
+        results[pooling] = {"pc_success": info["aggregated"]["pc_success"], "eval_info": str(run.eval_dir(pooling) / "eval_info.json")}
+        print(f"{pooling}: {info['aggregated']['pc_success']:.1f}% success")
+    return {"results": results}
+
+
+def step_report(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.report import write_report
+
+    return {"report": str(write_report(run, profile))}
+
+
+STEP_FUNCTIONS = {
+    "toys": step_toys, "demos": step_demos, "pretrain": step_pretrain, "features": step_features,
+    "train": step_train, "eval": step_eval, "report": step_report,
+}
+
+
+def _outputs_exist(record: dict) -> bool:
+    """Every path-like output a step recorded still exists (a deleted folder makes the step run again)."""
+    paths = []
+    for value in record["outputs"].values():
+        values = value.values() if isinstance(value, dict) else [value]
+        for v in values:
+            v = v.get("eval_info") if isinstance(v, dict) else v
+            if isinstance(v, str) and v.startswith(os.sep):
+                paths.append(Path(v))
+    return all(p.exists() for p in paths)
+
+
+def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
+    """Run (or resume) every step of `profile` up to config.until; returns the Run."""
+    config = config or PipelineConfig(profile=profile.name)
+    unknown = set(config.redo) - set(STEPS)
+    if unknown:
+        raise ValueError(f"--redo names unknown step(s) {sorted(unknown)}; steps are {', '.join(STEPS)}")
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, profile.threads)))
+    import torch
+
+    if profile.threads:
+        torch.set_num_threads(profile.threads)
+    run = Run(profile.name, (Path(config.root) if config.root else run_dir(profile.name)).resolve())
+    (run.root / "steps").mkdir(parents=True, exist_ok=True)
+    (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))
+    profile_json = json.loads(json.dumps(dataclasses.asdict(profile)))
+    redo, upstream_ran = set(config.redo), False
+    for step in STEPS:
+        record = run.record(step)
+        done = record is not None and record.get("profile") == profile_json and _outputs_exist(record)
+        if done and step not in redo and not upstream_ran:
+            print(f"[{profile.name}] {step}: done ({record['seconds']:.0f} s), skipping")
+        else:
+            # fresh: redo from scratch (asked for, or an earlier step changed its inputs); otherwise an
+            # interrupted step resumes from what it left
+            fresh = step in redo or upstream_ran
+            upstream_ran = True  # everything after a step that ran depends on it, so runs again too
+            print(f"[{profile.name}] {step} ...", flush=True)
+            t0 = time.perf_counter()
+            outputs = STEP_FUNCTIONS[step](profile, run, config, fresh)
+            record = {"step": step, "seconds": time.perf_counter() - t0, "outputs": outputs,
+                      "profile": profile_json, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S")}
+            run.step_file(step).write_text(json.dumps(record, indent=2))
+            print(f"[{profile.name}] {step}: {record['seconds']:.0f} s", flush=True)
+        if step == config.until:
+            break
+    return run
+
+
+def run(argv: list[str], prog: str) -> int:
+    """`lego-min pipeline --profile quick|course|paper`."""
+    import tyro
+
+    from lego_min.rendering import configure_vulkan
+
+    configure_vulkan()
+    config = tyro.cli(PipelineConfig, args=argv, prog=prog)
+    profile = PROFILES[config.profile]
+    print(f"pipeline profile {profile.name!r}: {profile.notes}")
+    t0 = time.perf_counter()
+    result = run_profile(profile, config)
+    print(f"\nfinished in {time.perf_counter() - t0:.0f} s. Outputs under {result.root}")
+    report = result.record("report")
+    if report:
+        print(f"report: {report['outputs']['report']}")
+    return 0

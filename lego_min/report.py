@@ -1,0 +1,172 @@
+"""The pipeline's report: one markdown file with the sizes, where the time went, the paper's table beside ours,
+per-object results, paired comparisons and figures (all paths relative to the report)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from lego_min.policy import stats
+
+# Table "Results of zero-shot grasping in simulation" of the paper: success % by number of demos.
+PAPER_DEMOS = (250, 500, 1000, 1500, 2000, 2500)
+PAPER_SIM_TABLE = {
+    "attn": (34.71, 40.10, 44.23, 48.27, 49.81, 51.63),
+    "cls": (24.71, 20.29, 36.92, 41.44, 42.40, 49.81),
+    "mean": (32.98, 30.38, 36.15, 39.90, 40.29, 40.58),
+    "detpool": (56.63, 68.17, 71.15, 74.62, 76.83, 80.00),
+}
+POOLING_NAMES = {"detpool": "Det Pooling", "attn": "Attn Pooling", "cls": "CLS Pooling", "mean": "Mean Pooling"}
+
+
+def load_results(run) -> dict[str, dict]:
+    """{pooling: eval_info} of a pipeline Run."""
+    return {p: json.loads(path.read_text()) for p, path in run.eval_infos().items()}
+
+
+def results_table(results: dict[str, dict], n_demos: int) -> str:
+    """Our success per pooling (95% CI) beside the paper's row for every dataset size."""
+    head = f"| Method | ours, {n_demos} demos | 95% CI | " + " | ".join(f"paper {d}" for d in PAPER_DEMOS) + " |"
+    lines = [head, "|---|---:|---:|" + "---:|" * len(PAPER_DEMOS)]
+    for pooling in PAPER_SIM_TABLE:
+        paper = " | ".join(f"{v:.2f}" for v in PAPER_SIM_TABLE[pooling])
+        agg = results.get(pooling, {}).get("aggregated")
+        ours = f"{agg['pc_success']:.1f} | {agg['ci_low']:.1f} - {agg['ci_high']:.1f}" if agg else "not run | -"
+        lines.append(f"| Ours - {POOLING_NAMES[pooling]} | {ours} | {paper} |")
+    return "\n".join(lines)
+
+
+def per_object_table(results: dict[str, dict]) -> str:
+    """Successes / trials per object and pooling, with the Wilson interval in percent."""
+    poolings = list(results)
+    objects = list(dict.fromkeys(o for info in results.values() for o in info["per_object"]))
+    lines = ["| object | " + " | ".join(POOLING_NAMES[p] for p in poolings) + " |", "|---|" + "---:|" * len(poolings)]
+    for obj in objects:
+        cells = []
+        for p in poolings:
+            row = results[p]["per_object"].get(obj)
+            cells.append(f"{row['n_success']}/{row['n_episodes']} ({row['ci_low']:.0f}-{row['ci_high']:.0f})" if row else "-")
+        lines.append(f"| {obj} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def paired_table(results: dict[str, dict]) -> str:
+    if "detpool" not in results or len(results) < 2:
+        return "(needs DetPool and at least one baseline)"
+    lines = ["| comparison | difference (points) | 95% CI | DetPool-only | baseline-only | pairs |", "|---|---:|---:|---:|---:|---:|"]
+    for p in results:
+        if p == "detpool":
+            continue
+        d = stats.paired_difference(results["detpool"]["per_episode"], results[p]["per_episode"])
+        lines.append(
+            f"| DetPool - {POOLING_NAMES[p]} | {d['diff']:+.1f} | {d['ci_low']:+.1f} - {d['ci_high']:+.1f} "
+            f"| {d['a_only']} | {d['b_only']} | {d['n_pairs']} |"
+        )
+    return "\n".join(lines)
+
+
+def timing_table(run, steps: tuple[str, ...]) -> str:
+    records = [(s, run.record(s)) for s in steps]
+    records = [(s, r) for s, r in records if r]
+    total = sum(r["seconds"] for _, r in records) or 1.0
+    lines = ["| step | seconds | share |", "|---|---:|---:|"]
+    lines += [f"| {s} | {r['seconds']:.0f} | {100 * r['seconds'] / total:.0f}% |" for s, r in records]
+    lines.append(f"| **total** | **{total:.0f}** ({total / 60:.1f} min) | |")
+    return "\n".join(lines)
+
+
+def plot_poolings(results: dict[str, dict], n_demos: int, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    poolings = [p for p in PAPER_SIM_TABLE if p in results]
+    ours = np.array([results[p]["aggregated"]["pc_success"] for p in poolings])
+    err = np.array([[o - results[p]["aggregated"]["ci_low"], results[p]["aggregated"]["ci_high"] - o] for p, o in zip(poolings, ours)]).T
+    xs = np.arange(len(poolings))
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    ax.bar(xs - 0.2, ours, 0.4, yerr=err, capsize=3, label=f"ours ({n_demos} demos, 95% CI)")
+    column = min(range(len(PAPER_DEMOS)), key=lambda i: abs(PAPER_DEMOS[i] - n_demos))
+    ax.bar(xs + 0.2, [PAPER_SIM_TABLE[p][column] for p in poolings], 0.4, alpha=0.6, label=f"paper ({PAPER_DEMOS[column]} demos)")
+    ax.set_xticks(xs, [POOLING_NAMES[p] for p in poolings])
+    ax.set_ylabel("YCB success (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _figure(root: Path, path: Path | str | None, caption: str) -> str:
+    if not path or not Path(path).exists():
+        return ""
+    return f"![{caption}]({os.path.relpath(path, root)})\n*{caption}*\n"
+
+
+def write_report(run, profile) -> Path:
+    """Write <run>/report.md (and its figures) from the step records and eval_info files; returns its path."""
+    from lego_min.pipeline import STEPS
+
+    root = Path(run.root)
+    results = load_results(run)
+    parts = [f"# lego-min pipeline report: profile `{profile.name}`\n", f"{profile.notes}\n"]
+    demos = run.record("demos") or {"outputs": {}}
+    n_demos = demos["outputs"].get("n_demos", profile.n_demos)
+    parts.append("## Sizes\n")
+    parts.append(
+        f"- toys: {profile.n_toys} (the first of the paper's set), demos per toy: {profile.demos_per_toy} "
+        f"({n_demos} demos collected, {demos['outputs'].get('n_frames', '?')} frames), images {profile.image_size} px\n"
+        f"- encoder: {profile.vit_preset}, MAE {profile.mae_steps} steps x batch {profile.mae_batch}"
+        + (f", initialised from {profile.encoder_init}" if profile.encoder_init else "") + "\n"
+        f"- policy: preset {profile.policy_preset}, C={profile.history}, K={profile.chunk}, "
+        f"{(run.record('train') or {'outputs': {}})['outputs'].get('steps', profile.policy_steps)} steps x batch {profile.policy_batch}\n"
+        f"- evaluation: {', '.join(profile.eval_objects)}, {profile.episodes_per_object} grid placements each, "
+        f"execute {profile.execute_steps} of K={profile.chunk} actions per chunk, time limit {profile.max_steps} steps\n"
+    )
+    parts.append("## Where the time went\n")
+    parts.append(timing_table(run, STEPS) + "\n")
+    if results:
+        any_info = next(iter(results.values()))
+        split = any_info["aggregated"].get("step_ms", {})
+        if split:
+            parts.append(
+                "Evaluation, per control step (ms, first pooling): "
+                + ", ".join(f"{k} {v:.1f}" for k, v in split.items())
+                + " (env = physics + rendering of the next observation).\n"
+            )
+        parts.append("## Zero-shot success on YCB, beside the paper's Table (simulation)\n")
+        parts.append(results_table(results, n_demos) + "\n")
+        parts.append(
+            "Mean over objects of the per-object success; interval: "
+            + any_info["aggregated"].get("ci_method", "")
+            + ". The paper's numbers are means over 65 YCB objects x 16 trials; ours over "
+            + f"{any_info['aggregated']['n_objects']} objects.\n"
+        )
+        parts.append(_figure(root, plot_poolings(results, n_demos, root / "figures" / "poolings.png"), "success per pooling"))
+        parts.append("## Per object (successes/trials, Wilson 95% CI in %)\n")
+        parts.append(per_object_table(results) + "\n")
+        parts.append("## DetPool against the baselines, paired by trial\n")
+        parts.append(paired_table(results) + "\n")
+        videos = [(p, root / "eval" / p / info["highlights_video"]) for p, info in results.items() if info.get("highlights_video")]
+        if videos:
+            parts.append("## Videos (successes first, then failures; left | right camera)\n")
+            parts += [f"- {POOLING_NAMES[p]}: [{os.path.relpath(v, root)}]({os.path.relpath(v, root)})\n" for p, v in videos]
+    else:
+        parts.append("No evaluation results yet.\n")
+    parts.append("## Figures from the earlier steps\n")
+    toys = run.record("toys")
+    parts.append(_figure(root, root / "toys" / "gallery.png", "the training toys"))
+    parts.append(_figure(root, root / "encoder" / "loss.png", "MAE pretraining loss"))
+    parts.append(_figure(root, root / "encoder" / "reconstruction.png", "MAE reconstructions"))
+    for pooling in profile.poolings:
+        parts.append(_figure(root, root / "policies" / pooling / "loss.png", f"policy training loss ({pooling})"))
+    if toys is None:
+        parts.append("(the toys step has not run)\n")
+    path = root / "report.md"
+    path.write_text("\n".join(p for p in parts if p))
+    return path
