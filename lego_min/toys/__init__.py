@@ -29,5 +29,6 @@ from lego_min.toys.meshes import (
     toy_mass_properties,
     toy_mesh,
 )
+from lego_min.toys.assets import make_toy_assets
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -20,6 +20,11 @@ N = 5000
 TOL = 0.025
 
 
+@pytest.fixture(scope="module")
+def ch(load_chapter):
+    return load_chapter(1)
+
+
 def _draw(fn, *args, seed=0, n=N):
     rng = np.random.default_rng(seed)
     points = np.array([np.asarray(fn(*args, rng), dtype=float) for _ in range(n)])
@@ -291,8 +296,3 @@ def test_fit_to_bed_never_enlarges(ch):
     assert scale == 1.0
     assert np.ptp(np.asarray(out), axis=0) == pytest.approx(np.ptp(v, axis=0))
     assert np.asarray(out)[:, 2].min() == pytest.approx(0.0)
-
-
-@pytest.fixture(scope="module")
-def ch(load_chapter):
-    return load_chapter(1)
