@@ -45,8 +45,8 @@ def test_grid_is_the_papers_4x4_with_seeded_yaws(ch):
     offsets = (-0.075, -0.025, 0.025, 0.075)
     assert [(x, y) for x, y, _ in grid] == list(itertools.product(offsets, offsets))
     yaws = np.array([yaw for _, _, yaw in grid])
-    assert np.all(yaws >= -np.pi) and np.all(yaws < np.pi) and len(set(yaws.round(6))) == 16
-    assert np.allclose(yaws, np.random.default_rng(3).uniform(-np.pi, np.pi, size=16))
+    assert np.all(yaws >= 0.0) and np.all(yaws < 2 * np.pi) and len(set(yaws.round(6))) == 16
+    assert np.allclose(yaws, np.random.default_rng(3).uniform(0.0, 2 * np.pi, size=16))  # as lego_min.sim.evaluation_grid
     assert grid == ch.grid_placements(seed=3)
     assert not np.allclose(yaws, [yaw for _, _, yaw in ch.grid_placements(seed=4)])
 
