@@ -97,7 +97,7 @@ def open_feature_cache(path: Path):
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(
-            f"feature cache {path} does not exist; build one with `lego-min features --dataset DIR ...` (chapter 3)."
+            f"feature cache {path} does not exist; build one with `lego-min features --data DATASET_DIR --encoder CHECKPOINT` (chapter 3)."
         )
     from lego_min.vision import FeatureCache
 

@@ -51,14 +51,14 @@ class TrainConfig:
     preset: str | None = None  # transformer size by name: tiny, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     action_mode: str = "absolute"  # "absolute" (paper) or "delta" (the paper's ablation)
-    steps: int = 2000
-    batch_size: int = 64
-    lr: float = 5e-4
-    weight_decay: float = 0.01
+    steps: int = 2000  # optimiser steps (the paper trains 900 epochs)
+    batch_size: int = 64  # windows per step (paper: 512 over 8 GPUs)
+    lr: float = 5e-4  # AdamW peak learning rate (paper)
+    weight_decay: float = 0.01  # on weight matrices (paper: 0.01)
     warmup_steps: int | None = None  # default: steps // 30, the paper's 30 of 900 epochs
-    min_lr: float = 0.0
-    grad_clip: float = 1.0
-    seed: int = 0
+    min_lr: float = 0.0  # learning rate at the end of the cosine
+    grad_clip: float = 1.0  # max gradient norm
+    seed: int = 0  # model initialisation and batch order: same seed, same run
     num_threads: int = 0  # torch threads; 0 = all cores up to 8
     device: str = "cpu"  # "cuda" for paper-size runs; the checkpoint is the same either way
     save_every: int = 0  # also checkpoint every N steps (0: only at the end)
