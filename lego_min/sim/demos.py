@@ -244,6 +244,7 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             options = {"object": spec} if first_reset else {}
             env.reset(seed=seed, options=options)
             first_reset = False
+            placement = resolved_placement(env)
             rng = np.random.default_rng(seed)
             t0 = time.perf_counter()
             mesh, com = object_world_mesh(env)
@@ -264,7 +265,7 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
                 toy_id=toy.toy_id,
                 n_primitives=toy.n_primitives,
                 demo_index=demo_index,
-                reset_kwargs={"seed": seed, "options": {"placement": base.placement.to_dict()}},
+                reset_kwargs={"seed": seed, "options": {"placement": placement}},
                 env_kwargs=env_kwargs_for(spec, base.scene_config),
                 actions=result.actions,
                 env_states=result.env_states,
@@ -280,6 +281,23 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
                 on_episode(episode)
             break
     return stats
+
+
+def resolved_placement(env) -> dict:
+    """The episode's placement with the resting pose it drew made explicit (pose_index).
+
+    The env samples the resting pose from the episode rng only when no placement is given, so a replay
+    that passes the placement must also pass the pose index to rebuild the same scene.
+    """
+    base = env.unwrapped
+    placement = base.placement.to_dict()
+    if placement.get("pose_index") is None:
+        c, s = math.cos(placement["yaw"]), math.sin(placement["yaw"])
+        yaw = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        actual = object_pose_matrix(env)[:3, :3]
+        errors = [np.linalg.norm(yaw @ pose[:3, :3] - actual) for pose in base.rest_poses]
+        placement["pose_index"] = int(np.argmin(errors))
+    return placement
 
 
 def env_kwargs_for(spec, scene_config) -> dict:

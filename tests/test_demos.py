@@ -1,0 +1,263 @@
+"""Grasp demonstrations: grasp geometry, the dataset format, one real demo end to end, replay, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import trimesh
+
+from lego_min.sim.grasps import (
+    GraspConfig,
+    first_hits,
+    is_antipodal,
+    offset_pose,
+    outside_jaw,
+    sample_grasps,
+)
+from lego_min.sim.recording import DatasetError, read_episode_file, read_json
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+# ------------------------------------------------------------------------------------------ geometry
+
+
+def test_antipodal_pair_inside_and_outside_friction_cone():
+    p1, p2 = np.zeros(3), np.array([0.05, 0, 0])
+    assert is_antipodal(p1, [-1, 0, 0], p2, [1, 0, 0], friction=0.5)
+    tilted = np.array([-np.cos(0.6), np.sin(0.6), 0])  # 34 deg off the line, atan(0.5) = 26.6 deg
+    assert not is_antipodal(p1, tilted, p2, [1, 0, 0], friction=0.5)
+    assert is_antipodal(p1, tilted, p2, [1, 0, 0], friction=0.8)
+    assert not is_antipodal(p1, [1, 0, 0], p2, [1, 0, 0], friction=0.5)  # same side: no squeeze
+
+
+def test_ray_caster_finds_the_opposite_wall():
+    box = trimesh.creation.box((0.04, 0.06, 0.02))
+    dist, face = first_hits(np.array([[-0.1, 0, 0], [0, 0, 0.2]]), np.array([[1.0, 0, 0], [1.0, 0, 0]]), box)
+    assert face[0] >= 0 and dist[0] == pytest.approx(0.08)
+    assert face[1] == -1 and np.isinf(dist[1])
+
+
+def test_box_grasps_fit_the_gripper_and_come_from_above():
+    box = trimesh.creation.box((0.05, 0.03, 0.08))
+    box.apply_translation([0.0, 0.0, 0.04])  # standing on the table z=0
+    config = GraspConfig(n_surface_samples=200)
+    grasps = sample_grasps(box, [0, 0, 0.04], table_z=0.0, config=config, rng=np.random.default_rng(0))
+    assert grasps, "a 5 x 3 x 8 cm box must have grasps"
+    assert all(g.width <= config.max_width for g in grasps)
+    down = np.array([0, 0, -1.0])
+    assert all(np.degrees(np.arccos(g.approach @ down)) <= config.approach_cone_deg + 1e-6 for g in grasps)
+    assert all(abs(g.approach @ g.closing) < 1e-6 for g in grasps)
+    assert [g.score for g in grasps] == sorted((g.score for g in grasps), reverse=True)
+    best = grasps[0]
+    assert abs(best.closing[2]) < 0.2  # squeezes horizontally
+    assert best.width == pytest.approx(0.03, abs=2e-3)  # across the thin side
+    # fingertips (1 cm past the TCP) stay above the table
+    assert all(g.center[2] - 0.010 * abs(g.approach[2]) >= config.table_clearance - 1e-6 for g in grasps)
+
+
+def test_too_wide_object_has_no_grasp():
+    slab = trimesh.creation.box((0.12, 0.12, 0.12))
+    slab.apply_translation([0, 0, 0.06])
+    assert sample_grasps(slab, [0, 0, 0.06], rng=np.random.default_rng(0)) == []
+
+
+def test_pregrasp_backs_off_along_approach_and_jaw_filter():
+    pose = np.eye(4)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (z axis) points down
+    pose[:3, 3] = [0.1, 0.0, 0.05]
+    pre = offset_pose(pose, 0.08)
+    assert np.allclose(pre[:3, 3], [0.1, 0.0, 0.13]) and np.allclose(pre[:3, :3], pose[:3, :3])
+    points = np.array([[0.1, 0.0, 0.05], [0.1, 0.0, 0.2]])  # between the pads / far above the palm
+    assert np.allclose(outside_jaw(points, pose), points[1:])
+
+
+# ------------------------------------------------------------------------------------------ files
+
+
+def _fake_dataset(folder: Path, toys=("a", "b", "c"), demos=3, length=5, size=16) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    index = []
+    with h5py.File(folder / f"observations_{size}.h5", "w") as handle:
+        for t, toy in enumerate(toys):
+            for d in range(demos):
+                eid = t * demos + d
+                index.append(dict(episode_id=eid, toy_id=toy, n_primitives=1 + t, demo_index=d, length=length))
+                g = handle.create_group(f"traj_{eid}")
+                for cam in ("left", "right"):
+                    g.create_dataset(f"rgb/{cam}", data=np.full((length, size, size, 3), eid, np.uint8))
+                    g.create_dataset(f"mask/{cam}", data=np.zeros((length, size, size), bool))
+                g.create_dataset("state", data=np.zeros((length, 8), np.float32))
+                g.create_dataset("action", data=np.full((length, 8), eid, np.float32))
+    (folder / "index.json").write_text(json.dumps(index))
+
+
+def test_dataset_subsets_are_cheap_and_nested(tmp_path):
+    from lego_min.sim.dataset import DemoDataset
+
+    _fake_dataset(tmp_path)
+    ds = DemoDataset(tmp_path, image_size=16)
+    assert len(ds) == 9 and ds.toy_ids == ["a", "b", "c"]
+    two = ds.subset(demos_per_toy=2)
+    one = ds.subset(demos_per_toy=1)
+    assert len(two) == 6 and set(one.episode_ids) < set(two.episode_ids)
+    assert ds.subset(toy_ids=["b"]).episode_ids == [3, 4, 5]
+    some = ds.subset(total=4, seed=1)
+    assert len(some) == 4 and some.episode_ids == ds.subset(total=4, seed=1).episode_ids
+    episode = ds.load_episode(4)
+    assert episode["rgb"]["left"].shape == (5, 16, 16, 3) and episode["mask"]["right"].dtype == bool
+    assert episode["action"][0, 0] == 4 and episode["state"].shape == (5, 8)
+    with pytest.raises(ValueError, match="total"):
+        ds.subset(toy_ids=["a"], total=10)
+    with pytest.raises(ValueError, match="not in this dataset"):
+        ds.subset(toy_ids=["zzz"])
+    with pytest.raises(KeyError):
+        one.load_episode(2)
+
+
+def test_truncated_files_give_a_clear_error(tmp_path):
+    from lego_min.sim.dataset import DemoDataset
+
+    _fake_dataset(tmp_path)
+    path = tmp_path / "observations_16.h5"
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3])
+    with pytest.raises(DatasetError, match="observations_16.h5.*truncated or corrupt"):
+        DemoDataset(tmp_path, image_size=16).load_episode(0)
+    index = tmp_path / "index.json"
+    index.write_text(index.read_text()[:40])
+    with pytest.raises(DatasetError, match="index.json.*truncated or corrupt"):
+        DemoDataset(tmp_path, image_size=16)
+    with pytest.raises(DatasetError, match="missing"):
+        DemoDataset(tmp_path / "nowhere")
+
+
+# ------------------------------------------------------------------------------------------ simulator
+
+
+def _cuboid_toys(path: Path, n: int) -> Path:
+    from lego_min.toys import Primitive, Toy, save_toys
+
+    sizes = [(0.05, 0.04, 0.05), (0.06, 0.03, 0.045), (0.045, 0.05, 0.06), (0.07, 0.035, 0.04)]
+    toys = [
+        Toy(toy_id=f"cube_{i}", seed=i, color="red",
+            primitives=[Primitive("cuboid", {"length": l, "width": w, "height": h})])
+        for i, (l, w, h) in enumerate(sizes[:n])
+    ]
+    save_toys(toys, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def cuboid_dataset(tmp_path_factory):
+    from lego_min.sim.demos import CollectConfig, collect_demos
+
+    root = tmp_path_factory.mktemp("demos")
+    toys = _cuboid_toys(root / "toys.json", 1)
+    out = collect_demos(CollectConfig(out=root / "ds", toys=str(toys), demos_per_toy=2, workers=1, progress=False))
+    return out
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_cuboid_demo_succeeds_and_is_recorded(cuboid_dataset):
+    meta = read_json(cuboid_dataset / "trajectories.json")
+    assert meta["source_type"] == "motionplanning" and meta["env_info"]["env_id"] == "LegoPick-v1"
+    assert len(meta["episodes"]) == 2, read_json(cuboid_dataset / "stats.json")["totals"]
+    episode = meta["episodes"][0]
+    assert episode["success"] and episode["toy_id"] == "cube_0" and episode["env_kwargs"]["obj"]["source"] == "toy"
+    with h5py.File(cuboid_dataset / "trajectories.h5") as handle:
+        group = handle[f"traj_{episode['episode_id']}"]
+        assert group["actions"].shape == (episode["length"], 8)
+        assert group["success"][-1] and group["env_states/actors/target"].shape[0] == episode["length"] + 1
+    grasps = [np.array(e["info"]["grasp"]["center_object"]) for e in meta["episodes"]]
+    assert np.linalg.norm(grasps[0] - grasps[1]) > 1e-3, "two demos of one toy should use different grasps"
+    stats = read_json(cuboid_dataset / "stats.json")
+    assert stats["by_n_primitives"]["1"]["successes"] == 2
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_replaying_actions_from_the_recorded_reset_reproduces_the_object_trajectory(cuboid_dataset):
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.sim.recording import load_trajectories, read_trajectory, state_at
+
+    _, records = load_trajectories(cuboid_dataset)
+    episode_id, record = next(iter(records.items()))
+    data = read_trajectory(cuboid_dataset, episode_id)
+    env = make_env(ObjectSpec.from_dict(record["env_kwargs"]["obj"]), SceneConfig(cameras=()), obs_mode="none")
+    env.reset(**{**record["reset_kwargs"], "options": {**record["reset_kwargs"]["options"]}})
+    recorded = data["env_states"]["actors"]["target"]
+    start = env.unwrapped.obj.pose.raw_pose[0].numpy()
+    assert np.allclose(start, recorded[0][:7], atol=1e-4), "the recorded reset kwargs must rebuild the initial scene"
+    env.unwrapped.set_state_dict(state_at(data["env_states"], 0))
+    for action in data["actions"]:
+        env.step(action)
+    final = env.unwrapped.obj.pose.raw_pose[0].numpy()
+    assert final[2] > 0.3 and np.allclose(final[:3], recorded[-1][:3], atol=5e-3)
+    env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_rendered_observations_match_the_recorded_states(cuboid_dataset):
+    from lego_min.sim.dataset import DemoDataset
+    from lego_min.sim.recording import read_trajectory
+    from lego_min.sim.replay import render_observations
+
+    render_observations(cuboid_dataset, image_size=32, progress=False)
+    ds = DemoDataset(cuboid_dataset, image_size=32)
+    record = ds.records[0]
+    episode = ds.load_episode(record["episode_id"])
+    T = record["length"]
+    assert episode["rgb"]["left"].shape == (T, 32, 32, 3) and episode["mask"]["right"].shape == (T, 32, 32)
+    assert episode["mask"]["left"][0].any(), "the toy is visible in the left camera at the start"
+    (robot,) = read_trajectory(cuboid_dataset, record["episode_id"])["env_states"]["articulations"].values()
+    qpos = robot[:T, 13:22]  # root pose (7) + root velocity (6), then the 9 joint positions
+    assert np.allclose(episode["state"][:, :7], qpos[:, :7], atol=1e-5)
+    assert np.allclose(episode["state"][:, 7], qpos[:, 7] + qpos[:, 8], atol=1e-5)
+    assert np.array_equal(episode["action"], read_trajectory(cuboid_dataset, record["episode_id"])["actions"])
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_killed_collection_resumes_without_duplicates_or_loss(tmp_path):
+    toys = _cuboid_toys(tmp_path / "toys.json", 2)
+    out = tmp_path / "ds"
+    command = [sys.executable, "-m", "lego_min.cli", "collect", "--toys", str(toys), "--demos-per-toy", "2",
+               "--out", str(out), "--no-progress"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "episodes").glob("ep_*.h5"))) < 1:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "episodes").glob("ep_*.h5")}
+    assert 1 <= len(before) < 4, "the run should have been killed part-way"
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    index = read_json(out / "index.json")
+    ids = [r["episode_id"] for r in index]
+    assert sorted(ids) == [0, 1, 2, 3] and len(set(ids)) == 4
+    for name, mtime in before.items():  # episodes finished before the kill were kept, not re-recorded
+        assert (out / "episodes" / name).stat().st_mtime_ns == mtime
+        record, _ = read_episode_file(out / "episodes" / name)
+        assert record["episode_id"] in ids
+    # a corrupt per-episode file is named, never half-read
+    broken = out / "episodes" / "ep_000000.h5"
+    broken.write_bytes(broken.read_bytes()[:200])
+    from lego_min.sim.recording import finalize
+
+    with pytest.raises(DatasetError, match="ep_000000.h5"):
+        finalize(out, env_info={})
