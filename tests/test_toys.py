@@ -260,6 +260,11 @@ def test_mass_properties_of_a_cuboid():
     assert np.allclose(props.center_of_mass, 0, atol=1e-9)
     assert props.inertia[0][0] == pytest.approx(props.mass * (0.05**2 + 0.1**2) / 12, rel=1e-6)
     assert np.allclose(props.extents, (0.2, 0.05, 0.1))
+    # Printed with a 1.24 mm shell and 10% infill: shell ~ area * 1.24 mm, the rest at a tenth.
+    area = 2 * (0.2 * 0.05 + 0.2 * 0.1 + 0.05 * 0.1)
+    shell = area * 1.24e-3
+    assert props.printed_mass == pytest.approx(1240 * (shell + 0.1 * (0.001 - shell)), rel=1e-6)
+    assert props.printed_mass < 0.3 * props.mass
 
 
 def test_stl_export_fits_the_bed_and_rests_on_it(tmp_path, paper):

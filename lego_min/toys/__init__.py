@@ -17,6 +17,7 @@ from lego_min.toys.sets import PAPER_COUNTS, count_groups, load_toys, paper_toy_
 from lego_min.toys.meshes import (
     BED_SIZE_MM,
     MIN_WALL_MM,
+    PRINT_INFILL,
     PLA_DENSITY,
     MassProperties,
     PrintReport,
@@ -25,6 +26,7 @@ from lego_min.toys.meshes import (
     export_stl,
     primitive_mesh,
     print_ready_mesh,
+    printed_mass,
     toy_bounds,
     toy_mass_properties,
     toy_mesh,

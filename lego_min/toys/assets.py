@@ -60,6 +60,7 @@ def make_toy_assets(
             "n_thin_walls": sum(bool(r["thin_walls"]) for r in reports),
             "n_not_watertight": sum(not r["watertight"] for r in reports),
             "total_mass_g": round(sum(r["mass_g"] for r in reports), 1),
+            "total_printed_mass_g": round(sum(r["printed_mass_g"] for r in reports), 1),
             "seconds": round(time.perf_counter() - started, 2),
         }
         paths["print_report"].write_text(json.dumps({"summary": summary, "toys": reports}, indent=1))

@@ -72,6 +72,7 @@ def run(argv: list[str], prog: str) -> int:
         print(
             f"  printing: {summary['n_scaled']} toys scaled to fit a {summary['bed_mm']:g} mm bed "
             f"(smallest scale {summary['min_scale']:.2f}), {summary['n_thin_walls']} with ring walls "
-            f"< {summary['min_wall_mm']:g} mm, {summary['total_mass_g'] / 1000:.1f} kg of PLA"
+            f"< {summary['min_wall_mm']:g} mm, {summary['total_printed_mass_g'] / 1000:.1f} kg of PLA at 10% infill "
+            f"({summary['total_mass_g'] / 1000:.0f} kg if solid)"
         )
     return 0

@@ -21,6 +21,9 @@ from lego_min.toys.toy import Toy
 PLA_DENSITY = 1240.0  # kg/m^3
 BED_SIZE_MM = 256.0  # Bambu P1P build volume, 256 mm cube (paper, Appendix "Toy Manufacturing")
 MIN_WALL_MM = 1.2  # thinner ring walls snapped when taken off the bed (the paper thickened them)
+# The paper's slicer settings (appendix tables): 10% sparse infill, 2 wall loops of 0.62 mm lines.
+PRINT_INFILL = 0.10
+PRINT_SHELL_M = 2 * 0.62e-3
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,14 @@ class MassProperties:
     inertia: list[list[float]]  # kg m^2, about the centre of mass, toy axes
     bounds: list[list[float]]  # [[xmin, ymin, zmin], [xmax, ymax, zmax]] m
     extents: tuple[float, float, float]  # m
+    printed_mass: float  # kg, estimate for the paper's prints (solid shell + 10% infill), see printed_mass()
+
+
+def printed_mass(volume: float, area: float, density: float = PLA_DENSITY, infill: float = PRINT_INFILL,
+                 shell: float = PRINT_SHELL_M) -> float:
+    """Rough mass (kg) of a print: a solid shell of thickness `shell` (m) over the surface, sparse infill inside."""
+    shell_volume = min(volume, area * shell)
+    return density * (shell_volume + infill * (volume - shell_volume))
 
 
 def toy_mass_properties(toy: Toy, density: float = PLA_DENSITY, mesh: trimesh.Trimesh | None = None) -> MassProperties:
@@ -101,6 +112,7 @@ def toy_mass_properties(toy: Toy, density: float = PLA_DENSITY, mesh: trimesh.Tr
         inertia=mesh.moment_inertia.tolist(),
         bounds=mesh.bounds.tolist(),
         extents=tuple(float(x) for x in mesh.extents),
+        printed_mass=printed_mass(float(mesh.volume), float(mesh.area), density),
     )
 
 
@@ -122,7 +134,8 @@ class PrintReport:
     scale: float  # 1.0 = true size; < 1 when shrunk to fit the bed
     extents_mm: tuple[float, float, float]
     volume_cm3: float
-    mass_g: float
+    mass_g: float  # solid PLA
+    printed_mass_g: float  # estimate with the paper's 10% infill and 2 walls
     watertight: bool
     thin_walls: list[dict] = field(default_factory=list)  # ring walls below min_wall_mm after scaling
 
@@ -207,6 +220,7 @@ def export_stl(
         extents_mm=tuple(round(float(x), 2) for x in printable.extents),
         volume_cm3=round(volume_cm3, 3),
         mass_g=round(volume_cm3 * PLA_DENSITY / 1000.0, 2),  # 1240 kg/m^3 = 1.24 g/cm^3
+        printed_mass_g=round(1000.0 * printed_mass(float(printable.volume) * 1e-9, float(printable.area) * 1e-6), 2),
         watertight=bool(printable.is_watertight),
         thin_walls=thin_ring_walls(toy, scale, min_wall_mm),
     )
