@@ -167,9 +167,13 @@ class WindowDataset:
         return chunk
 
     def fit_normalizer(self) -> Normalizer:
-        """Statistics of all states and of all valid target actions; stored on the dataset and returned."""
-        all_targets = self.targets(np.arange(len(self)))[self.valid]
-        self.normalizer = Normalizer.fit(self.states, all_targets, self.action_mode)
+        """Statistics of all states and of all target actions; stored on the dataset and returned."""
+        if self.action_mode == "absolute":
+            targets = self.actions  # every action of the data, once
+        else:  # delta targets depend on the window: gather them in slices to bound memory
+            slices = np.array_split(np.arange(len(self)), max(1, len(self) // 4096))
+            targets = np.concatenate([self.targets(i)[self.valid[i]] for i in slices])
+        self.normalizer = Normalizer.fit(self.states, targets, self.action_mode)
         return self.normalizer
 
     def batch(self, indices) -> dict[str, torch.Tensor]:

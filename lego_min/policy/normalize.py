@@ -19,6 +19,7 @@ import numpy as np
 
 GRIPPER_DIM = 7  # index of the gripper in the 8-D state and action
 MIN_SCALE = 1e-3  # radians / metres: below this a dimension is treated as constant
+STAT_NAMES = ("state_offset", "state_scale", "action_offset", "action_scale")
 
 
 def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,)) -> tuple[np.ndarray, np.ndarray]:
@@ -63,10 +64,10 @@ class Normalizer:
         """The four statistics as float32 tensors (for normalising batches on the fly)."""
         import torch
 
-        return {k: torch.as_tensor(getattr(self, k)) for k in ("state_offset", "state_scale", "action_offset", "action_scale")}
+        return {k: torch.as_tensor(getattr(self, k)) for k in STAT_NAMES}
 
     def to_dict(self) -> dict:
-        d = {k: np.asarray(getattr(self, k)).tolist() for k in ("state_offset", "state_scale", "action_offset", "action_scale")}
+        d = {k: np.asarray(getattr(self, k)).tolist() for k in STAT_NAMES}
         return {
             "method": "mean/std on arm joints, min/max -> [-1, 1] on the gripper; x_norm = (x - offset) / scale",
             "action_mode": self.action_mode,
@@ -75,10 +76,10 @@ class Normalizer:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normalizer":
-        missing = {"state_offset", "state_scale", "action_offset", "action_scale"} - set(d)
+        missing = set(STAT_NAMES) - set(d)
         if missing:
             raise ValueError(f"normalization statistics lack {sorted(missing)}.")
-        arrays = {k: np.asarray(d[k], dtype=np.float32) for k in ("state_offset", "state_scale", "action_offset", "action_scale")}
+        arrays = {k: np.asarray(d[k], dtype=np.float32) for k in STAT_NAMES}
         return cls(**arrays, action_mode=d.get("action_mode", "absolute"))
 
     def save(self, path: Path) -> None:
