@@ -542,7 +542,9 @@ if __name__ == "__main__":
 # - `toys.json` — the specs (`lego_min.toys.load_toys` reads and validates them),
 # - `stl/<toy_id>.stl` — print-ready, with `print_report.json` (scales, thin walls, PLA mass),
 # - `meshes/<toy_id>.obj` — metres, toy frame: what chapter 2 loads into the simulator,
-# - `properties.json` — mass, centre of mass, inertia (solid PLA, 1240 kg/m³) and bounds per toy,
+# - `properties.json` — mass, centre of mass, inertia (solid PLA, 1240 kg/m³) and bounds per toy, plus
+#   `printed_mass`: the paper printed with 10% infill and two 0.62 mm walls, so a real toy weighs about a
+#   quarter of the solid one,
 # - `gallery.png` — toys grouped by number of primitives, and `scene.html` — a meshcat 3-D page that
 #   opens offline in any browser (drag to orbit).
 #
