@@ -355,3 +355,19 @@ def test_trains_from_a_feature_cache_and_acts_on_images(tmp_path, pooling):
     other = vision.VisionEncoder(vision.ViT(vision.ViTConfig(image_size=32, patch_size=16, width=64, depth=1, heads=1)))
     with pytest.raises(CheckpointMismatchError, match="weights differ"):
         PolicyRunner(checkpoint, encoder=other)
+
+
+def test_held_out_episodes_are_logged_and_never_trained_on(tmp_path):
+    source = synthetic_features(n_episodes=4, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path, val_episodes=1, eval_every=10), source=source)
+    with open(tmp_path / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    evaluated = [int(r["step"]) for r in rows if r["val_loss"]]
+    assert evaluated == [10, 20, 30] and all(float(r["val_loss"]) > 0 for r in rows if r["val_loss"])
+    config = json.loads((tmp_path / "checkpoints" / "last" / "config.json").read_text())
+    assert config["train"]["val_episodes"] == 1
+    normalizer = load_policy(tmp_path / "checkpoints" / "last")[2]
+    trained = WindowDataset(source, 4, 3, episode_ids=source.episode_ids[:-1]).fit_normalizer()
+    np.testing.assert_allclose(normalizer.state_offset, trained.state_offset)  # statistics without the held-out one
+    with pytest.raises(ValueError, match="val_episodes"):
+        train(tiny_train_config(tmp_path / "bad", val_episodes=4), source=source)

@@ -39,7 +39,7 @@ from lego_min.policy.data import ACTION_MODES, FeatureSource, WindowDataset, ope
 from lego_min.policy.model import PRESETS, LegoPolicy, PolicyConfig, chunked_l1_loss
 from lego_min.policy.normalize import Normalizer
 
-LOG_COLUMNS = ("step", "epoch", "loss", "lr", "grad_norm", "elapsed_s")
+LOG_COLUMNS = ("step", "epoch", "loss", "val_loss", "lr", "grad_norm", "elapsed_s")
 
 
 @dataclass
@@ -61,6 +61,8 @@ class TrainConfig:
     seed: int = 0  # model initialisation and batch order: same seed, same run
     num_threads: int = 0  # torch threads; 0 = all cores up to 8
     device: str = "cpu"  # "cuda" for paper-size runs; the checkpoint is the same either way
+    val_episodes: int = 0  # hold out the last N episodes of the cache; their loss is logged as val_loss
+    eval_every: int = 100  # steps between validation losses (and at the end)
     save_every: int = 0  # also checkpoint every N steps (0: only at the end)
     resume: bool = False  # continue from <out>/checkpoints/last
     resume_from: Path | None = None  # or from this checkpoint folder (writes into out)
@@ -103,6 +105,30 @@ def batch_indices(step: int, n_samples: int, batch_size: int, seed: int) -> np.n
     epoch, position = divmod(step, per_epoch)
     permutation = np.random.default_rng([seed, epoch]).permutation(n_samples)
     return permutation[position * batch_size : (position + 1) * batch_size]
+
+
+@torch.no_grad()
+def validation_loss(model: LegoPolicy, dataset: WindowDataset, device, batch_size: int = 256) -> float:
+    """Chunked L1 over every window of `dataset` (a mean over all valid entries, as in training)."""
+    model.eval()
+    total, count = 0.0, 0.0
+    for start in range(0, len(dataset), batch_size):
+        batch = {k: v.to(device) for k, v in dataset.batch(np.arange(start, min(start + batch_size, len(dataset)))).items()}
+        weights = batch["mask"].sum().item() * batch["action"].shape[-1]
+        total += chunked_l1_loss(model(batch["vision"], batch["state"]), batch["action"], batch["mask"]).item() * weights
+        count += weights
+    model.train()
+    return total / max(count, 1.0)
+
+
+def split_episodes(episode_ids: list, val_episodes: int) -> tuple[list, list]:
+    """(training ids, held-out ids): the last `val_episodes` episodes are held out."""
+    if val_episodes < 0 or val_episodes >= len(episode_ids):
+        raise ValueError(
+            f"val_episodes={val_episodes} must be >= 0 and leave episodes to train on (the cache has {len(episode_ids)})."
+        )
+    cut = len(episode_ids) - val_episodes
+    return list(episode_ids[:cut]), list(episode_ids[cut:])
 
 
 def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
@@ -154,7 +180,11 @@ def plot_loss(rows: list[dict], path: Path) -> None:
 
     steps = [r["step"] for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(steps, [r["loss"] for r in rows], lw=1, label="train L1 (normalised)")
+    ax.plot(steps, [r["loss"] for r in rows], lw=1, label="train")
+    val = [(r["step"], r["val_loss"]) for r in rows if r.get("val_loss") not in ("", None)]
+    if val:
+        ax.plot(*zip(*val), "o-", ms=3, lw=1, color="tab:green", label="held-out episodes")
+    ax.legend(loc="upper right", fontsize=8)
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("chunked L1 loss")
@@ -195,7 +225,9 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None) -> Path:
     torch.manual_seed(config.seed)
     policy = config.policy
-    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode)
+    train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
+    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids)
+    val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
     policy_config = _policy_config(config, dataset)
     device = torch.device(config.device)
     model = LegoPolicy(policy_config).to(device)
@@ -226,6 +258,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         start_step, rows = state["step"], state["log"]
         normalizer = Normalizer.load(resume_from / "normalization.json")
         dataset.normalizer = normalizer
+    if val_set is not None:
+        val_set.normalizer = normalizer  # held-out episodes are normalised with the training statistics
 
     run_config = {
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
@@ -277,16 +311,20 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
                 "step": step + 1,
                 "epoch": round((step + 1) * config.batch_size / len(dataset), 3),
                 "loss": loss.item(),
+                "val_loss": "",
                 "lr": lr,
                 "grad_norm": grad_norm.item(),
                 "elapsed_s": round(time.perf_counter() - started, 3),
             }
         )
+        if val_set is not None and ((step + 1) % config.eval_every == 0 or step + 1 == config.steps):
+            rows[-1]["val_loss"] = validation_loss(model, val_set, device)
         if step % 10 == 0:
             bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
         if config.save_every and (step + 1) % config.save_every == 0 and step + 1 < config.steps:
             save(step + 1)
     path = save(config.steps)
     bar.close()
-    print(f"final loss {rows[-1]['loss']:.4f}; checkpoint {path}")
+    val = f", held-out {rows[-1]['val_loss']:.4f}" if rows[-1].get("val_loss") not in ("", None) else ""
+    print(f"final loss {rows[-1]['loss']:.4f}{val}; checkpoint {path}")
     return path
