@@ -6,8 +6,8 @@ Prints ms per camera frame (rgb + segmentation, the minimal shader) for
   - ManiSkill's PickCube-v1 (its one camera, ManiSkill's Panda),
   - LegoPick-v1 with ManiSkill's Panda visuals, with the low-poly Panda, and with the robot hidden (a floor),
 and ms per physics control step (20 Hz control, 5 sim steps of 100 Hz each, no rendering).
-Each number is the median over repeats; the machine's other load is printed, since other processes on the
-same cores slow lavapipe down.
+Each number is the median over repeats, as wall time and as CPU time of this process (all its threads); the
+machine's load is printed, since other processes on the same cores slow lavapipe's wall time down.
 """
 
 from __future__ import annotations
@@ -33,18 +33,22 @@ from lego_min.sim.lowpoly import ensure_lowpoly_panda  # noqa: E402
 from lego_min.toys import sample_toy  # noqa: E402
 
 
-def time_frames(env, frames: int, repeats: int = 3) -> float:
-    """Median over repeats of (time for `frames` get_obs calls) / (frames * cameras), in ms."""
+def time_frames(env, frames: int, repeats: int = 3) -> tuple[float, float]:
+    """Median over repeats of wall and CPU time (all threads: lavapipe renders on several) per camera frame, ms.
+
+    CPU time barely changes when other processes share the cores; wall time grows with their load.
+    """
     base = env.unwrapped
     n_cameras = len(base._sensors)
     base.get_obs()  # warm-up: first frame compiles pipelines
-    results = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         for _ in range(frames):
             base.get_obs()
-        results.append((time.perf_counter() - start) * 1000 / (frames * n_cameras))
-    return statistics.median(results)
+        wall.append((time.perf_counter() - start) * 1000 / (frames * n_cameras))
+        cpu.append((time.process_time() - start_cpu) * 1000 / (frames * n_cameras))
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def hide_robot(env) -> None:
@@ -104,8 +108,9 @@ def main():
     env.close()
 
     print(f"\nms per {args.size}x{args.size} camera frame (rgb+segmentation, minimal shader, median of 3):")
-    for label, ms in rows:
-        print(f"  {label:45s} {ms:6.1f} ms")
+    print(f"  {'':45s} {'wall':>7s} {'CPU':>7s}")
+    for label, (wall, cpu) in rows:
+        print(f"  {label:45s} {wall:7.1f} {cpu:7.1f}")
     print(f"physics: {physics:.1f} ms per control step (pd_joint_pos, 5 sim steps at 100 Hz, obs_mode none)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 

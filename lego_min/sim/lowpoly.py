@@ -8,6 +8,7 @@ cached with a URDF that points at them; the agent "panda_lowpoly" loads that URD
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -82,15 +83,17 @@ def decimate_glb(source: Path, target: Path, cell: float = CELL_SIZE) -> tuple[i
         )
         after += len(small.faces)
         parts.append(small)
-    out = trimesh.Scene(parts)
-    target.write_bytes(trimesh.exchange.gltf.export_glb(out, include_normals=True))
+    tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(trimesh.exchange.gltf.export_glb(trimesh.Scene(parts), include_normals=True))
+    tmp.replace(target)  # atomic, so parallel workers never read half a file
     return before, after
 
 
 def ensure_lowpoly_panda(verbose: bool = False) -> Path:
     """Make (once) the decimated Panda visuals and their URDF; return the URDF's path."""
     urdf = lowpoly_urdf_path()
-    if urdf.is_file():
+    PandaLowPoly.urdf_path = str(urdf)  # LEGO_DATA may have moved since import
+    if urdf.is_file() and str(PANDA_DIR) in urdf.read_text():  # (a moved venv leaves stale collision paths)
         return urdf
     folder = cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
@@ -108,7 +111,7 @@ def ensure_lowpoly_panda(verbose: bool = False) -> Path:
     text = re.sub(r'filename="franka_description/meshes/visual/(\w+)\.glb"', visual, text)
     # collisions stay ManiSkill's own: same physics as "panda"
     text = text.replace('filename="franka_description/', f'filename="{PANDA_DIR}/franka_description/')
-    tmp = urdf.with_suffix(".tmp")
+    tmp = urdf.with_name(f"{urdf.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
     tmp.replace(urdf)  # atomic: a half-written URDF is never picked up
     return urdf
