@@ -219,3 +219,39 @@ def test_distractors_stand_apart_and_stay_out_of_the_mask():
         assert hold_still_and_measure(env) < 0.01
     finally:
         env.close()
+
+
+@pytest.fixture
+def maniskill_ycb_assets(tmp_path, monkeypatch):
+    """A ManiSkill-format YCB folder (info_pick_v0.json, models/<id>/collision.ply + textured.obj) made from ycb16."""
+    import json
+    import shutil
+
+    import trimesh
+    from mani_skill.utils.building.actors import ycb as maniskill_ycb
+
+    from lego_min.sim import objects
+
+    model_id = "061_foam_brick"
+    entry = objects.ycb16_entry(model_id)
+    folder = tmp_path / "assets" / "mani_skill2_ycb"
+    model_dir = folder / "models" / model_id
+    model_dir.mkdir(parents=True)
+    mesh = trimesh.load(entry["collision_path"], force="mesh")
+    mesh.export(model_dir / "collision.ply")
+    shutil.copy(entry["visual_path"], model_dir / "textured.obj")
+    bbox = {"min": mesh.bounds[0].tolist(), "max": mesh.bounds[1].tolist()}
+    (folder / "info_pick_v0.json").write_text(json.dumps({model_id: {"bbox": bbox, "scales": [1.0], "density": 300}}))
+    monkeypatch.setattr(objects, "maniskill_ycb_dir", lambda: folder)
+    monkeypatch.setattr(maniskill_ycb, "ASSET_DIR", tmp_path)  # ManiSkill's own builder reads this
+    return model_id
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_maniskill_ycb_objects_build_with_maniskills_builder(env, maniskill_ycb_assets):
+    spec = ObjectSpec.maniskill_ycb(maniskill_ycb_assets)
+    observation = reset_observe(env, spec, seed=7)
+    check_views(observation, spec.name)
+    assert env.unwrapped.obj_spec == spec
+    assert hold_still_and_measure(env) < 0.01

@@ -241,8 +241,10 @@ def _convex_pieces_from_file(path: Path, scale) -> list[trimesh.Trimesh]:
     loaded = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
     pieces = []
     for geom in loaded.dump():
-        piece = trimesh.Trimesh(np.asarray(geom.vertices) * np.asarray(scale), geom.faces).convex_hull
-        pieces.append(piece)
+        geom = trimesh.Trimesh(np.asarray(geom.vertices) * np.asarray(scale), geom.faces)
+        # an .obj names its convex pieces ('o'); a .ply (ManiSkill's YCB) holds them as separate components
+        parts = geom.split(only_watertight=False) if path.suffix == ".ply" else [geom]
+        pieces.extend(part.convex_hull for part in parts if len(part.faces) >= 4)
     if not pieces:
         raise ValueError(f"no meshes found in {path}")
     return pieces
