@@ -38,8 +38,9 @@ class Profile:
     """Every size of a pipeline run."""
 
     name: str
-    n_toys: int  # toys of the paper set, the first n (250 = the paper's set)
+    n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
+    toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
     image_size: int = 128
     collect_workers: int = 1
     # MAE pretraining of the encoder on the demo frames
@@ -54,6 +55,7 @@ class Profile:
     policy_steps: int = 2000
     policy_epochs: float | None = None  # if set, steps = epochs * training windows / batch (the paper: 900)
     policy_batch: int = 64
+    save_every: int = 0  # also checkpoint every N training steps, so an interrupted long run loses little
     poolings: tuple[str, ...] = POOLINGS_ALL
     # evaluation
     eval_objects: tuple[str, ...] = ("ycb16",)
@@ -71,7 +73,7 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "smoke": Profile(
-        name="smoke", n_toys=2, demos_per_toy=1, image_size=64, mae_steps=20, mae_batch=16, policy_preset="tiny",
+        name="smoke", n_toys=2, demos_per_toy=1, toy_subset="first", image_size=64, mae_steps=20, mae_batch=16, policy_preset="tiny",
         policy_steps=30, policy_batch=32, poolings=("detpool", "mean"), eval_objects=("061_foam_brick",),
         episodes_per_object=2, max_steps=40, eval_workers=1,
         notes="the smallest run that exercises every step; its numbers mean nothing",
@@ -85,7 +87,7 @@ PROFILES: dict[str, Profile] = {
     ),
     "course": Profile(
         name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1500, mae_batch=64,
-        policy_preset="small", policy_steps=3000, policy_batch=64, poolings=POOLINGS_ALL,
+        policy_preset="small", policy_steps=3000, policy_batch=64, save_every=500, poolings=POOLINGS_ALL,
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=200, eval_workers=2,
         notes="the paper's 250 toys with 500 demos (its smallest-but-one column), four poolings, ycb16 x 16",
     ),
@@ -178,10 +180,13 @@ def find_finished_run(names=("course", "quick", "smoke")) -> Run | None:
 
 
 def step_toys(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
-    from lego_min.toys import paper_toy_set
+    from lego_min.toys import paper_toy_set, toy_set
     from lego_min.toys.assets import make_toy_assets
 
-    toys = paper_toy_set()[: profile.n_toys]
+    if profile.toy_subset not in ("spread", "first"):
+        raise ValueError(f"toy_subset must be 'spread' or 'first', got {profile.toy_subset!r}")
+    # the first toys of the paper set are all single cuboids: a small run needs the spread subset
+    toys = paper_toy_set()[: profile.n_toys] if profile.toy_subset == "first" else toy_set(n=profile.n_toys)
     paths = make_toy_assets(run.root / "toys", toys, stl=False)  # STL files are for printing, not for the sim
     return {"toys_json": str(paths["toys"]), "n_toys": len(toys), "gallery": str(paths.get("gallery", ""))}
 
@@ -261,8 +266,8 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
                 TrainConfig(
                     features=Path(cache), out=out, preset=profile.policy_preset,
                     policy=PolicyConfig(history=profile.history, chunk=profile.chunk), steps=steps,
-                    batch_size=profile.policy_batch, num_threads=profile.threads, resume=resume, overwrite=not resume,
-                    progress=False,
+                    batch_size=profile.policy_batch, num_threads=profile.threads, device=config.device, resume=resume,
+                    overwrite=not resume, save_every=profile.save_every, progress=False,
                 )
             )
         )

@@ -247,9 +247,11 @@ if __name__ == "__main__":
     for pooling in ("attn", "cls", "mean", "detpool"):
         paper = " | ".join(f"{v:.2f}" for v in PAPER_SIM_TABLE[pooling])
         if pooling in results:
-            _, mean = aggregate_results(results[pooling]["per_episode"])
-            agg = results[pooling]["aggregated"]
-            ours = f"{mean:.1f} | {agg['ci_low']:.1f} - {agg['ci_high']:.1f}"
+            episodes = results[pooling]["per_episode"]
+            _, mean = aggregate_results(episodes)
+            # the mean over objects with n = all trials (equal trials per object: it is the pooled rate)
+            lo, hi = wilson_interval(round(mean / 100 * len(episodes)), len(episodes))
+            ours = f"{mean:.1f} | {100 * lo:.1f} - {100 * hi:.1f}"
         else:
             ours = "not run | -"
         lines.append(f"| Ours - {POOLING_NAMES[pooling]} | {ours} | {paper} |")
