@@ -255,3 +255,16 @@ def test_maniskill_ycb_objects_build_with_maniskills_builder(env, maniskill_ycb_
     check_views(observation, spec.name)
     assert env.unwrapped.obj_spec == spec
     assert hold_still_and_measure(env) < 0.01
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_toy_weighs_as_printed(env):
+    from lego_min.toys import toy_mass_properties
+
+    toy = five_primitive_toy()
+    reset_observe(env, ObjectSpec.toy(toy), seed=8)
+    simulated = float(env.unwrapped.obj.mass[0])
+    properties = toy_mass_properties(toy)
+    assert simulated == pytest.approx(properties.printed_mass, rel=0.02)
+    assert properties.printed_mass < 0.5 * properties.mass  # a 10%-infill print is much lighter than solid PLA

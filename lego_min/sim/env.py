@@ -28,7 +28,7 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
 from lego_min.sim import lowpoly  # noqa: E402  (registers the "panda_lowpoly" agent)
 from lego_min.sim.cameras import ALL_CAMERAS, camera_configs  # noqa: E402
-from lego_min.sim.objects import ObjectSpec, build_actor, object_geometry, stable_poses  # noqa: E402
+from lego_min.sim.objects import TOY_MASS_MODES, ObjectSpec, build_actor, object_geometry, stable_poses  # noqa: E402
 
 ENV_ID = "LegoPick-v1"
 MAX_EPISODE_STEPS = 200  # 10 s at the 20 Hz control rate
@@ -89,6 +89,7 @@ class SceneConfig:
     shadows: bool = False  # shadows cost a depth pass per light on a CPU renderer
     distractors: int = 0  # extra toys on the table (never the target)
     distractor_seed: int = 0
+    toy_mass: str = "printed"  # "printed": the paper's prints (PLA shell + 10% infill); "solid": solid PLA
     render_robot_lowpoly: bool = True  # cameras draw a decimated Panda (same kinematics and collisions)
     settle_steps: int = 20  # physics steps (100 Hz) at reset so the object comes to rest
     robot_init_qpos_noise: float = 0.02
@@ -101,6 +102,8 @@ class SceneConfig:
             raise ValueError(f"SceneConfig.cameras has unknown camera(s) {sorted(unknown)}; choose from {ALL_CAMERAS}")
         if not (16 <= int(self.image_size) <= 1024):
             raise ValueError(f"SceneConfig.image_size must be 16-1024 pixels, got {self.image_size}")
+        if self.toy_mass not in TOY_MASS_MODES:
+            raise ValueError(f"SceneConfig.toy_mass must be one of {TOY_MASS_MODES}, got {self.toy_mass!r}")
         if self.distractors < 0:
             raise ValueError(f"SceneConfig.distractors must be >= 0, got {self.distractors}")
 
@@ -172,10 +175,11 @@ class LegoPickEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=self.scene_config.robot_init_qpos_noise)
         self.table_scene.build()
-        self.obj = build_actor(self.scene, self.obj_spec, name="target")
+        mass = self.scene_config.toy_mass
+        self.obj = build_actor(self.scene, self.obj_spec, name="target", toy_mass_mode=mass)
         self.distractor_specs = _distractor_specs(self.scene_config)
         self.distractor_actors = [
-            build_actor(self.scene, spec, name=f"distractor_{i}", initial_pose=sapien.Pose(p=[0, 0, -1.0 - i]))
+            build_actor(self.scene, spec, f"distractor_{i}", initial_pose=sapien.Pose(p=[0, 0, -1.0 - i]), toy_mass_mode=mass)
             for i, spec in enumerate(self.distractor_specs)
         ]
 

@@ -1,7 +1,8 @@
 """What goes on the table: one `ObjectSpec` interface over three sources of objects.
 
 - chapter-1 toys: collision built from the primitives themselves (boxes, spheres, cylinders; a ring is a
-  closed polygon of boxes), drawn in the toy's colour, mass from PLA density;
+  closed polygon of boxes), drawn in the toy's colour, mass from PLA's density as printed (shell + 10% infill,
+  the paper's slicer settings) or solid;
 - the ycb16 evaluation set in `lego_min.paths.ycb_dir()` (convex-decomposed collision, visual mesh or colour,
   mass and scale from its manifest.json);
 - ManiSkill's own YCB models, when a user downloaded them (`python -m mani_skill.utils.download_asset ycb`).
@@ -23,6 +24,7 @@ import trimesh
 from lego_min.paths import ycb_dir
 
 PLA_DENSITY = 1240.0  # kg/m^3, the toys are 3D-printed in PLA
+TOY_MASS_MODES = ("printed", "solid")
 RING_SEGMENTS = 16  # boxes per ring: a closed 16-gon is within 2% of the circle's radius
 SOURCES = ("toy", "ycb", "maniskill_ycb")
 MANISKILL_YCB_HINT = "python -m mani_skill.utils.download_asset ycb"
@@ -224,7 +226,7 @@ class ObjectGeometry:
     """The collision geometry of an object in its own frame: convex pieces, their union and centre of mass."""
 
     pieces: list[trimesh.Trimesh]
-    mass: float
+    mass: float  # kg (a toy's as solid PLA; the simulated toy weighs `toy_mass(.., SceneConfig.toy_mass)`)
 
     @property
     def mesh(self) -> trimesh.Trimesh:
@@ -259,7 +261,7 @@ def object_geometry(spec: ObjectSpec) -> ObjectGeometry:
 def _object_geometry(source: str, object_id: str, toy_json: str, root: str | None) -> ObjectGeometry:
     if source == "toy":
         pieces = [_shape_mesh(*shape) for shape in toy_shapes(json.loads(toy_json))]
-        return ObjectGeometry(pieces, mass=PLA_DENSITY * sum(p.volume for p in pieces))
+        return ObjectGeometry(pieces, mass=toy_mass(json.loads(toy_json), "solid"))
     if source == "ycb":
         entry = ycb16_entry(object_id, root)
         pieces = _convex_pieces_from_file(entry["collision_path"], entry["scale"])
@@ -334,23 +336,36 @@ def _sapien_pose(matrix: np.ndarray):
 _X_TO_Z = np.array([[0.0, 0, -1, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1]])
 
 
-def _add_toy(builder, toy_dict: dict, color=None) -> None:
+def toy_mass(toy_dict: dict, mode: str = "printed") -> float:
+    """A toy's mass (kg) from PLA's density: "solid", or "printed" as the paper's prints (shell + 10% infill)."""
+    from lego_min.toys import Toy, toy_mass_properties
+
+    if mode not in TOY_MASS_MODES:
+        raise ValueError(f"toy mass mode must be one of {TOY_MASS_MODES}, got {mode!r}")
+    properties = toy_mass_properties(Toy.from_dict(toy_dict))
+    return properties.printed_mass if mode == "printed" else properties.mass
+
+
+def _add_toy(builder, toy_dict: dict, color=None, mass_mode: str = "printed") -> None:
     import sapien
 
     from lego_min.toys import TOY_COLORS
 
     rgba = color if color is not None else TOY_COLORS[toy_dict["color"]]
     material = sapien.render.RenderMaterial(base_color=list(rgba), roughness=0.6)
-    for kind, pose, size in toy_shapes(toy_dict):
+    shapes = toy_shapes(toy_dict)
+    # one uniform density over the shapes (which overlap) so that the whole weighs what the toy does
+    density = toy_mass(toy_dict, mass_mode) / sum(_shape_mesh(*shape).volume for shape in shapes)
+    for kind, pose, size in shapes:
         if kind == "box":
-            builder.add_box_collision(_sapien_pose(pose), half_size=size["half_size"], density=PLA_DENSITY)
+            builder.add_box_collision(_sapien_pose(pose), half_size=size["half_size"], density=density)
             builder.add_box_visual(_sapien_pose(pose), half_size=size["half_size"], material=material)
         elif kind == "sphere":
-            builder.add_sphere_collision(_sapien_pose(pose), radius=size["radius"], density=PLA_DENSITY)
+            builder.add_sphere_collision(_sapien_pose(pose), radius=size["radius"], density=density)
             builder.add_sphere_visual(_sapien_pose(pose), radius=size["radius"], material=material)
         else:
             p = _sapien_pose(pose @ _X_TO_Z)  # SAPIEN's x axis onto the cylinder's axis
-            builder.add_cylinder_collision(p, radius=size["radius"], half_length=size["half_length"], density=PLA_DENSITY)
+            builder.add_cylinder_collision(p, radius=size["radius"], half_length=size["half_length"], density=density)
             builder.add_cylinder_visual(p, radius=size["radius"], half_length=size["half_length"], material=material)
 
 
@@ -368,13 +383,13 @@ def _add_ycb16(builder, entry: dict, mass: float, volume: float) -> None:
         builder.add_visual_from_file(str(visual), scale=scale, material=material)
 
 
-def build_actor(scene, spec: ObjectSpec, name: str, color=None, initial_pose=None):
+def build_actor(scene, spec: ObjectSpec, name: str, color=None, initial_pose=None, toy_mass_mode: str = "printed"):
     """Build `spec` in a ManiSkillScene as a dynamic actor named `name` (with `color` overriding a toy's)."""
     import sapien
 
     builder = scene.create_actor_builder()
     if spec.source == "toy":
-        _add_toy(builder, spec.toy_dict, color)
+        _add_toy(builder, spec.toy_dict, color, toy_mass_mode)
     elif spec.source == "ycb":
         geometry = object_geometry(spec)
         _add_ycb16(builder, ycb16_entry(spec.object_id, spec.root), geometry.mass, sum(p.volume for p in geometry.pieces))
