@@ -74,10 +74,10 @@ def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.nd
 # %% [markdown]
 # ## 4.2 Normalisation
 #
-# Joint angles live on different ranges (joint 4 near -2 rad, the gripper between 0 and 0.08 m), and an L1
-# loss on raw values would weigh them by those ranges. We map every dimension to $(x - \text{offset}) /
-# \text{scale}$ with statistics of the **training set** (stored with the checkpoint: a policy is useless
-# without them):
+# Joint angles live on different ranges (joint 4 near -2 rad, the gripper opening between 0 and 0.08 m, the
+# gripper command +1 open / -1 closed), and an L1 loss on raw values would weigh them by those ranges. We map
+# every dimension to $(x - \text{offset}) / \text{scale}$ with statistics of the **training set** (stored with
+# the checkpoint: a policy is useless without them):
 #
 # * arm joints: offset = mean, scale = standard deviation;
 # * gripper: it is nearly binary (open / closed), so its std says little about its range; we use min/max
@@ -363,6 +363,7 @@ if __name__ == "__main__":
         lr=1e-3 if QUICK else 5e-4,
         policy=PolicyConfig(history=HISTORY, chunk=CHUNK, width=64 if QUICK else 256, depth=2 if QUICK else 4,
                             heads=4),
+        num_threads=torch.get_num_threads(),
         overwrite=True,
         progress=False,
     )
@@ -387,7 +388,7 @@ if __name__ == "__main__":
         predicted = np.stack([runner.act_features(vision[t], episode["state"][t])[0] for t in range(len(vision))])
         error = np.abs(predicted - episode["action"]).mean(axis=0)
         joints = " ".join(f"{e:.3f}" for e in error[:7])
-        print(f"{name}: mean |error| per joint (rad) {joints}; gripper {error[7]:.4f} m")
+        print(f"{name}: mean |error| per joint (rad) {joints}; gripper command {error[7]:.3f}")
         for col, dim in enumerate((0, 1, 3, 7)):
             ax = axes[row, col]
             ax.plot(episode["action"][:, dim], label="demonstration", lw=2, alpha=0.6)

@@ -62,7 +62,7 @@ def synthetic_features(
 ) -> InMemoryFeatures:
     """Learnable stand-in for a feature cache: each episode drives the joints from home towards a goal that the
     vision features encode (a fixed random projection of the goal per camera, plus noise), then closes the
-    gripper. A policy can only predict the chunk by reading the goal from the features.
+    gripper (command +1 open / -1 closed, as in LegoPick-v1). A policy can only predict the chunk by reading the goal from the features.
     With n_tokens, returns tokens (T, n, 1+n_tokens, D) whose mean over tokens carries the same signal.
     """
     rng = np.random.default_rng(seed)
@@ -74,10 +74,14 @@ def synthetic_features(
         T = int(length + rng.integers(-length // 4, length // 4 + 1))
         progress = np.clip(np.arange(T + 1) / (0.7 * T), 0, 1)[:, None]
         joints = home + (goal - home) * (3 * progress**2 - 2 * progress**3)  # smooth-step
-        gripper = np.where(np.arange(T + 1) < 0.75 * T, 0.08, 0.0)[:, None]  # open, then closed
-        trajectory = np.concatenate([joints, gripper], axis=1).astype(np.float32)
-        state, action = trajectory[:-1], trajectory[1:].copy()
-        action[:, 7] /= 2  # the gripper command is a per-finger target, the state their sum
+        closing = np.arange(T + 1) >= 0.75 * T
+        # as in LegoPick-v1: the gripper command is +1 open / -1 closed, the state the finger opening (m),
+        # which closes onto the object (~0.03 m) a few steps after the command
+        command = np.where(closing, -1.0, 1.0)[:, None]
+        opening = (0.08 - 0.05 * np.clip(np.cumsum(closing) / 4, 0, 1))[:, None]
+        trajectory = np.concatenate([joints, opening], axis=1).astype(np.float32)
+        state = trajectory[:-1]
+        action = np.concatenate([trajectory[1:, :7], command[1:]], axis=1).astype(np.float32)
         goal_code = np.concatenate([goal - home, [0.0]]).astype(np.float32)
         features = np.einsum("a,nad->nd", goal_code, projection)[None].repeat(T, axis=0)
         features += 0.05 * rng.normal(size=features.shape).astype(np.float32)
