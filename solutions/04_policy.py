@@ -269,9 +269,12 @@ if __name__ == "__main__":
 
         metas = sorted(data_dir().glob("**/features/detpool-*/meta.json"), key=lambda p: p.stat().st_mtime)
         for meta in reversed(metas):
-            cache = FeatureCache(meta.parent)
-            if len(cache.episode_ids) >= 3:
-                return cache
+            try:
+                cache = FeatureCache(meta.parent)
+                if len(cache.episode_ids) >= 3:
+                    return cache
+            except (OSError, KeyError, ValueError):  # a cache still being written by a running pipeline
+                continue
         return None
 
     source = newest_detpool_cache()
