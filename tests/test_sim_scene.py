@@ -135,6 +135,11 @@ def test_same_seed_same_episode(env):
     again = env.unwrapped.obj.pose.raw_pose.clone()
     assert np.allclose(first.numpy(), again.numpy(), atol=1e-4)
     assert not np.allclose(first.numpy(), other.numpy(), atol=1e-3)
+    # the placement the env reports (resting pose made explicit) rebuilds the episode under any seed
+    resolved = env.unwrapped.placement
+    assert resolved.pose_index is not None
+    reset_observe(env, spec, seed=99, placement=resolved.to_dict())
+    assert np.allclose(env.unwrapped.obj.pose.raw_pose.numpy(), again.numpy(), atol=2e-3)
 
 
 def test_evaluation_grid_is_the_papers_4x4():

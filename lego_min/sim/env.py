@@ -204,7 +204,7 @@ class LegoPickEnv(BaseEnv):
         x, y = rng.uniform(-h, h, size=2)
         return Placement(float(x), float(y), float(rng.uniform(0, 2 * math.pi)))
 
-    def _rest_matrix(self, poses, probs, placement: Placement, rng) -> np.ndarray:
+    def _rest_matrix(self, poses, probs, placement: Placement, rng) -> tuple[np.ndarray, int]:
         index = placement.pose_index
         if index is None:
             index = int(rng.choice(len(probs), p=probs))
@@ -214,7 +214,7 @@ class LegoPickEnv(BaseEnv):
         yaw[:3, :3] = _rot_z(placement.yaw)
         cx, cy, _ = self.workspace_xyz
         yaw[:3, 3] = [cx + placement.x, cy + placement.y, DROP_GAP]
-        return yaw @ poses[index]
+        return yaw @ poses[index], index
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         rng = self._episode_rng
@@ -228,14 +228,16 @@ class LegoPickEnv(BaseEnv):
             self.agent.robot.set_root_pose(sapien.Pose(list(ROBOT_BASE_XYZ)))
 
             placement = Placement.coerce(options["placement"]) if "placement" in options else self._sample_placement(rng)
-            self.placement = placement
-            self.obj.set_pose(_pose_from_matrix(self._rest_matrix(self.rest_poses, self.rest_probs, placement, rng)))
+            matrix, index = self._rest_matrix(self.rest_poses, self.rest_probs, placement, rng)
+            self.obj.set_pose(_pose_from_matrix(matrix))
+            # the resolved placement (with the resting pose drawn) rebuilds this episode exactly when passed back
+            self.placement = Placement(placement.x, placement.y, placement.yaw, index)
             for actor, (poses, probs), where in zip(
                 self.distractor_actors,
                 self.distractor_rest,
                 _distractor_spots(self.obj_spec, self.distractor_specs, placement, rng),
             ):
-                actor.set_pose(_pose_from_matrix(self._rest_matrix(poses, probs, where, rng)))
+                actor.set_pose(_pose_from_matrix(self._rest_matrix(poses, probs, where, rng)[0]))
             self._settle(qpos)
             self.rest_height = float(self._object_com()[0, 2])
 
