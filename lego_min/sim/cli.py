@@ -26,6 +26,11 @@ def run_collect(argv: list[str], prog: str) -> int:
 
     config = tyro.cli(CollectConfig, args=argv, prog=prog)
     out = collect_demos(config)
+    if not config.progress:  # with progress on, collect_demos printed the table already
+        from lego_min.sim.demos import format_stats
+        from lego_min.sim.recording import read_json
+
+        print(format_stats(read_json(out / "stats.json")))
     print(f"dataset: {out}")
     return 0
 

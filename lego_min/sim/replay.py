@@ -176,3 +176,32 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
         dict(episodes=timing.episodes, frames=timing.frames, seconds=timing.seconds,
              ms_per_frame=1000 * timing.seconds / max(timing.frames, 1), cameras=list(cameras))))
     return out
+
+
+def write_demo_video(dataset_dir, path, episode_ids=None, image_size: int = 128, fps: int = 20, max_episodes: int = 4) -> Path:
+    """An mp4 (imageio-ffmpeg) or, without ffmpeg, a GIF of a few rendered demos: cameras side by side."""
+    import imageio.v2 as imageio
+
+    from lego_min.sim.dataset import DemoDataset
+
+    dataset = DemoDataset(dataset_dir, image_size=image_size)
+    ids = list(episode_ids) if episode_ids is not None else dataset.episode_ids[:max_episodes]
+    frames = []
+    for episode_id in ids:
+        episode = dataset.load_episode(episode_id)
+        cameras = sorted(episode["rgb"])
+        for t in range(len(episode["action"])):
+            frames.append(np.concatenate([episode["rgb"][c][t] for c in cameras], axis=1))
+        frames.extend([frames[-1]] * (fps // 2))  # a short pause between demos
+    dataset.close()
+    path = Path(path)
+    try:
+        import imageio_ffmpeg  # noqa: F401
+
+        path = path.with_suffix(".mp4")
+        # macro_block_size=1: frame sizes like 256x128 are fine without rescaling
+        imageio.mimwrite(path, frames, fps=fps, macro_block_size=1)
+    except ImportError:
+        path = path.with_suffix(".gif")
+        imageio.mimwrite(path, frames[::2], duration=2 / fps)
+    return path

@@ -1,0 +1,347 @@
+# GENERATED FILE: made by `lego-min course build` from solutions/02_demos.py; do not edit it by hand.
+# Fill in the exercises (each raises NotImplementedError) and check them with `lego-min grade 2`.
+# %% [markdown]
+# # Chapter 2 — Grasp demonstrations: from one toy on the table to a dataset
+#
+# The LEGO policy learns to grasp by imitation, so it needs demonstrations: trajectories of a Franka Panda
+# picking up each toy. The paper collected most of its data by teleoperation, but "grasping individual
+# primitives in simulation [was] performed using motion planning" (Sec. 3), in ManiSkill with a Franka arm,
+# and it insists on "a diverse set of grasping poses per object". Its simulation set has 2,500 trajectories:
+# 10 successful grasps for each of the 250 toys.
+#
+# Here we automate the whole thing for *every* toy, composite ones included: geometry proposes grasps,
+# a motion planner (mplib) makes them collision-free, the simulator checks them, and only successes are kept.
+#
+# **Objectives.** By the end you can
+# - put a toy in the `LegoPick-v1` scene and look through its cameras,
+# - state and test the *antipodal* condition for a two-finger grasp under Coulomb friction,
+# - choose an approach direction from above, back off to a pre-grasp pose, and rank grasp candidates,
+# - say exactly when a pick counts as a success (the paper's 0.3 m lift),
+# - collect a small dataset in ManiSkill's trajectory format, render its images by replaying env states,
+#   and draw the subsets the scaling studies need.
+#
+# **Prerequisites.** Chapter 1 (toys), rigid transforms (4x4 matrices), a little mechanics (friction).
+#
+# **Contents.**
+# 1. One toy in the scene ........................................ (worked: cameras and masks)
+# 2. When do two fingers hold? .................................. Exercises 2.1, 2.2
+# 3. Ranking grasps ............................................. Exercise 2.3
+# 4. One grasp, end to end ...................................... Exercises 2.4, 2.5
+# 5. From grasps to a dataset ................................... Exercise 2.6
+# 6. Where the policy will be tested ............................ Exercise 2.7
+#
+# Run it as a script (`python chapters/02_demos.py`; `LEGO_QUICK=1` for a couple of minutes), as a notebook
+# (`lego-min course notebook`), and check your answers with `lego-min grade 2`. Outputs go to
+# `$LEGO_DATA/ch02` (default `data/ch02`).
+
+# %%
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # the simulator and the planner are single-threaded anyway
+
+PANDA_MAX_OPENING = 0.08  # metres: each Panda finger travels 0-4 cm
+SUCCESS_HEIGHT = 0.3  # metres: the object's centre of mass above the table top (paper)
+GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid, metres
+
+if __name__ == "__main__":
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    torch.set_num_threads(1)
+    from lego_min.paths import data_dir, quick_mode
+
+    QUICK = quick_mode()
+    OUT = data_dir() / "ch02"
+    OUT.mkdir(parents=True, exist_ok=True)
+    print(f"quick mode: {QUICK}; outputs in {OUT}")
+
+
+# %% [markdown]
+# ## 1. One toy in the scene
+#
+# `lego_min.sim.make_env(ObjectSpec.toy(toy), SceneConfig())` builds ManiSkill's `LegoPick-v1`: a table, the
+# Panda at x = -0.615 m looking along +x, and the toy dropped in one of its stable resting poses somewhere in
+# a 20 x 20 cm workspace. Two tabletop cameras, *left* and *right*, feed the policy (as in DROID, the
+# paper's real set-up); `observe(env)` returns their RGB images, the **target mask** (which pixels are the
+# toy: DetPool in chapter 3 needs it) and the 8-D robot state (7 joints + gripper opening).
+#
+# The controller is `pd_joint_pos`: an action is 8 *absolute* targets, 7 joint angles and one gripper
+# value (+1 open, -1 closed). Absolute targets make a planned path trivial to execute and easy to learn.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.sim import ObjectSpec, SceneConfig, make_env, observe, render_camera_grid
+    from lego_min.toys import paper_toy_set
+
+    toys = paper_toy_set()
+    toy = toys[240]  # a five-primitive composite
+    print(toy.toy_id, toy.n_primitives, "primitives:", [p.kind for p in toy.primitives])
+    env = make_env(ObjectSpec.toy(toy), SceneConfig(image_size=128, cameras=("left", "right", "wrist")))
+    env.reset(seed=0)
+    observation = observe(env)
+    print({c: im.shape for c, im in observation.rgb.items()}, "state:", observation.state.round(3))
+    plt.imsave(OUT / "cameras.png", render_camera_grid(env, observation))
+    print("action space:", env.action_space)
+    env.close()
+
+# %% [markdown]
+# ![cameras](../data/ch02/cameras.png) — top: left, right and wrist images; bottom: the target mask.
+
+# %% [markdown]
+# ## 2. When do two fingers hold?
+#
+# A parallel gripper touches the object at two points p1, p2 with outward surface normals n1, n2. Finger 1
+# pushes along the line from p1 to p2; Coulomb friction with coefficient mu lets the contact force deviate
+# from the inward normal by at most atan(mu): the *friction cone*. The pair can squeeze the object in
+# equilibrium (an **antipodal** pair) when the line p1 -> p2 lies inside both cones:
+#
+#     angle(-n1, p2 - p1) <= atan(mu)   and   angle(-n2, p1 - p2) <= atan(mu).
+#
+# The library finds candidate pairs by sampling a surface point and casting a ray through the object to the
+# opposite wall (a small numpy Möller–Trumbore ray caster, `lego_min.sim.grasps.first_hits`), then keeps the
+# pairs that pass this test and fit the 8 cm jaw.
+
+
+# %%
+def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
+    """True if contacts (p1, n1) and (p2, n2) (outward unit normals) form an antipodal pair under `friction`."""
+    ## Hint: let d = (p2 - p1) / |p2 - p1|. Finger 1 pushes along d, finger 2 along -d.
+    ## Hint: each push must be within atan(friction) of the inward normal: compare cosines with cos(atan(mu)).
+    raise NotImplementedError('Exercise 2.1: the antipodal (friction cone) test for two contacts')
+
+
+# %% [markdown]
+# A grasp is more than two contacts: the hand must also come from somewhere. The fingers close along the
+# *closing* axis c = (p2 - p1)/|p2 - p1|, so the *approach* axis a (the direction the hand travels) must be
+# perpendicular to c. From above is safest on a table: among all a ⟂ c, the most vertical one is the
+# projection of straight down, a0 ∝ down - (down·c) c. If even a0 is tilted more than the allowed cone
+# (we use 40°), no top grasp exists for this pair; e.g. a vertical closing axis can only be reached sideways.
+
+
+# %%
+def top_approach(closing, cone_deg: float = 40.0):
+    """The most downward unit approach axis perpendicular to `closing`, or None if it is tilted beyond cone_deg."""
+    ## Hint: down = (0, 0, -1). Remove its component along the (normalised) closing axis, then normalise.
+    ## Hint: a closing axis (almost) parallel to down leaves nothing: return None. Then check the tilt.
+    raise NotImplementedError('Exercise 2.2: the most vertical approach direction for a closing axis')
+
+
+# %%
+if __name__ == "__main__":
+    mu = 0.6
+    print("a 5 cm wide face pair:", is_antipodal([0, 0, 0], [-1, 0, 0], [0.05, 0, 0], [1, 0, 0], mu))
+    print("a 40 deg tilted face:", is_antipodal([0, 0, 0], [-math.cos(0.7), math.sin(0.7), 0], [0.05, 0, 0], [1, 0, 0], mu))
+    print("approach for a horizontal closing axis:", top_approach([0, 1, 0]))
+    print("approach for a 60 deg tilted closing axis:", top_approach([0, math.cos(math.radians(60)), math.sin(math.radians(60))]))
+
+# %% [markdown]
+# ## 3. Ranking grasps
+#
+# A composite toy has hundreds of antipodal pairs. Which first? The library scores each candidate with four
+# terms (see `lego_min.sim.grasps.score_grasp`): how deep inside the friction cones the contacts are, how close
+# the **centre of mass** is to the closing line, how vertical the approach is, and how high the fingertips
+# are above the table. The centre-of-mass term matters most when lifting: gravity pulls at the centre of mass
+# and the fingers must resist the torque m·g·r, where r is the distance from the centre of mass to the line
+# through the two contacts (the axis the object would swing about). Small r: no swinging, no slipping.
+
+
+# %%
+def torque_arm(center_of_mass, grasp_center, closing) -> float:
+    """Distance (m) from the centre of mass to the closing line through `grasp_center` along `closing`."""
+    ## Hint: take the offset v = com - grasp_center and remove its component along the unit closing axis.
+    raise NotImplementedError("Exercise 2.3: distance from the centre of mass to the grasp's closing line")
+
+
+# %%
+if __name__ == "__main__":
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.grasps import GraspConfig, sample_grasps
+
+    env = make_env(ObjectSpec.toy(toy), SceneConfig(cameras=()), obs_mode="none")
+    env.reset(seed=0)
+    mesh, com = object_world_mesh(env)
+    t0 = time.perf_counter()
+    grasps = sample_grasps(mesh, com, table_z=0.0, config=GraspConfig(), rng=np.random.default_rng(0))
+    print(f"{len(grasps)} candidates in {time.perf_counter() - t0:.2f}s; best five:")
+    for g in grasps[:5]:
+        print(f"  width {g.width * 100:.1f} cm  torque arm {torque_arm(com, g.center, g.closing) * 100:.1f} cm  "
+              f"score {g.score:.2f}  terms {{{', '.join(f'{k}: {float(v):.2f}' for k, v in g.terms.items() if k not in ('n1', 'n2'))}}}")
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="3d")
+    surface = mesh.sample(1500)
+    ax.scatter(*surface.T, s=1, c="0.6")
+    top = grasps[:30]
+    for g in top:
+        p1, p2 = g.contacts
+        ax.plot(*np.stack([p1, p2]).T, c=plt.cm.viridis((g.score - top[-1].score) / max(top[0].score - top[-1].score, 1e-9)))
+    ax.scatter(*com, c="red", s=40, label="centre of mass")
+    ax.set_title(f"{toy.toy_id}: 30 best contact pairs (yellow = best)")
+    ax.legend()
+    fig.savefig(OUT / "grasp_candidates.png", dpi=110)
+    plt.close(fig)
+
+# %% [markdown]
+# ## 4. One grasp, end to end
+#
+# A grasp pose is a TCP frame whose z axis is the approach and y axis the closing direction (ManiSkill's
+# `build_grasp_pose` convention). The arm must not come down on the object sideways, so we first go to a
+# **pre-grasp** pose 8 cm *behind* the grasp along its own approach axis, then descend in a straight line,
+# close, and lift. `lego_min.sim.planner.ArmPlanner` wraps mplib 0.1.1 (screw motions first, RRTConnect
+# when a straight motion is blocked); the object's surface and the table are point-cloud obstacles, except
+# that the descent may touch what lies *between* the open fingers.
+
+
+# %%
+def pregrasp_pose(grasp_pose, distance: float):
+    """The 4x4 pose `distance` metres back along the grasp pose's approach axis (its z column), same rotation."""
+    ## Hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
+    raise NotImplementedError('Exercise 2.4: a pre-grasp pose from a grasp pose')
+
+
+# %% [markdown]
+# When is a pick a success? The paper's rule: the object's centre of mass is lifted above 0.3 m. A quick
+# jerk can fling an object above the line for one frame, so our demos also hold it there: the episode
+# succeeds only if the last `hold_steps` heights are all above the threshold.
+
+
+# %%
+def lift_success(heights, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 1) -> bool:
+    """True if the last `hold_steps` object heights (centre of mass above the table, m) exceed success_height."""
+    ## Hint: an empty sequence or fewer than hold_steps heights is not a success.
+    raise NotImplementedError('Exercise 2.5: the lift-success predicate')
+
+
+# %%
+if __name__ == "__main__":
+    from lego_min.sim.demos import DemoConfig, plan_and_execute
+    from lego_min.sim.planner import ArmPlanner
+
+    planner = ArmPlanner(env)
+    best = grasps[0].matrix()
+    print("grasp TCP position", best[:3, 3].round(3), "-> pre-grasp", pregrasp_pose(best, 0.08)[:3, 3].round(3))
+    result = plan_and_execute(env, planner, grasps, DemoConfig())
+    heights = []
+    if result.success:
+        target = result.env_states["actors"]["target"]
+        heights = target[:, 2]  # actor origin height; the env judges the centre of mass
+    print(f"demo: {result.reason}, {0 if result.actions is None else len(result.actions)} steps, "
+          f"planning {result.plan_seconds:.2f}s, physics {result.sim_seconds:.2f}s, "
+          f"held up: {lift_success(heights, SUCCESS_HEIGHT, hold_steps=3)}")
+    env.close()
+
+# %% [markdown]
+# ## 5. From grasps to a dataset
+#
+# `lego_min.sim.collect_demos(CollectConfig(...))` (also `lego-min collect`) runs this for many toys:
+# toys are split over `--shard i/n` jobs and spawned worker processes; each demo of a toy prefers a grasp far
+# from the grasps of its earlier demos (diverse grasp poses per object); each success is written at once to
+# its own crash-safe file, so an interrupted run resumes where it stopped. The result is ManiSkill's own
+# format: `trajectories.h5` (actions, env states) and `trajectories.json` (env kwargs that rebuild each
+# scene, reset seeds, `source_type: "motionplanning"`), plus `index.json` and `stats.json`.
+#
+# Planning needs no pixels. The images are rendered afterwards by **replaying the env states**
+# (`lego-min render`): so a dataset can be re-rendered at another resolution or lighting without planning
+# again. `DemoDataset` then serves episodes; its `subset` draws the training sets of the paper's scaling
+# studies (fewer toys, fewer demos per toy, fewer demos in total) with no I/O.
+#
+# For scaling curves, subsets must be **nested**: the 2-demos-per-toy set should contain the 1-demo set,
+# or the curve mixes "more data" with "different data". Keeping the first k demos of each toy does that.
+
+
+# %%
+def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
+    """The records whose demo_index is among the k smallest of their toy_id, in the input order."""
+    ## Hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
+    raise NotImplementedError('Exercise 2.6: nested demos-per-toy subsets')
+
+
+# %%
+if __name__ == "__main__":
+    from lego_min.sim import CollectConfig, DemoDataset, collect_demos, render_observations
+    from lego_min.sim.demos import format_stats
+    from lego_min.sim.recording import read_json
+    from lego_min.sim.replay import write_demo_video
+    from lego_min.toys import save_toys
+
+    # a few toys of every size; quick mode keeps it to a couple of minutes on a laptop
+    picks = [0, 70, 90, 160, 240] if QUICK else list(range(0, 250, 10))
+    demos_per_toy, image_size = (1, 64) if QUICK else (3, 128)
+    save_toys([toys[i] for i in picks], OUT / "toys.json")
+    t0 = time.perf_counter()
+    dataset_dir = collect_demos(CollectConfig(out=OUT / "demos", toys=str(OUT / "toys.json"),
+                                              demos_per_toy=demos_per_toy, workers=1, progress=False))
+    plan_s = time.perf_counter() - t0
+    stats = read_json(dataset_dir / "stats.json")
+    print(format_stats(stats))
+    t0 = time.perf_counter()
+    render_observations(dataset_dir, image_size=image_size, cameras=("left", "right"), progress=False)
+    render_s = time.perf_counter() - t0
+    print(f"planning + physics {plan_s:.0f}s, rendering {render_s:.0f}s for {stats['episodes']} demos")
+
+    ds = DemoDataset(dataset_dir, image_size=image_size)
+    print(ds)
+    episode = ds.load_episode(ds.episode_ids[0])
+    print({k: (v.shape if hasattr(v, "shape") else {c: x.shape for c, x in v.items()}) for k, v in episode.items()})
+    one = first_k_per_toy(ds.records, 1)
+    print(f"first demo of each toy: {len(one)} records; library subset agrees:",
+          sorted(r["episode_id"] for r in one) == sorted(ds.subset(demos_per_toy=1).episode_ids))
+    video = write_demo_video(dataset_dir, OUT / "demos", image_size=image_size, max_episodes=3)
+    print("video:", video)
+    strip = np.concatenate([episode["rgb"]["left"][t] for t in np.linspace(0, len(episode["action"]) - 1, 6).astype(int)], axis=1)
+    plt.imsave(OUT / "demo_strip.png", strip)
+
+# %% [markdown]
+# ![a demo](../data/ch02/demo_strip.png) — six frames of one demo from the left camera.
+#
+# Reading `stats.json`: a reset counts as an *attempt*; candidate failures say why grasps were rejected
+# (`no_grasp`: the toy rests so that nothing fits the 8 cm jaw from above, e.g. a wide plate lying flat;
+# `ik_fail`/`plan_fail`: the arm cannot reach the pre-grasp without collision; `approach_fail`: the descent
+# would hit the object; `missed`/`slipped`: physics disagreed with the geometry).
+
+# %% [markdown]
+# ## 6. Where the policy will be tested
+#
+# Chapter 5 evaluates zero-shot on YCB objects placed at the paper's 16 grid points: x and y each in
+# {-7.5, -2.5, 2.5, 7.5} cm around the workspace centre, with a yaw drawn from a seed, so every method sees
+# exactly the same 16 placements. Our demos cover the whole 20 x 20 cm workspace around those points.
+
+
+# %%
+def grid_placements(seed: int, offsets=GRID_OFFSETS) -> list[tuple[float, float, float]]:
+    """(x, y, yaw) for every (x, y) in offsets x offsets (x-major order), yaws uniform in [0, 2 pi) from `seed`."""
+    ## Hint: np.random.default_rng(seed).uniform(0, 2 * pi, size=len(offsets) ** 2) gives the yaws in order.
+    raise NotImplementedError('Exercise 2.7: the 4x4 evaluation grid')
+
+
+# %%
+if __name__ == "__main__":
+    from lego_min.sim import evaluation_grid
+
+    mine = grid_placements(0)
+    theirs = [(p.x, p.y, p.yaw) for p in evaluation_grid(0)]
+    print("matches lego_min.sim.evaluation_grid:", np.allclose(mine, theirs))
+    starts = [r["reset_kwargs"]["options"]["placement"] for r in read_json(dataset_dir / "trajectories.json")["episodes"]]
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.scatter([p[0] for p in mine], [p[1] for p in mine], marker="s", label="evaluation grid")
+    ax.scatter([s["x"] for s in starts], [s["y"] for s in starts], marker=".", label="demo placements")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=7)
+    fig.savefig(OUT / "placements.png", dpi=110)
+    plt.close(fig)
+    print("done: outputs in", OUT)
+
+# %% [markdown]
+# **Next.** Chapter 3 trains the vision encoder on frames of these demos and builds DetPool features from the
+# target masks recorded here. For the full dataset: `lego-min collect --toys paper --demos-per-toy 4
+# --workers 2 --render --out data/demos` (resumable; `--shard i/n` splits it over a job array).

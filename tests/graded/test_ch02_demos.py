@@ -1,0 +1,143 @@
+"""Graded tests for chapter 2: antipodal test, approach axis, torque arm, pre-grasp, lift success, subsets, grid."""
+
+import math
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def ch(load_chapter):
+    return load_chapter(2)
+
+
+# --- 2.1 antipodal ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_1
+@pytest.mark.points(2)
+def test_antipodal_accepts_opposite_faces_and_respects_the_cone(ch):
+    p1, p2 = np.zeros(3), np.array([0.0, 0.04, 0.0])
+    assert ch.is_antipodal(p1, [0, -1, 0], p2, [0, 1, 0], 0.3)
+    # a normal tilted by 25 deg: inside the cone for mu = 0.5 (26.6 deg), outside for mu = 0.4 (21.8 deg)
+    tilt = math.radians(25)
+    n1 = [math.sin(tilt), -math.cos(tilt), 0.0]
+    assert ch.is_antipodal(p1, n1, p2, [0, 1, 0], 0.5)
+    assert not ch.is_antipodal(p1, n1, p2, [0, 1, 0], 0.4)
+    # the second contact is tested too, and normals pointing the wrong way never squeeze
+    assert not ch.is_antipodal(p1, [0, -1, 0], p2, n1, 0.4)
+    assert not ch.is_antipodal(p1, [0, 1, 0], p2, [0, -1, 0], 2.0)
+    assert not ch.is_antipodal(p1, [0, -1, 0], p2, [0, -1, 0], 0.5)
+
+
+@pytest.mark.ex2_1
+@pytest.mark.points(1)
+def test_antipodal_agrees_with_the_library_on_random_pairs(ch):
+    from lego_min.sim.grasps import is_antipodal as reference
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        p1, p2 = rng.normal(size=3) * 0.03, rng.normal(size=3) * 0.03
+        n1, n2 = (v / np.linalg.norm(v) for v in rng.normal(size=(2, 3)))
+        mu = rng.uniform(0.1, 2.0)
+        assert bool(ch.is_antipodal(p1, n1, p2, n2, mu)) == reference(p1, n1, p2, n2, mu)
+
+
+# --- 2.2 approach ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_2
+@pytest.mark.points(2)
+def test_top_approach_is_perpendicular_downward_and_limited_by_the_cone(ch):
+    a = ch.top_approach([1.0, 0.0, 0.0])
+    assert np.allclose(a, [0, 0, -1])
+    closing = np.array([0.0, math.cos(math.radians(30)), math.sin(math.radians(30))])  # tilted 30 deg
+    a = np.asarray(ch.top_approach(closing * 3.0, cone_deg=40.0))  # not normalised on purpose
+    assert np.isclose(np.linalg.norm(a), 1) and abs(a @ closing) < 1e-9 and a[2] < 0
+    assert math.degrees(math.acos(-a[2])) == pytest.approx(30, abs=1e-6)
+    assert ch.top_approach(closing, cone_deg=25.0) is None
+    assert ch.top_approach([0, 0, 1.0]) is None
+
+
+# --- 2.3 torque arm ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_3
+@pytest.mark.points(1)
+def test_torque_arm_is_the_distance_to_the_closing_line(ch):
+    assert ch.torque_arm([0.0, 0.5, 0.0], [0, 0, 0], [0, 2.0, 0]) == pytest.approx(0.0, abs=1e-12)
+    assert ch.torque_arm([0.03, 0.01, 0.04], [0, 0, 0], [0, 1, 0]) == pytest.approx(0.05)
+    assert ch.torque_arm([1.0, 1.0, 0.0], [0, 0, 0], [1, 1, 0]) == pytest.approx(0.0, abs=1e-12)
+    assert ch.torque_arm([1.0, 0.0, 0.0], [0, 0, 0], [1, 1, 0]) == pytest.approx(math.sqrt(0.5))
+
+
+# --- 2.4 pre-grasp ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_4
+@pytest.mark.points(1)
+def test_pregrasp_backs_off_along_the_approach_axis(ch):
+    from scipy.spatial.transform import Rotation
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("xyz", [2.9, 0.3, 1.1]).as_matrix()
+    pose[:3, 3] = [0.1, -0.05, 0.03]
+    before = pose.copy()
+    pre = np.asarray(ch.pregrasp_pose(pose, 0.08))
+    assert np.array_equal(pose, before), "do not modify the grasp pose in place"
+    assert np.allclose(pre[:3, :3], pose[:3, :3]) and np.allclose(pre[3], [0, 0, 0, 1])
+    assert np.allclose(pre[:3, 3], pose[:3, 3] - 0.08 * pose[:3, 2])
+
+
+# --- 2.5 lift success -------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_5
+@pytest.mark.points(1)
+def test_lift_success_needs_the_last_heights_above_the_threshold(ch):
+    heights = [0.02, 0.1, 0.25, 0.31, 0.33, 0.34]
+    assert ch.lift_success(heights, 0.3)
+    assert ch.lift_success(heights, 0.3, hold_steps=3)
+    assert not ch.lift_success(heights, 0.3, hold_steps=4)
+    assert not ch.lift_success([0.02, 0.35, 0.29], 0.3)  # flung up, then dropped
+    assert not ch.lift_success([0.3], 0.3)  # strictly above
+    assert not ch.lift_success([], 0.3)
+    assert not ch.lift_success([0.4], 0.3, hold_steps=2)
+
+
+# --- 2.6 subsets ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_6
+@pytest.mark.points(2)
+def test_first_k_per_toy_is_nested_and_keeps_order(ch):
+    rng = np.random.default_rng(1)
+    # 4 toys x 10 demos, interleaved, each toy's demo indices in a shuffled order
+    orders = [rng.permutation(10) for _ in range(4)]
+    records = [dict(episode_id=i, toy_id=f"t{i % 4}", demo_index=int(orders[i % 4][i // 4])) for i in range(40)]
+    one = ch.first_k_per_toy(records, 1)
+    two = ch.first_k_per_toy(records, 2)
+    assert len(one) == 4 and len(two) == 8
+    assert {r["episode_id"] for r in one} < {r["episode_id"] for r in two}
+    assert [r["episode_id"] for r in two] == sorted(r["episode_id"] for r in two)  # input order kept
+    for toy in {r["toy_id"] for r in records}:
+        smallest = sorted(r["demo_index"] for r in records if r["toy_id"] == toy)[:2]
+        assert sorted(r["demo_index"] for r in two if r["toy_id"] == toy) == smallest
+    assert len(ch.first_k_per_toy(records, 100)) == 40
+
+
+# --- 2.7 grid ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_7
+@pytest.mark.points(1)
+def test_grid_placements_match_the_paper_grid(ch):
+    grid = ch.grid_placements(3)
+    assert len(grid) == 16
+    xy = [(x, y) for x, y, _ in grid]
+    offsets = (-0.075, -0.025, 0.025, 0.075)
+    assert xy == [(x, y) for x in offsets for y in offsets]
+    yaws = np.array([yaw for _, _, yaw in grid])
+    assert np.all((0 <= yaws) & (yaws < 2 * math.pi)) and len(set(yaws.round(6))) == 16
+    assert np.allclose(yaws, np.random.default_rng(3).uniform(0, 2 * math.pi, 16))
+    assert ch.grid_placements(3) == grid and ch.grid_placements(4) != grid
