@@ -327,3 +327,46 @@ def test_mask_sources():
     assert mask_source_from_name("noisy-box:0.8:seed=3") == NoisyBoxMask(0.8, 3)
     with pytest.raises(ValueError, match="unknown mask source"):
         mask_source_from_name("sam3")
+
+
+# ------------------------------------------------------------------------------------------ on-disk demos + CLI
+def write_demo_folder(root: Path, lengths=(3, 2)) -> Path:
+    """A tiny dataset in the documented on-disk layout (index.json + observations_128.h5), read by DemoDataset."""
+    import h5py
+
+    root.mkdir(parents=True, exist_ok=True)
+    records = []
+    with h5py.File(root / "observations_128.h5", "w") as f:
+        for i, n in enumerate(lengths):
+            group = f.create_group(f"traj_{i}")
+            for c, camera in enumerate(("left", "right", "wrist")):
+                rgb, mask = synthetic_batch(n, 128, seed=100 * i + c)
+                group.create_dataset(f"rgb/{camera}", data=rgb)
+                group.create_dataset(f"mask/{camera}", data=mask)
+            group.create_dataset("state", data=np.zeros((n, 8), np.float32))
+            group.create_dataset("action", data=np.ones((n, 8), np.float32))
+            records.append({"episode_id": i, "toy_id": f"toy{i}", "n_primitives": 1, "demo_index": 0, "length": n})
+    (root / "index.json").write_text(json.dumps(records))
+    return root
+
+
+def test_cli_on_a_demo_folder(tmp_path, encoder_dir):
+    from lego_min.sim.dataset import DemoDataset
+    from lego_min.vision.cli import run_features, run_pretrain
+    from lego_min.vision.mae import load_training_frames, PretrainConfig
+
+    demos = write_demo_folder(tmp_path / "demos")
+    frames = load_training_frames(PretrainConfig(data=str(demos), frame_stride=1))
+    assert frames.shape == (15, 128, 128, 3)  # 5 steps x 3 cameras
+    run_pretrain(["--data", str(demos), "--out", str(tmp_path / "enc"), "--steps", "2", "--batch-size", "4",
+                  "--no-progress"], prog="lego-min pretrain")
+    assert (tmp_path / "enc" / "model.safetensors").exists()
+    run_features(["--data", str(demos), "--encoder", str(encoder_dir), "--pooling", "cls"], prog="lego-min features")
+    [folder] = (demos / "features").iterdir()
+    cache = FeatureCache(folder)
+    assert cache.pooling == "cls" and cache.cameras == ("left", "right")
+    ds = DemoDataset(demos)
+    for record in ds.records:
+        episode = cache.load_episode(record["episode_id"])
+        assert episode["features"].shape == (record["length"], 2, 192)
+        np.testing.assert_array_equal(episode["action"], ds.load_episode(record["episode_id"])["action"])
