@@ -320,6 +320,11 @@ def _outputs_exist(record: dict) -> bool:
     return all(p.exists() for p in paths)
 
 
+def _same_sizes(recorded: dict, current: dict) -> bool:
+    """The recorded profile matches on every field both know (a field added to Profile later keeps old runs)."""
+    return bool(recorded) and all(recorded[k] == current[k] for k in recorded.keys() & current.keys())
+
+
 def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     """Run (or resume) every step of `profile` up to config.until; returns the Run."""
     config = config or PipelineConfig(profile=profile.name)
@@ -338,7 +343,7 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     redo, upstream_ran = set(config.redo), False
     for step in STEPS:
         record = run.record(step)
-        done = record is not None and record.get("profile") == profile_json and _outputs_exist(record)
+        done = record is not None and _same_sizes(record.get("profile", {}), profile_json) and _outputs_exist(record)
         if done and step not in redo and not upstream_ran:
             print(f"[{profile.name}] {step}: done ({record['seconds']:.0f} s), skipping")
         else:

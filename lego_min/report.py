@@ -155,7 +155,9 @@ def write_report(run, profile) -> Path:
         videos = [(p, root / "eval" / p / info["highlights_video"]) for p, info in results.items() if info.get("highlights_video")]
         if videos:
             parts.append("## Videos (successes first, then failures; left | right camera)\n")
-            parts += [f"- {POOLING_NAMES[p]}: [{os.path.relpath(v, root)}]({os.path.relpath(v, root)})\n" for p, v in videos]
+            for p, v in videos:
+                parts.append(f"- {POOLING_NAMES[p]}: [{os.path.relpath(v, root)}]({os.path.relpath(v, root)})\n")
+                parts.append(_figure(root, v.parent / "filmstrip.png", f"{POOLING_NAMES[p]}: recorded episodes (green bar: success, red: failure)"))
     else:
         parts.append("No evaluation results yet.\n")
     parts.append("## Figures from the earlier steps\n")

@@ -145,6 +145,7 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     assert saved["per_episode"] == info["per_episode"] and saved["config"]["execute_steps"] == 4
     assert "011_banana" in (out / "eval_table.md").read_text()
     assert (out / saved["video_paths"][0]).stat().st_size > 0 and (out / "highlights.mp4").exists()
+    assert (out / "filmstrip.png").exists()
 
 
 @pytest.mark.sim

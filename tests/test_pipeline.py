@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from _smoke_run import run_smoke_pipeline, smoke_env
@@ -49,3 +50,88 @@ def test_smoke_pipeline_runs_every_step_and_resumes(tmp_path_factory):
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("skipping") == len(pipeline.STEPS)
     assert json.loads((root / "steps" / "eval.json").read_text())["finished_at"] == records["eval"]["finished_at"]
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_evaluation_feeds_the_policy_what_training_saw(tmp_path_factory):
+    """Reset the eval env like demo 0: same images, masks, state, and the runner's features equal the cache's."""
+    import numpy as np
+
+    from lego_min.policy.evaluate import load_runner
+    from lego_min.sim.dataset import DemoDataset
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.sim.observe import observe
+    from lego_min.vision import FeatureCache
+
+    env_vars = smoke_env(tmp_path_factory)
+    root = Path(env_vars["LEGO_DATA"]) / "runs" / "smoke"
+    if not (root / "steps" / "train.json").exists():
+        assert run_smoke_pipeline(env_vars).returncode == 0
+    run = pipeline.Run("smoke", root)
+    demo = json.loads((root / "demos" / "trajectories.json").read_text())["episodes"][0]
+    runner = load_runner(Path(run.outputs("train")["checkpoints"]["detpool"]))
+    size = runner.config["features"]["image_size"]
+    stored = DemoDataset(root / "demos", image_size=size).load_episode(demo["episode_id"])
+    env = make_env(ObjectSpec.from_dict(demo["env_kwargs"]["obj"]), SceneConfig(image_size=size, cameras=runner.cameras))
+    try:
+        obs, _ = env.reset(**demo["reset_kwargs"])
+        live = observe(env, obs)
+    finally:
+        env.close()
+    for cam in runner.cameras:
+        assert np.array_equal(live.rgb[cam], stored["rgb"][cam][0]) and np.array_equal(live.mask[cam], stored["mask"][cam][0])
+    np.testing.assert_allclose(live.state, stored["state"][0], atol=1e-6)
+    cached = FeatureCache(run.outputs("features")["caches"]["detpool"]).load_episode(demo["episode_id"])["features"][0]
+    np.testing.assert_allclose(runner.encode(live.rgb, live.mask).numpy(), cached, atol=1e-4)
+
+
+class DemoReplayRunner:
+    """An oracle 'policy' with PolicyRunner's interface: at step t it predicts the demo's actions t .. t+K-1."""
+
+    cameras = ("left", "right")
+
+    def __init__(self, actions, chunk=16):
+        self.actions, self.chunk, self.t = actions, chunk, 0
+
+    def reset(self):
+        self.t = 0
+
+    def encode(self, rgb, mask):
+        return None
+
+    def act_features(self, features, state):
+        window = self.actions[self.t : self.t + self.chunk]
+        window = np.concatenate([window, np.repeat(window[-1:], self.chunk - len(window), axis=0)])
+        self.t += 1
+        return window
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_run_episode_succeeds_when_the_chunks_are_the_demo(tmp_path_factory):
+    """Open-loop chunks of the demo's own actions, executed 8 at a time, lift the toy: success is detected."""
+    from lego_min.policy.evaluate import run_episode
+    from lego_min.sim.dataset import DemoDataset
+    from lego_min.sim.env import Placement, SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+
+    env_vars = smoke_env(tmp_path_factory)
+    root = Path(env_vars["LEGO_DATA"]) / "runs" / "smoke"
+    if not (root / "steps" / "demos.json").exists():
+        assert run_smoke_pipeline(env_vars).returncode == 0
+    demo = json.loads((root / "demos" / "trajectories.json").read_text())["episodes"][0]
+    actions = DemoDataset(root / "demos", image_size=64).load_episode(demo["episode_id"])["action"]
+    env = make_env(ObjectSpec.from_dict(demo["env_kwargs"]["obj"]), SceneConfig(image_size=64, cameras=("left", "right")),
+                   max_episode_steps=len(actions) + 10)
+    try:
+        placement = Placement.coerce(demo["reset_kwargs"]["options"]["placement"])
+        result = run_episode(env, DemoReplayRunner(actions), placement, demo["reset_kwargs"]["seed"],
+                             execute_steps=8, max_steps=len(actions) + 5)
+        short = run_episode(env, DemoReplayRunner(actions), placement, demo["reset_kwargs"]["seed"],
+                            execute_steps=8, max_steps=len(actions) // 3)
+    finally:
+        env.close()
+    assert result["success"] and result["steps"] <= len(actions)
+    assert not short["success"] and short["steps"] == len(actions) // 3  # the time limit ends a trial

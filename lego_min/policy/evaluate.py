@@ -35,6 +35,7 @@ CONFIG_FILE = "eval_config.json"
 INFO_FILE = "eval_info.json"
 TABLE_FILE = "eval_table.md"
 HIGHLIGHTS_FILE = "highlights.mp4"
+FILMSTRIP_FILE = "filmstrip.png"
 GRID_SIZE = 16  # the paper's 4x4 grid
 
 
@@ -513,21 +514,30 @@ def markdown_table(info: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_highlights(out: Path, episodes: list[dict], per_outcome: int = 2) -> str | None:
-    """Concatenate up to `per_outcome` successful and failed episode videos into highlights.mp4."""
+def write_highlights(out: Path, episodes: list[dict], per_outcome: int = 2, strip_frames: int = 6) -> str | None:
+    """highlights.mp4: up to `per_outcome` successful then failed episode videos, one after the other;
+    filmstrip.png: the same episodes as rows of `strip_frames` frames (markdown shows images, not videos)."""
     import imageio.v2 as imageio
 
     chosen = [e for e in episodes if e.get("video") and e["success"]][:per_outcome]
     chosen += [e for e in episodes if e.get("video") and not e["success"]][:per_outcome]
-    frames = []
+    frames, rows = [], []
     for episode in chosen:
         path = out / episode["video"]
-        if path.exists():
-            clip = list(imageio.mimread(path, memtest=False))
-            frames += clip + [np.zeros_like(clip[0])] * 3  # a short black gap between episodes
+        if not path.exists():
+            continue
+        clip = list(imageio.mimread(path, memtest=False))
+        frames += clip + [np.zeros_like(clip[0])] * 3  # a short black gap between episodes
+        picks = np.linspace(0, len(clip) - 1, strip_frames).round().astype(int)
+        row = np.concatenate([clip[i] for i in picks], axis=1)
+        row[:4, :, :] = (0, 200, 0) if episode["success"] else (200, 0, 0)  # green bar: success, red: failure
+        rows.append(row)
     if not frames:
         return None
     imageio.mimwrite(out / HIGHLIGHTS_FILE, frames, fps=10, macro_block_size=1)
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
+    imageio.imwrite(out / FILMSTRIP_FILE, np.concatenate(rows, axis=0))
     return HIGHLIGHTS_FILE
 
 
