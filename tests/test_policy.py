@@ -83,7 +83,10 @@ def test_policy_reads_only_its_history_and_the_last_token_sees_every_step():
 
 def test_vit_b_preset_has_the_papers_size():
     config = policy_config_from_preset("vit-b", feature_dim=192)
-    blocks = sum(p.numel() for p in LegoPolicy(config).blocks.parameters())
+    from lego_min.policy.model import Block
+
+    assert (config.width, config.depth, config.heads) == (768, 12, 12)
+    blocks = config.depth * sum(p.numel() for p in Block(config).parameters())  # one block, not 86M weights
     assert 84e6 < blocks < 86e6  # 12 ViT-B blocks, 7.08M each (paper: 86M)
 
 
