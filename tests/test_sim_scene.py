@@ -58,7 +58,7 @@ def hold_still_and_measure(env, seconds: float = 1.0) -> float:
     start = base.obj.pose.p[0].clone()
     hold = base.agent.robot.get_qpos()[0, :8].clone()
     for _ in range(int(seconds * base.control_freq)):
-        env.step(hold)
+        base._step_action(hold)  # env.step without rendering the cameras (the physics is the same)
     return float((base.obj.pose.p[0] - start).norm())
 
 
@@ -79,7 +79,7 @@ def test_toys_render_with_mask_and_rest(env, kind):
 
 @pytest.mark.sim
 @pytest.mark.slow
-def test_every_ycb16_object_renders_with_mask(env):
+def test_every_ycb16_object_renders_with_mask_and_rests(env):
     ids = ycb16_ids()
     assert len(ids) == 16
     for object_id in ids:
@@ -87,15 +87,8 @@ def test_every_ycb16_object_renders_with_mask(env):
         check_views(observation, object_id)
         height = env.unwrapped.evaluate()["object_height"].item()
         assert 0.0 < height < 0.2, f"{object_id}: centre of mass {height:.3f} m above the table after reset"
-
-
-@pytest.mark.sim
-@pytest.mark.slow
-@pytest.mark.parametrize("object_id", ["001_chips_can", "011_banana", "056_tennis_ball"])
-def test_ycb_objects_rest_stably(env, object_id):
-    reset_observe(env, ObjectSpec.ycb(object_id), seed=3)
-    moved = hold_still_and_measure(env)
-    assert moved < 0.01, f"{object_id} moved {moved * 100:.1f} cm in 1 s after reset"
+        moved = hold_still_and_measure(env)
+        assert moved < 0.01, f"{object_id} moved {moved * 100:.1f} cm in 1 s after reset: not at rest"
 
 
 @pytest.mark.sim
