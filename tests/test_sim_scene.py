@@ -266,3 +266,13 @@ def test_toy_weighs_as_printed(env):
     properties = toy_mass_properties(toy)
     assert simulated == pytest.approx(properties.printed_mass, rel=0.02)
     assert properties.printed_mass < 0.5 * properties.mass  # a 10%-infill print is much lighter than solid PLA
+
+
+def test_package_observe_is_the_function_even_after_importing_its_module():
+    import importlib
+    import sys
+
+    importlib.import_module("lego_min.sim.observe")
+    import lego_min.sim as sim
+
+    assert callable(sim.observe) and sim.observe is sys.modules["lego_min.sim.observe"].observe

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import importlib
 
+# Imported now (numpy only): the module lego_min.sim.observe has the name of its function, and a later
+# `import lego_min.sim.observe` would otherwise leave the package attribute `observe` pointing at the module.
+from lego_min.sim.observe import Observation, observe, render_camera_grid  # noqa: E402
+
 _EXPORTS = {
     # scene (env.py, objects.py, cameras.py, observe.py)
     "ENV_ID": "lego_min.sim.env",
@@ -21,9 +25,6 @@ _EXPORTS = {
     "stable_poses": "lego_min.sim.objects",
     "POLICY_CAMERAS": "lego_min.sim.cameras",
     "ALL_CAMERAS": "lego_min.sim.cameras",
-    "Observation": "lego_min.sim.observe",
-    "observe": "lego_min.sim.observe",
-    "render_camera_grid": "lego_min.sim.observe",
     # demonstrations (grasps.py, planner.py, demos.py, recording.py, replay.py, dataset.py)
     "GraspConfig": "lego_min.sim.grasps",
     "Grasp": "lego_min.sim.grasps",
@@ -40,7 +41,7 @@ _EXPORTS = {
     "DatasetError": "lego_min.sim.recording",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = sorted([*_EXPORTS, "Observation", "observe", "render_camera_grid"])
 
 
 def __getattr__(name: str):
