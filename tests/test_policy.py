@@ -234,6 +234,8 @@ def test_resume_continues_exactly_where_the_run_stopped(tmp_path):
     # --resume continues <out>/checkpoints/last: at the last step already, it only re-saves
     train(tiny_train_config(tmp_path / "resumed", resume=True), source=source)
     assert len(losses(tmp_path / "resumed")) == 30
+    with pytest.raises(ValueError, match="beyond --steps 10"):
+        train(tiny_train_config(tmp_path / "resumed", resume=True, steps=10), source=source)
 
 
 def test_mismatched_checkpoints_name_what_differs(tmp_path):

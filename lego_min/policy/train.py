@@ -150,7 +150,10 @@ def _features_meta(config: TrainConfig, source) -> dict:
     spec = meta.pop("spec", {})  # a lego_min.vision FeatureCache: spec = everything its key depends on
     flat = {**spec, **{k: v for k, v in meta.items() if k != "encoder_load"}}
     path = getattr(source, "path", config.features)
-    flat["cache"] = None if path is None else str(path)
+    flat["cache"] = None if path is None else str(Path(path).resolve())
+    encoder = flat.get("encoder_checkpoint")
+    if encoder and Path(encoder).exists():  # absolute, so the runner finds it from any working directory
+        flat["encoder_checkpoint"] = str(Path(encoder).resolve())
     return flat
 
 
@@ -251,11 +254,14 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
                 f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "
                 f"these features give {len(dataset)}."
             )
-        load_state_dict_strict(model, {k: v.to(device) for k, v in state["model"].items()}, str(resume_from / TRAINING_STATE_FILE))
+        weights = {k: v.to(device) for k, v in state["model"].items()}
+        load_state_dict_strict(model, weights, str(resume_from / TRAINING_STATE_FILE))
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["torch_rng"])
         start_step, rows = state["step"], state["log"]
+        if start_step > config.steps:
+            raise ValueError(f"{resume_from} is at step {start_step}, beyond --steps {config.steps}; raise --steps.")
         normalizer = Normalizer.load(resume_from / "normalization.json")
         dataset.normalizer = normalizer
     if val_set is not None:
@@ -281,7 +287,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
             "log": rows,
             "n_windows": len(dataset),
         }
-        path = save_checkpoint(out / "checkpoints" / f"{step:06d}", model, normalizer, {**run_config, "step": step}, training_state)
+        folder = out / "checkpoints" / f"{step:06d}"
+        path = save_checkpoint(folder, model, normalizer, {**run_config, "step": step}, training_state)
         last = out / "checkpoints" / "last"
         if last.is_symlink() or last.exists():
             last.unlink()
@@ -294,7 +301,6 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     model.train()
     started = time.perf_counter()
     bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps, disable=not config.progress)
-    path = None
     for step in bar:
         batch = dataset.batch(batch_indices(step, len(dataset), config.batch_size, config.seed))
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
