@@ -197,15 +197,19 @@ def test_lowpoly_decimation_keeps_the_shape():
 
 @pytest.mark.sim
 @pytest.mark.slow
-def test_distractors_stand_apart_and_stay_out_of_the_mask():
+def test_distractors_wrist_camera_and_image_size():
     from lego_min.sim import SceneConfig, make_env, observe
 
-    env = make_env(ObjectSpec.toy(one_primitive_toy("cylinder")), SceneConfig(cameras=("left",), distractors=2))
+    config = SceneConfig(cameras=("left", "wrist"), distractors=2, image_size=96)
+    env = make_env(ObjectSpec.toy(one_primitive_toy("cylinder")), config)
     try:
         obs, _ = env.reset(seed=0)
         base = env.unwrapped
         assert len(base.distractor_actors) == 2
-        target_mask = observe(env, obs).mask["left"]
+        observation = observe(env, obs)
+        assert observation.rgb["wrist"].shape == (96, 96, 3)
+        assert observation.mask["wrist"].sum() > 20, "the wrist camera looks down at the workspace at the start"
+        target_mask = observation.mask["left"]
         segmentation = obs["sensor_data"]["left"]["segmentation"][0, ..., 0].numpy()
         distractor_ids = {int(a._objs[0].per_scene_id) for a in base.distractor_actors}
         assert any((segmentation == i).any() for i in distractor_ids), "no distractor is in view"
