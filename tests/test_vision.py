@@ -370,3 +370,15 @@ def test_cli_on_a_demo_folder(tmp_path, encoder_dir):
         episode = cache.load_episode(record["episode_id"])
         assert episode["features"].shape == (record["length"], 2, 192)
         np.testing.assert_array_equal(episode["action"], ds.load_episode(record["episode_id"])["action"])
+
+
+def test_unknown_encoder_weights_are_an_error_and_init_from_pth(tmp_path):
+    from lego_min.vision.mae import PretrainConfig, build_model
+
+    state = ViT(SMALL).state_dict()
+    with pytest.raises(ValueError, match="does not implement"):
+        load_pretrained(ViT(SMALL), {**state, "blocks.0.ls1.gamma": torch.ones(64)})
+    path = tmp_path / "mvp_like.pth"
+    torch.save({"model": state}, path)
+    mae, note = build_model(PretrainConfig(data="synthetic", init=str(path), image_size=128))
+    assert mae.vit.config.width == 64 and mae.vit.config.grid == 8 and "interpolated 4x4 -> 8x8" in note

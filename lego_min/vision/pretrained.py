@@ -104,12 +104,14 @@ def load_pretrained(vit: ViT, path_or_state, strict: bool = True) -> LoadReport:
     state = path_or_state if isinstance(path_or_state, dict) else read_state_dict(path_or_state)
     report = LoadReport()
     own = vit.state_dict()
-    encoder_state = {}
+    encoder_state, unexpected = {}, []
     for key, value in state.items():
-        if key.startswith(IGNORED_PREFIXES) or key not in own:
+        if key.startswith(IGNORED_PREFIXES):
             report.ignored.append(key)
-        else:
+        elif key in own:
             encoder_state[key] = value
+        else:  # e.g. LayerScale (`ls1.gamma`) or register tokens: a ViT variant this file does not implement
+            unexpected.append(key)
     if "pos_embed" in encoder_state:
         old_grid = grid_of(encoder_state["pos_embed"].shape[1] - 1)
         if old_grid != vit.config.grid:
@@ -118,6 +120,10 @@ def load_pretrained(vit: ViT, path_or_state, strict: bool = True) -> LoadReport:
     wrong = [f"{k}: checkpoint {tuple(v.shape)} vs model {tuple(own[k].shape)}"
              for k, v in encoder_state.items() if v.shape != own[k].shape]
     missing = sorted(set(own) - set(encoder_state))
+    if strict and unexpected:
+        raise ValueError(f"checkpoint has encoder weights this ViT does not have: {unexpected[:5]}; it is a ViT "
+                         "variant lego_min.vision does not implement (pass strict=False to skip them at your risk).")
+    report.ignored += unexpected
     if strict and (wrong or missing):
         hint = vit_config_from_state_dict(state) if "patch_embed.proj.weight" in state else None
         raise ValueError(
