@@ -36,9 +36,10 @@ def observe(env, obs: dict | None = None) -> Observation:
     for name, data in obs["sensor_data"].items():
         if "rgb" not in data:
             continue
+        if "segmentation" not in data:
+            raise ValueError(f"observe() needs the target masks: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
         rgb[name] = _numpy(data["rgb"])[..., :3].astype(np.uint8)
-        if "segmentation" in data:
-            mask[name] = _numpy(data["segmentation"])[..., 0] == base.target_seg_id
+        mask[name] = _numpy(data["segmentation"])[..., 0] == base.target_seg_id
         if "sensor_param" in obs and name in obs["sensor_param"]:
             params[name] = {k: _numpy(v) for k, v in obs["sensor_param"][name].items()}
     return Observation(rgb=rgb, mask=mask, state=robot_state(env), camera_params=params)
