@@ -23,15 +23,18 @@ import numpy as np
 import torch
 
 
-def timed(fn, repeats: int, warmup: int = 3) -> np.ndarray:
+def timed(fn, repeats: int, warmup: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """(wall ms, CPU ms) per call. On a loaded machine wall time includes waiting for a core; with one
+    thread, CPU time is close to what the call takes on an idle machine."""
     for _ in range(warmup):
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return np.array(times) * 1000  # ms
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return np.array(wall) * 1000, np.array(cpu) * 1000
 
 
 def make_checkpoint(out, preset: str, feature_dim: int) -> "Path":  # noqa: F821
@@ -55,13 +58,14 @@ def bench_inference(checkpoint, repeats: int) -> dict:
     mask = {cam: s[1] for cam, s in scenes.items()}
     state = np.zeros(8, dtype=np.float32)
     with torch.inference_mode():
-        total = timed(lambda: runner.act(rgb, mask, state), repeats)
-        encode = timed(lambda: runner.encode(rgb, mask), repeats)
+        total, total_cpu = timed(lambda: runner.act(rgb, mask, state), repeats)
+        encode, _ = timed(lambda: runner.encode(rgb, mask), repeats)
         features = runner.encode(rgb, mask)
-        policy = timed(lambda: runner.act_features(features, state), repeats)
+        policy, _ = timed(lambda: runner.act_features(features, state), repeats)
     return {
         "act_ms_median": float(np.median(total)),
         "act_ms_p90": float(np.percentile(total, 90)),
+        "act_cpu_ms_median": float(np.median(total_cpu)),
         "encoder_two_cameras_ms_median": float(np.median(encode)),
         "policy_only_ms_median": float(np.median(policy)),
         "policy_parameters_M": runner.model.num_parameters() / 1e6,
@@ -93,8 +97,8 @@ def bench_training(source, preset: str, batch_size: int, steps: int) -> dict:
         loss.backward()
         optimizer.step()
 
-    step_ms = timed(train_step, steps)
-    gather_ms = timed(gather, steps)
+    step_ms, step_cpu_ms = timed(train_step, steps)
+    gather_ms, _ = timed(gather, steps)
     return {
         "preset": preset,
         "input_kind": dataset.input_kind,
@@ -103,6 +107,7 @@ def bench_training(source, preset: str, batch_size: int, steps: int) -> dict:
         "step_ms_median": float(np.median(step_ms)),
         "batch_gather_ms_median": float(np.median(gather_ms)),
         "samples_per_s": float(batch_size / (np.median(step_ms) / 1000)),
+        "samples_per_cpu_s": float(batch_size / (np.median(step_cpu_ms) / 1000)),
         "policy_parameters_M": model.num_parameters() / 1e6,
     }
 
@@ -133,7 +138,7 @@ def main() -> None:
     print(
         f"inference per control step ({args.preset} policy, {inference['policy_parameters_M']:.1f}M, + DetPool ViT "
         f"width 192 depth 6 on 2 x 128 px): median {inference['act_ms_median']:.1f} ms, p90 "
-        f"{inference['act_ms_p90']:.1f} ms (encoder {inference['encoder_two_cameras_ms_median']:.1f} ms, policy "
+        f"{inference['act_ms_p90']:.1f} ms, CPU time {inference['act_cpu_ms_median']:.1f} ms (encoder {inference['encoder_two_cameras_ms_median']:.1f} ms, policy "
         f"{inference['policy_only_ms_median']:.1f} ms); target <= 20 ms"
     )
     if args.features:
@@ -145,6 +150,7 @@ def main() -> None:
     training = bench_training(source, args.preset, args.batch_size, args.steps)
     print(
         f"training from features ({name}): {training['samples_per_s']:.0f} samples/s "
+        f"({training['samples_per_cpu_s']:.0f} per CPU-second) "
         f"(step {training['step_ms_median']:.1f} ms at batch {args.batch_size}, of which batch gathering "
         f"{training['batch_gather_ms_median']:.2f} ms)"
     )
