@@ -390,7 +390,7 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## An encoder: MAE pretraining on toy frames
 #
-# If `lego-min pretrain` has already written an encoder to `data/encoder/`, we use it. Otherwise we pretrain a
+# If `lego-min pretrain` (or the pipeline) has already written an encoder under `data/`, we use it. Otherwise we pretrain a
 # small one here: on the rendered demo frames if there are any under `data/`, else on synthetic table-top
 # scenes (a stand-in; the pipeline pretrains on the real demos). The figure shows, per row: the frame, the 25%
 # of patches the encoder sees, the decoder's guess for the hidden 75%, and the guess with visible patches pasted
@@ -399,9 +399,11 @@ if __name__ == "__main__":
 
 # %%
 if __name__ == "__main__":
-    existing = data_dir() / "encoder"
-    if (existing / "config.json").exists():
-        encoder_dir = existing
+    # `lego-min pretrain` writes data/encoder; the pipeline writes data/runs/<profile>/encoder
+    candidates = [data_dir() / "encoder"] + [data_dir() / "runs" / p / "encoder" for p in ("course", "quick")]
+    existing = [c for c in candidates if (c / "config.json").exists()]
+    if existing:
+        encoder_dir = existing[0]
         print(f"using the pretrained encoder in {encoder_dir}")
     else:
         demos = find_demo_dataset()

@@ -273,6 +273,12 @@ def test_feature_cache_matches_encoder_and_reuses(tmp_path, encoder_dir):
     assert again.path == cache.path and ds.loads == loads, "an up-to-date cache must not be recomputed"
     assert sorted(again.episode_ids) == ["0", "1"]
 
+    # episode 1 re-rendered with another length: only it is recomputed
+    longer = TinyDemos(tmp_path, lengths=(3, 4))
+    longer.episodes[0] = ds.episodes[0]
+    build_feature_cache(longer, encoder_dir, "detpool", progress=False)
+    assert longer.loads == 1 and cache.load_episode(1)["features"].shape == (4, 2, 192)
+
 
 def test_feature_cache_key_changes_rebuild(tmp_path, encoder_dir):
     ds = TinyDemos(tmp_path, lengths=(2,))

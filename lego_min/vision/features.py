@@ -179,27 +179,34 @@ def build_feature_cache(dataset, encoder_checkpoint, pooling: str = "detpool", c
 
     import h5py
 
-    todo = [e for e in episode_ids(ds)]
+    lengths = {r["episode_id"]: r.get("length") for r in ds.records}
     with h5py.File(folder / FEATURES_FILE, "a") as f:
-        todo = [e for e in todo if not (_group(e) in f and f[_group(e)].attrs.get("complete", False))]
+
+        def up_to_date(e):  # complete, and as long as the dataset says (a re-rendered dataset is recomputed)
+            group = f.get(_group(e))
+            return (group is not None and group.attrs.get("complete", False)
+                    and (lengths[e] is None or group["state"].shape[0] == lengths[e]))
+
+        todo = [e for e in episode_ids(ds) if not up_to_date(e)]
         for episode_id in tqdm(todo, desc=f"features {pooling}", disable=not progress or not todo):
             episode = ds.load_episode(episode_id)
-            per_camera, visible = [], []
-            for camera in cameras:
-                if camera not in episode["rgb"]:
-                    raise KeyError(f"camera {camera!r} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
-                rgb = np.asarray(episode["rgb"][camera])
-                gt = episode.get("mask", {}).get(camera)
-                masks = _frame_masks(source, rgb, gt, episode_id, camera)
-                out, vis = encode_frames(encoder, rgb, masks, batch_size, tokens=store_tokens)
-                per_camera.append(out)
-                visible.append(vis)
+            missing = [c for c in cameras if c not in episode["rgb"]]
+            if missing:
+                raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
+            T = len(episode["state"])
+            # all cameras in one stream of frames, so every forward pass gets a full batch
+            rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])
+            masks = np.concatenate([_frame_masks(source, np.asarray(episode["rgb"][c]), episode.get("mask", {}).get(c),
+                                                 episode_id, c) for c in cameras])
+            out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=store_tokens)
+            out = out.reshape(len(cameras), T, *out.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
+            visible = visible.reshape(len(cameras), T).T
             name = _group(episode_id)
-            if name in f:  # an interrupted earlier build
+            if name in f:  # an interrupted or outdated earlier build
                 del f[name]
             group = f.create_group(name)
-            group.create_dataset(meta["kind"], data=np.stack(per_camera, axis=1))
-            group.create_dataset("visible", data=np.stack(visible, axis=1))
+            group.create_dataset(meta["kind"], data=np.ascontiguousarray(out))
+            group.create_dataset("visible", data=np.ascontiguousarray(visible))
             group.create_dataset("state", data=np.asarray(episode["state"], dtype=np.float32))
             group.create_dataset("action", data=np.asarray(episode["action"], dtype=np.float32))
             group.attrs["complete"] = True
