@@ -377,7 +377,7 @@ if __name__ == "__main__":
     order = np.concatenate([[0], 1 + np.flatnonzero(patches0[0]), 1 + np.flatnonzero(~patches0[0])])
     fig, axes = plt.subplots(1, 2, figsize=(9, 4.2))
     axes[0].imshow(allowed, cmap="gray_r", interpolation="nearest")
-    axes[0].set_title("token order: CLS, patch 0..63")
+    axes[0].set_title("token order: CLS, patch 0..63 (black: may attend)")
     axes[1].imshow(allowed[np.ix_(order, order)], cmap="gray_r", interpolation="nearest")
     axes[1].set_title(f"sorted: CLS, {patches0.sum()} object, {(~patches0).sum()} other")
     for ax in axes:

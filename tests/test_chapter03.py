@@ -15,7 +15,7 @@ from lego_min.paths import REPO_ROOT
 @pytest.mark.slow
 @pytest.mark.sim
 def test_chapter03_quick_run_writes_figures(tmp_path):
-    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "2"}
+    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "1"}
     result = subprocess.run([sys.executable, str(REPO_ROOT / "solutions" / "03_detpool.py")], env=env,
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -388,3 +388,12 @@ def test_unknown_encoder_weights_are_an_error_and_init_from_pth(tmp_path):
     torch.save({"model": state}, path)
     mae, note = build_model(PretrainConfig(data="synthetic", init=str(path), image_size=128))
     assert mae.vit.config.width == 64 and mae.vit.config.grid == 8 and "interpolated 4x4 -> 8x8" in note
+
+
+def test_pos_embed_without_cls_row_loads():
+    source = ViT(SMALL)
+    state = dict(source.state_dict())
+    state["pos_embed"] = state["pos_embed"][:, 1:].clone()  # timm no_embed_class layout: (1, N, D)
+    target = ViT(SMALL)
+    load_pretrained(target, state)
+    assert torch.equal(target.pos_embed[:, 1:], source.pos_embed[:, 1:]) and not target.pos_embed[:, 0].any()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from .masks import DEFAULT_PATCH_THRESHOLD
 
@@ -23,7 +24,7 @@ def run_pretrain(argv: list[str], prog: str) -> int:
 class FeaturesConfig:
     data: str  # the demo dataset folder
     encoder: str  # a `lego-min pretrain` folder, an MAE/MVP .pth or a timm state dict
-    pooling: str = "detpool"  # detpool | mean | cls | attn (attn stores output tokens)
+    pooling: Literal["detpool", "mean", "cls", "attn"] = "detpool"  # attn stores the output tokens (float16)
     cameras: tuple[str, ...] = ("left", "right")
     patch_threshold: float = DEFAULT_PATCH_THRESHOLD
     mask_source: str = "gt"  # gt | box | grabcut | noisy-box:IOU[:seed=N]

@@ -79,7 +79,8 @@ def vit_config_from_state_dict(state: dict[str, torch.Tensor], image_size: int |
     width, _, patch, _ = state["patch_embed.proj.weight"].shape
     depth = 1 + max(int(k.split(".")[1]) for k in state if k.startswith("blocks."))
     mlp_hidden = state["blocks.0.mlp.fc1.weight"].shape[0]
-    native = grid_of(state["pos_embed"].shape[1] - 1) * patch
+    rows = state["pos_embed"].shape[1]
+    native = grid_of(rows if _is_square(rows) else rows - 1) * patch
     return ViTConfig(image_size=image_size or native, patch_size=patch, width=width, depth=depth,
                      heads=heads or default_heads(width), mlp_ratio=mlp_hidden / width)
 
@@ -94,6 +95,14 @@ def interpolate_pos_embed(pos_embed: torch.Tensor, grid: int) -> torch.Tensor:
     patches = patches.reshape(1, old, old, D).permute(0, 3, 1, 2).float()
     patches = F.interpolate(patches, size=(grid, grid), mode="bicubic", align_corners=False)
     return torch.cat([cls, patches.permute(0, 2, 3, 1).reshape(1, grid * grid, D).to(pos_embed.dtype)], dim=1)
+
+
+def _is_square(n: int) -> bool:
+    return int(round(n**0.5)) ** 2 == n and not _is_square_plus_one(n)
+
+
+def _is_square_plus_one(n: int) -> bool:
+    return n > 1 and int(round((n - 1) ** 0.5)) ** 2 == n - 1
 
 
 def load_pretrained(vit: ViT, path_or_state, strict: bool = True) -> LoadReport:
@@ -112,6 +121,10 @@ def load_pretrained(vit: ViT, path_or_state, strict: bool = True) -> LoadReport:
             encoder_state[key] = value
         else:  # e.g. LayerScale (`ls1.gamma`) or register tokens: a ViT variant this file does not implement
             unexpected.append(key)
+    if "pos_embed" in encoder_state and _is_square(encoder_state["pos_embed"].shape[1]):
+        # timm's no_embed_class models keep no CLS row: give CLS a zero position, as MAE's table does
+        pe = encoder_state["pos_embed"]
+        encoder_state["pos_embed"] = torch.cat([torch.zeros_like(pe[:, :1]), pe], dim=1)
     if "pos_embed" in encoder_state:
         old_grid = grid_of(encoder_state["pos_embed"].shape[1] - 1)
         if old_grid != vit.config.grid:
