@@ -360,6 +360,10 @@ def test_trains_from_a_feature_cache_and_acts_on_images(tmp_path, pooling):
     other = vision.VisionEncoder(vision.ViT(vision.ViTConfig(image_size=32, patch_size=16, width=64, depth=1, heads=1)))
     with pytest.raises(CheckpointMismatchError, match="weights differ"):
         PolicyRunner(checkpoint, encoder=other)
+    if pooling == "detpool":  # same weights, other pooling: the features would not be the trained ones
+        same_weights = vision.VisionEncoder(vision.load_encoder(tmp_path / "vit.pth")[0], pooling="mean")
+        with pytest.raises(CheckpointMismatchError, match="pools with 'mean'"):
+            PolicyRunner(checkpoint, encoder=same_weights)
 
 
 def test_held_out_episodes_are_logged_and_never_trained_on(tmp_path):

@@ -60,6 +60,22 @@ def check_encoder_digest(encoder, features_meta: dict) -> None:
         )
 
 
+def check_encoder_pooling(encoder, features_meta: dict, input_kind: str) -> None:
+    """A pooled-feature policy needs the encoder's pooling to be the one its features were made with."""
+    given, trained = getattr(encoder, "pooling", None), features_meta.get("pooling")
+    if given is None or trained is None:
+        return
+    if input_kind == "tokens":
+        ok = given != "detpool"  # the attention pool reads full-attention output tokens
+    else:
+        ok = given == trained
+    if not ok:
+        raise CheckpointMismatchError(
+            f"the encoder pools with {given!r} but the policy was trained on {trained!r} features; "
+            f"pass VisionEncoder(vit, pooling={'mean' if trained == 'attn' else trained!r})."
+        )
+
+
 class PolicyRunner:
     """Frozen encoder + trained policy + the observation history; `act` returns absolute actions (K, 8)."""
 
@@ -79,9 +95,10 @@ class PolicyRunner:
         if dim is not None and dim != self.policy_config.feature_dim:
             raise CheckpointMismatchError(
                 f"the encoder gives {dim}-D features but the policy in {checkpoint_dir} was trained on "
-                f"{self.policy_config.feature_dim}-D ones (encoder in config.json: {features_meta.get('encoder_checkpoint')})."
+                f"{self.policy_config.feature_dim}-D ones (encoder: {features_meta.get('encoder_checkpoint')})."
             )
         check_encoder_digest(self.encoder, features_meta)
+        check_encoder_pooling(self.encoder, features_meta, self.policy_config.input_kind)
         if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()
         self.reset()
