@@ -397,3 +397,9 @@ def test_pos_embed_without_cls_row_loads():
     target = ViT(SMALL)
     load_pretrained(target, state)
     assert torch.equal(target.pos_embed[:, 1:], source.pos_embed[:, 1:]) and not target.pos_embed[:, 0].any()
+
+
+def test_freeze_keeps_only_the_attention_pool_trainable():
+    encoder = VisionEncoder(ViT(SMALL), "attn").freeze()
+    trainable = {n for n, p in encoder.named_parameters() if p.requires_grad}
+    assert trainable and all(n.startswith("attention_pool.") for n in trainable) and not encoder.training

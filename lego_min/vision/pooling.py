@@ -102,6 +102,12 @@ class VisionEncoder(nn.Module):
     def dim(self) -> int:
         return self.vit.config.width
 
+    def freeze(self) -> "VisionEncoder":
+        """Freeze the ViT for control (the paper keeps its pretrained encoder fixed); an AttentionPool stays
+        trainable. Returns self, in eval mode."""
+        self.vit.requires_grad_(False)
+        return self.eval()
+
     def _run(self, images, masks) -> EncoderOutput:
         device = self.vit.cls_token.device
         pixels = preprocess_images(images, self.vit.config.image_size).to(device)

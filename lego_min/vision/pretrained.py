@@ -175,5 +175,5 @@ def state_dict_digest(module: torch.nn.Module) -> str:
     for key, value in sorted(module.state_dict().items()):
         t = value.detach().cpu().contiguous()
         h.update(f"{key}:{tuple(t.shape)}:{t.dtype};".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(t.reshape(-1).view(torch.uint8).numpy().data if t.numel() else b"")  # no copy
     return h.hexdigest()
