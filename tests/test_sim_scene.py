@@ -280,3 +280,26 @@ def test_package_observe_is_the_function_even_after_importing_its_module():
     import lego_min.sim as sim
 
     assert callable(sim.observe) and sim.observe is sys.modules["lego_min.sim.observe"].observe
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_reset_after_a_low_final_action_leaves_the_new_object_alone(env):
+    """The arm's drives still aim at the last action during the settle steps of the next reset."""
+    spec = ObjectSpec.ycb("003_cracker_box")
+    placement = Placement(0.0, 0.0, 0.0)
+    reset_observe(env, spec, seed=9, placement=placement)
+    base = env.unwrapped
+    resting = base.obj.pose.p[0].clone()
+    low = base.agent.robot.get_qpos()[0, :8].clone()
+    low[1] += 0.9  # shoulder forward: the hand sweeps down through the workspace
+    low[3] += 0.6
+    for _ in range(30):
+        base._step_action(low)  # the hand comes down onto the box (TCP ~7 cm above the table)
+    settle_steps = base.scene_config.settle_steps
+    base.scene_config.settle_steps = 60  # long enough for a stray arm to get there
+    try:
+        reset_observe(env, spec, seed=9, placement=placement)
+    finally:
+        base.scene_config.settle_steps = settle_steps
+    assert float((base.obj.pose.p[0] - resting).norm()) < 0.005

@@ -188,6 +188,9 @@ class LegoPickEnv(BaseEnv):
         self.com_local = np.asarray(object_geometry(self.obj_spec).center_mass, dtype=np.float32)
         self.distractor_rest = [stable_poses(s) for s in self.distractor_specs]
         self.target_seg_id = int(self.obj._objs[0].per_scene_id)
+        # until an episode is initialised (a reset to recorded env states skips that): the likeliest rest
+        self.placement = None
+        self.rest_height = float((self.rest_poses[0][:3, :3] @ self.com_local + self.rest_poses[0][:3, 3])[2])
 
     # ------------------------------------------------------------------ episodes
     def reset(self, seed=None, options=None):
@@ -243,6 +246,9 @@ class LegoPickEnv(BaseEnv):
 
     def _settle(self, qpos: np.ndarray):
         """Let the dropped objects come to rest; the robot is put back where it was after."""
+        # hold the arm where it is: its drives still aim at the last episode's final (maybe low) action
+        robot = self.agent.robot
+        robot.set_joint_drive_targets(torch.as_tensor(qpos[None], dtype=torch.float32), joints=robot.active_joints)
         for _ in range(self.scene_config.settle_steps):
             self.scene.step()
         for actor in [self.obj, *self.distractor_actors]:
