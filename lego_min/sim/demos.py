@@ -386,9 +386,11 @@ def _worker(args) -> list[dict]:
             if _queue is not None:
                 _queue.put(("episode", episode.toy_id))
 
+        cpu0 = time.process_time()
         stats = collect_toy_demos(env, planner, toy, toy_index, demos_per_toy, toy_index * demos_per_toy, config,
                                   set(skip), seed, max_attempts, on_episode=store)
         stats_dict = asdict(stats)
+        stats_dict["cpu_seconds"] = time.process_time() - cpu0  # this toy's cost without start-up or contention
         recording.atomic_write_text(Path(out) / "stats" / f"{toy.toy_id}.json", json.dumps(stats_dict))
         all_stats.append(stats_dict)
         if queue is not None:

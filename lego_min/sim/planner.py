@@ -21,8 +21,10 @@ MOVE_GROUP = "panda_hand_tcp"
 class PlannerConfig:
     """Speed limits and collision settings for planning."""
 
-    joint_vel_scale: float = 0.9  # fraction of the URDF velocity limits used by time parameterisation
-    joint_acc_scale: float = 0.9
+    # Time parameterisation limits (rad/s, rad/s^2) for every arm joint. mplib 0.1.1 defaults to 1 and 1
+    # (not the URDF's limits); ManiSkill's examples use 0.9 (~125-step demos); 1.5 and 2.5 give ~85 steps with the same success. Faster paths mean shorter demos, fewer frames.
+    joint_vel_limit: float = 1.5  # the Panda's own limits are 2.2-2.6 rad/s
+    joint_acc_limit: float = 2.5
     obstacle_radius: float = 0.002  # buffer around each obstacle point, metres
     rrt_time: float = 1.0  # seconds RRTConnect may search when a straight screw motion is blocked
     ik_restarts: int = 8
@@ -87,8 +89,8 @@ class ArmPlanner:
         )
         root = robot.pose.sp
         self.planner.set_base_pose(np.concatenate([root.p, root.q]))
-        self.planner.joint_vel_limits = np.asarray(self.planner.joint_vel_limits) * config.joint_vel_scale
-        self.planner.joint_acc_limits = np.asarray(self.planner.joint_acc_limits) * config.joint_acc_scale
+        self.planner.joint_vel_limits = np.full(ARM_DOF, config.joint_vel_limit)
+        self.planner.joint_acc_limits = np.full(ARM_DOF, config.joint_acc_limit)
         self._has_obstacles = False
 
     def set_obstacles(self, points: np.ndarray | None) -> None:

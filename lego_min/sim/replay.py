@@ -29,7 +29,8 @@ DEFAULT_CAMERAS = ("left", "right")
 class RenderTiming:
     episodes: int = 0
     frames: int = 0
-    seconds: float = 0.0
+    seconds: float = 0.0  # wall time in render_episode (scene reset + frames), env creation excluded
+    cpu_seconds: float = 0.0  # the same in CPU time: the cost without contention
 
 
 def observations_path(dataset_dir: Path, image_size: int) -> Path:
@@ -106,9 +107,10 @@ def _render_worker(args) -> RenderTiming:
         data = recording.read_trajectory(dataset_dir, episode_id)
         if env is None:
             env = make_render_env(record, image_size, cameras, scene_overrides)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         obs = render_episode(env, record, data)
         timing.seconds += time.perf_counter() - t0
+        timing.cpu_seconds += time.process_time() - c0
         timing.frames += len(obs["action"]) * len(cameras)
         timing.episodes += 1
         _write_observation_file(parts / f"ep_{episode_id:06d}.h5", episode_id, obs)
@@ -162,6 +164,7 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
                     timing.episodes += t.episodes
                     timing.frames += t.frames
                     timing.seconds += t.seconds
+                    timing.cpu_seconds += t.cpu_seconds
     bar.close()
     out = observations_path(dataset_dir, image_size)
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
@@ -173,8 +176,9 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
         merged.attrs["cameras"] = list(cameras)
     os.replace(tmp, out)
     recording.atomic_write_text(dataset_dir / f"render_{image_size}.json", __import__("json").dumps(
-        dict(episodes=timing.episodes, frames=timing.frames, seconds=timing.seconds,
-             ms_per_frame=1000 * timing.seconds / max(timing.frames, 1), cameras=list(cameras))))
+        dict(episodes=timing.episodes, frames=timing.frames, seconds=timing.seconds, cpu_seconds=timing.cpu_seconds,
+             ms_per_frame=1000 * timing.seconds / max(timing.frames, 1),
+             cpu_ms_per_frame=1000 * timing.cpu_seconds / max(timing.frames, 1), cameras=list(cameras))))
     return out
 
 
