@@ -18,12 +18,12 @@ import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+
 import numpy as np
 import trimesh
 
 from lego_min.paths import ycb_dir
 
-PLA_DENSITY = 1240.0  # kg/m^3, the toys are 3D-printed in PLA
 TOY_MASS_MODES = ("printed", "solid")
 RING_SEGMENTS = 16  # boxes per ring: a closed 16-gon is within 2% of the circle's radius
 SOURCES = ("toy", "ycb", "maniskill_ycb")
