@@ -130,7 +130,12 @@ def _as_spec(obj) -> ObjectSpec:
 
 @register_env(ENV_ID, max_episode_steps=MAX_EPISODE_STEPS)
 class LegoPickEnv(BaseEnv):
-    """Pick one object (an ObjectSpec) off the table and lift it above `SceneConfig.success_height`."""
+    """Pick one object (an ObjectSpec) off the table and lift it above `SceneConfig.success_height`.
+
+    reset options: "placement" (a Placement or its dict; default: sampled over the workspace square) and
+    "object" (an ObjectSpec or its dict: swaps the target, rebuilding the scene only when it changed).
+    After a reset, `env.unwrapped.placement` is the placement used, with the resting pose it drew.
+    """
 
     SUPPORTED_ROBOTS = ["panda", "panda_lowpoly"]
 
