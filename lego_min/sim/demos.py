@@ -40,6 +40,8 @@ class DemoConfig:
     settle_steps: int = 3  # control steps holding a waypoint so the PD arm catches up before the next phase
     hold_steps: int = 4  # steps at the top before success is judged
     max_candidates: int = 6  # grasp candidates tried (planned) per reset
+    max_reach_steps: int = 60  # longest accepted path to the pre-grasp (3 s); RRT detours are rejected
+    max_episode_steps: int = 180  # the env's time limit is 200 steps
     max_executions: int = 2  # candidates executed in physics per reset (each one costs a fresh reset)
     table_obstacle: bool = True  # add the table top to the planner's obstacles
     grasp: GraspConfig = field(default_factory=GraspConfig)
@@ -149,6 +151,8 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     for grasp in candidates[: config.max_candidates]:
         grasp_pose = grasp.matrix()
         pre = planner.plan_to(offset_pose(grasp_pose, config.pregrasp_distance), start)
+        if pre.ok and len(pre.positions) > config.max_reach_steps:
+            pre.status = "plan_fail"  # a long detour: a poor demonstration to imitate
         if not pre.ok:
             failures[pre.status] = failures.get(pre.status, 0) + 1
             continue
@@ -184,6 +188,9 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     lift = planner.plan_to(lift_pose, _current_qpos(env), avoid_obstacles=False, allow_rrt=False)
     plan_seconds += time.perf_counter() - t2
     if not lift.ok:
+        failures["lift_plan_fail"] = failures.get("lift_plan_fail", 0) + 1
+        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+    if len(rec.actions) + len(lift.positions) + config.hold_steps > config.max_episode_steps:
         failures["lift_plan_fail"] = failures.get("lift_plan_fail", 0) + 1
         return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
     t3 = time.perf_counter()
@@ -227,24 +234,33 @@ def demo_seed(base_seed: int, toy_index: int, demo_index: int, attempt: int) -> 
 
 def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_toy: int, first_episode_id: int,
                       config: DemoConfig, skip: set[int], base_seed: int = 0, max_attempts_per_demo: int = 6,
-                      on_episode=None) -> ToyStats:
+                      on_episode=None, give_up_after: int = 8) -> ToyStats:
     """Collect `demos_per_toy` successful demos of one toy; `on_episode(Episode)` stores each one."""
     from lego_min.sim.objects import ObjectSpec
 
     spec = ObjectSpec.toy(toy)
     stats = ToyStats(toy.toy_id, toy.n_primitives)
     used_local: list[np.ndarray] = []  # grasp centres of earlier demos, object frame
+    ungraspable_poses: set[int] = set()  # resting poses in which no grasp candidate was found
     first_reset = True
     for demo_index in range(demos_per_toy):
         episode_id = first_episode_id + demo_index
         if episode_id in skip:
             continue
+        if stats.successes == 0 and stats.attempts >= give_up_after:
+            break  # nothing worked on this toy so far: stop spending time on it (stats.json lists it)
         for attempt in range(max_attempts_per_demo):
             seed = demo_seed(base_seed, toy_index, demo_index, attempt)
             options = {"object": spec} if first_reset else {}
             env.reset(seed=seed, options=options)
             first_reset = False
             placement = resolved_placement(env)
+            n_poses = len(env.unwrapped.rest_poses)
+            if placement["pose_index"] in ungraspable_poses and len(ungraspable_poses) < n_poses:
+                # this resting pose offered no grasp before (e.g. a wide plate lying flat): use the most likely other one
+                placement["pose_index"] = min(set(range(n_poses)) - ungraspable_poses)
+                env.reset(seed=seed, options={"placement": placement})
+                placement = resolved_placement(env)
             rng = np.random.default_rng(seed)
             t0 = time.perf_counter()
             mesh, com = object_world_mesh(env)
@@ -254,6 +270,8 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             grasp_seconds = time.perf_counter() - t0
             result = plan_and_execute(env, planner, ordered, config) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
             result.plan_seconds += grasp_seconds
+            if not grasps:
+                ungraspable_poses.add(placement["pose_index"])
             stats.add(result)
             if not result.success:
                 continue

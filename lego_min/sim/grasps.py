@@ -20,9 +20,9 @@ import trimesh
 # The Panda hand: each finger travels 0 .. 4 cm, so the jaw opens to 8 cm.
 PANDA_MAX_OPENING = 0.08
 # panda_hand_tcp sits about 1 cm above the fingertips' lower edge and the pads reach ~4.5 cm above it.
-FINGERTIP_BELOW_TCP = 0.010
+FINGERTIP_BELOW_TCP = 0.011
 FINGER_PAD_LENGTH = 0.045
-CONTACT_ABOVE_TIP = 0.003
+CONTACT_ABOVE_TIP = 0.004
 MAX_CONTACT_DEPTH = 0.02  # contacts at most this far up the pads from the TCP (mid-pad is firm)
 PAD_HALF_WIDTH = 0.012  # finger width along the TCP's x axis
 FINGER_THICKNESS = 0.022  # a finger's extent outward from its pad along the closing axis
@@ -39,7 +39,7 @@ class GraspConfig:
     min_width: float = 0.004
     approach_cone_deg: float = 40.0  # largest angle between the approach axis and straight down
     n_approach_samples: int = 3  # approach directions tried per contact pair
-    table_clearance: float = 0.006  # fingertips stay this far above the table
+    table_clearance: float = 0.003  # fingertips stay this far above the table
     # Score weights (higher score = better grasp). Each term is scaled to roughly [0, 1].
     w_antipodal: float = 1.0
     w_center: float = 1.5
