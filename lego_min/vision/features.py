@@ -88,13 +88,20 @@ class FeatureCache:
 
     @property
     def episode_ids(self) -> list[str]:
+        if not (self.path / FEATURES_FILE).exists():
+            return []
+        with self._open() as f:
+            return [name[3:] for name in f if f[name].attrs.get("complete", False)]
+
+    def _open(self):
         import h5py
 
-        path = self.path / FEATURES_FILE
-        if not path.exists():
-            return []
-        with h5py.File(path, "r") as f:
-            return [name[3:] for name in f if f[name].attrs.get("complete", False)]
+        try:
+            return h5py.File(self.path / FEATURES_FILE, "r")
+        except OSError as error:  # HDF5 locks a file while a writer has it open
+            raise OSError(f"cannot read {self.path / FEATURES_FILE}: it is being written by a running "
+                          f"`lego-min features` / build_feature_cache (wait for it), or it is corrupt (delete the "
+                          f"folder and rebuild). ({error})") from error
 
     def __contains__(self, episode_id) -> bool:
         return str(episode_id) in self.episode_ids
@@ -103,9 +110,7 @@ class FeatureCache:
         return len(self.episode_ids)
 
     def load_episode(self, episode_id) -> dict[str, np.ndarray]:
-        import h5py
-
-        with h5py.File(self.path / FEATURES_FILE, "r") as f:
+        with self._open() as f:
             name = _group(episode_id)
             if name not in f or not f[name].attrs.get("complete", False):
                 raise KeyError(f"episode {episode_id!r} is not in the cache {self.path}; run build_feature_cache "
