@@ -41,8 +41,8 @@ class ViTConfig:
                 f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}; "
                 f"use e.g. image_size={self.image_size // self.patch_size * self.patch_size}."
             )
-        if self.width % self.heads or (self.width // self.heads) % 2:
-            raise ValueError(f"width {self.width} must split into {self.heads} heads of even size.")
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} must split evenly into {self.heads} heads.")
         if self.width % 4:
             raise ValueError(f"width {self.width} must be a multiple of 4 for the 2-D sin-cos position embedding.")
 
