@@ -128,12 +128,13 @@ def tiny_checkpoint(tmp_path_factory):
 @pytest.mark.sim
 @pytest.mark.slow
 def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
-    from lego_min.policy.evaluate import EvalConfig, evaluate
+    from lego_min.cli import main
 
     out = tmp_path / "eval"
-    cfg = EvalConfig(checkpoint=tiny_checkpoint, objects=("011_banana",), episodes_per_object=1, max_steps=6,
-                     execute_steps=4, out=out, record_per_object=1, video_stride=1)
-    info = evaluate(cfg)
+    argv = ["eval", "--checkpoint", str(tiny_checkpoint), "--objects", "011_banana", "--episodes-per-object", "1",
+            "--max-steps", "6", "--execute-steps", "4", "--out", str(out), "--video-stride", "1"]
+    assert main(argv) == 0  # the command line a user types
+    info = json.loads((out / "eval_info.json").read_text())
     (episode,) = info["per_episode"]
     assert {"episode_ix", "object_id", "placement", "sum_reward", "success", "seed", "steps"} <= set(episode)
     assert episode["object_id"] == "011_banana" and episode["placement"] == 0 and episode["steps"] == 6
@@ -141,10 +142,9 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     agg = info["aggregated"]
     assert agg["pc_success"] == 0.0 and agg["n_episodes"] == 1 and agg["ci_low"] == 0.0
     assert agg["ci_high"] == pytest.approx(100 * stats.wilson_interval(0, 1)[1])  # one failure says little
-    saved = json.loads((out / "eval_info.json").read_text())
-    assert saved["per_episode"] == info["per_episode"] and saved["config"]["execute_steps"] == 4
+    assert info["config"]["execute_steps"] == 4 and info["config"]["max_steps"] == 6
     assert "011_banana" in (out / "eval_table.md").read_text()
-    assert (out / saved["video_paths"][0]).stat().st_size > 0 and (out / "highlights.mp4").exists()
+    assert (out / info["video_paths"][0]).stat().st_size > 0 and (out / "highlights.mp4").exists()
     assert (out / "filmstrip.png").exists()
 
 
@@ -176,4 +176,6 @@ def test_bad_inputs_are_named(tmp_path):
         evaluate(EvalConfig(checkpoint=tmp_path))
     with pytest.raises(ValueError, match="unknown object 'no_such_thing'"):
         resolve_objects(["no_such_thing"], toys_path=tmp_path / "none.json")
+    with pytest.raises(FileNotFoundError, match="lego-min toys"):
+        resolve_objects(["toys"], toys_path=tmp_path / "none.json")
     assert resolve_objects(["ycb16"])[:2] == ["001_chips_can", "002_master_chef_can"]

@@ -62,7 +62,7 @@ class EvalConfig:
     encoder_checkpoint: Path | None = None
     """override the encoder checkpoint recorded in the policy checkpoint"""
     toys_path: Path | None = None
-    """toys JSON for 'toys' / toy ids; default: the pipeline's toys file"""
+    """toys JSON for 'toys' / toy ids; default: the toys of the policy's training demos"""
     record_per_object: int = 1
     """episodes per object saved as a video (the first placements); 0 disables videos"""
     video_stride: int = 2
@@ -151,6 +151,23 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
     if not ids:
         raise ValueError("no objects to evaluate: pass --objects ycb16, toys or object ids")
     return list(dict.fromkeys(ids))  # keep order, drop repeats
+
+
+def training_toys(checkpoint: Path) -> list:
+    """The toys a policy was trained on, read from its demo dataset (found through the feature cache)."""
+    from lego_min.policy.checkpoint import read_config
+    from lego_min.toys import Toy
+
+    cache = read_config(checkpoint).get("features", {}).get("cache")
+    trajectories = Path(cache).parent.parent / "trajectories.json" if cache else None
+    if trajectories is None or not trajectories.exists():
+        return []
+    toys = {}
+    for episode in json.loads(trajectories.read_text()).get("episodes", []):
+        toy = episode.get("env_kwargs", {}).get("obj", {}).get("toy")
+        if toy and toy["toy_id"] not in toys:
+            toys[toy["toy_id"]] = Toy.from_dict(toy)
+    return list(toys.values())
 
 
 def _load_toys(toys_path: Path | None, missing_ok: bool = False):
@@ -369,7 +386,14 @@ def evaluate(cfg: EvalConfig) -> dict:
         raise ValueError("execute_steps, max_steps and workers must all be >= 1")
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    object_ids = resolve_objects(cfg.objects, cfg.toys_path)
+    toys_path = cfg.toys_path
+    if toys_path is None and any(name == "toys" or not name[:3].isdigit() for name in cfg.objects if name != "ycb16"):
+        toys = training_toys(checkpoint)  # 'toys' means the ones this policy was trained on
+        if toys:
+            from lego_min.toys import save_toys
+
+            toys_path = save_toys(toys, out / "toys.json")
+    object_ids = resolve_objects(cfg.objects, toys_path)
     fingerprint = _fingerprint(cfg, object_ids)
     config_path = out / CONFIG_FILE
     if config_path.exists():
@@ -390,7 +414,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     worker_config = {
         "checkpoint": str(checkpoint),
         "encoder_checkpoint": str(cfg.encoder_checkpoint) if cfg.encoder_checkpoint else None,
-        "toys_path": str(cfg.toys_path) if cfg.toys_path else None,
+        "toys_path": str(toys_path) if toys_path else None,
         "execute_steps": cfg.execute_steps,
         "max_steps": cfg.max_steps,
         "record_per_object": cfg.record_per_object,
