@@ -235,14 +235,16 @@ def test_killed_collection_resumes_without_duplicates_or_loss(tmp_path):
     toys = _cuboid_toys(tmp_path / "toys.json", 2)
     out = tmp_path / "ds"
     command = [sys.executable, "-m", "lego_min.cli", "collect", "--toys", str(toys), "--demos-per-toy", "2",
-               "--out", str(out), "--no-progress"]
+               "--out", str(out), "--no-progress", "--workers", "2"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # its own process group, so the kill takes the spawned workers down too (like a cancelled batch job)
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "episodes").glob("ep_*.h5"))) < 1:
         time.sleep(0.2)
-    process.send_signal(signal.SIGKILL)
+    os.killpg(process.pid, signal.SIGKILL)
     process.wait()
+    time.sleep(0.5)
     before = {p.name: p.stat().st_mtime_ns for p in (out / "episodes").glob("ep_*.h5")}
     assert 1 <= len(before) < 4, "the run should have been killed part-way"
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
@@ -261,3 +263,20 @@ def test_killed_collection_resumes_without_duplicates_or_loss(tmp_path):
 
     with pytest.raises(DatasetError, match="ep_000000.h5"):
         finalize(out, env_info={})
+
+
+def test_shards_and_resume_settings_are_checked(tmp_path):
+    from lego_min.sim.demos import CollectConfig, _check_run_matches, parse_shard, resolve_toys
+
+    assert parse_shard("2/4") == (2, 4)
+    for bad in ("4/4", "1", "a/b", "0/0"):
+        with pytest.raises(ValueError, match="shard"):
+            parse_shard(bad)
+    toys = resolve_toys("3")
+    assert [t.toy_id for t in toys] == ["toy_000", "toy_001", "toy_002"]
+    with pytest.raises(FileNotFoundError, match="toys"):
+        resolve_toys(str(tmp_path / "missing.json"))
+    _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2), toys)
+    _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2), toys)  # same settings: resume
+    with pytest.raises(ValueError, match="other settings"):
+        _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=3), toys)

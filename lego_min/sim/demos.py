@@ -428,7 +428,10 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
     done = recording.completed_episode_ids(out)
-    todo = [(i, t) for i, t in mine if any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
+    # a toy is finished when its stats file exists (written after its last attempt), even if it fell short
+    finished = {p.stem for p in (out / "stats").glob("*.json")}
+    todo = [(i, t) for i, t in mine if t["toy_id"] not in finished
+            and any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
     wanted = len(mine) * config.demos_per_toy
     already = sum(1 for i, _ in mine for d in range(config.demos_per_toy) if i * config.demos_per_toy + d in done)
     demo_dict = asdict(demo_config) if demo_config is not None else None
