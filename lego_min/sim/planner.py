@@ -7,7 +7,9 @@ objects, collision worlds), so every mplib call of lego_min lives in this file. 
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +55,26 @@ def pose_to_vector(pose) -> np.ndarray:
     if pose.shape == (7,):
         return pose
     raise ValueError(f"expected a 4x4 pose, a sapien.Pose or a 7-vector, got shape {pose.shape}")
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence mplib/OMPL's console chatter ("Invalid start state!" ...), printed from C++ as well as Python."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no real file descriptor (some notebook front-ends): leave output alone
+        yield
+        return
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+        try:
+            with contextlib.redirect_stdout(devnull):
+                yield
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def planning_urdf(agent) -> str:
@@ -121,9 +143,10 @@ class ArmPlanner:
         goals = self.ik(target, qpos, avoid_obstacles)
         if not goals:
             return Plan("ik_fail", np.zeros((0, ARM_DOF)), "no collision-free IK solution")
-        result = self.planner.plan_qpos_to_qpos(
-            goals, qpos.copy(), time_step=self.time_step, planning_time=self.config.rrt_time, use_point_cloud=use_pc
-        )
+        with _quiet_stdout():
+            result = self.planner.plan_qpos_to_qpos(
+                goals, qpos.copy(), time_step=self.time_step, planning_time=self.config.rrt_time, use_point_cloud=use_pc
+            )
         if result["status"] != "Success":
             return Plan("plan_fail", np.zeros((0, ARM_DOF)), result["status"])
         return Plan("ok", np.asarray(result["position"])[:, :ARM_DOF])
