@@ -8,12 +8,19 @@ and how long it took); a rerun skips the steps whose record and outputs exist, s
 continues where it stopped (and the steps that resume internally, collection, training and evaluation,
 continue mid-step).
 
-Profiles (sizes, and the time on a 2-core laptop CPU):
-  smoke   2 toys x 1 demo, tiny everything; what the tests and `LEGO_QUICK=1` chapter 5 use (~2-3 min)
-  quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`, < 20 min)
-  course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements
+Profiles (sizes, and the time on this project's 2-core CPU machine, shared with other jobs: load 6-10):
+  smoke   2 toys x 1 demo, tiny everything; what the tests and `LEGO_QUICK=1` chapter 5 use (~1.5 min)
+  quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): measured
+          12 min (demos 98 s, MAE 158 s, features 59 s, training 33 s, evaluation 373 s)
+  course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements x 4 poolings =
+          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores. Estimated from the
+          quick run's unit costs at the same load: demos ~80 min (9.8 s per demo, 3/4 of it rendering),
+          MAE ~40 min (25 ms per image), features ~100 min (24 ms per frame and pooling: each pooling runs
+          the ViT again), training ~70 min (small preset, 4 x 3000 steps), evaluation ~3 h (110 ms per
+          control step: render 51%, encoder 40%, policy 4%, physics 4%; 2 workers). About 6-7 h in all; an
+          idle machine is 2-3x faster, more cores shorten collection, features and evaluation linearly.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
-          900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"]` notes.
+          900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """
 
 from __future__ import annotations
