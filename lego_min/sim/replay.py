@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -132,8 +133,16 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
     parts.mkdir(exist_ok=True)
     for tmp in parts.glob("*.tmp*"):
         tmp.unlink()
-    done = {int(p.stem.split("_")[1]) for p in parts.glob("ep_*.h5")}
+    out = observations_path(dataset_dir, image_size)
+    merged_before: set[int] = set()
+    if out.exists():  # episodes rendered by an earlier run are reused (a dataset that grew renders only the new ones)
+        with recording.open_h5(out) as old:
+            merged_before = {int(k.split("_")[1]) for k in old.keys()} & set(records)
+    done = {int(p.stem.split("_")[1]) for p in parts.glob("ep_*.h5")} | merged_before
     todo = sorted(set(records) - done)
+    if not todo and merged_before == set(records):
+        shutil.rmtree(parts, ignore_errors=True)
+        return out
     bar = tqdm(total=len(records), initial=len(records) - len(todo), desc=f"render {image_size}px", unit="demo", disable=not progress)
     timing = RenderTiming()
     if todo and workers <= 1:
@@ -166,15 +175,17 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
                     timing.seconds += t.seconds
                     timing.cpu_seconds += t.cpu_seconds
     bar.close()
-    out = observations_path(dataset_dir, image_size)
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     with h5py.File(tmp, "w") as merged:
         for episode_id in sorted(records):
-            with recording.open_h5(parts / f"ep_{episode_id:06d}.h5") as part:
+            part_file = parts / f"ep_{episode_id:06d}.h5"
+            source = part_file if part_file.exists() else out
+            with recording.open_h5(source) as part:
                 part.copy(part[f"traj_{episode_id}"], merged, name=f"traj_{episode_id}")
         merged.attrs["image_size"] = int(image_size)
         merged.attrs["cameras"] = list(cameras)
     os.replace(tmp, out)
+    shutil.rmtree(parts, ignore_errors=True)  # merged: the per-episode files are no longer needed
     recording.atomic_write_text(dataset_dir / f"render_{image_size}.json", __import__("json").dumps(
         dict(episodes=timing.episodes, frames=timing.frames, seconds=timing.seconds, cpu_seconds=timing.cpu_seconds,
              ms_per_frame=1000 * timing.seconds / max(timing.frames, 1),
