@@ -1,7 +1,8 @@
 """Demo collection speed and grasp-planning success, measured small and extrapolated.
 
     python benchmarks/bench_demos.py                       # ~21 toys x 1 demo, 2 workers
-    python benchmarks/bench_demos.py --toy-stride 6 --demos-per-toy 2 --workers 2
+    python benchmarks/bench_demos.py --toy-stride 12 --demos-per-toy 2 --workers 2
+    python benchmarks/bench_demos.py --toy-stride 5 --no-render          # success by size on 50 toys
 
 Prints: successful demos/min for planning + physics alone (no rendering), ms per rendered camera frame,
 the render share of the total, demos/min with rendering, success by number of primitives, and the time a
@@ -35,6 +36,7 @@ def main() -> None:
     parser.add_argument("--demos-per-toy", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--no-render", action="store_true", help="planning + physics only (success statistics)")
     parser.add_argument("--out", type=Path, default=None, help="keep the dataset here (default: a temp folder)")
     args = parser.parse_args()
 
@@ -55,6 +57,18 @@ def main() -> None:
     plan_seconds, plan_cpu = time.perf_counter() - t0, cpu_seconds() - c0
     stats = read_json(dataset / "stats.json")
     demos = stats["episodes"]
+
+    if args.no_render:
+        print(format_stats(stats))
+        print(f"\ntoys {len(toys)}, demos {demos}, workers {args.workers}; load average {load_start:.1f} at start, "
+              f"{os.getloadavg()[0]:.1f} at end, on {os.cpu_count()} cores")
+        marginal = sum(t.get("cpu_seconds", 0.0) for t in stats["per_toy"].values())
+        print(f"planning + physics: {plan_seconds:.1f}s wall -> {60 * demos / plan_seconds:.1f} successful demos/min; "
+              f"{marginal / max(demos, 1):.2f} CPU-s/demo -> {60 * min(args.workers, os.cpu_count() or 1) * demos / max(marginal, 1e-9):.0f} "
+              "demos/min on idle cores")
+        if args.out is None:
+            shutil.rmtree(root)
+        return
 
     t0, c0 = time.perf_counter(), cpu_seconds()
     render_observations(dataset, image_size=args.image_size, cameras=("left", "right"), workers=args.workers, progress=False)
