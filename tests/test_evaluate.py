@@ -136,7 +136,8 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     assert main(argv) == 0  # the command line a user types
     info = json.loads((out / "eval_info.json").read_text())
     (episode,) = info["per_episode"]
-    assert {"episode_ix", "object_id", "placement", "sum_reward", "success", "seed", "steps"} <= set(episode)
+    assert {"episode_ix", "object_id", "placement", "sum_reward", "max_reward", "success", "seed", "steps"} <= set(episode)
+    assert episode["max_reward"] <= episode["sum_reward"] and info["aggregated"]["avg_max_reward"] is not None
     assert episode["object_id"] == "011_banana" and episode["placement"] == 0 and episode["steps"] == 6
     assert isinstance(episode["success"], bool) and not episode["success"]  # random weights do not grasp
     agg = info["aggregated"]

@@ -242,7 +242,7 @@ def run_episode(
     timing = {"env_s": time.perf_counter() - t0, "encoder_s": 0.0, "policy_s": 0.0}
     frames: list[np.ndarray] = []
     chunk = None
-    success, sum_reward, steps = False, 0.0, 0
+    success, sum_reward, max_reward, steps = False, 0.0, -math.inf, 0
     for t in range(max_steps):
         t0 = time.perf_counter()
         observation = observe(env, obs)  # the images rendered by the last reset/step
@@ -265,12 +265,14 @@ def run_episode(
         steps = t + 1
         if reward is not None:
             sum_reward += _to_float(reward)
+            max_reward = max(max_reward, _to_float(reward))
         if record and t % max(1, video_stride) == 0:
             frames.append(np.concatenate([rgb[cam] for cam in cameras], axis=1))
         success = _to_bool(info["success"])
         if success or _to_bool(truncated):
             break
-    result = {"success": success, "steps": steps, "sum_reward": sum_reward, **timing}
+    result = {"success": success, "steps": steps, "sum_reward": sum_reward,
+              "max_reward": max_reward if steps else None, **timing}
     if record:
         result["frames"] = frames
     return result
@@ -481,6 +483,7 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
             "placement": e["placement"],
             "placement_pose": e.get("placement_pose"),
             "sum_reward": e.get("sum_reward"),
+            "max_reward": e.get("max_reward"),
             "success": bool(e["success"]),
             "seed": e["seed"],
             "grid_seed": e["grid_seed"],

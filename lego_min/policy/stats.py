@@ -116,6 +116,7 @@ def aggregate(episodes: Sequence[Mapping], confidence: float = 0.95, n_resamples
     boot = bootstrap_mean_ci(groups, confidence, n_resamples, seed)
     normal = normal_mean_ci(groups, confidence)
     rewards = [e["sum_reward"] for e in episodes if e.get("sum_reward") is not None]
+    max_rewards = [e["max_reward"] for e in episodes if e.get("max_reward") is not None]
     steps = [e["steps"] for e in episodes if e.get("steps") is not None]
     return {
         "pc_success": 100.0 * mean,
@@ -132,6 +133,7 @@ def aggregate(episodes: Sequence[Mapping], confidence: float = 0.95, n_resamples
         "n_objects": len(groups),
         "n_episodes": len(episodes),
         "avg_sum_reward": float(np.mean(rewards)) if rewards else None,
+        "avg_max_reward": float(np.mean(max_rewards)) if max_rewards else None,
         "avg_steps": float(np.mean(steps)) if steps else None,
     }
 
