@@ -403,3 +403,20 @@ def test_freeze_keeps_only_the_attention_pool_trainable():
     encoder = VisionEncoder(ViT(SMALL), "attn").freeze()
     trainable = {n for n, p in encoder.named_parameters() if p.requires_grad}
     assert trainable and all(n.startswith("attention_pool.") for n in trainable) and not encoder.training
+
+
+def test_all_poolings_at_once_equal_one_at_a_time_with_two_vit_passes(tmp_path, encoder_dir):
+    from lego_min.vision import build_feature_caches
+
+    together_ds = TinyDemos(tmp_path / "together")
+    together = build_feature_caches(together_ds, encoder_dir, ("detpool", "mean", "cls", "attn"), progress=False)
+    assert together_ds.loads == 2 * len(together_ds.episodes), "detpool pass + one shared full-attention pass"
+    for pooling, cache in together.items():
+        alone = build_feature_cache(TinyDemos(tmp_path / pooling), encoder_dir, pooling, progress=False)
+        assert Path(alone.path).name == Path(cache.path).name, "same key as the one-pooling build"
+        for episode_id in ("0", "1"):
+            a, b = alone.load_episode(episode_id), cache.load_episode(episode_id)
+            np.testing.assert_allclose(a[cache.kind].astype(np.float32), b[cache.kind].astype(np.float32), atol=1e-5)
+            np.testing.assert_array_equal(a["visible"], b["visible"])
+    tokens = together["attn"].load_episode("0")["tokens"].astype(np.float32)
+    np.testing.assert_allclose(together["cls"].load_episode("0")["features"], tokens[:, :, 0], atol=2e-2)

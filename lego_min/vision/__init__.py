@@ -8,7 +8,7 @@
     features.py    the frozen-encoder feature cache (`lego-min features`)
 """
 
-from .features import POLICY_CAMERAS, FeatureCache, build_feature_cache
+from .features import POLICY_CAMERAS, FeatureCache, build_feature_cache, build_feature_caches
 from .masks import (
     DEFAULT_PATCH_THRESHOLD,
     BoxPromptMask,
@@ -29,7 +29,7 @@ from .pretrained import LoadReport, interpolate_pos_embed, load_encoder, load_pr
 from .vit import PRESETS, ViT, ViTConfig, preprocess_images
 
 __all__ = [
-    "POLICY_CAMERAS", "FeatureCache", "build_feature_cache",
+    "POLICY_CAMERAS", "FeatureCache", "build_feature_cache", "build_feature_caches",
     "DEFAULT_PATCH_THRESHOLD", "BoxPromptMask", "GroundTruthMask", "MaskSource", "NoisyBoxMask", "Sam2Mask",
     "box_from_mask", "box_iou", "box_to_mask", "object_patches", "patch_mask_from_pixels", "perturb_box_to_iou",
     "MaskedAutoencoder", "PretrainConfig", "pretrain",

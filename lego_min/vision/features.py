@@ -130,18 +130,27 @@ def _frame_masks(source: MaskSource, rgb: np.ndarray, gt: np.ndarray | None, epi
 @torch.inference_mode()
 def encode_frames(encoder: VisionEncoder, rgb: np.ndarray, masks: np.ndarray, batch_size: int = 64,
                   tokens: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (M,H,W,3) uint8 + masks (M,H,W) -> (features (M,D) float32 or tokens (M,1+N,D) float16, visible)."""
+    """Frames (M,H,W,3) uint8 + masks (M,H,W) -> (features (M,D) or output tokens (M,1+N,D), visible), float32."""
     outputs, visible = [], []
     for start in range(0, len(rgb), batch_size):
         images, m = rgb[start:start + batch_size], masks[start:start + batch_size]
         if tokens:
-            outputs.append(encoder.tokens(images, m).to(torch.float16).cpu().numpy())
+            outputs.append(encoder.tokens(images, m).float().cpu().numpy())
             visible.append(m.reshape(len(m), -1).any(axis=1))
         else:
             out = encoder.encode(images, m)
             outputs.append(out.features.float().cpu().numpy())
             visible.append(out.visible.cpu().numpy())
     return np.concatenate(outputs), np.concatenate(visible)
+
+
+# The full-attention poolings read the same unrestricted ViT pass, so one forward per frame serves all three;
+# DetPool needs its own pass under the object attention mask.
+_FROM_TOKENS = {
+    "mean": lambda tokens: tokens[:, 1:].mean(axis=1),  # as VisionEncoder.pool(..., "mean")
+    "cls": lambda tokens: tokens[:, 0],
+    "attn": lambda tokens: tokens.astype(np.float16),  # the query is trained with the policy: keep the tokens
+}
 
 
 def build_feature_cache(dataset, encoder_checkpoint, pooling: str = "detpool", cameras=POLICY_CAMERAS,
@@ -153,66 +162,92 @@ def build_feature_cache(dataset, encoder_checkpoint, pooling: str = "detpool", c
     `encoder_checkpoint`: a `lego-min pretrain` folder, an MAE/MVP `.pth` or a timm state dict.
     Returns the FeatureCache (usable as a path: `os.fspath(cache)` is its folder).
     """
+    return build_feature_caches(dataset, encoder_checkpoint, (pooling,), cameras, patch_threshold, mask_source,
+                                image_size, batch_size, device, progress)[pooling]
+
+
+def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras=POLICY_CAMERAS,
+                         patch_threshold: float = DEFAULT_PATCH_THRESHOLD, mask_source: str | MaskSource = "gt",
+                         image_size: int | None = None, batch_size: int = 64, device: str = "cpu",
+                         progress: bool = True) -> dict[str, FeatureCache]:
+    """`build_feature_cache` for several poolings at once -> {pooling: FeatureCache}.
+
+    Each cache is the one `build_feature_cache(..., pooling)` builds (same key, same values), but mean, CLS and
+    attention pooling share one ViT pass per frame, so all four poolings cost two passes instead of four.
+    """
+    import h5py
     from tqdm.auto import tqdm
 
-    if pooling not in POOLINGS:
-        raise ValueError(f"unknown pooling {pooling!r}; choose one of {POOLINGS}.")
+    unknown = [p for p in poolings if p not in POOLINGS]
+    if unknown or not poolings:
+        raise ValueError(f"unknown pooling(s) {unknown or poolings!r}; choose from {POOLINGS}.")
     source = mask_source_from_name(mask_source) if isinstance(mask_source, str) else mask_source
     ds = open_dataset(dataset, image_size=image_size or 128)
     image_size = image_size or getattr(ds, "image_size", None) or 128
     vit, report = load_encoder(encoder_checkpoint, image_size=image_size)
-    encoder = VisionEncoder(vit, "mean" if pooling == "attn" else pooling, patch_threshold).to(device).eval()
-    store_tokens = pooling == "attn"
-    spec = {
-        "version": CACHE_VERSION,
-        "encoder_digest": state_dict_digest(vit),
-        "vit": vit.config.to_dict(),
-        "pooling": pooling,
-        # the threshold and mask source change only the detpool computation, but are kept for every pooling
-        # so one spelling of the spec always gives one key
-        "patch_threshold": patch_threshold,
-        "image_size": image_size,
-        "cameras": list(cameras),
-        "mask_source": source.name,
-    }
-    folder = dataset_root(ds) / "features" / f"{pooling}-{cache_key(spec)}"
-    folder.mkdir(parents=True, exist_ok=True)
-    meta = {"spec": spec, "kind": "tokens" if store_tokens else "features", "dim": vit.config.width,
-            "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
-            "encoder_load": report.summary()}
-    (folder / META_FILE).write_text(json.dumps(meta, indent=2))
+    folders = {}
+    for pooling in poolings:
+        spec = {
+            "version": CACHE_VERSION,
+            "encoder_digest": state_dict_digest(vit),
+            "vit": vit.config.to_dict(),
+            "pooling": pooling,
+            # the threshold and mask source change only the detpool computation, but are kept for every pooling
+            # so one spelling of the spec always gives one key
+            "patch_threshold": patch_threshold,
+            "image_size": image_size,
+            "cameras": list(cameras),
+            "mask_source": source.name,
+        }
+        folder = dataset_root(ds) / "features" / f"{pooling}-{cache_key(spec)}"
+        folder.mkdir(parents=True, exist_ok=True)
+        meta = {"spec": spec, "kind": "tokens" if pooling == "attn" else "features", "dim": vit.config.width,
+                "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
+                "encoder_load": report.summary()}
+        (folder / META_FILE).write_text(json.dumps(meta, indent=2))
+        folders[pooling] = (folder, meta["kind"])
 
-    import h5py
-
+    # (encoder, poolings it serves, whether they are derived from the output tokens)
+    passes = [(VisionEncoder(vit, "detpool", patch_threshold), ["detpool"], False)] if "detpool" in poolings else []
+    shared = [p for p in poolings if p != "detpool"]
+    if shared:
+        passes.append((VisionEncoder(vit, "mean", patch_threshold), shared, True))
     lengths = {r["episode_id"]: r.get("length") for r in ds.records}
-    with h5py.File(folder / FEATURES_FILE, "a") as f:
+    for encoder, group, from_tokens in passes:
+        encoder = encoder.to(device).eval()
+        files = {p: h5py.File(folders[p][0] / FEATURES_FILE, "a") for p in group}
+        try:
+            def up_to_date(f, e):  # complete, and as long as the dataset says (a re-rendered dataset is recomputed)
+                entry = f.get(_group(e))
+                return (entry is not None and entry.attrs.get("complete", False)
+                        and (lengths[e] is None or entry["state"].shape[0] == lengths[e]))
 
-        def up_to_date(e):  # complete, and as long as the dataset says (a re-rendered dataset is recomputed)
-            group = f.get(_group(e))
-            return (group is not None and group.attrs.get("complete", False)
-                    and (lengths[e] is None or group["state"].shape[0] == lengths[e]))
-
-        todo = [e for e in episode_ids(ds) if not up_to_date(e)]
-        for episode_id in tqdm(todo, desc=f"features {pooling}", disable=not progress or not todo):
-            episode = ds.load_episode(episode_id)
-            missing = [c for c in cameras if c not in episode["rgb"]]
-            if missing:
-                raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
-            T = len(episode["state"])
-            # all cameras in one stream of frames, so every forward pass gets a full batch
-            rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])
-            masks = np.concatenate([_frame_masks(source, np.asarray(episode["rgb"][c]), episode.get("mask", {}).get(c),
-                                                 episode_id, c) for c in cameras])
-            out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=store_tokens)
-            out = out.reshape(len(cameras), T, *out.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
-            visible = visible.reshape(len(cameras), T).T
-            name = _group(episode_id)
-            if name in f:  # an interrupted or outdated earlier build
-                del f[name]
-            group = f.create_group(name)
-            group.create_dataset(meta["kind"], data=np.ascontiguousarray(out))
-            group.create_dataset("visible", data=np.ascontiguousarray(visible))
-            group.create_dataset("state", data=np.asarray(episode["state"], dtype=np.float32))
-            group.create_dataset("action", data=np.asarray(episode["action"], dtype=np.float32))
-            group.attrs["complete"] = True
-    return FeatureCache(folder)
+            todo = [e for e in episode_ids(ds) if not all(up_to_date(files[p], e) for p in group)]
+            for episode_id in tqdm(todo, desc=f"features {'+'.join(group)}", disable=not progress or not todo):
+                episode = ds.load_episode(episode_id)
+                missing = [c for c in cameras if c not in episode["rgb"]]
+                if missing:
+                    raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
+                T = len(episode["state"])
+                # all cameras in one stream of frames, so every forward pass gets a full batch
+                rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])
+                masks = np.concatenate([_frame_masks(source, np.asarray(episode["rgb"][c]),
+                                                     episode.get("mask", {}).get(c), episode_id, c) for c in cameras])
+                out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=from_tokens)
+                visible = visible.reshape(len(cameras), T).T
+                for pooling in group:
+                    values = _FROM_TOKENS[pooling](out) if from_tokens else out
+                    values = values.reshape(len(cameras), T, *values.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
+                    f, name = files[pooling], _group(episode_id)
+                    if name in f:  # an interrupted or outdated earlier build
+                        del f[name]
+                    entry = f.create_group(name)
+                    entry.create_dataset(folders[pooling][1], data=np.ascontiguousarray(values))
+                    entry.create_dataset("visible", data=np.ascontiguousarray(visible))
+                    entry.create_dataset("state", data=np.asarray(episode["state"], dtype=np.float32))
+                    entry.create_dataset("action", data=np.asarray(episode["action"], dtype=np.float32))
+                    entry.attrs["complete"] = True
+        finally:
+            for f in files.values():
+                f.close()
+    return {pooling: FeatureCache(folders[pooling][0]) for pooling in poolings}
