@@ -83,7 +83,14 @@ def test_step_tokens_concatenate_cameras_and_state(ch):
 
 @pytest.mark.ex4_5
 @pytest.mark.points(2)
-def test_forward_predicts_a_chunk_from_the_last_token(ch):
+def reference_step_tokens(vision, state, feature_norm, mlp):
+    B, C = vision.shape[:2]
+    return mlp(torch.cat([feature_norm(vision).reshape(B, C, -1), state], dim=-1))
+
+
+def test_forward_predicts_a_chunk_from_the_last_token(ch, monkeypatch):
+    # graded on its own: the forward pass runs on the reference step tokens, not the student's Exercise 4.4
+    monkeypatch.setattr(ch, "step_tokens", reference_step_tokens)
     torch.manual_seed(0)
     model = ch.ChapterPolicy(feature_dim=6, n_cams=2, history=4, chunk=3, width=16, depth=1, heads=2).eval()
     vision, state = torch.randn(2, 4, 2, 6), torch.randn(2, 4, 8)
@@ -94,7 +101,7 @@ def test_forward_predicts_a_chunk_from_the_last_token(ch):
     assert not torch.allclose(model(*swapped), out)
     # the head reads the normalised last token
     with torch.no_grad():
-        x = model.transformer(ch.step_tokens(vision, state, model.feature_norm, model.token_mlp) + model.pos_embed)
+        x = model.transformer(reference_step_tokens(vision, state, model.feature_norm, model.token_mlp) + model.pos_embed)
         torch.testing.assert_close(out, model.head(model.norm(x[:, -1])).view(2, 3, 8))
 
 
