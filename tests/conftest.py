@@ -10,6 +10,7 @@ import pytest
 
 from lego_min.course.build import find_exercises, solution_files
 from lego_min.course.loader import SOURCES, load_chapter as _load_chapter
+from lego_min.paths import REPO_ROOT
 from lego_min.rendering import configure_vulkan
 
 configure_vulkan()
@@ -23,6 +24,8 @@ def pytest_addoption(parser):
         help="load chapters for graded tests from chapters/ (students, default) or solutions/ (reference)",
     )
     parser.addoption("--grade-json", default=None, help="write every graded test's outcome to this JSON file")
+    parser.addoption("--chapter-root", default=str(REPO_ROOT),
+                     help="folder holding chapters/ and solutions/ (default: this repository)")
 
 
 def pytest_configure(config):
@@ -98,13 +101,14 @@ def chapter_source(request) -> str:
 
 
 @pytest.fixture(scope="session")
-def load_chapter(chapter_source):
+def load_chapter(chapter_source, request):
     """`load_chapter(n)` -> the chapter-n module from chapters/ or solutions/ (per --chapter-source)."""
+    root = Path(request.config.getoption("--chapter-root"))
     cache = {}
 
     def load(number: int):
         if number not in cache:
-            cache[number] = _load_chapter(number, chapter_source)
+            cache[number] = _load_chapter(number, chapter_source, root)
         return cache[number]
 
     return load

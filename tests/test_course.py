@@ -127,3 +127,21 @@ def test_graded_tests_all_fail_on_untouched_chapters(graded_on_chapters, graded_
     toothless = [r.nodeid for r in report.results if r.outcome != "failed"]
     assert not toothless, f"graded tests that do not fail on the untouched chapters: {toothless}"
     assert report.earned == 0
+
+
+ALL_EXERCISES = [(source, e) for source in solution_files() for e in find_exercises(source)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("source, exercise", ALL_EXERCISES, ids=[f"ex{e.id}" for _, e in ALL_EXERCISES])
+def test_each_exercise_is_graded_on_its_own(tmp_path, source, exercise):
+    """A student who has solved exactly this exercise gets its full points: no graded test leans on another
+    exercise's answer (it would punish twice, and hide which exercise is wrong)."""
+    (tmp_path / "chapters").mkdir()
+    (tmp_path / "chapters" / source.name).write_text(build_chapter(source, keep={exercise.id}))
+    report = run_graded_tests(
+        exercise.chapter, "chapters", extra_args=("-m", exercise.marker, f"--chapter-root={tmp_path}")
+    )
+    assert report.results, f"no graded test ran for Exercise {exercise.id}"
+    failed = [f"{r.nodeid}: {r.outcome} {r.message}" for r in report.results if not r.passed]
+    assert not failed, f"Exercise {exercise.id} solved alone still fails:\n" + "\n".join(failed)

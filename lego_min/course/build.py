@@ -62,8 +62,8 @@ def solution_files(solutions_dir: Path = SOLUTIONS_DIR) -> list[Path]:
     return sorted(p for p in Path(solutions_dir).glob("[0-9][0-9]_*.py"))
 
 
-def _parse(text: str, path: Path) -> tuple[list[Exercise], list[str]]:
-    """Return the exercises of a solution file and its student version's lines."""
+def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[list[Exercise], list[str]]:
+    """Return the exercises of a solution file and its student version's lines (with `keep` ids solved)."""
     number = chapter_number(path)
     exercises: list[Exercise] = []
     out: list[str] = []
@@ -92,12 +92,13 @@ def _parse(text: str, path: Path) -> tuple[list[Exercise], list[str]]:
         if _END.match(line.rstrip("\n")):
             if region is None:
                 raise ChapterFormatError(f"{path}:{lineno}: END SOLUTION without a BEGIN SOLUTION")
-            message = f"Exercise {region.id}: {region.task}"
-            out.extend(hints)
-            out.append(f"{indent}raise NotImplementedError({message!r})\n")
+            if region.id not in keep:
+                message = f"Exercise {region.id}: {region.task}"
+                out.extend(hints)
+                out.append(f"{indent}raise NotImplementedError({message!r})\n")
             region = None
             continue
-        if region is None:
+        if region is None or region.id in keep:
             out.append(line)
         elif _HINT.match(line):
             hints.append(line)
@@ -111,10 +112,14 @@ def find_exercises(path: Path) -> list[Exercise]:
     return _parse(path.read_text(encoding="utf-8"), path)[0]
 
 
-def build_chapter(path: Path) -> str:
-    """The student version of one solution file, as text."""
+def build_chapter(path: Path, keep: frozenset[str] = frozenset()) -> str:
+    """The student version of one solution file, as text.
+
+    `keep`: exercise ids left solved (a student who has done exactly these), used to check that each
+    exercise's graded tests depend on that exercise alone.
+    """
     path = Path(path)
-    _, lines = _parse(path.read_text(encoding="utf-8"), path)
+    _, lines = _parse(path.read_text(encoding="utf-8"), path, frozenset(keep))
     notice = GENERATED_NOTICE.format(name=path.name, number=chapter_number(path))
     return notice + "".join(lines)
 

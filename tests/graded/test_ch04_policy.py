@@ -81,13 +81,13 @@ def test_step_tokens_concatenate_cameras_and_state(ch):
     torch.testing.assert_close(tokens, expected)
 
 
-@pytest.mark.ex4_5
-@pytest.mark.points(2)
 def reference_step_tokens(vision, state, feature_norm, mlp):
     B, C = vision.shape[:2]
     return mlp(torch.cat([feature_norm(vision).reshape(B, C, -1), state], dim=-1))
 
 
+@pytest.mark.ex4_5
+@pytest.mark.points(2)
 def test_forward_predicts_a_chunk_from_the_last_token(ch, monkeypatch):
     # graded on its own: the forward pass runs on the reference step tokens, not the student's Exercise 4.4
     monkeypatch.setattr(ch, "step_tokens", reference_step_tokens)
