@@ -241,16 +241,14 @@ def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: boo
 
 
 def step_features(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
-    from lego_min.vision import build_feature_cache
+    from lego_min.vision import build_feature_caches
 
-    caches = {}
-    for pooling in profile.poolings:
-        cache = build_feature_cache(
-            run.outputs("demos")["dataset"], run.outputs("pretrain")["encoder"], pooling=pooling,
-            image_size=profile.image_size, device=config.device, progress=False,
-        )
-        caches[pooling] = os.fspath(cache)
-    return {"caches": caches}
+    # one ViT pass for DetPool, one shared by mean, CLS and attention pooling
+    caches = build_feature_caches(
+        run.outputs("demos")["dataset"], run.outputs("pretrain")["encoder"], poolings=profile.poolings,
+        image_size=profile.image_size, device=config.device, progress=False,
+    )
+    return {"caches": {pooling: os.fspath(cache) for pooling, cache in caches.items()}}
 
 
 def policy_steps(profile: Profile, n_frames: int) -> int:
