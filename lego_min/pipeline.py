@@ -13,12 +13,14 @@ Profiles (sizes, and the time on this project's 2-core CPU machine, shared with 
   quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): measured
           12 min (demos 98 s, MAE 158 s, features 59 s, training 33 s, evaluation 373 s)
   course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements x 4 poolings =
-          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores. Estimated from the
-          quick run's unit costs at the same load: demos ~80 min (9.8 s per demo, 3/4 of it rendering),
-          MAE ~40 min (25 ms per image), features ~100 min (24 ms per frame and pooling: each pooling runs
-          the ViT again), training ~70 min (small preset, 4 x 3000 steps), evaluation ~3 h (110 ms per
-          control step: render 51%, encoder 40%, policy 4%, physics 4%; 2 workers). About 6-7 h in all; an
-          idle machine is 2-3x faster, more cores shorten collection, features and evaluation linearly.
+          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores; it was not run end to
+          end here. Estimate from the unit costs of a reduced run (30 toys, 54 demos, 4 poolings, load 1-3):
+          demos ~13 min (1.5 s per demo, 2 workers), MAE ~13 min (8 ms per image), features ~40 min (9 ms per
+          frame and pooling: each pooling runs the ViT again), training ~30 min (a pooled-feature policy
+          ~20 s per 1000 steps of 32, the attention-pooling policy, on tokens, ~13 min per 1000 steps),
+          evaluation ~1-1.5 h (render 51%, encoder 40%, policy 4%, physics 4% of a control step; 2 workers).
+          About 2.5-3 h on a quiet 2-core machine, 2-3x that while the machine is shared; more cores shorten
+          collection, features and evaluation about linearly.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
           900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """
@@ -93,10 +95,14 @@ PROFILES: dict[str, Profile] = {
         notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
     ),
     "course": Profile(
-        name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1500, mae_batch=64,
-        policy_preset="small", policy_steps=3000, policy_batch=64, save_every=500, poolings=POOLINGS_ALL,
-        eval_objects=("ycb16",), episodes_per_object=16, max_steps=200, eval_workers=2,
-        notes="the paper's 250 toys with 500 demos (its smallest-but-one column), four poolings, ycb16 x 16",
+        name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1000, mae_batch=64,
+        policy_preset="small", policy_steps=1500, policy_batch=64, save_every=500, poolings=POOLINGS_ALL,
+        eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2,
+        notes=(
+            "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
+            "`--episodes-per-object 4` evaluates a transversal of the grid (each row and column once) in a quarter "
+            "of the time"
+        ),
     ),
     "paper": Profile(
         name="paper", n_toys=250, demos_per_toy=10, image_size=256, collect_workers=16, vit_preset="vit-l",
@@ -129,6 +135,8 @@ class PipelineConfig:
     """steps to run again even though their outputs exist (e.g. --redo eval report)"""
     eval_workers: int | None = None
     """override the profile's evaluation workers"""
+    episodes_per_object: int | None = None
+    """override the profile's evaluation episodes per object (16 = every grid placement once)"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
 
@@ -325,9 +333,22 @@ def _outputs_exist(record: dict) -> bool:
     return all(p.exists() for p in paths)
 
 
-def _same_sizes(recorded: dict, current: dict) -> bool:
-    """The recorded profile matches on every field both know (a field added to Profile later keeps old runs)."""
-    return bool(recorded) and all(recorded[k] == current[k] for k in recorded.keys() & current.keys())
+# The profile fields each step's outputs depend on (a step also reruns when a step before it ran). Workers,
+# threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
+STEP_FIELDS = {
+    "toys": ("n_toys", "toy_subset"),
+    "demos": ("demos_per_toy", "image_size"),
+    "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
+    "features": ("poolings",),
+    "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
+    "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "poolings"),
+    "report": (),
+}
+
+
+def _same_sizes(recorded: dict, current: dict, step: str) -> bool:
+    """The recorded profile matches on every field this step depends on (one it does not know yet counts as equal)."""
+    return bool(recorded) and all(recorded.get(k, current[k]) == current[k] for k in STEP_FIELDS[step])
 
 
 def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
@@ -348,7 +369,7 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     redo, upstream_ran = set(config.redo), False
     for step in STEPS:
         record = run.record(step)
-        done = record is not None and _same_sizes(record.get("profile", {}), profile_json) and _outputs_exist(record)
+        done = record is not None and _same_sizes(record.get("profile", {}), profile_json, step) and _outputs_exist(record)
         if done and step not in redo and not upstream_ran:
             print(f"[{profile.name}] {step}: done ({record['seconds']:.0f} s), skipping")
         else:
@@ -377,6 +398,10 @@ def run(argv: list[str], prog: str) -> int:
     configure_vulkan()
     config = tyro.cli(PipelineConfig, args=argv, prog=prog)
     profile = PROFILES[config.profile]
+    if config.episodes_per_object is not None:
+        if config.episodes_per_object < 1:
+            raise SystemExit(f"--episodes-per-object must be >= 1, got {config.episodes_per_object}")
+        profile = dataclasses.replace(profile, episodes_per_object=config.episodes_per_object)
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
     result = run_profile(profile, config)

@@ -180,3 +180,11 @@ def test_bad_inputs_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="lego-min toys"):
         resolve_objects(["toys"], toys_path=tmp_path / "none.json")
     assert resolve_objects(["ycb16"])[:2] == ["001_chips_can", "002_master_chef_can"]
+
+
+def test_fewer_episodes_spread_over_the_grid_and_sixteen_visit_every_cell():
+    from lego_min.policy.evaluate import episode_plan
+
+    four = [e["placement"] for e in episode_plan(["a"], 4, seed=0)]
+    assert sorted(c // 4 for c in four) == [0, 1, 2, 3] and sorted(c % 4 for c in four) == [0, 1, 2, 3]
+    assert sorted(e["placement"] for e in episode_plan(["a"], 16, seed=0)) == list(range(16))

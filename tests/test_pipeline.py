@@ -135,3 +135,13 @@ def test_run_episode_succeeds_when_the_chunks_are_the_demo(tmp_path_factory):
         env.close()
     assert result["success"] and result["steps"] <= len(actions)
     assert not short["success"] and short["steps"] == len(actions) // 3  # the time limit ends a trial
+
+
+def test_a_step_reruns_only_when_a_size_it_depends_on_changes():
+    course = json.loads(json.dumps(pipeline.dataclasses.asdict(pipeline.PROFILES["course"])))
+    faster = {**course, "eval_workers": 8, "collect_workers": 8, "threads": 2, "notes": "other"}
+    assert all(pipeline._same_sizes(course, faster, step) for step in pipeline.STEPS)
+    fewer_episodes = {**course, "episodes_per_object": 4}
+    assert pipeline._same_sizes(course, fewer_episodes, "demos") and pipeline._same_sizes(course, fewer_episodes, "train")
+    assert not pipeline._same_sizes(course, fewer_episodes, "eval")
+    assert not pipeline._same_sizes(course, {**course, "mae_steps": 1}, "pretrain")

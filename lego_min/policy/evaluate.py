@@ -92,6 +92,12 @@ def chunk_schedule(t: int, execute_steps: int) -> tuple[int, int]:
     return t // execute_steps, t % execute_steps
 
 
+# The order in which an object visits the 4x4 grid (cells numbered row by row): every block of four is a
+# transversal (each row and each column once), so fewer than 16 episodes per object still spread over the
+# workspace. All 16 episodes give the paper's protocol, every cell once.
+GRID_ORDER = (0, 5, 10, 15, 2, 7, 8, 13, 1, 6, 11, 12, 3, 4, 9, 14)
+
+
 def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> list[dict]:
     """Every trial to run: episode_ix, object_id, placement (grid index), grid_round, grid_seed, seed."""
     if episodes_per_object < 1:
@@ -104,7 +110,7 @@ def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> 
                 {
                     "episode_ix": i * episodes_per_object + j,
                     "object_id": object_id,
-                    "placement": j % GRID_SIZE,
+                    "placement": GRID_ORDER[j % GRID_SIZE],
                     "grid_round": grid_round,
                     "grid_seed": stable_seed(seed, object_id, "grid", grid_round),
                     "seed": stable_seed(seed, object_id, "episode", j),
