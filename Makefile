@@ -21,7 +21,10 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	$(BIN)/python -m pip install -q -e .
 	touch $(STAMP)
 
+# Chapter 1's printable set (the paper's 250 toys as STL, the gallery, the meshcat page), then the whole
+# pipeline (toys -> demos -> pretraining -> features -> training -> evaluation -> report) at quick scale.
 quickstart: $(STAMP)
+	$(BIN)/lego-min toys --set paper
 	$(BIN)/lego-min pipeline --profile quick
 
 test: $(STAMP)
