@@ -13,14 +13,14 @@ Profiles (sizes, and the time on this project's 2-core CPU machine, shared with 
   quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): measured
           12 min (demos 98 s, MAE 158 s, features 59 s, training 33 s, evaluation 373 s)
   course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements x 4 poolings =
-          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores; it was not run end to
-          end here. Estimate from the unit costs of a reduced run (30 toys, 54 demos, 4 poolings, load 1-3):
-          demos ~13 min (1.5 s per demo, 2 workers), MAE ~13 min (8 ms per image), features ~40 min (9 ms per
-          frame and pooling: each pooling runs the ViT again), training ~30 min (a pooled-feature policy
-          ~20 s per 1000 steps of 32, the attention-pooling policy, on tokens, ~13 min per 1000 steps),
-          evaluation ~1-1.5 h (render 51%, encoder 40%, policy 4%, physics 4% of a control step; 2 workers).
-          About 2.5-3 h on a quiet 2-core machine, 2-3x that while the machine is shared; more cores shorten
-          collection, features and evaluation about linearly.
+          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores and was not run end to
+          end here. Measured instead: a reduced run (30 toys x 2 -> 54 demos, MAE 300 x 32, policies 1000 x 32,
+          4 poolings, 4 YCB objects x 4 placements, load 1-5) took 34 min: demos 83 s (1.5 s per demo, 2
+          workers), MAE 79 s (8 ms per image), features 169 s, training 1019 s (pooled-feature policies ~20 s
+          per 1000 steps; the attention-pooling policy, trained on tokens, ~13 min), evaluation 672 s for 64
+          episodes (~20 s per 200-step episode, 2 workers). Scaled to the course sizes: demos ~13 min, MAE
+          ~9 min, features ~20 min, training ~45 min (attention pooling ~40 of them), evaluation ~1.5 h at 16
+          placements (~25 min with --episodes-per-object 4): about 3 h on a quiet machine, more while shared.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
           900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """

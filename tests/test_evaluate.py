@@ -84,7 +84,7 @@ def test_chunk_schedule_replans_every_execute_steps():
 
 def test_episode_plan_is_stable_per_object_and_covers_the_grid():
     plan = episode_plan(["a", "b"], 16, seed=0)
-    assert [p["episode_ix"] for p in plan] == list(range(32))
+    assert [p["episode_ix"] for p in plan] == list(range(32)) and [p["trial"] for p in plan[14:18]] == [14, 15, 0, 1]
     assert sorted(p["placement"] for p in plan if p["object_id"] == "a") == list(range(16))
     # an object's trials do not depend on which other objects are evaluated
     alone = episode_plan(["b"], 16, seed=0)

@@ -110,6 +110,7 @@ def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> 
                 {
                     "episode_ix": i * episodes_per_object + j,
                     "object_id": object_id,
+                    "trial": j,
                     "placement": GRID_ORDER[j % GRID_SIZE],
                     "grid_round": grid_round,
                     "grid_seed": stable_seed(seed, object_id, "grid", grid_round),
@@ -328,7 +329,7 @@ def _run_task(task: dict) -> dict:
     config = _WORKER["config"]
     env = _env_for(task["object_id"])
     placement = evaluation_grid(task["grid_seed"])[task["placement"]]
-    record = task["placement"] < config["record_per_object"] and task["grid_round"] == 0
+    record = task.get("trial", task["placement"]) < config["record_per_object"]  # the object's first trials
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
