@@ -97,7 +97,7 @@ PROFILES: dict[str, Profile] = {
     "course": Profile(
         name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1000, mae_batch=64,
         policy_preset="small", policy_steps=1500, policy_batch=64, save_every=500, poolings=POOLINGS_ALL,
-        eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2,
+        eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
             "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
             "`--episodes-per-object 4` evaluates a transversal of the grid (each row and column once) in a quarter "
@@ -137,6 +137,8 @@ class PipelineConfig:
     """override the profile's evaluation workers"""
     episodes_per_object: int | None = None
     """override the profile's evaluation episodes per object (16 = every grid placement once)"""
+    poolings: tuple[Literal["detpool", "attn", "cls", "mean"], ...] | None = None
+    """override the profile's poolings (features, training and evaluation), e.g. --poolings detpool mean"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
 
@@ -293,6 +295,7 @@ def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
     import shutil
 
     results = {}
+    workers = config.eval_workers or profile.eval_workers  # the profile's threads are shared among them
     for pooling, checkpoint in run.outputs("train")["checkpoints"].items():
         if fresh and run.eval_dir(pooling).exists():
             shutil.rmtree(run.eval_dir(pooling))  # episodes of an older policy must not be resumed
@@ -300,8 +303,8 @@ def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
             EvalConfig(
                 checkpoint=Path(checkpoint), objects=profile.eval_objects,
                 episodes_per_object=profile.episodes_per_object, execute_steps=profile.execute_steps,
-                max_steps=profile.max_steps, workers=config.eval_workers or profile.eval_workers,
-                out=run.eval_dir(pooling), threads_per_worker=max(1, profile.threads),
+                max_steps=profile.max_steps, workers=workers,
+                out=run.eval_dir(pooling), threads_per_worker=max(1, profile.threads // workers),
             )
         )
         results[pooling] = {"pc_success": info["aggregated"]["pc_success"], "eval_info": str(run.eval_dir(pooling) / "eval_info.json")}
@@ -402,6 +405,8 @@ def run(argv: list[str], prog: str) -> int:
         if config.episodes_per_object < 1:
             raise SystemExit(f"--episodes-per-object must be >= 1, got {config.episodes_per_object}")
         profile = dataclasses.replace(profile, episodes_per_object=config.episodes_per_object)
+    if config.poolings:
+        profile = dataclasses.replace(profile, poolings=tuple(dict.fromkeys(config.poolings)))
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
     result = run_profile(profile, config)

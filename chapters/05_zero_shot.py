@@ -1,0 +1,305 @@
+# GENERATED FILE: made by `lego-min course build` from solutions/05_zero_shot.py; do not edit it by hand.
+# Fill in the exercises (each raises NotImplementedError) and check them with `lego-min grade 5`.
+# %% [markdown]
+# # Chapter 5 — Zero-shot grasping: evaluating four poolings on YCB
+#
+# The claim of the paper fits in one table (its Table "Results of zero-shot grasping in simulation"): policies
+# trained **only on random toys** grasp YCB objects they have never seen, and how well depends mostly on
+# *how the image features are pooled*. Detection pooling (DetPool), which restricts the ViT's attention to the
+# target's patches and averages them, beats attention pooling, CLS pooling and mean pooling at every dataset
+# size (56.6% vs 34.7 / 24.7 / 33.0 at 250 demos; 80.0% vs 51.6 / 49.8 / 40.6 at 2500).
+#
+# In this chapter we rebuild that table at course scale. Everything except the pooling is held fixed: the same
+# toy demonstrations, the same frozen MAE encoder, the same policy size and training budget.
+#
+# **The protocol** (paper, appendix "Evaluation"): each object is put at the 16 points of a 4x4 grid,
+# x, y in {-0.075, -0.025, 0.025, 0.075} m around the workspace centre, its yaw drawn from a seed. At every
+# control step the policy sees the two tabletop cameras and the ground-truth mask of the target; it predicts
+# K=16 future joint targets, of which we execute the first `execute_steps` open loop (the paper does not say
+# how many; we use 8). A trial succeeds if the object rises above 0.3 m before the time limit.
+#
+# **What you implement** — the statistics and bookkeeping that turn trials into a claim:
+# 1. the Wilson interval of a success rate (5.1),
+# 2. the evaluation grid (5.2),
+# 3. the open-loop chunk schedule (5.3),
+# 4. success detection from the object's height (5.4),
+# 5. aggregating per-object results (5.5),
+# 6. the paired difference between two poolings (5.6).
+#
+# The heavy lifting (training four policies, running ~256 closed-loop episodes each) is done by the pipeline:
+# `lego-min pipeline --profile course`. This chapter reads its results if they exist; otherwise it runs the
+# quick profile (or, with `LEGO_QUICK=1`, the tiny smoke profile, a couple of minutes).
+
+# %%
+from __future__ import annotations
+
+import itertools
+import math
+from collections import defaultdict
+
+import numpy as np
+
+GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # metres, around the workspace centre (paper appendix)
+SUCCESS_HEIGHT = 0.3  # metres
+Z_95 = 1.959964  # standard normal quantile for a two-sided 95% interval
+
+# The paper's simulation table (success %, mean over YCB objects x 16 grid placements), by number of demos.
+PAPER_DEMOS = (250, 500, 1000, 1500, 2000, 2500)
+PAPER_SIM_TABLE = {
+    "detpool": (56.63, 68.17, 71.15, 74.62, 76.83, 80.00),
+    "attn": (34.71, 40.10, 44.23, 48.27, 49.81, 51.63),
+    "cls": (24.71, 20.29, 36.92, 41.44, 42.40, 49.81),
+    "mean": (32.98, 30.38, 36.15, 39.90, 40.29, 40.58),
+}
+POOLING_NAMES = {"detpool": "Det Pooling", "attn": "Attn Pooling", "cls": "CLS Pooling", "mean": "Mean Pooling"}
+
+
+# %% [markdown]
+# ## 5.1 How sure are we about a success rate?
+#
+# An object tried 16 times and grasped 8 times has an observed rate of 50%, but a 95% interval of roughly
+# 28%-72%. The textbook interval p ± z·sqrt(p(1-p)/n) breaks down exactly where we need it: at 0/16 or 16/16
+# it has zero width. The **Wilson score interval** inverts the normal test instead:
+#
+# $$\frac{p + \frac{z^2}{2n}}{1 + \frac{z^2}{n}} \pm \frac{z}{1 + \frac{z^2}{n}}\sqrt{\frac{p(1-p)}{n} + \frac{z^2}{4n^2}}$$
+#
+# It always stays inside [0, 1] and has nearly the nominal coverage even for small n.
+
+
+# %%
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval (low, high) for successes / trials, as fractions in [0, 1]."""
+    if trials <= 0 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials > 0, got {successes}/{trials}")
+    ## Hint: p = successes / trials; compute the centre and the half-width from the formula above,
+    ## Hint: then clip to [0, 1] (rounding can push an end a hair outside).
+    raise NotImplementedError('Exercise 5.1: the Wilson score interval of a success rate')
+
+
+# %% [markdown]
+# ## 5.2 The evaluation grid
+#
+# Sixteen placements: the Cartesian product of `GRID_OFFSETS` for x and y (x in the outer loop), each with a
+# yaw drawn uniformly from [0, 2 pi) by `np.random.default_rng(seed)` in the same order. The seed makes the
+# yaws reproducible, so two policies are tested on exactly the same 16 trials — which is what makes the
+# paired comparison of 5.6 possible.
+
+
+# %%
+def grid_placements(seed: int) -> list[tuple[float, float, float]]:
+    """The 16 (x, y, yaw) placements of the paper's 4x4 evaluation grid."""
+    ## Hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
+    ## Hint: draw all 16 yaws at once with rng.uniform(0.0, 2 * np.pi, size=16).
+    raise NotImplementedError('Exercise 5.2: the 4x4 evaluation grid with seeded yaws')
+
+
+# %% [markdown]
+# ## 5.3 Executing action chunks open loop
+#
+# The policy predicts K=16 future actions from the last C=16 observations. Running the policy at every step
+# and keeping only the first action is possible but slow and jittery; running all 16 blind is fast but cannot
+# react. We take a new chunk every `execute_steps` steps: chunk i is predicted at step `i * execute_steps`
+# and its actions 0 .. execute_steps-1 are applied at the following steps.
+
+
+# %%
+def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarray:
+    """The action applied at control step t, given the chunks (K, action_dim) predicted so far."""
+    if execute_steps < 1:
+        raise ValueError(f"execute_steps must be >= 1, got {execute_steps}")
+    ## Hint: the chunk index is t // execute_steps, the index inside it t % execute_steps.
+    ## Hint: raise IndexError if that chunk has not been predicted, ValueError if execute_steps > K.
+    raise NotImplementedError('Exercise 5.3: which action of which chunk runs at step t')
+
+
+# %% [markdown]
+# ## 5.4 When is a trial a success?
+#
+# The simulator tells us, but it is worth writing down: the trial succeeds at the first step the object is
+# above the threshold, and only if that happens within the time limit.
+
+
+# %%
+def first_success_step(heights: np.ndarray, max_steps: int, threshold: float = SUCCESS_HEIGHT) -> int | None:
+    """Index of the first step (< max_steps) with height > threshold, or None for a failed trial."""
+    ## Hint: look only at heights[:max_steps]; np.flatnonzero(...) gives the indices where it is above.
+    raise NotImplementedError("Exercise 5.4: detect success from the object's height trace")
+
+
+# %% [markdown]
+# ## 5.5 From trials to a table row
+#
+# Episodes come back as records `{"object_id", "placement", "success", ...}`. The paper reports the mean
+# success rate; we compute it as the **mean over objects of the per-object rates** (with 16 trials each this
+# equals the mean over all trials, but it stays meaningful when some objects have fewer trials).
+
+
+# %%
+def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
+    """({object_id: success % of that object}, mean of those percentages)."""
+    if not episodes:
+        raise ValueError("no episodes to aggregate")
+    ## Hint: group the successes by object_id (a defaultdict(list)), average each group, then average the groups.
+    raise NotImplementedError('Exercise 5.5: per-object success and the mean over objects')
+
+
+# %% [markdown]
+# ## 5.6 Is DetPool really better? The paired difference
+#
+# Both poolings were tried on the *same* (object, placement, yaw) trials. Pairing them cancels the difficulty
+# both share (a far corner is hard for every policy), so we look at the difference per trial. Trials where
+# only one policy succeeded (the *discordant* pairs) carry all the information: McNemar's test uses only them.
+
+
+# %%
+def paired_difference(episodes_a: list[dict], episodes_b: list[dict]) -> tuple[float, int, int]:
+    """(mean success of A minus B in percentage points over shared trials, #A-only successes, #B-only successes)."""
+    ## Hint: key each episode by (object_id, placement); use only keys present in both; raise ValueError if none.
+    raise NotImplementedError('Exercise 5.6: the paired difference between two policies on the same trials')
+
+
+# %% [markdown]
+# ## Check your functions on a hand case
+#
+# 8 of 16 gives the Wilson interval 28.0%-72.0%; 0 of 16 gives 0%-19.4% (not the zero-width 0%-0%).
+
+# %%
+if __name__ == "__main__":
+    for k in (0, 8, 16):
+        lo, hi = wilson_interval(k, 16)
+        print(f"{k:2d}/16: {100 * k / 16:5.1f}%  Wilson 95% CI {100 * lo:5.1f} - {100 * hi:5.1f}")
+    grid = grid_placements(seed=0)
+    print(f"{len(grid)} placements; first three: " + ", ".join(f"({x:+.3f}, {y:+.3f}, {yaw:+.2f})" for x, y, yaw in grid[:3]))
+    chunks = [np.arange(16)[:, None] + 100 * i for i in range(3)]
+    print("actions applied at t = 0..11 with execute_steps=4:", [int(action_at(t, chunks, 4)[0]) for t in range(12)])
+
+# %% [markdown]
+# ## The experiment: four poolings, one encoder, one dataset
+#
+# `lego_min.pipeline` runs toys -> demos -> MAE pretraining -> feature caches -> one policy per pooling ->
+# closed-loop evaluation per pooling, and skips every step whose output already exists. We use the largest
+# finished run we find (course, then quick, then smoke); if there is none we run one now.
+
+# %%
+if __name__ == "__main__":
+    import json
+    from pathlib import Path
+
+    from lego_min import pipeline
+    from lego_min.paths import data_dir, quick_mode
+
+    out_dir = data_dir() / "ch05"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = pipeline.find_finished_run(("course", "quick", "smoke"))
+    if run is None:
+        profile = "smoke" if quick_mode() else "quick"
+        print(f"no finished pipeline run found under {data_dir() / 'runs'}: running the {profile!r} profile now")
+        pipeline.run_profile(pipeline.PROFILES[profile])
+        run = pipeline.find_finished_run((profile,))
+    profile = pipeline.PROFILES[run.name]
+    print(f"using the {run.name!r} run in {run.root}: {profile.n_toys} toys x {profile.demos_per_toy} demos")
+    results = {pooling: json.loads(path.read_text()) for pooling, path in run.eval_infos().items()}
+
+# %% [markdown]
+# ## Our table beside the paper's
+#
+# Our column is one dataset size (the profile's number of demos). Each of our numbers comes with a 95%
+# Wilson interval over all trials; the paper's numbers have none (65 objects x 16 trials = 1040 trials per cell,
+# so theirs would be about ±3 points wide; ours, with 16 objects, about twice that at best).
+
+# %%
+if __name__ == "__main__":
+    n_demos = profile.n_toys * profile.demos_per_toy
+    header = f"| Method | ours ({n_demos} demos) | 95% CI | " + " | ".join(f"paper {d}" for d in PAPER_DEMOS) + " |"
+    lines = [header, "|---" * (3 + len(PAPER_DEMOS)) + "|"]
+    for pooling in ("attn", "cls", "mean", "detpool"):
+        paper = " | ".join(f"{v:.2f}" for v in PAPER_SIM_TABLE[pooling])
+        if pooling in results:
+            episodes = results[pooling]["per_episode"]
+            _, mean = aggregate_results(episodes)
+            # the mean over objects with n = all trials (equal trials per object: it is the pooled rate)
+            lo, hi = wilson_interval(round(mean / 100 * len(episodes)), len(episodes))
+            ours = f"{mean:.1f} | {100 * lo:.1f} - {100 * hi:.1f}"
+        else:
+            ours = "not run | -"
+        lines.append(f"| Ours - {POOLING_NAMES[pooling]} | {ours} | {paper} |")
+    table = "\n".join(lines)
+    print(table)
+    (out_dir / "sim_table.md").write_text(table + "\n")
+
+# %% [markdown]
+# ## Per object, with Wilson intervals
+#
+# Which objects does DetPool grasp and the others miss? Small, round objects (tennis ball, strawberry) and
+# large flat boxes behave very differently from the toys' cuboids and cylinders.
+
+# %%
+if __name__ == "__main__":
+    poolings = [p for p in ("detpool", "attn", "cls", "mean") if p in results]
+    per_object = {p: aggregate_results(results[p]["per_episode"])[0] for p in poolings}
+    counts = {p: defaultdict(lambda: [0, 0]) for p in poolings}
+    for p in poolings:
+        for e in results[p]["per_episode"]:
+            counts[p][e["object_id"]][0] += bool(e["success"])
+            counts[p][e["object_id"]][1] += 1
+    objects = list(per_object[poolings[0]])
+    print("| object | " + " | ".join(POOLING_NAMES[p] for p in poolings) + " |")
+    print("|---" * (1 + len(poolings)) + "|")
+    for obj in objects:
+        cells = []
+        for p in poolings:
+            k, n = counts[p][obj]
+            lo, hi = wilson_interval(k, n) if n else (float("nan"),) * 2
+            cells.append(f"{k}/{n} ({100 * lo:.0f}-{100 * hi:.0f})")
+        print(f"| {obj} | " + " | ".join(cells) + " |")
+
+# %% [markdown]
+# ## DetPool against each baseline, paired
+
+# %%
+if __name__ == "__main__":
+    if "detpool" in results:
+        for p in poolings:
+            if p == "detpool":
+                continue
+            diff, a_only, b_only = paired_difference(results["detpool"]["per_episode"], results[p]["per_episode"])
+            print(f"DetPool - {POOLING_NAMES[p]}: {diff:+.1f} points  (DetPool-only successes {a_only}, {p}-only {b_only})")
+
+# %% [markdown]
+# ## A figure: success per pooling with intervals
+
+# %%
+if __name__ == "__main__":
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    xs = np.arange(len(poolings))
+    ours = [results[p]["aggregated"]["pc_success"] for p in poolings]
+    err = np.array(
+        [[o - results[p]["aggregated"]["ci_low"], results[p]["aggregated"]["ci_high"] - o] for p, o in zip(poolings, ours)]
+    ).T
+    ax.bar(xs - 0.2, ours, 0.4, yerr=err, capsize=3, label=f"ours ({n_demos} demos)")
+    ax.bar(xs + 0.2, [PAPER_SIM_TABLE[p][0] for p in poolings], 0.4, label="paper (250 demos)", alpha=0.6)
+    ax.set_xticks(xs, [POOLING_NAMES[p] for p in poolings], rotation=15)
+    ax.set_ylabel("YCB success (%)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "poolings.png", dpi=120)
+    print(f"wrote {out_dir / 'sim_table.md'} and {out_dir / 'poolings.png'}")
+    videos = [run.eval_dir(p) / results[p]["highlights_video"] for p in poolings if results[p].get("highlights_video")]
+    if videos:
+        print("episode highlights (successes, then failures):", *videos, sep="\n  ")
+
+# %% [markdown]
+# ## What to take away
+#
+# - At course scale the numbers are far below the paper's (a 6-layer ViT pretrained for minutes on toy frames
+#   instead of MVP's ViT-L; a few hundred demos; a small policy). Read the *ordering* and the intervals, not
+#   the absolute values, and check with the paired differences whether an ordering is more than noise.
+# - With 16 objects x 16 trials, a difference of less than ~10 points between two poolings is usually inside
+#   the noise. The paper's 65 objects shrink that to ~5.
+# - Try: change `execute_steps` (1, 4, 8, 16) with `lego-min eval --execute-steps N`; evaluate on the training
+#   toys (`--objects toys`) to see the in-distribution rate the zero-shot number should be compared with.
