@@ -37,19 +37,13 @@ from collections import defaultdict
 
 import numpy as np
 
+# The paper's simulation table (success %, mean over YCB objects x 16 grid placements), by number of demos.
+from lego_min.report import PAPER_DEMOS, PAPER_SIM_TABLE, POOLING_NAMES
+
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # metres, around the workspace centre (paper appendix)
 SUCCESS_HEIGHT = 0.3  # metres
 Z_95 = 1.959964  # standard normal quantile for a two-sided 95% interval
 
-# The paper's simulation table (success %, mean over YCB objects x 16 grid placements), by number of demos.
-PAPER_DEMOS = (250, 500, 1000, 1500, 2000, 2500)
-PAPER_SIM_TABLE = {
-    "detpool": (56.63, 68.17, 71.15, 74.62, 76.83, 80.00),
-    "attn": (34.71, 40.10, 44.23, 48.27, 49.81, 51.63),
-    "cls": (24.71, 20.29, 36.92, 41.44, 42.40, 49.81),
-    "mean": (32.98, 30.38, 36.15, 39.90, 40.29, 40.58),
-}
-POOLING_NAMES = {"detpool": "Det Pooling", "attn": "Attn Pooling", "cls": "CLS Pooling", "mean": "Mean Pooling"}
 
 
 # %% [markdown]
