@@ -9,7 +9,14 @@ Each sub-command lives next to the code it drives and is imported only when it i
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from lego_min.sim.recording import DatasetError
+
+    return (FileNotFoundError, NotADirectoryError, ValueError, DatasetError)
+
 
 # name -> ("module:function", one-line help). Order is the order the course meets them.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -47,7 +54,15 @@ def main(argv: list[str] | None = None) -> int:
     target, _ = COMMANDS[name]
     module_name, function_name = target.split(":")
     function = getattr(importlib.import_module(module_name), function_name)
-    result = function(rest, prog=f"lego-min {name}")
+    try:
+        result = function(rest, prog=f"lego-min {name}")
+    except _user_errors() as error:
+        # Bad input (a missing file, a value out of range, a corrupt dataset): the message names the problem
+        # and the fix, so print it without a traceback. LEGO_DEBUG=1 shows the traceback too.
+        if os.environ.get("LEGO_DEBUG"):
+            raise
+        print(f"lego-min {name}: error: {error}", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

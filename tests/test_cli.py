@@ -22,3 +22,10 @@ def test_unknown_command_is_named_with_the_list(capsys):
 def test_no_command_prints_usage(capsys):
     assert cli.main([]) == 0
     assert "usage: lego-min <command>" in capsys.readouterr().out
+
+
+def test_bad_input_prints_the_message_without_a_traceback(tmp_path, capsys):
+    assert cli.main(["eval", "--checkpoint", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lego-min eval: error:") and "run `lego-min train` first" in err
+    assert "Traceback" not in err
