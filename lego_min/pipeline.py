@@ -8,19 +8,19 @@ and how long it took); a rerun skips the steps whose record and outputs exist, s
 continues where it stopped (and the steps that resume internally, collection, training and evaluation,
 continue mid-step).
 
-Profiles (sizes, and the time on this project's 2-core CPU machine, shared with other jobs: load 6-10):
+Profiles (sizes, and the time measured on this project's 2-core CPU machine):
   smoke   2 toys x 1 demo, tiny everything; what the tests and `LEGO_QUICK=1` chapter 5 use (~1.5 min)
-  quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): measured
-          12 min (demos 98 s, MAE 158 s, features 59 s, training 33 s, evaluation 373 s)
-  course  the paper's 250 toys x 2 demos (500), all four poolings, ycb16 x 16 placements x 4 poolings =
-          1024 closed-loop episodes. It does NOT fit the 60-minute target on 2 cores and was not run end to
-          end here. Measured instead: a reduced run (30 toys x 2 -> 54 demos, MAE 300 x 32, policies 1000 x 32,
-          4 poolings, 4 YCB objects x 4 placements, load 1-5) took 34 min: demos 83 s (1.5 s per demo, 2
-          workers), MAE 79 s (8 ms per image), features 169 s, training 1019 s (pooled-feature policies ~20 s
-          per 1000 steps; the attention-pooling policy, trained on tokens, ~13 min), evaluation 672 s for 64
-          episodes (~20 s per 200-step episode, 2 workers). Scaled to the course sizes: demos ~13 min, MAE
-          ~9 min, features ~20 min, training ~45 min (attention pooling ~40 of them), evaluation ~1.5 h at 16
-          placements (~25 min with --episodes-per-object 4): about 3 h on a quiet machine, more while shared.
+  quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): 333 s from a
+          fresh clone at load 3-5 (demos 44 s, MAE 51 s, features 22 s, training 12 s, evaluation 202 s);
+          12 min at load 6-10
+  course  the paper's 250 toys x 2 demos, four poolings, ycb16 x 16 placements. Measured at load 2-7
+          (`--episodes-per-object 4 --poolings detpool mean cls`): demos 1091 s (482 demos: collection 420 s,
+          rendering 671 s), MAE 1000 x 64 593 s, features 531 s (two ViT passes over 81,898 frames), training
+          ~320 s per pooled-feature policy (1500 x 64). The attention-pooling policy trains on the tokens and is
+          ~40x slower per step (about 40 min at these sizes), and evaluation costs ~8-10 s per 160-step
+          episode per worker: 16 placements x 16 objects x 4 poolings is ~1.5 h on 2 workers. The full profile
+          is about 2.5-3 h here, well over the 60-minute target; the run above skips attention pooling and
+          evaluates 4 placements (a grid transversal) per object.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
           900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """
