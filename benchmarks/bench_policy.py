@@ -17,24 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 
 import numpy as np
 import torch
 
-
-def timed(fn, repeats: int, warmup: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """(wall ms, CPU ms) per call. On a loaded machine wall time includes waiting for a core; with one
-    thread, CPU time is close to what the call takes on an idle machine."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return np.array(wall) * 1000, np.array(cpu) * 1000
+from _timing import timed  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def make_checkpoint(out, preset: str, feature_dim: int) -> "Path":  # noqa: F821

@@ -24,19 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-
-def timed(fn, repeats: int, warmup: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Wall-clock and process CPU milliseconds per call. On a loaded machine the CPU time (summed over
-    threads) is the better estimate of what an idle machine with one thread would take."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return np.array(wall) * 1000, np.array(cpu) * 1000
+from _timing import timed  # benchmarks/_timing.py (scripts run from this folder)
 
 
 class SyntheticDemos:
