@@ -3,26 +3,18 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import trimesh
 
-from lego_min.paths import REPO_ROOT
+from _chapter_run import run_chapter_script
 from lego_min.toys import load_toys, toy_mesh
 
 
 @pytest.mark.slow
 def test_chapter01_script_writes_printable_stls_and_a_gallery(tmp_path):
-    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    result = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "solutions" / "01_toys.py")],
-        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120,
-    )
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    run_chapter_script("01_toys.py", tmp_path, timeout=120)
     out = tmp_path / "ch01" / "toys"
     toys = load_toys(out / "toys.json")
     assert len(toys) == 30

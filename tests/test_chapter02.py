@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from lego_min.paths import REPO_ROOT
+from _chapter_run import run_chapter_script
 
 
 @pytest.mark.sim
 @pytest.mark.slow
 def test_chapter02_quick_run_writes_a_readable_dataset(tmp_path):
-    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    result = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "solutions" / "02_demos.py")],
-        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300,
-    )
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    result = run_chapter_script("02_demos.py", tmp_path, timeout=300)
     assert "matches lego_min.sim.evaluation_grid: True" in result.stdout
     out = tmp_path / "ch02"
     from lego_min.sim.dataset import DemoDataset

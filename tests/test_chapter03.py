@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 
-from lego_min.paths import REPO_ROOT
+from _chapter_run import run_chapter_script
 
 
 @pytest.mark.slow
 @pytest.mark.sim
 def test_chapter03_quick_run_writes_figures(tmp_path):
-    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "1"}
-    result = subprocess.run([sys.executable, str(REPO_ROOT / "solutions" / "03_detpool.py")], env=env,
-                            capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
+    run_chapter_script("03_detpool.py", tmp_path, timeout=600)
     out = tmp_path / "ch03"
     for name in ("patch_grid.png", "attention_mask.png", "invariance.png", "mask_noise.png", "feature_pca.png",
                  "encoder/reconstruction.png", "encoder/loss.png", "summary.json"):

@@ -2,24 +2,16 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from lego_min.paths import REPO_ROOT
+from _chapter_run import run_chapter_script
 
 
 @pytest.mark.slow
 def test_chapter04_quick_mode_runs_and_writes_its_outputs(tmp_path):
-    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    result = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "solutions" / "04_policy.py")],
-        env=env, capture_output=True, text=True, timeout=300, cwd=tmp_path,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    result = run_chapter_script("04_policy.py", tmp_path, timeout=300)
     assert "agree with lego_min.policy" in result.stdout
     out = Path(tmp_path) / "ch04"
     for name in ("loss_curve.png", "trajectories.png", "policy/log.csv", "policy/loss.png"):

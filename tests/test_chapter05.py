@@ -1,11 +1,10 @@
 """Chapter 5 runs as a script in quick mode: it finds (or makes) a pipeline run and prints the paper's table."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from _chapter_run import run_chapter_script
 from _smoke_run import smoke_env
 from lego_min.paths import REPO_ROOT
 
@@ -14,11 +13,7 @@ from lego_min.paths import REPO_ROOT
 @pytest.mark.slow
 def test_chapter05_quick_run_prints_the_table(tmp_path_factory):
     env = smoke_env(tmp_path_factory)  # shares the smoke run of test_pipeline.py when it ran first
-    result = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "solutions" / "05_zero_shot.py")],
-        cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    result = run_chapter_script("05_zero_shot.py", Path(env["LEGO_DATA"]), timeout=600, env=env, cwd=REPO_ROOT)
     out = result.stdout
     assert "8/16:  50.0%  Wilson 95% CI  28.0 -  72.0" in out
     assert "| Ours - Det Pooling |" in out and "56.63" in out and "80.00" in out
