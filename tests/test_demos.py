@@ -280,3 +280,31 @@ def test_shards_and_resume_settings_are_checked(tmp_path):
     _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2), toys)  # same settings: resume
     with pytest.raises(ValueError, match="other settings"):
         _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=3), toys)
+
+
+def test_extra_demo_jobs_skip_ungraspable_toys_and_have_fixed_ids():
+    from lego_min.sim.demos import extra_demo_jobs
+    from lego_min.toys import paper_toy_set
+
+    toys = paper_toy_set()[:3]
+    done = {0, 1, 4, 5}  # toy 1 (episodes 2, 3) gave nothing: it gets no extra demo
+    jobs = extra_demo_jobs(toys, demos_per_toy=2, done=done)
+    assert [(j[0], j[2], j[3], j[4]) for j in jobs] == [(0, 6, 2, 1), (2, 7, 2, 1), (0, 8, 3, 1), (2, 9, 3, 1)]
+    assert jobs[0][5] == "extra/ep_000006"
+    assert extra_demo_jobs(toys, 2, done=set()) == []
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_min_demos_tops_up_with_extra_demos_of_graspable_toys(tmp_path):
+    from lego_min.sim.demos import CollectConfig, collect_demos
+
+    toys = _cuboid_toys(tmp_path / "toys.json", 1)
+    with pytest.raises(ValueError, match="single shard"):
+        collect_demos(CollectConfig(out=tmp_path / "x", toys=str(toys), demos_per_toy=1, min_demos=2, shard="0/2"))
+    out = collect_demos(CollectConfig(out=tmp_path / "ds", toys=str(toys), demos_per_toy=1, min_demos=2,
+                                      workers=1, progress=False))
+    index = read_json(out / "index.json")
+    assert sorted((r["episode_id"], r["demo_index"]) for r in index) == [(0, 0), (1, 1)]
+    assert (out / "stats" / "extra" / "ep_000001.json").exists()
+    assert read_json(out / "stats.json")["extra_episodes"] == 1

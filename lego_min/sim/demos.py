@@ -234,8 +234,13 @@ def demo_seed(base_seed: int, toy_index: int, demo_index: int, attempt: int) -> 
 
 def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_toy: int, first_episode_id: int,
                       config: DemoConfig, skip: set[int], base_seed: int = 0, max_attempts_per_demo: int = 6,
-                      on_episode=None, give_up_after: int = 8) -> ToyStats:
-    """Collect `demos_per_toy` successful demos of one toy; `on_episode(Episode)` stores each one."""
+                      on_episode=None, give_up_after: int = 8, first_demo_index: int = 0) -> ToyStats:
+    """Collect `demos_per_toy` successful demos of one toy; `on_episode(Episode)` stores each one.
+
+    Demo d (d = first_demo_index, first_demo_index + 1, ...) becomes episode first_episode_id + d - first_demo_index
+    and draws its resets from demo_seed(base_seed, toy_index, d, attempt), so extra demos of a toy
+    (first_demo_index = demos_per_toy of the main pass) never repeat a reset of the main pass.
+    """
     from lego_min.sim.objects import ObjectSpec
 
     spec = ObjectSpec.toy(toy)
@@ -243,8 +248,8 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
     used_local: list[np.ndarray] = []  # grasp centres of earlier demos, object frame
     ungraspable_poses: set[int] = set()  # resting poses in which no grasp candidate was found
     first_reset = True
-    for demo_index in range(demos_per_toy):
-        episode_id = first_episode_id + demo_index
+    for demo_index in range(first_demo_index, first_demo_index + demos_per_toy):
+        episode_id = first_episode_id + demo_index - first_demo_index
         if episode_id in skip:
             continue
         if stats.successes == 0 and stats.attempts >= give_up_after:
@@ -344,6 +349,7 @@ class CollectConfig:
     cameras: tuple[str, ...] = ("left", "right")
     seed: int = 0
     max_attempts_per_demo: int = 6
+    min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
     progress: bool = True
 
 
@@ -383,8 +389,9 @@ def _make_planning_env():
 
 
 def _worker(args) -> list[dict]:
-    """One worker process: its own env and planner, a list of (toy_index, toy_dict)."""
-    out, jobs, demos_per_toy, config_dict, skip, seed, max_attempts, queue = args
+    """One worker process: its own env and planner, and a list of jobs
+    (toy_index, toy_dict, first_episode_id, first_demo_index, n_demos, stats_name)."""
+    out, jobs, config_dict, skip, seed, max_attempts, queue = args
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -396,7 +403,7 @@ def _worker(args) -> list[dict]:
     env.reset(seed=0)
     planner = ArmPlanner(env, config.planner)
     all_stats = []
-    for toy_index, toy_dict in jobs:
+    for toy_index, toy_dict, first_episode_id, first_demo_index, n_demos, stats_name in jobs:
         toy = Toy.from_dict(toy_dict)
 
         def store(episode, _queue=queue):
@@ -405,11 +412,13 @@ def _worker(args) -> list[dict]:
                 _queue.put(("episode", episode.toy_id))
 
         cpu0 = time.process_time()
-        stats = collect_toy_demos(env, planner, toy, toy_index, demos_per_toy, toy_index * demos_per_toy, config,
-                                  set(skip), seed, max_attempts, on_episode=store)
+        stats = collect_toy_demos(env, planner, toy, toy_index, n_demos, first_episode_id, config, set(skip), seed,
+                                  max_attempts, on_episode=store, first_demo_index=first_demo_index)
         stats_dict = asdict(stats)
         stats_dict["cpu_seconds"] = time.process_time() - cpu0  # this toy's cost without start-up or contention
-        recording.atomic_write_text(Path(out) / "stats" / f"{toy.toy_id}.json", json.dumps(stats_dict))
+        stats_path = Path(out) / "stats" / f"{stats_name}.json"
+        stats_path.parent.mkdir(parents=True, exist_ok=True)
+        recording.atomic_write_text(stats_path, json.dumps(stats_dict))
         all_stats.append(stats_dict)
         if queue is not None:
             queue.put(("toy", toy.toy_id))
@@ -424,14 +433,16 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     shard_index, shard_count = parse_shard(config.shard)
     if config.demos_per_toy < 1 or config.workers < 1:
         raise ValueError("--demos-per-toy and --workers must be >= 1")
+    if config.min_demos and shard_count > 1:
+        raise ValueError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
     toys = resolve_toys(config.toys)
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
     done = recording.completed_episode_ids(out)
     # a toy is finished when its stats file exists (written after its last attempt), even if it fell short
     finished = {p.stem for p in (out / "stats").glob("*.json")}
-    todo = [(i, t) for i, t in mine if t["toy_id"] not in finished
-            and any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
+    todo = [(i, t, i * config.demos_per_toy, 0, config.demos_per_toy, t["toy_id"]) for i, t in mine
+            if t["toy_id"] not in finished and any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
     wanted = len(mine) * config.demos_per_toy
     already = sum(1 for i, _ in mine for d in range(config.demos_per_toy) if i * config.demos_per_toy + d in done)
     demo_dict = asdict(demo_config) if demo_config is not None else None
@@ -441,6 +452,8 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     t0 = time.perf_counter()
     if todo:
         _run_workers(out, todo, config, demo_dict, done, wanted, already)
+    if config.min_demos:
+        _top_up(out, toys, config, demo_dict)
     seconds = time.perf_counter() - t0
     summarize(out, toys, mine, config, seconds)
     if config.render:
@@ -467,6 +480,36 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
         recording.atomic_write_text(run_file, json.dumps(current))
 
 
+def extra_demo_jobs(toys: list, demos_per_toy: int, done: set[int], rounds: int = 2) -> list[tuple]:
+    """The extra demos that can make up a shortfall, in the order they are tried: one more demo of each toy whose
+    demos all succeeded, in toy order, then a second round. Extra j is episode len(toys) * demos_per_toy + j, so
+    its id, toy and seeds are fixed once the main pass is done, and a resumed top-up continues where it stopped."""
+    graspable = [(i, t) for i, t in enumerate(toys) if all(i * demos_per_toy + d in done for d in range(demos_per_toy))]
+    base = len(toys) * demos_per_toy
+    jobs = []
+    for j in range(rounds * len(graspable)):
+        i, toy = graspable[j % len(graspable)]
+        jobs.append((i, toy.to_dict(), base + j, demos_per_toy + j // len(graspable), 1, f"extra/ep_{base + j:06d}"))
+    return jobs
+
+
+def _top_up(out: Path, toys: list, config: CollectConfig, demo_dict) -> None:
+    """Collect extra demos until the collection holds config.min_demos (or every extra has been tried)."""
+    while True:
+        done = recording.completed_episode_ids(out)
+        missing = config.min_demos - len(done)
+        if missing <= 0:
+            return
+        tried = {p.stem for p in (out / "stats" / "extra").glob("*.json")}
+        jobs = [job for job in extra_demo_jobs(toys, config.demos_per_toy, done) if Path(job[5]).name not in tried]
+        if not jobs:
+            print(f"collect: {len(done)} demos, short of --min-demos {config.min_demos}: every extra demo was tried")
+            return
+        if config.progress:
+            print(f"collect: {len(done)} demos; collecting extra demos of graspable toys towards {config.min_demos}")
+        _run_workers(out, jobs[:missing], config, demo_dict, done, len(done) + missing, len(done))
+
+
 def _split(jobs: list, n: int) -> list[list]:
     return [jobs[i::n] for i in range(n) if jobs[i::n]]
 
@@ -480,7 +523,7 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
             def put(self, item):
                 if item[0] == "episode":
                     bar.update(1)
-        _worker((str(out), todo, config.demos_per_toy, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
+        _worker((str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
         bar.close()
         return
     context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
@@ -488,7 +531,7 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
         queue = manager.Queue()
         chunks = _split(todo, config.workers)
         with context.Pool(len(chunks)) as pool:
-            pending = pool.map_async(_worker, [(str(out), c, config.demos_per_toy, demo_dict, sorted(done), config.seed,
+            pending = pool.map_async(_worker, [(str(out), c, demo_dict, sorted(done), config.seed,
                                                 config.max_attempts_per_demo, queue) for c in chunks])
             while not pending.ready() or not queue.empty():
                 try:
@@ -526,7 +569,8 @@ def summarize(out: Path, toys: list, mine: list, config: CollectConfig, seconds:
     for row in by_size.values():
         row["success_rate"] = row["successes"] / max(row["attempts"], 1)
     stats = dict(
-        episodes=len(index), wanted=len(toys) * config.demos_per_toy, this_run_seconds=seconds,
+        episodes=len(index), wanted=max(len(toys) * config.demos_per_toy, config.min_demos), this_run_seconds=seconds,
+        extra_episodes=sum(1 for r in index if r["episode_id"] >= len(toys) * config.demos_per_toy),
         totals=totals, by_n_primitives={str(k): by_size[k] for k in sorted(by_size)}, per_toy=per_toy,
         missing=[t.toy_id for t in toys if sum(1 for r in index if r["toy_id"] == t.toy_id) < config.demos_per_toy],
     )
