@@ -144,6 +144,25 @@ def test_attention_pool_trains_and_respects_key_mask():
     assert torch.allclose(pool(tokens.detach(), key_mask), pool(changed, key_mask), atol=1e-6)
 
 
+@pytest.mark.parametrize("heads", [1, 4])
+def test_attention_pool_matches_textbook_attention(heads):
+    torch.manual_seed(heads)
+    pool = AttentionPool(64, heads=heads)
+    with torch.no_grad():  # away from the initial values, so gain, biases and query all matter
+        for p in pool.parameters():
+            p.add_(torch.randn_like(p) * 0.5)
+    tokens = torch.randn(3, 9, 64) * 3 + 1
+    key_mask = torch.rand(3, 9) > 0.4
+    key_mask[:, 0] = True
+    for mask in (None, key_mask):
+        assert torch.allclose(pool(tokens, mask), pool.reference_forward(tokens, mask), atol=1e-4, rtol=1e-4)
+    # the gradients agree too: training takes the cheap path
+    fast = torch.autograd.grad(pool(tokens).square().sum(), list(pool.parameters()))
+    slow = torch.autograd.grad(pool.reference_forward(tokens).square().sum(), list(pool.parameters()))
+    for a, b in zip(fast, slow):
+        assert torch.allclose(a, b, atol=1e-3, rtol=1e-3)
+
+
 def test_bad_inputs_have_clear_errors(vit):
     with pytest.raises(ValueError, match="unknown pooling"):
         VisionEncoder(vit, "max")

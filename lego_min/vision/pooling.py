@@ -23,6 +23,7 @@ restricts attention inside the ViT.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -51,7 +52,17 @@ def masked_mean(tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 class AttentionPool(nn.Module):
-    """One learned query attending over output tokens (B, L, D) -> (B, D). Trained with the policy."""
+    """One learned query attending over output tokens (B, L, D) -> (B, D). Trained with the policy.
+
+    It is multi-head attention of one query q over the LayerNormed tokens n_i, computed in an order that is
+    ~D times cheaper. With one query, the keys and values need never be formed:
+        score_ih = q_h . (W_kh n_i + b_kh) = n_i . (W_kh^T q_h) + const     (the const cancels in the softmax)
+        out_h    = sum_i a_ih (W_vh n_i + b_vh) = W_vh (sum_i a_ih n_i) + b_vh   (the weights a_ih sum to 1)
+    and n_i = g * xhat_i + b (the LayerNorm's gain and bias on the standardised token) moves outside the sums
+    the same way. What is left per image is two (L x D) @ (D x heads) products instead of the (L x D) @ (D x 2D)
+    key/value projection: that is what makes training the attention-pooling policy on stored tokens affordable.
+    `reference_forward` is the textbook computation; the tests check that both agree.
+    """
 
     def __init__(self, dim: int, heads: int = 1):
         super().__init__()
@@ -65,6 +76,23 @@ class AttentionPool(nn.Module):
 
     def forward(self, tokens: torch.Tensor, key_mask: torch.Tensor | None = None) -> torch.Tensor:
         """key_mask: optional bool (B, L), True = may be attended (keep at least one True per row)."""
+        B, L, D = tokens.shape
+        H, dh = self.heads, D // self.heads
+        w_key, w_value = self.kv.weight[:D].view(H, dh, D), self.kv.weight[D:].view(H, dh, D)
+        query = self.query.view(H, dh)
+        key_directions = torch.einsum("hc,hcd->dh", query, w_key) * self.norm.weight[:, None] / math.sqrt(dh)
+        standardised = F.layer_norm(tokens, (D,), eps=self.norm.eps)  # xhat: the LayerNorm without g and b
+        scores = standardised @ key_directions  # (B, L, H)
+        if key_mask is not None:
+            scores = scores.masked_fill(~key_mask[:, :, None], float("-inf"))
+        weights = scores.softmax(dim=1)
+        pooled = weights.transpose(1, 2) @ standardised  # (B, H, D): sum_i a_ih xhat_i
+        pooled = pooled * self.norm.weight + self.norm.bias  # = sum_i a_ih n_i
+        values = torch.einsum("bhd,hcd->bhc", pooled, w_value) + self.kv.bias[D:].view(H, dh)
+        return self.proj(values.reshape(B, D))
+
+    def reference_forward(self, tokens: torch.Tensor, key_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The same pooling, computed as scaled dot-product attention over projected keys and values."""
         B, L, D = tokens.shape
         k, v = self.kv(self.norm(tokens)).view(B, L, 2, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
         q = self.query.expand(B, -1, -1).view(B, 1, self.heads, D // self.heads).transpose(1, 2)
