@@ -49,6 +49,7 @@ class Profile:
     name: str
     n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
+    min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
     image_size: int = 128
     collect_workers: int = 1
@@ -95,8 +96,8 @@ PROFILES: dict[str, Profile] = {
         notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
     ),
     "course": Profile(
-        name="course", n_toys=250, demos_per_toy=2, collect_workers=2, mae_steps=1000, mae_batch=64,
-        policy_preset="small", policy_steps=1500, policy_batch=64, save_every=500, poolings=POOLINGS_ALL,
+        name="course", n_toys=250, demos_per_toy=2, min_demos=500, collect_workers=2, mae_steps=1000, mae_batch=64,
+        policy_preset="mini", policy_epochs=12, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
             "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
@@ -216,6 +217,7 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
             out=run.root / "demos",
             toys=run.outputs("toys")["toys_json"],
             demos_per_toy=profile.demos_per_toy,
+            min_demos=profile.min_demos,
             workers=profile.collect_workers,
             render=True,
             image_size=profile.image_size,
@@ -340,7 +342,7 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),

@@ -24,6 +24,7 @@ INPUT_KINDS = ("features", "tokens")
 # Transformer sizes by name: (width, depth, heads). "vit-b" is the paper's choice (Sec. 4.3, ~86M parameters).
 PRESETS: dict[str, tuple[int, int, int]] = {
     "tiny": (64, 2, 2),
+    "mini": (128, 4, 4),
     "small": (256, 4, 4),
     "vit-s": (384, 12, 6),
     "vit-b": (768, 12, 12),
@@ -60,7 +61,7 @@ class PolicyConfig:
 
 
 def policy_config_from_preset(name: str, **overrides) -> PolicyConfig:
-    """A PolicyConfig with the transformer size of a named preset ("tiny", "small", "vit-s", "vit-b")."""
+    """A PolicyConfig with the transformer size of a named preset ("tiny", "mini", "small", "vit-s", "vit-b")."""
     if name not in PRESETS:
         raise ValueError(f"unknown policy preset {name!r}; choose one of {sorted(PRESETS)}.")
     width, depth, heads = PRESETS[name]

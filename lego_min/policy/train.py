@@ -48,7 +48,7 @@ class TrainConfig:
 
     features: Path | None = None  # feature cache folder written by `lego-min features`
     out: Path | None = None  # output folder; default <data_dir>/policy
-    preset: str | None = None  # transformer size by name: tiny, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
+    preset: str | None = None  # transformer size by name: tiny, mini, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     action_mode: str = "absolute"  # "absolute" (paper) or "delta" (the paper's ablation)
     steps: int = 2000  # optimiser steps (the paper trains 900 epochs)
