@@ -113,8 +113,9 @@ PROFILES: dict[str, Profile] = {
         notes=(
             "the paper's sizes (2500 demos, MVP ViT-L encoder, ViT-B policy, 900 epochs, batch 512, lr 5e-4, "
             "wd 0.01, 30 warm-up epochs). Pass --encoder-init with the MVP ViT-L .pth (nothing is downloaded). "
-            "lego_min.policy.train has no DDP: training runs in one process on one device (set --device), "
-            "not on the paper's 8 GPUs with torchrun."
+            "The pipeline trains in one process (--device cuda); for the paper's 8 GPUs run the train step as "
+            "`torchrun --nproc_per_node 8 -m lego_min.cli train --features CACHE --device cuda --preset vit-b "
+            "--batch-size 512 ...` (DDP, see lego_min.policy.train)."
         ),
     ),
 }

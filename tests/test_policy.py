@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import csv
+import os
+import subprocess
+import sys
 import json
 from pathlib import Path
 
@@ -380,3 +383,19 @@ def test_held_out_episodes_are_logged_and_never_trained_on(tmp_path):
     np.testing.assert_allclose(normalizer.state_offset, trained.state_offset)  # statistics without the held-out one
     with pytest.raises(ValueError, match="val_episodes"):
         train(tiny_train_config(tmp_path / "bad", val_episodes=4), source=source)
+
+
+@pytest.mark.slow
+def test_torchrun_ddp_keeps_ranks_in_step_and_only_rank0_writes(tmp_path):
+    """Two CPU processes (Gloo) share each batch; the averaged gradients keep their weights identical."""
+    script = Path(__file__).with_name("_ddp_train.py")
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+               str(script), str(tmp_path)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=Path(__file__).parents[1])
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    assert (tmp_path / "rank0.sha").read_text() == (tmp_path / "rank1.sha").read_text()
+    log = (tmp_path / "policy" / "log.csv").read_text().splitlines()
+    assert len(log) == 1 + 6  # one row per step, written once (by rank 0)
+    assert sorted(p.name for p in (tmp_path / "policy" / "checkpoints").iterdir()) == ["000006", "last"]
+    assert result.stdout.count("training LegoPolicy") == 1 and "2 processes" in result.stdout

@@ -5,6 +5,12 @@ eight GPUs. Here the run is a fixed number of optimiser steps sized for a laptop
 paper's proportion by default (1/30 of the run). The vision encoder is frozen, so training reads pre-computed
 features (lego-min features) and never touches an image.
 
+Several GPUs (the paper trains on eight): launch the same command with torchrun, e.g.
+    torchrun --nproc_per_node 8 -m lego_min.cli train --features CACHE --device cuda ...
+Every process draws the same global batch of `batch_size` windows and trains on its share of it
+(rank r takes windows r, r + world, ...); DistributedDataParallel averages the gradients, so the run follows
+the single-process one. Only rank 0 writes checkpoints and logs.
+
 Output folder:
     <out>/checkpoints/<step>/   config.json, model.safetensors, normalization.json, training_state.pt
     <out>/checkpoints/last      symlink to the newest checkpoint
@@ -168,6 +174,57 @@ def _resume_checkpoint(config: TrainConfig, out: Path) -> Path | None:
     return None
 
 
+@dataclass(frozen=True)
+class Distributed:
+    """Where this process sits in a torchrun launch; world_size 1 when there is none."""
+
+    rank: int = 0
+    local_rank: int = 0
+    world_size: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    @classmethod
+    def from_env(cls) -> "Distributed":
+        """torchrun sets RANK, LOCAL_RANK and WORLD_SIZE for every process it starts."""
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world == 1:
+            return cls()
+        return cls(int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0")), world)
+
+
+def _start_distributed(dist_info: Distributed, device: str) -> torch.device:
+    """Join the process group (NCCL on GPUs, Gloo on CPUs) and return this process's device."""
+    import torch.distributed as dist
+
+    if device.startswith("cuda"):
+        torch.cuda.set_device(dist_info.local_rank)
+        dist.init_process_group("nccl")
+        return torch.device("cuda", dist_info.local_rank)
+    dist.init_process_group("gloo")
+    return torch.device(device)
+
+
+def _barrier(dist_info: Distributed) -> None:
+    if dist_info.world_size > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+
+
+def _mean_over_ranks(value: torch.Tensor, dist_info: Distributed) -> float:
+    """The loss of the whole global batch (each rank saw a share of it) -- what a single process would log."""
+    if dist_info.world_size > 1:
+        import torch.distributed as dist
+
+        value = value.clone()
+        dist.all_reduce(value)
+        value /= dist_info.world_size
+    return value.item()
+
+
 def write_log(rows: list[dict], out: Path) -> None:
     with open(out / "log.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
@@ -217,23 +274,38 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     if resume_from is None and config.overwrite and (out / "checkpoints").exists():
         shutil.rmtree(out / "checkpoints")  # stale checkpoints of an older run would mix with this one's
 
+    dist_info = Distributed.from_env()
+    if config.batch_size % dist_info.world_size:
+        raise ValueError(
+            f"--batch-size {config.batch_size} is the global batch and must split evenly over the "
+            f"{dist_info.world_size} torchrun processes."
+        )
     previous_threads = torch.get_num_threads()
-    torch.set_num_threads(config.num_threads or min(os.cpu_count() or 1, 8))
+    torch.set_num_threads(config.num_threads or max(1, min(os.cpu_count() or 1, 8) // dist_info.world_size))
     try:
-        return _train(config, source, out, resume_from)
+        return _train(config, source, out, resume_from, dist_info)
     finally:
         torch.set_num_threads(previous_threads)
+        if dist_info.world_size > 1:
+            import torch.distributed as dist
+
+            if dist.is_initialized():
+                dist.destroy_process_group()
 
 
-def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None) -> Path:
+def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
+           dist_info: Distributed = Distributed()) -> Path:
     torch.manual_seed(config.seed)
     policy = config.policy
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
     dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids)
     val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
     policy_config = _policy_config(config, dataset)
-    device = torch.device(config.device)
-    model = LegoPolicy(policy_config).to(device)
+    if dist_info.world_size > 1:
+        device = _start_distributed(dist_info, config.device)
+    else:
+        device = torch.device(config.device)
+    model = LegoPolicy(policy_config).to(device)  # the same seed on every rank: the same initial weights
     optimizer = build_optimizer(model, config)
     warmup = config.resolved_warmup()
     min_ratio = config.min_lr / config.lr
@@ -271,13 +343,24 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
         "features": _features_meta(config, source),
     }
-    print(
-        f"training LegoPolicy ({model.num_parameters() / 1e6:.2f}M parameters, width={policy_config.width} "
-        f"depth={policy_config.depth}, input={policy_config.input_kind}) on {len(dataset)} windows from "
-        f"{len(dataset.episode_ids)} episodes, {config.action_mode} actions, steps {start_step}->{config.steps}"
-    )
+    # DDP averages the gradients of the ranks; `model` stays the plain module for saving and validation
+    trained = model
+    if dist_info.world_size > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        trained = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    if dist_info.main:
+        print(
+            f"training LegoPolicy ({model.num_parameters() / 1e6:.2f}M parameters, width={policy_config.width} "
+            f"depth={policy_config.depth}, input={policy_config.input_kind}) on {len(dataset)} windows from "
+            f"{len(dataset.episode_ids)} episodes, {config.action_mode} actions, steps {start_step}->{config.steps}"
+            + (f", {dist_info.world_size} processes" if dist_info.world_size > 1 else "")
+        )
 
     def save(step: int) -> Path:
+        if not dist_info.main:  # rank 0 writes; the others wait so that nobody runs ahead of a checkpoint
+            _barrier(dist_info)
+            return out / "checkpoints" / f"{step:06d}"
         training_state = {
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
@@ -295,16 +378,19 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         last.symlink_to(path.name)
         write_log(rows, out)
         plot_loss(rows, out / "loss.png")
+        _barrier(dist_info)
         return path
 
     out.mkdir(parents=True, exist_ok=True)
     model.train()
     started = time.perf_counter()
-    bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps, disable=not config.progress)
+    bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps,
+               disable=not config.progress or not dist_info.main)
     for step in bar:
-        batch = dataset.batch(batch_indices(step, len(dataset), config.batch_size, config.seed))
+        indices = batch_indices(step, len(dataset), config.batch_size, config.seed)
+        batch = dataset.batch(indices[dist_info.rank :: dist_info.world_size])  # this rank's share of the batch
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        pred = model(batch["vision"], batch["state"])
+        pred = trained(batch["vision"], batch["state"])
         loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -316,14 +402,14 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
             {
                 "step": step + 1,
                 "epoch": round((step + 1) * config.batch_size / len(dataset), 3),
-                "loss": loss.item(),
+                "loss": _mean_over_ranks(loss.detach(), dist_info),
                 "val_loss": "",
                 "lr": lr,
                 "grad_norm": grad_norm.item(),
                 "elapsed_s": round(time.perf_counter() - started, 3),
             }
         )
-        if val_set is not None and ((step + 1) % config.eval_every == 0 or step + 1 == config.steps):
+        if val_set is not None and dist_info.main and ((step + 1) % config.eval_every == 0 or step + 1 == config.steps):
             rows[-1]["val_loss"] = validation_loss(model, val_set, device)
         if step % 10 == 0:
             bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
@@ -331,6 +417,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
             save(step + 1)
     path = save(config.steps)
     bar.close()
+    if not dist_info.main:
+        return path
     val = f", held-out {rows[-1]['val_loss']:.4f}" if rows[-1].get("val_loss") not in ("", None) else ""
     print(f"final loss {rows[-1]['loss']:.4f}{val}; checkpoint {path}")
     return path
