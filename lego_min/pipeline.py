@@ -97,7 +97,7 @@ PROFILES: dict[str, Profile] = {
     ),
     "course": Profile(
         name="course", n_toys=250, demos_per_toy=2, min_demos=500, collect_workers=2, mae_steps=1000, mae_batch=64,
-        policy_preset="mini", policy_epochs=12, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
+        policy_preset="mini", policy_epochs=20, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
             "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
