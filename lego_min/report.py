@@ -120,7 +120,9 @@ def write_report(run, profile) -> Path:
     parts.append("## Sizes\n")
     parts.append(
         f"- toys: {profile.n_toys} ({'the first of the paper set' if profile.toy_subset == 'first' else 'the paper set' if profile.n_toys == 250 else 'a subset with the paper set mix'}), demos per toy: {profile.demos_per_toy} "
-        f"({n_demos} demos collected, {demos['outputs'].get('n_frames', '?')} frames), images {profile.image_size} px\n"
+        f"({n_demos} demos collected, {demos['outputs'].get('n_frames', '?')} frames"
+        + (f"; at least {profile.min_demos}, topped up with extra demos of the graspable toys" if profile.min_demos else "")
+        + f"), images {profile.image_size} px\n"
         f"- encoder: {profile.vit_preset}, MAE {profile.mae_steps} steps x batch {profile.mae_batch}"
         + (f", initialised from {profile.encoder_init}" if profile.encoder_init else "") + "\n"
         f"- policy: preset {profile.policy_preset}, C={profile.history}, K={profile.chunk}, "
