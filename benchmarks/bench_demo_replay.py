@@ -1,6 +1,6 @@
 """Closed-loop sanity check: can the policy reproduce its own training demos from their initial states?
 
-    python benchmarks/bench_demo_replay.py --run data/runs/quick [--steps 1500] [--preset small] [--demos 3]
+    python benchmarks/bench_demo_replay.py --run data/runs/quick [--steps 1500] [--preset mini] [--demos 3]
 
 Trains a DetPool policy on the run's feature cache (long enough to fit the demos), then resets the
 simulator exactly as each of the first `--demos` demonstrations was reset (same object, seed, placement)
@@ -24,7 +24,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--run", type=Path, required=True, help="a pipeline run folder (data/runs/<profile>)")
     parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--preset", default="small")
+    parser.add_argument("--preset", default="mini")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--demos", type=int, default=3)
     parser.add_argument("--execute-steps", type=int, default=8)

@@ -1,6 +1,6 @@
 """Benchmark the LEGO policy on this CPU: inference per control step, and training throughput.
 
-    python benchmarks/bench_policy.py [--threads 1] [--preset small] [--features DIR] [--steps 30]
+    python benchmarks/bench_policy.py [--threads 1] [--preset mini] [--features DIR] [--steps 30]
 
 1. Inference per control step, as in closed-loop evaluation: `PolicyRunner.act` on two 128 px cameras with
    DetPool through the default ViT (lego_min.vision, width 192, depth 6) and the policy (C=16, K=16).
@@ -102,7 +102,7 @@ def bench_training(source, preset: str, batch_size: int, steps: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: one control loop per core)")
-    parser.add_argument("--preset", default="small", help="policy size: tiny, small, vit-s, vit-b")
+    parser.add_argument("--preset", default="mini", help="policy size: tiny, mini (the course profile), small, vit-s, vit-b")
     parser.add_argument("--features", default=None, help="a feature cache folder (default: synthetic, D=192)")
     parser.add_argument("--repeats", type=int, default=50, help="inference repetitions")
     parser.add_argument("--steps", type=int, default=30, help="training steps timed")
