@@ -140,6 +140,9 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     assert episode["max_reward"] <= episode["sum_reward"] and info["aggregated"]["avg_max_reward"] is not None
     assert episode["object_id"] == "011_banana" and episode["placement"] == 0 and episode["steps"] == 6
     assert isinstance(episode["success"], bool) and not episode["success"]  # random weights do not grasp
+    # where it went wrong: the gripper started ~0.3 m from the banana and the banana did not rise
+    assert 0.05 < episode["min_tcp_distance_m"] < 1.0 and episode["max_lift_m"] < 0.01
+    assert episode["close_step"] is None or len(episode["close_offset_m"]) == 3
     agg = info["aggregated"]
     assert agg["pc_success"] == 0.0 and agg["n_episodes"] == 1 and agg["ci_low"] == 0.0
     assert agg["ci_high"] == pytest.approx(100 * stats.wilson_interval(0, 1)[1])  # one failure says little

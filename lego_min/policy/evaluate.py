@@ -250,6 +250,7 @@ def run_episode(
     frames: list[np.ndarray] = []
     chunk = None
     success, sum_reward, max_reward, steps = False, 0.0, -math.inf, 0
+    trace = _GraspTrace(env)
     for t in range(max_steps):
         t0 = time.perf_counter()
         observation = observe(env, obs)  # the images rendered by the last reset/step
@@ -270,6 +271,7 @@ def run_episode(
         timing["policy_s"] += t2 - t1
         timing["env_s"] += t3 - t2  # physics and the rendering of the next observation
         steps = t + 1
+        trace.after_step(chunk[action_ix])
         if reward is not None:
             sum_reward += _to_float(reward)
             max_reward = max(max_reward, _to_float(reward))
@@ -279,10 +281,48 @@ def run_episode(
         if success or _to_bool(truncated):
             break
     result = {"success": success, "steps": steps, "sum_reward": sum_reward,
-              "max_reward": max_reward if steps else None, **timing}
+              "max_reward": max_reward if steps else None, **trace.summary(), **timing}
     if record:
         result["frames"] = frames
     return result
+
+
+class _GraspTrace:
+    """Where a trial went wrong: how close the gripper came, where it was when the policy first commanded it
+    closed (the object's centre relative to the TCP, in the world frame), and how high the object rose.
+
+    Reads the TCP and target poses of LegoPick-v1; an env without them yields no diagnostics.
+    """
+
+    def __init__(self, env):
+        base = env.unwrapped
+        self._tcp = getattr(getattr(base, "agent", None), "tcp", None)
+        self._obj = getattr(base, "obj", None)
+        self.enabled = self._tcp is not None and self._obj is not None
+        self.start_z = self._positions()[1][2] if self.enabled else None
+        self.min_distance, self.max_lift, self.close_offset, self.close_step, self.t = math.inf, 0.0, None, None, 0
+
+    def _positions(self) -> tuple[np.ndarray, np.ndarray]:
+        def first(p):  # (num_envs, 3) torch tensor, possibly on a GPU -> (3,) numpy
+            return np.asarray(p.cpu() if hasattr(p, "cpu") else p, dtype=np.float64).reshape(-1, 3)[0]
+
+        return first(self._tcp.pose.p), first(self._obj.pose.p)
+
+    def after_step(self, action: np.ndarray) -> None:
+        self.t += 1
+        if not self.enabled:
+            return
+        tcp, obj = self._positions()
+        self.min_distance = min(self.min_distance, float(np.linalg.norm(obj - tcp)))
+        self.max_lift = max(self.max_lift, float(obj[2] - self.start_z))
+        if self.close_offset is None and float(action[-1]) < 0:  # gripper command: +1 open, -1 closed
+            self.close_offset, self.close_step = (obj - tcp).round(4).tolist(), self.t
+
+    def summary(self) -> dict:
+        if not self.enabled:
+            return {}
+        return {"min_tcp_distance_m": round(self.min_distance, 4), "max_lift_m": round(self.max_lift, 4),
+                "close_step": self.close_step, "close_offset_m": self.close_offset}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -481,6 +521,10 @@ def _run_all(todo: list[dict], worker_config: dict, workers: int):
         yield from pool.imap_unordered(_run_task, todo, chunksize=1)
 
 
+# Per-episode diagnostics beside lerobot-eval's fields (see _GraspTrace)
+DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m")
+
+
 def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s: float, n_run: int) -> dict:
     """eval_info.json: lerobot-eval's per_episode / aggregated, plus per_object, config and seeds."""
     per_episode = [
@@ -496,6 +540,7 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
             "grid_seed": e["grid_seed"],
             "steps": e["steps"],
             "time_s": e.get("time_s"),
+            **{k: e[k] for k in DIAGNOSTIC_FIELDS if k in e},
         }
         for e in episodes
     ]
