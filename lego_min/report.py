@@ -66,6 +66,38 @@ def paired_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+LIFTED_M = 0.02  # an object that rose this much was held at some point
+
+
+def failure_table(results: dict[str, dict]) -> str:
+    """How the trials ended, per pooling, from the eval's grasp diagnostics (lego_min.policy.evaluate._GraspTrace)."""
+    import numpy as np
+
+    lines = [
+        "| pooling | trials | success | lifted, then lost | closed, nothing lifted | never closed | "
+        "offset at closing, horizontal (median cm) | vertical (median cm, + = object above the TCP) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for pooling, info in results.items():
+        episodes = [e for e in info["per_episode"] if "max_lift_m" in e]
+        if not episodes:
+            continue
+        n = len(episodes)
+        failed = [e for e in episodes if not e["success"]]
+        lost = sum(e["max_lift_m"] >= LIFTED_M for e in failed)
+        missed = sum(e["close_step"] is not None and e["max_lift_m"] < LIFTED_M for e in failed)
+        never = sum(e["close_step"] is None for e in failed)
+        offsets = np.array([e["close_offset_m"] for e in episodes if e["close_offset_m"] is not None]).reshape(-1, 3)
+        horizontal = f"{100 * np.median(np.linalg.norm(offsets[:, :2], axis=1)):.1f}" if len(offsets) else "-"
+        vertical = f"{100 * np.median(offsets[:, 2]):+.1f}" if len(offsets) else "-"
+        share = lambda k: f"{100 * k / n:.0f}%"  # noqa: E731
+        lines.append(
+            f"| {POOLING_NAMES[pooling]} | {n} | {share(n - len(failed))} | {share(lost)} | {share(missed)} | "
+            f"{share(never)} | {horizontal} | {vertical} |"
+        )
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def timing_table(run, steps: tuple[str, ...]) -> str:
     records = [(s, run.record(s)) for s in steps]
     records = [(s, r) for s, r in records if r]
@@ -152,6 +184,14 @@ def write_report(run, profile) -> Path:
         parts.append(_figure(root, plot_poolings(results, n_demos, root / "figures" / "poolings.png"), "success per pooling"))
         parts.append("## Per object (successes/trials, Wilson 95% CI in %)\n")
         parts.append(per_object_table(results) + "\n")
+        failures = failure_table(results)
+        if failures:
+            parts.append("## How the trials ended\n")
+            parts.append(
+                failures + "\n\nOffsets are the object's centre minus the gripper's TCP when the policy first "
+                "commands the gripper closed; a demo closes with the TCP at the grasp point, which for a "
+                "composite object need not be its centre.\n"
+            )
         parts.append("## DetPool against the baselines, paired by trial\n")
         parts.append(paired_table(results) + "\n")
         videos = [(p, root / "eval" / p / info["highlights_video"]) for p, info in results.items() if info.get("highlights_video")]

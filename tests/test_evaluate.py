@@ -191,3 +191,17 @@ def test_fewer_episodes_spread_over_the_grid_and_sixteen_visit_every_cell():
     four = [e["placement"] for e in episode_plan(["a"], 4, seed=0)]
     assert sorted(c // 4 for c in four) == [0, 1, 2, 3] and sorted(c % 4 for c in four) == [0, 1, 2, 3]
     assert sorted(e["placement"] for e in episode_plan(["a"], 16, seed=0)) == list(range(16))
+
+
+def test_failure_table_sorts_trials_by_how_they_ended():
+    from lego_min.report import failure_table
+
+    def trial(success, lift, close_offset):
+        return {"success": success, "max_lift_m": lift, "min_tcp_distance_m": 0.01,
+                "close_step": None if close_offset is None else 40, "close_offset_m": close_offset}
+
+    episodes = [trial(True, 0.3, [0.0, 0.01, 0.0]), trial(False, 0.05, [0.03, 0.04, 0.0]),
+                trial(False, 0.0, [0.0, 0.02, -0.04]), trial(False, 0.0, None)]
+    row = failure_table({"detpool": {"per_episode": episodes}}).splitlines()[-1]
+    assert row == "| Det Pooling | 4 | 25% | 25% | 25% | 25% | 2.0 | +0.0 |"
+    assert failure_table({"mean": {"per_episode": [{"success": True}]}}) == ""  # an older eval without diagnostics
