@@ -28,6 +28,7 @@ def make_checkpoint(out, preset: str, feature_dim: int) -> "Path":  # noqa: F821
     from lego_min.policy import PolicyConfig, TrainConfig, synthetic_features, train
 
     source = synthetic_features(n_episodes=2, length=20, feature_dim=feature_dim)
+    source.meta["pooling"] = "detpool"  # stands in for DetPool features: the runner checks the encoder matches
     config = TrainConfig(out=out, preset=preset, policy=PolicyConfig(), steps=1, batch_size=8, overwrite=True, progress=False,
                          num_threads=torch.get_num_threads())
     return train(config, source=source)

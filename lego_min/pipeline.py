@@ -13,14 +13,12 @@ Profiles (sizes, and the time measured on this project's 2-core CPU machine):
   quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): 333 s from a
           fresh clone at load 3-5 (demos 44 s, MAE 51 s, features 22 s, training 12 s, evaluation 202 s);
           12 min at load 6-10
-  course  the paper's 250 toys x 2 demos, four poolings, ycb16 x 16 placements. Measured at load 2-7
-          (`--episodes-per-object 4 --poolings detpool mean cls`): demos 1091 s (482 demos: collection 420 s,
-          rendering 671 s), MAE 1000 x 64 593 s, features 531 s (two ViT passes over 81,898 frames), training
-          ~320 s per pooled-feature policy (1500 x 64). The attention-pooling policy trains on the tokens and is
-          ~40x slower per step (about 40 min at these sizes), and evaluation costs ~8-10 s per 160-step
-          episode per worker: 16 placements x 16 objects x 4 poolings is ~1.5 h on 2 workers. The full profile
-          is about 2.5-3 h here, well over the 60-minute target; the run above skips attention pooling and
-          evaluates 4 placements (a grid transversal) per object.
+  course  the paper's 250 toys x 2 demos (topped up to 500), four poolings, ycb16 x 16 placements; the `mini`
+          policy for 20 epochs. Measured on a quiet 2-core machine: demos 633 s (collection 213 s, top-up
+          36 s, rendering 384 s), MAE 1000 x 64 254 s, features 460 s (two ViT passes over 42,697 frames x 2
+          cameras), training 4305 s (pooled-feature policies 614-751 s each, the attention policy on tokens
+          2226 s), evaluation ~11 min per pooling (256 trials on 2 workers): about 2 h in all, over the
+          60-minute target. Most of it is the attention policy and the 1,024 closed-loop trials.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
           900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """
