@@ -271,7 +271,7 @@ def run_episode(
         timing["policy_s"] += t2 - t1
         timing["env_s"] += t3 - t2  # physics and the rendering of the next observation
         steps = t + 1
-        trace.after_step(chunk[action_ix])
+        trace.after_step(chunk[action_ix], steps)
         if reward is not None:
             sum_reward += _to_float(reward)
             max_reward = max(max_reward, _to_float(reward))
@@ -300,23 +300,22 @@ class _GraspTrace:
         self._obj = getattr(base, "obj", None)
         self.enabled = self._tcp is not None and self._obj is not None
         self.start_z = self._positions()[1][2] if self.enabled else None
-        self.min_distance, self.max_lift, self.close_offset, self.close_step, self.t = math.inf, 0.0, None, None, 0
+        self.min_distance, self.max_lift, self.close_offset, self.close_step = math.inf, 0.0, None, None
 
     def _positions(self) -> tuple[np.ndarray, np.ndarray]:
-        def first(p):  # (num_envs, 3) torch tensor, possibly on a GPU -> (3,) numpy
-            return np.asarray(p.cpu() if hasattr(p, "cpu") else p, dtype=np.float64).reshape(-1, 3)[0]
+        from lego_min.sim.observe import _numpy  # first env of a batched tensor, as numpy
 
-        return first(self._tcp.pose.p), first(self._obj.pose.p)
+        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._obj.pose.p).astype(np.float64)
 
-    def after_step(self, action: np.ndarray) -> None:
-        self.t += 1
+    def after_step(self, action: np.ndarray, step: int) -> None:
+        """Record the poses after control step `step` (1-based), which executed `action`."""
         if not self.enabled:
             return
         tcp, obj = self._positions()
         self.min_distance = min(self.min_distance, float(np.linalg.norm(obj - tcp)))
         self.max_lift = max(self.max_lift, float(obj[2] - self.start_z))
         if self.close_offset is None and float(action[-1]) < 0:  # gripper command: +1 open, -1 closed
-            self.close_offset, self.close_step = (obj - tcp).round(4).tolist(), self.t
+            self.close_offset, self.close_step = (obj - tcp).round(4).tolist(), step
 
     def summary(self) -> dict:
         if not self.enabled:
