@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
 from tqdm.auto import tqdm
 
 from lego_min.policy.checkpoint import (
@@ -197,8 +198,6 @@ class Distributed:
 
 def _start_distributed(dist_info: Distributed, device: str) -> torch.device:
     """Join the process group (NCCL on GPUs, Gloo on CPUs) and return this process's device."""
-    import torch.distributed as dist
-
     if device.startswith("cuda"):
         torch.cuda.set_device(dist_info.local_rank)
         dist.init_process_group("nccl")
@@ -209,16 +208,12 @@ def _start_distributed(dist_info: Distributed, device: str) -> torch.device:
 
 def _barrier(dist_info: Distributed) -> None:
     if dist_info.world_size > 1:
-        import torch.distributed as dist
-
         dist.barrier()
 
 
 def _mean_over_ranks(value: torch.Tensor, dist_info: Distributed) -> float:
     """The loss of the whole global batch (each rank saw a share of it) -- what a single process would log."""
     if dist_info.world_size > 1:
-        import torch.distributed as dist
-
         value = value.clone()
         dist.all_reduce(value)
         value /= dist_info.world_size
@@ -286,11 +281,8 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
         return _train(config, source, out, resume_from, dist_info)
     finally:
         torch.set_num_threads(previous_threads)
-        if dist_info.world_size > 1:
-            import torch.distributed as dist
-
-            if dist.is_initialized():
-                dist.destroy_process_group()
+        if dist_info.world_size > 1 and dist.is_initialized():
+            dist.destroy_process_group()
 
 
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
