@@ -7,12 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from lego_min.sim.env import GRID_OFFSETS, Placement, evaluation_grid  # noqa: E402  (imports SAPIEN)
+from lego_min.sim.env import GRID_OFFSETS, REST_QPOS, SUCCESS_HOLD_STEPS, Placement, evaluation_grid  # noqa: E402  (imports SAPIEN)
 from lego_min.sim.objects import ObjectSpec, stable_poses, ycb16_ids
 from lego_min.toys import PRIMITIVE_RANGES, Primitive, Toy, sample_toy
 
 MID_SIZE = {kind: {k: (lo + hi) / 2 for k, (lo, hi) in fields.items()} for kind, fields in PRIMITIVE_RANGES.items()}
 TILTED = (math.cos(0.3), math.sin(0.3), 0.0, 0.0)  # 0.6 rad about x: the object frame is not the table's
+REST_ACTION = np.append(REST_QPOS[:7], 1.0).astype(np.float32)  # hold the arm at rest, gripper open
+
+
+def pose_above(pose, height: float):
+    import torch
+
+    return pose.p + torch.tensor([0.0, 0.0, height])
 
 
 def one_primitive_toy(kind: str) -> Toy:
@@ -106,14 +113,46 @@ def test_placement_success_and_grasp_flags(env):
     assert observation.state[7] == pytest.approx(0.08, abs=0.005)  # the gripper starts open: 2 x 0.04 m
     info = base.evaluate()
     assert not info["success"].item() and not info["grasped"].item()
-    # lift the brick far above the threshold (teleport): success, but not grasped
-    pose = base.obj.pose
-    base.obj.set_pose(Pose.create_from_pq(p=pose.p + torch.tensor([0.0, 0.0, 0.4]), q=pose.q))
-    info = base.evaluate()
-    assert info["success"].item() and not info["grasped"].item()
-    assert info["lifted_height"].item() == pytest.approx(0.4, abs=0.01)
+    # lift the brick far above the threshold (teleport) and keep it there for 8 control steps: above the line
+    # every step, but not held by the gripper, so never a success (the paper's rule is a held grasp)
+    lifted = Pose.create_from_pq(p=pose_above(base.obj.pose, 0.4), q=base.obj.pose.q)
+    for _ in range(8):
+        base.obj.set_pose(lifted)
+        base.obj.set_linear_velocity(torch.zeros(1, 3))
+        _, _, _, _, info = env.step(REST_ACTION)
+        assert info["above_line"].item() and not info["grasped"].item()
+        assert not info["success"].item() and info["held_steps"].item() == 0
+    base.obj.set_pose(lifted)
+    assert base.evaluate()["lifted_height"].item() == pytest.approx(0.4, abs=0.01)
     params = observation.camera_params["left"]
     assert params["intrinsic_cv"].shape == (3, 3) and params["extrinsic_cv"].shape == (3, 4)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_success_counter_counts_each_step_once(env):
+    """evaluate() called again within one control step does not advance the held-steps counter."""
+    base = env.unwrapped
+    reset_observe(env, ObjectSpec.ycb("061_foam_brick"), seed=4)
+    for _ in range(3):
+        env.step(REST_ACTION)
+        for _ in range(3):
+            info = base.evaluate()
+        assert info["held_steps"].item() == 0 and base.hold_counter.step == int(base.elapsed_steps.item())
+
+
+def test_hold_counter_needs_consecutive_steps():
+    import torch
+
+    from lego_min.sim.env import HoldCounter
+
+    counter, yes, no = HoldCounter(), torch.tensor([True]), torch.tensor([False])
+    flags = [no] + [yes] * (SUCCESS_HOLD_STEPS - 1) + [no] + [yes] * SUCCESS_HOLD_STEPS
+    counts = []
+    for step, flag in enumerate(flags):
+        counter.update(step, flag)
+        counts.append(counter.update(step, flag).item())  # a second update in the same step changes nothing
+    assert counts == [0, 1, 2, 3, 4, 0, 1, 2, 3, 4, 5]
 
 
 @pytest.mark.sim

@@ -46,7 +46,8 @@ class EvalConfig:
     checkpoint: Path
     """policy checkpoint folder written by `lego-min train` (config.json, model.safetensors, normalization.json)"""
     objects: tuple[str, ...] = ("ycb16",)
-    """'ycb16' (the 16 YCB objects), 'toys' (the training toys, an in-distribution check) or object ids"""
+    """'ycb16' (the 16 YCB objects: the test set), 'val-toys' (48 toys never trained on: tune on these),
+    'toys' (the training toys, an in-distribution check) or object ids"""
     episodes_per_object: int = 16
     """trials per object: the first n grid placements; more than 16 repeats the grid with new yaws"""
     execute_steps: int = 8
@@ -98,12 +99,18 @@ def chunk_schedule(t: int, execute_steps: int) -> tuple[int, int]:
 GRID_ORDER = (0, 5, 10, 15, 2, 7, 8, 13, 1, 6, 11, 12, 3, 4, 9, 14)
 
 
-def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> list[dict]:
-    """Every trial to run: episode_ix, object_id, placement (grid index), grid_round, grid_seed, seed."""
+def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int, stagger: bool = False) -> list[dict]:
+    """Every trial to run: episode_ix, object_id, placement (grid index), grid_round, grid_seed, seed.
+
+    Each object walks the grid in GRID_ORDER from its first cell. With `stagger`, object i starts where
+    object i-1 stopped, so many objects with a trial or two each still cover the grid evenly (the
+    validation toys' protocol: toy k, trial 0 sits at cell GRID_ORDER[k % 16]).
+    """
     if episodes_per_object < 1:
         raise ValueError(f"episodes_per_object must be >= 1, got {episodes_per_object}")
     plan = []
     for i, object_id in enumerate(object_ids):
+        start = i * episodes_per_object if stagger else 0
         for j in range(episodes_per_object):
             grid_round = j // GRID_SIZE
             plan.append(
@@ -111,7 +118,7 @@ def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> 
                     "episode_ix": i * episodes_per_object + j,
                     "object_id": object_id,
                     "trial": j,
-                    "placement": GRID_ORDER[j % GRID_SIZE],
+                    "placement": GRID_ORDER[(start + j) % GRID_SIZE],
                     "grid_round": grid_round,
                     "grid_seed": stable_seed(seed, object_id, "grid", grid_round),
                     "seed": stable_seed(seed, object_id, "episode", j),
@@ -124,6 +131,9 @@ def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int) -> 
 # Objects and the policy.
 
 
+VALIDATION_OBJECTS = "val-toys"  # lego_min.toys.validation_toy_set(), one staggered grid placement per toy
+
+
 def _default_toys_path() -> Path:
     from lego_min.paths import data_dir
 
@@ -131,8 +141,9 @@ def _default_toys_path() -> Path:
 
 
 def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None = None) -> list[str]:
-    """Expand 'ycb16' / 'toys' and check explicit ids; returns object ids (toys as 'toy:<toy_id>')."""
+    """Expand 'ycb16' / 'val-toys' / 'toys' and check explicit ids; returns object ids (toys as 'toy:<toy_id>')."""
     from lego_min.sim.objects import ycb16_ids
+    from lego_min.toys import validation_toy_set
 
     ycb = list(ycb16_ids())
     ids: list[str] = []
@@ -140,6 +151,8 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
     for name in names:
         if name == "ycb16":
             ids += ycb
+        elif name == VALIDATION_OBJECTS:
+            ids += [f"toy:{t.toy_id}" for t in validation_toy_set()]
         elif name == "toys":
             toys = toys if toys is not None else _load_toys(toys_path)
             ids += [f"toy:{t.toy_id}" for t in toys]
@@ -152,7 +165,7 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
                 ids.append(f"toy:{toy_id}")
             else:
                 raise ValueError(
-                    f"unknown object {name!r}: use 'ycb16', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
+                    f"unknown object {name!r}: use 'ycb16', 'val-toys', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
                     f"or a toy id from {toys_path or _default_toys_path()}"
                 )
     if not ids:
@@ -193,8 +206,11 @@ def object_spec(object_id: str, toys_path: Path | None = None):
     from lego_min.sim.objects import ObjectSpec
 
     if object_id.startswith("toy:"):
+        from lego_min.toys import VALIDATION_PREFIX, validation_toy_set
+
         toy_id = object_id.removeprefix("toy:")
-        toy = next((t for t in _load_toys(toys_path) if t.toy_id == toy_id), None)
+        toys = validation_toy_set() if toy_id.startswith(VALIDATION_PREFIX + "_") else _load_toys(toys_path)
+        toy = next((t for t in toys if t.toy_id == toy_id), None)
         if toy is None:
             raise ValueError(f"toy {toy_id!r} is not in {toys_path or _default_toys_path()}")
         return ObjectSpec.toy(toy)
@@ -289,23 +305,25 @@ def run_episode(
 
 class _GraspTrace:
     """Where a trial went wrong: how close the gripper came, where it was when the policy first commanded it
-    closed (the object's centre relative to the TCP, in the world frame), and how high the object rose.
+    closed (the object's centre of mass relative to the TCP, in the world frame), and how high the object rose.
 
-    Reads the TCP and target poses of LegoPick-v1; an env without them yields no diagnostics.
+    Reads the TCP and the target's centre of mass from LegoPick-v1 (a mesh's origin can lie far from its
+    centre of mass: 2.5 cm on average for ycb16, 10.5 cm for the drill); an env without them yields no
+    diagnostics.
     """
 
     def __init__(self, env):
         base = env.unwrapped
         self._tcp = getattr(getattr(base, "agent", None), "tcp", None)
-        self._obj = getattr(base, "obj", None)
-        self.enabled = self._tcp is not None and self._obj is not None
+        self._object_com = getattr(base, "_object_com", None)
+        self.enabled = self._tcp is not None and self._object_com is not None
         self.start_z = self._positions()[1][2] if self.enabled else None
         self.min_distance, self.max_lift, self.close_offset, self.close_step = math.inf, 0.0, None, None
 
     def _positions(self) -> tuple[np.ndarray, np.ndarray]:
         from lego_min.sim.observe import _numpy  # first env of a batched tensor, as numpy
 
-        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._obj.pose.p).astype(np.float64)
+        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._object_com()).astype(np.float64)
 
     def after_step(self, action: np.ndarray, step: int) -> None:
         """Record the poses after control step `step` (1-based), which executed `action`."""
@@ -435,7 +453,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
     toys_path = cfg.toys_path
-    if toys_path is None and any(name == "toys" or not name[:3].isdigit() for name in cfg.objects if name != "ycb16"):
+    if toys_path is None and any(name == "toys" or not name[:3].isdigit() for name in cfg.objects if name not in ("ycb16", VALIDATION_OBJECTS)):
         toys = training_toys(checkpoint)  # 'toys' means the ones this policy was trained on
         if toys:
             from lego_min.toys import save_toys
@@ -453,7 +471,7 @@ def evaluate(cfg: EvalConfig) -> dict:
             )
     config_path.write_text(json.dumps({"fingerprint": fingerprint, "config": _jsonable(cfg)}, indent=2))
 
-    plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed)
+    plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed, stagger=VALIDATION_OBJECTS in cfg.objects)
     episodes_path = out / EPISODES_FILE
     done = _read_done(episodes_path)
     todo = [task for task in plan if (task["object_id"], task["episode_ix"]) not in done]
@@ -520,6 +538,8 @@ def _run_all(todo: list[dict], worker_config: dict, workers: int):
         yield from pool.imap_unordered(_run_task, todo, chunksize=1)
 
 
+from lego_min.sim.success import SUCCESS_RULE  # noqa: E402  (no simulator import: the rule's words only)
+
 # Per-episode diagnostics beside lerobot-eval's fields (see _GraspTrace)
 DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m")
 
@@ -561,7 +581,10 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
         "fingerprint": fingerprint,
         "protocol": {
             "grid": "4x4, x and y in {-0.075, -0.025, 0.025, 0.075} m, yaw from grid_seed",
-            "success": "object lifted above the scene's success height before max_steps",
+            "success": SUCCESS_RULE + ", before max_steps",
+            "placements": "validation toys: toy k's first trial at cell GRID_ORDER[k % 16] (staggered)"
+            if VALIDATION_OBJECTS in cfg.objects else "each object walks the grid in GRID_ORDER from cell 0",
+            "close_offset": "object's centre of mass minus the TCP (world frame, m) at the first closing command",
             "execute_steps": cfg.execute_steps,
             "max_steps": cfg.max_steps,
             "per_object_ci": "Wilson score, 95%",

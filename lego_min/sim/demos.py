@@ -2,8 +2,8 @@
 
 One demo: reset the env on a toy, sample antipodal grasps on its collision mesh (`grasps.py`), plan with
 mplib (`planner.py`) to a pre-grasp pose above, descend along the approach axis, close, lift; every
-motion is sent as absolute pd_joint_pos targets. Only episodes that end lifted above the env's success
-height are kept, and demos of the same toy prefer grasps far from those used before (diverse grasps).
+motion is sent as absolute pd_joint_pos targets. Only episodes that end in the env's success (the object
+held above the success height for 5 steps) are kept, and demos of the same toy prefer grasps far from those used before (diverse grasps).
 
 Collection (`collect_demos`): toys are split across `--shard i/n` and then across spawned worker
 processes, each with its own env. Each finished episode is written crash-safely to its own file
@@ -38,7 +38,7 @@ class DemoConfig:
     lift_margin: float = 0.06  # lift the object this far beyond the success height
     close_steps: int = 8  # control steps (20 Hz) with the gripper closing, arm still
     settle_steps: int = 3  # control steps holding a waypoint so the PD arm catches up before the next phase
-    hold_steps: int = 4  # steps at the top before success is judged
+    hold_steps: int = 6  # steps holding at the top: the env's success needs SUCCESS_HOLD_STEPS (5) held in a row
     max_candidates: int = 6  # grasp candidates tried (planned) per reset
     max_reach_steps: int = 60  # longest accepted path to the pre-grasp (3 s); RRT detours are rejected
     max_episode_steps: int = 180  # the env's time limit is 200 steps
@@ -67,11 +67,6 @@ def gripper_targets(env) -> tuple[float, float]:
     """(open, closed) gripper action values of the env's pd_joint_pos controller."""
     space = env.action_space
     return float(space.high[-1]), float(space.low[-1])
-
-
-def lift_success(object_height: float, success_height: float) -> bool:
-    """The env's success predicate: the object's centre of mass above the success height (table top z=0)."""
-    return bool(object_height > success_height)
 
 
 def object_pose_matrix(env) -> np.ndarray:
@@ -196,8 +191,7 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     t3 = time.perf_counter()
     info = rec.follow(lift.positions, closed_value, config.hold_steps)
     sim_seconds += time.perf_counter() - t3
-    height = float(np.asarray(info["object_height"]).reshape(-1)[0])
-    if lift_success(height, base.scene_config.success_height):
+    if bool(np.asarray(info["success"]).reshape(-1)[0]):  # the env's rule: lifted and held for 5 steps
         return DemoResult(True, "ok", np.stack(rec.actions), recording.stack_states(rec.states), np.array(rec.success),
                           grasp, failures, plan_seconds, sim_seconds)
     lifted = float(np.asarray(info["lifted_height"]).reshape(-1)[0])

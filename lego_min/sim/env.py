@@ -2,7 +2,9 @@
 
 The object comes from an `ObjectSpec` (toy, ycb16 or ManiSkill YCB). At reset it is put in one of its
 stable resting poses at a workspace position with a random yaw, and a few physics steps let it settle.
-Success is the paper's: the object lifted above 0.3 m (its centre of mass above the table top, z = 0).
+Success is a held grasp, as the paper means it: the object's centre of mass above 0.3 m (table top z = 0)
+*while the gripper holds it* (`agent.is_grasping`), for SUCCESS_HOLD_STEPS consecutive control steps. One
+frame above the line, or an object knocked or flung upward, is not a success.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 from lego_min.sim import lowpoly  # noqa: E402  (registers the "panda_lowpoly" agent)
 from lego_min.sim.cameras import ALL_CAMERAS, camera_configs  # noqa: E402
 from lego_min.sim.objects import TOY_MASS_MODES, ObjectSpec, build_actor, object_geometry, stable_poses  # noqa: E402
+from lego_min.sim.success import SUCCESS_HOLD_STEPS, SUCCESS_RULE, HoldCounter  # noqa: E402,F401
 
 ENV_ID = "LegoPick-v1"
 MAX_EPISODE_STEPS = 200  # 10 s at the 20 Hz control rate
@@ -38,8 +41,6 @@ ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)  # ManiSkill's table-top tasks put the Panda
 REST_QPOS = np.array([0.0, 0.0, 0.0, -math.pi * 2 / 3, 0.0, math.pi * 2 / 3, math.pi / 4, 0.04, 0.04])
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid (App. "Simulation evaluation")
 DROP_GAP = 0.0005  # the object starts this far above the table: no initial contact, no bounce
-
-
 @dataclass(frozen=True)
 class Placement:
     """Where the object goes: x, y relative to the workspace centre (m) and yaw about z (rad).
@@ -189,6 +190,7 @@ class LegoPickEnv(BaseEnv):
         ]
 
     def _after_reconfigure(self, options: dict):
+        self.hold_counter = HoldCounter()
         self.rest_poses, self.rest_probs = stable_poses(self.obj_spec)
         self.com_local = np.asarray(object_geometry(self.obj_spec).center_mass, dtype=np.float32)
         self.distractor_rest = [stable_poses(s) for s in self.distractor_specs]
@@ -200,6 +202,7 @@ class LegoPickEnv(BaseEnv):
     # ------------------------------------------------------------------ episodes
     def reset(self, seed=None, options=None):
         options = dict(options or {})
+        self.hold_counter = HoldCounter()  # success counts from this episode's first step (evaluate() runs in reset)
         if "object" in options:  # swap the target object: rebuilds the scene
             spec = _as_spec(options.pop("object"))
             if spec != self.obj_spec:
@@ -269,9 +272,14 @@ class LegoPickEnv(BaseEnv):
 
     def evaluate(self):
         height = self._object_com()[:, 2]  # table top is z = 0
+        grasped = self.agent.is_grasping(self.obj)
+        above = height > self.scene_config.success_height
+        held_steps = self.hold_counter.update(int(self.elapsed_steps.reshape(-1)[0]), above & grasped)
         return dict(
-            success=height > self.scene_config.success_height,
-            grasped=self.agent.is_grasping(self.obj),
+            success=held_steps >= SUCCESS_HOLD_STEPS,
+            above_line=above,
+            grasped=grasped,
+            held_steps=held_steps,
             object_height=height,
             lifted_height=height - self.rest_height,
         )

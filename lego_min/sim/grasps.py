@@ -38,6 +38,11 @@ class GraspConfig:
     max_width: float = 0.072  # widest object gap accepted (under the 8 cm opening, leaves clearance)
     min_width: float = 0.004
     approach_cone_deg: float = 40.0  # largest angle between the approach axis and straight down
+    # The jaw is symmetric: closing along c or -c is the same grasp with the wrist turned by pi. Keeping the
+    # sign with closing . reference >= 0, where reference is the closing axis at the rest pose (world -y),
+    # turns the wrist at most pi/2 from home and gives every grasp one wrist angle to imitate. None: keep the
+    # sign the sampled contact order happens to give (both wrist angles appear in the demos).
+    closing_reference: tuple[float, float, float] | None = (0.0, -1.0, 0.0)
     n_approach_samples: int = 3  # approach directions tried per contact pair
     table_clearance: float = 0.003  # fingertips stay this far above the table
     # Score weights (higher score = better grasp). Each term is scaled to roughly [0, 1].
@@ -267,6 +272,8 @@ def sample_grasps(
         m1, m2 = surface.face_normals[faces[0]], surface.face_normals[faces[1]]
         if np.dot(m1, closing) > 0 or np.dot(m2, closing) < 0:  # a finger would start inside material
             continue
+        if config.closing_reference is not None and np.dot(closing, config.closing_reference) < 0:
+            closing, c1, c2, m1, m2 = -closing, c2, c1, m2, m1  # the same grasp, the wrist turned less
         real_width = np.linalg.norm(c2 - c1)
         if real_width > config.max_width or not is_antipodal(c1, m1, c2, m2, config.friction):
             continue

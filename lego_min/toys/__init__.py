@@ -13,7 +13,17 @@ from lego_min.toys.primitives import (
     sample_size,
 )
 from lego_min.toys.toy import MAX_PRIMITIVES, MIN_PRIMITIVES, Toy, sample_toy
-from lego_min.toys.sets import PAPER_COUNTS, count_groups, load_toys, paper_toy_set, save_toys, scale_counts, toy_set
+from lego_min.toys.sets import (
+    PAPER_COUNTS,
+    VALIDATION_PREFIX,
+    count_groups,
+    load_toys,
+    paper_toy_set,
+    save_toys,
+    scale_counts,
+    toy_set,
+    validation_toy_set,
+)
 from lego_min.toys.meshes import (
     BED_SIZE_MM,
     MIN_WALL_MM,

@@ -65,6 +65,7 @@ def toy_set(
     n_primitives: int | tuple[int, ...] | None = None,
     color: str | None = None,
     seed: int = 0,
+    id_prefix: str = "toy",
 ) -> list[Toy]:
     """A set of toys, by default the paper's 250 (27/35/38/47 composites of 2/3/4/5, 46/18/20/19 singles).
 
@@ -76,7 +77,7 @@ def toy_set(
                   Default: the sum of `counts` (so the ablations keep the same number of toys).
     color:        one colour for every toy (the single-colour ablation); shapes stay those of the
                   multi-colour set.
-    Toy ids are "toy_000", "toy_001", ... in group order.
+    Toy ids are "toy_000", "toy_001", ... in group order (`id_prefix` replaces "toy").
     """
     counts = _normalise_counts(PAPER_COUNTS if counts is None else counts)
     target = sum(counts.values()) if n is None else n
@@ -110,7 +111,7 @@ def toy_set(
                     n_primitives=group_n_primitives(key),
                     kinds=(key,) if single else kinds,
                     color=color,
-                    toy_id=f"toy_{len(toys):0{width}d}",
+                    toy_id=f"{id_prefix}_{len(toys):0{width}d}",
                 )
             )
     return toys
@@ -119,6 +120,20 @@ def toy_set(
 def paper_toy_set(seed: int = 0) -> list[Toy]:
     """Exactly the paper's 250-toy training set (toy_000 .. toy_249)."""
     return toy_set(seed=seed)
+
+
+VALIDATION_SEED = 1  # the paper set uses seed 0
+VALIDATION_SIZE = 48
+VALIDATION_PREFIX = "val"
+
+
+def validation_toy_set(n: int = VALIDATION_SIZE) -> list[Toy]:
+    """Toys for tuning, never trained on: the paper set's generator and mix of groups, another seed.
+
+    Ids are "val_000" .. so they can never be mistaken for training toys. Every design choice is made on
+    these toys (`lego-min eval --objects val-toys`), so that ycb16 stays a test set measured once.
+    """
+    return toy_set(n=n, seed=VALIDATION_SEED, id_prefix=VALIDATION_PREFIX)
 
 
 def count_groups(toys: list[Toy]) -> dict[str | int, int]:
