@@ -37,6 +37,8 @@ from typing import Literal
 from lego_min.paths import data_dir
 
 POOLINGS_ALL = ("detpool", "attn", "cls", "mean")
+ORACLE = "oracle"  # not a pooling: the true object state instead of the cameras (lego_min.policy.oracle)
+RUN_ORDER = (ORACLE, *POOLINGS_ALL)  # the order of the report's rows
 STEPS = ("toys", "demos", "pretrain", "features", "train", "eval", "report")
 
 
@@ -48,6 +50,8 @@ class Profile:
     n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
+    val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
+    eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
     image_size: int = 128
     collect_workers: int = 1
@@ -94,7 +98,8 @@ PROFILES: dict[str, Profile] = {
         notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
     ),
     "course": Profile(
-        name="course", n_toys=250, demos_per_toy=2, min_demos=500, collect_workers=2, mae_steps=1000, mae_batch=64,
+        name="course", n_toys=250, demos_per_toy=2, min_demos=500, val_demos_per_toy=1, eval_val_toys=True,
+        collect_workers=2, mae_steps=1000, mae_batch=64,
         policy_preset="mini", policy_epochs=20, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
@@ -137,8 +142,9 @@ class PipelineConfig:
     """override the profile's evaluation workers"""
     episodes_per_object: int | None = None
     """override the profile's evaluation episodes per object (16 = every grid placement once)"""
-    poolings: tuple[Literal["detpool", "attn", "cls", "mean"], ...] | None = None
-    """override the profile's poolings (features, training and evaluation), e.g. --poolings detpool mean"""
+    poolings: tuple[Literal["oracle", "detpool", "attn", "cls", "mean"], ...] | None = None
+    """override the profile's poolings (features, training and evaluation), e.g. --poolings detpool mean;
+    'oracle' adds the policy that reads the object's true state instead of the cameras (the ladder's first rung)"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
 
@@ -169,9 +175,17 @@ class Run:
     def eval_dir(self, pooling: str) -> Path:
         return self.root / "eval" / pooling
 
+    def val_eval_dir(self, pooling: str) -> Path:
+        return self.root / "eval-val" / pooling
+
+    def val_eval_infos(self) -> dict[str, Path]:
+        """{pooling: eval_info.json} of the validation-toy evaluations so far."""
+        found = {p: self.val_eval_dir(p) / "eval_info.json" for p in RUN_ORDER}
+        return {p: path for p, path in found.items() if path.exists()}
+
     def eval_infos(self) -> dict[str, Path]:
         """{pooling: eval_info.json} for the poolings evaluated so far, in the paper's order."""
-        found = {p: self.eval_dir(p) / "eval_info.json" for p in POOLINGS_ALL}
+        found = {p: self.eval_dir(p) / "eval_info.json" for p in RUN_ORDER}
         return {p: path for p, path in found.items() if path.exists()}
 
     @property
@@ -209,24 +223,24 @@ def step_toys(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
 
 
 def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    from lego_min.sim.dataset import DemoDataset
     from lego_min.sim.demos import CollectConfig, collect_demos
 
-    out = collect_demos(
-        CollectConfig(
-            out=run.root / "demos",
-            toys=run.outputs("toys")["toys_json"],
-            demos_per_toy=profile.demos_per_toy,
-            min_demos=profile.min_demos,
-            workers=profile.collect_workers,
-            render=True,
-            image_size=profile.image_size,
-            progress=False,
+    def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int) -> dict:
+        folder = collect_demos(
+            CollectConfig(
+                out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos,
+                workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
+            )
         )
-    )
-    from lego_min.sim.dataset import DemoDataset
+        dataset = DemoDataset(folder, image_size=profile.image_size)
+        return {"dataset": str(folder), "n_demos": len(dataset), "n_frames": int(sum(r["length"] for r in dataset.records))}
 
-    dataset = DemoDataset(out, image_size=profile.image_size)
-    return {"dataset": str(out), "n_demos": len(dataset), "n_frames": int(sum(r["length"] for r in dataset.records))}
+    outputs = collect(run.root / "demos", run.outputs("toys")["toys_json"], profile.demos_per_toy, profile.min_demos)
+    if profile.val_demos_per_toy:  # the validation toys' demos: never trained on, they give the validation L1
+        val = collect(run.root / "val-demos", "val", profile.val_demos_per_toy, 0)
+        outputs.update({f"val_{k}": v for k, v in val.items()})
+    return outputs
 
 
 def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
@@ -251,15 +265,32 @@ def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: boo
     return {"encoder": str(out), "mae_steps": profile.mae_steps}
 
 
+def vision_poolings(poolings) -> tuple[str, ...]:
+    """The poolings that need a feature cache (the oracle reuses the first one's states and actions)."""
+    vision = tuple(p for p in poolings if p != ORACLE)
+    if not vision:
+        raise ValueError("the oracle needs a pooling beside it (its states and actions come from that cache): add e.g. detpool")
+    return vision
+
+
 def step_features(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
     from lego_min.vision import build_feature_caches
 
-    # one ViT pass for DetPool, one shared by mean, CLS and attention pooling
-    caches = build_feature_caches(
-        run.outputs("demos")["dataset"], run.outputs("pretrain")["encoder"], poolings=profile.poolings,
-        image_size=profile.image_size, device=config.device, progress=False,
-    )
-    return {"caches": {pooling: os.fspath(cache) for pooling, cache in caches.items()}}
+    demos = run.outputs("demos")
+    outputs = {}
+    for key, dataset in (("caches", demos["dataset"]), ("val_caches", demos.get("val_dataset"))):
+        if dataset is None:
+            continue
+        # one ViT pass for DetPool, one shared by mean, CLS and attention pooling
+        caches = build_feature_caches(
+            dataset, run.outputs("pretrain")["encoder"], poolings=vision_poolings(profile.poolings),
+            image_size=profile.image_size, device=config.device, progress=False,
+        )
+        caches = {pooling: os.fspath(cache) for pooling, cache in caches.items()}
+        if ORACLE in profile.poolings:
+            caches = {ORACLE: next(iter(caches.values())), **caches}
+        outputs[key] = caches
+    return outputs
 
 
 def policy_steps(profile: Profile, n_frames: int) -> int:
@@ -273,8 +304,10 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
     from lego_min.policy import PolicyConfig, TrainConfig, train
 
     steps = policy_steps(profile, run.outputs("demos")["n_frames"])
+    features = run.outputs("features")
+    val_caches = features.get("val_caches", {})
     checkpoints = {}
-    for pooling, cache in run.outputs("features")["caches"].items():
+    for pooling, cache in features["caches"].items():
         out = run.root / "policies" / pooling
         resume = (out / "checkpoints").exists() and not fresh
         checkpoints[pooling] = str(
@@ -284,6 +317,8 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
                     policy=PolicyConfig(history=profile.history, chunk=profile.chunk), steps=steps,
                     batch_size=profile.policy_batch, num_threads=profile.threads, device=config.device, resume=resume,
                     overwrite=not resume, save_every=profile.save_every, progress=False,
+                    oracle=pooling == ORACLE, val_features=Path(val_caches[pooling]) if pooling in val_caches else None,
+                    eval_every=500,
                 )
             )
         )
@@ -291,26 +326,32 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
 
 
 def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
-    from lego_min.policy.evaluate import EvalConfig, evaluate
+    from lego_min.policy.evaluate import VALIDATION_OBJECTS, EvalConfig, evaluate
 
     import shutil
 
-    results = {}
     workers = config.eval_workers or profile.eval_workers  # the profile's threads are shared among them
-    for pooling, checkpoint in run.outputs("train")["checkpoints"].items():
-        if fresh and run.eval_dir(pooling).exists():
-            shutil.rmtree(run.eval_dir(pooling))  # episodes of an older policy must not be resumed
+
+    def run_one(checkpoint: str, objects: tuple[str, ...], episodes_per_object: int, out: Path) -> dict:
+        if fresh and out.exists():
+            shutil.rmtree(out)  # episodes of an older policy must not be resumed
         info = evaluate(
             EvalConfig(
-                checkpoint=Path(checkpoint), objects=profile.eval_objects,
-                episodes_per_object=profile.episodes_per_object, execute_steps=profile.execute_steps,
-                max_steps=profile.max_steps, workers=workers,
-                out=run.eval_dir(pooling), threads_per_worker=max(1, profile.threads // workers),
+                checkpoint=Path(checkpoint), objects=objects, episodes_per_object=episodes_per_object,
+                execute_steps=profile.execute_steps, max_steps=profile.max_steps, workers=workers, out=out,
+                threads_per_worker=max(1, profile.threads // workers),
             )
         )
-        results[pooling] = {"pc_success": info["aggregated"]["pc_success"], "eval_info": str(run.eval_dir(pooling) / "eval_info.json")}
-        print(f"{pooling}: {info['aggregated']['pc_success']:.1f}% success")
-    return {"results": results}
+        return {"pc_success": info["aggregated"]["pc_success"], "eval_info": str(out / "eval_info.json")}
+
+    results, val_results = {}, {}
+    for pooling, checkpoint in run.outputs("train")["checkpoints"].items():
+        if profile.eval_val_toys:  # the validation toys first: they are what choices are made on
+            val_results[pooling] = run_one(checkpoint, (VALIDATION_OBJECTS,), 1, run.val_eval_dir(pooling))
+            print(f"{pooling}: {val_results[pooling]['pc_success']:.1f}% success on the validation toys")
+        results[pooling] = run_one(checkpoint, profile.eval_objects, profile.episodes_per_object, run.eval_dir(pooling))
+        print(f"{pooling}: {results[pooling]['pc_success']:.1f}% success on {', '.join(profile.eval_objects)}")
+    return {"results": results, "val_results": val_results}
 
 
 def step_report(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
@@ -341,11 +382,11 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "min_demos", "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "val_demos_per_toy", "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
-    "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "poolings"),
+    "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "eval_val_toys", "poolings"),
     "report": (),
 }
 

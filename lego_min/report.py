@@ -17,18 +17,34 @@ PAPER_SIM_TABLE = {
     "mean": (32.98, 30.38, 36.15, 39.90, 40.29, 40.58),
     "detpool": (56.63, 68.17, 71.15, 74.62, 76.83, 80.00),
 }
-POOLING_NAMES = {"detpool": "Det Pooling", "attn": "Attn Pooling", "cls": "CLS Pooling", "mean": "Mean Pooling"}
+POOLING_NAMES = {"oracle": "Oracle (true object state)", "detpool": "Det Pooling", "attn": "Attn Pooling",
+                 "cls": "CLS Pooling", "mean": "Mean Pooling"}
 
 
-def load_results(run) -> dict[str, dict]:
-    """{pooling: eval_info} of a pipeline Run."""
-    return {p: json.loads(path.read_text()) for p, path in run.eval_infos().items()}
+def load_results(run, validation: bool = False) -> dict[str, dict]:
+    """{pooling: eval_info} of a pipeline Run (on the evaluation objects, or on the validation toys)."""
+    infos = run.val_eval_infos() if validation else run.eval_infos()
+    return {p: json.loads(path.read_text()) for p, path in infos.items()}
+
+
+def validation_table(results: dict[str, dict]) -> str:
+    """Success on the validation toys per policy (the set every choice is made on)."""
+    lines = ["| policy | success | 95% CI | trials |", "|---|---:|---:|---:|"]
+    for pooling, info in results.items():
+        agg = info["aggregated"]
+        lines.append(f"| {POOLING_NAMES[pooling]} | {agg['pc_success']:.1f} | {agg['ci_low']:.1f} - {agg['ci_high']:.1f} "
+                     f"| {len(info['per_episode'])} |")
+    return "\n".join(lines)
 
 
 def results_table(results: dict[str, dict], n_demos: int) -> str:
     """Our success per pooling (95% CI) beside the paper's row for every dataset size."""
     head = f"| Method | ours, {n_demos} demos | 95% CI | " + " | ".join(f"paper {d}" for d in PAPER_DEMOS) + " |"
     lines = [head, "|---|---:|---:|" + "---:|" * len(PAPER_DEMOS)]
+    if "oracle" in results:  # not in the paper: the ceiling the demos and the policy allow
+        agg = results["oracle"]["aggregated"]
+        lines.append(f"| Oracle (true object state, not deployable) | {agg['pc_success']:.1f} | {agg['ci_low']:.1f} - "
+                     f"{agg['ci_high']:.1f} | " + " | ".join("-" for _ in PAPER_DEMOS) + " |")
     for pooling in PAPER_SIM_TABLE:
         paper = " | ".join(f"{v:.2f}" for v in PAPER_SIM_TABLE[pooling])
         agg = results.get(pooling, {}).get("aggregated")
@@ -202,6 +218,14 @@ def write_report(run, profile) -> Path:
                 parts.append(_figure(root, v.parent / "filmstrip.png", f"{POOLING_NAMES[p]}: recorded episodes (green bar: success, red: failure)"))
     else:
         parts.append("No evaluation results yet.\n")
+    validation = load_results(run, validation=True)
+    if validation:
+        parts.append("## Validation toys (never trained on; every design choice is made here)\n")
+        parts.append(validation_table(validation) + "\n")
+        failures = failure_table(validation)
+        if failures:
+            parts.append(failures + "\n")
+        parts.append(paired_table(validation) + "\n")
     parts.append("## Figures from the earlier steps\n")
     toys = run.record("toys")
     parts.append(_figure(root, root / "toys" / "gallery.png", "the training toys"))

@@ -145,3 +145,46 @@ def test_a_step_reruns_only_when_a_size_it_depends_on_changes():
     assert pipeline._same_sizes(course, fewer_episodes, "demos") and pipeline._same_sizes(course, fewer_episodes, "train")
     assert not pipeline._same_sizes(course, fewer_episodes, "eval")
     assert not pipeline._same_sizes(course, {**course, "mae_steps": 1}, "pretrain")
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp_path_factory, tmp_path):
+    """The oracle's training input (recorded env states) equals what its encoder reads from the live env."""
+    import numpy as np
+
+    from lego_min.policy import PolicyConfig, TrainConfig, train
+    from lego_min.policy.evaluate import EvalConfig, evaluate, load_runner
+    from lego_min.policy.oracle import ORACLE_DIM, OracleFeatures
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.vision import FeatureCache
+
+    env_vars = smoke_env(tmp_path_factory)
+    root = Path(env_vars["LEGO_DATA"]) / "runs" / "smoke"
+    if not (root / "steps" / "features.json").exists():
+        assert run_smoke_pipeline(env_vars).returncode == 0
+    run = pipeline.Run("smoke", root)
+    cache = Path(run.outputs("features")["caches"]["detpool"])
+    checkpoint = train(TrainConfig(features=cache, out=tmp_path / "oracle", oracle=True, preset="tiny", steps=5,
+                                   batch_size=8, policy=PolicyConfig(history=4, chunk=8), progress=False))
+    demo = json.loads((root / "demos" / "trajectories.json").read_text())["episodes"][0]
+    trained_on = OracleFeatures(FeatureCache(cache)).load_episode(str(demo["episode_id"]))["features"]
+    assert trained_on.shape[1:] == (1, ORACLE_DIM)
+
+    runner = load_runner(checkpoint)
+    assert runner.cameras == ("left",) and runner.encoder.pooling == "oracle"
+    env = make_env(ObjectSpec.from_dict(demo["env_kwargs"]["obj"]), SceneConfig(image_size=64, cameras=runner.cameras))
+    try:
+        env.reset(**demo["reset_kwargs"])
+        runner.encoder.bind(env)
+        live = runner.encode({"left": np.zeros((64, 64, 3), np.uint8)}, {"left": np.zeros((64, 64), bool)})
+    finally:
+        env.close()
+    np.testing.assert_allclose(live.numpy()[0], trained_on[0, 0], atol=1e-4)
+
+    info = evaluate(EvalConfig(checkpoint=checkpoint, objects=("toy:val_003",), episodes_per_object=1, max_steps=4,
+                               out=tmp_path / "eval", record_per_object=0))
+    (episode,) = info["per_episode"]
+    assert episode["object_id"] == "toy:val_003" and episode["steps"] == 4 and not episode["success"]
+    assert "is_grasping" in info["protocol"]["success"]

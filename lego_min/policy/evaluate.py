@@ -161,7 +161,7 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
         else:
             toys = toys if toys is not None else _load_toys(toys_path, missing_ok=True)
             toy_id = name.removeprefix("toy:")
-            if toys and any(t.toy_id == toy_id for t in toys):
+            if any(t.toy_id == toy_id for t in [*toys, *validation_toy_set()]):
                 ids.append(f"toy:{toy_id}")
             else:
                 raise ValueError(
@@ -387,6 +387,8 @@ def _run_task(task: dict) -> dict:
     env = _env_for(task["object_id"])
     placement = evaluation_grid(task["grid_seed"])[task["placement"]]
     record = task.get("trial", task["placement"]) < config["record_per_object"]  # the object's first trials
+    if hasattr(_WORKER["runner"].encoder, "bind"):  # the oracle reads the true object from the env
+        _WORKER["runner"].encoder.bind(env)
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,

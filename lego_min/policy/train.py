@@ -69,12 +69,14 @@ class TrainConfig:
     num_threads: int = 0  # torch threads; 0 = all cores up to 8
     device: str = "cpu"  # "cuda" for paper-size runs; the checkpoint is the same either way
     val_episodes: int = 0  # hold out the last N episodes of the cache; their loss is logged as val_loss
+    val_features: Path | None = None  # or: a feature cache of other demos (the validation toys'), logged as val_loss
     eval_every: int = 100  # steps between validation losses (and at the end)
     save_every: int = 0  # also checkpoint every N steps (0: only at the end)
     resume: bool = False  # continue from <out>/checkpoints/last
     resume_from: Path | None = None  # or from this checkpoint folder (writes into out)
     overwrite: bool = False  # allow writing into an out folder that already has checkpoints
     progress: bool = True  # tqdm progress bar
+    oracle: bool = False  # replace the camera features by the true object state (chapter 5's oracle rung; not deployable)
 
     def resolved_out(self) -> Path:
         if self.out is not None:
@@ -262,6 +264,10 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
         if config.features is None:
             raise ValueError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
         source = open_feature_cache(config.features)
+        if config.oracle:
+            from lego_min.policy.oracle import OracleFeatures
+
+            source = OracleFeatures(source)  # same episodes, states and actions; the object's true state as input
     out = config.resolved_out()
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
@@ -292,6 +298,15 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
     dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids)
     val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
+    if config.val_features is not None:
+        if val_ids:
+            raise ValueError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
+        val_source = open_feature_cache(config.val_features)
+        if config.oracle:
+            from lego_min.policy.oracle import OracleFeatures
+
+            val_source = OracleFeatures(val_source)
+        val_set = WindowDataset(val_source, policy.history, policy.chunk, config.action_mode)
     policy_config = _policy_config(config, dataset)
     if dist_info.world_size > 1:
         device = _start_distributed(dist_info, config.device)

@@ -358,12 +358,15 @@ def parse_shard(shard: str) -> tuple[int, int]:
 
 
 def resolve_toys(toys: str) -> list:
-    """'paper' -> the paper's 250 toys; 'N' -> the first N of them; a path -> lego_min.toys.load_toys."""
-    from lego_min.toys import load_toys, paper_toy_set
+    """'paper' -> the paper's 250 toys; 'val' -> the 48 validation toys; 'N' -> the first N of the paper set;
+    a path -> lego_min.toys.load_toys."""
+    from lego_min.toys import load_toys, paper_toy_set, validation_toy_set
 
     text = str(toys)
     if text == "paper":
         return paper_toy_set()
+    if text == "val":
+        return validation_toy_set()
     if text.isdigit():
         everything = paper_toy_set()
         if not 1 <= int(text) <= len(everything):
@@ -371,7 +374,7 @@ def resolve_toys(toys: str) -> list:
         return everything[: int(text)]
     path = Path(text).expanduser()
     if not path.is_file():
-        raise FileNotFoundError(f"--toys {text!r}: not 'paper', a number, or an existing toys .json (see `lego-min toys`)")
+        raise FileNotFoundError(f"--toys {text!r}: not 'paper', 'val', a number, or an existing toys .json (see `lego-min toys`)")
     return load_toys(path)
 
 

@@ -1,0 +1,139 @@
+"""The ladder of chapter 5: where the success goes, one measured rung at a time, on the validation toys only.
+
+    python benchmarks/ladder.py --run data/runs/course --name oracle-c16 --pooling oracle --history 16 --epochs 10
+    python benchmarks/ladder.py --run data/runs/course --name detpool-c16 --pooling detpool --history 16 --epochs 10
+
+Each rung trains a policy from the run's feature cache (the `course` pipeline's, after `--until features`),
+logs its L1 on the validation toys' demos, and evaluates it in closed loop on the 48 validation toys (one
+staggered grid placement each). ycb16 is never touched here: it is the test set, measured once at the end
+by the pipeline. Training and evaluation resume, so an interrupted rung continues where it stopped.
+
+Writes results/ladder/<name>.json (small, committed): the command, the settings, training and validation
+L1, closed-loop success with its interval, and how the failed trials ended.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def closing_summary(episodes: list[dict]) -> dict:
+    """How trials ended and the median closing offset, as in the pipeline report's table."""
+    lifted = 0.02
+    failed = [e for e in episodes if not e["success"]]
+    offsets = np.array([e["close_offset_m"] for e in episodes if e.get("close_offset_m")]).reshape(-1, 3)
+    return {
+        "lifted_then_lost": sum(e.get("max_lift_m", 0) >= lifted for e in failed),
+        "closed_nothing_lifted": sum(e.get("close_step") is not None and e.get("max_lift_m", 0) < lifted for e in failed),
+        "never_closed": sum(e.get("close_step") is None for e in failed),
+        "close_offset_horizontal_median_cm": round(100 * float(np.median(np.linalg.norm(offsets[:, :2], axis=1))), 2) if len(offsets) else None,
+        "close_offset_vertical_median_cm": round(100 * float(np.median(offsets[:, 2])), 2) if len(offsets) else None,
+        "min_tcp_distance_median_cm": round(100 * float(np.median([e["min_tcp_distance_m"] for e in episodes])), 2),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="one rung of the ladder, on the validation toys")
+    parser.add_argument("--run", type=Path, required=True, help="a pipeline run folder that has finished its features step")
+    parser.add_argument("--name", required=True, help="rung name: results/ladder/<name>.json")
+    parser.add_argument("--pooling", default="detpool", help="detpool, mean, cls, attn or oracle (the true object state)")
+    parser.add_argument("--history", type=int, default=16, help="C: steps of history the policy sees (paper: 16)")
+    parser.add_argument("--epochs", type=float, default=10.0)
+    parser.add_argument("--preset", default="mini")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--dropout", type=float, default=0.0)
+    parser.add_argument("--execute-steps", type=int, default=8)
+    parser.add_argument("--max-steps", type=int, default=160)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--note", default="", help="what this rung tests, for the results file")
+    args = parser.parse_args(argv)
+
+    sys.path.insert(0, str(REPO))
+    from lego_min.pipeline import ORACLE, Run
+    from lego_min.policy import PolicyConfig, TrainConfig, train
+    from lego_min.policy.evaluate import VALIDATION_OBJECTS, EvalConfig, evaluate
+
+    run = Run(args.run.name, args.run.resolve())
+    features = run.outputs("features")
+    if "val_caches" not in features:
+        raise SystemExit(f"{run.root} has no validation feature caches: run the pipeline with a profile that "
+                         "collects validation demos (course) up to --until features")
+    cache_of = lambda caches: caches[args.pooling] if args.pooling in caches else next(iter(caches.values()))  # noqa: E731
+    cache, val_cache = Path(cache_of(features["caches"])), Path(cache_of(features["val_caches"]))
+    n_frames = run.outputs("demos")["n_frames"]
+    steps = max(1, math.ceil(args.epochs * n_frames / args.batch_size))
+    folder = run.root / "ladder" / args.name
+    t0 = time.perf_counter()
+    checkpoint = folder / "policy" / "checkpoints" / "last"
+    finished = (checkpoint / "config.json").exists() and json.loads((checkpoint / "config.json").read_text()).get("step") == steps
+    if not finished:
+        checkpoint = train(
+            TrainConfig(
+                features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
+                policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
+                batch_size=args.batch_size, lr=args.lr, num_threads=args.threads, val_features=val_cache,
+                eval_every=max(1, steps // 20), save_every=2000, resume=(folder / "policy" / "checkpoints").exists(),
+                progress=False,
+            )
+        )
+    train_s = time.perf_counter() - t0
+    log = [row for row in _read_log(folder / "policy" / "log.csv")]
+    info = evaluate(
+        EvalConfig(checkpoint=checkpoint, objects=(VALIDATION_OBJECTS,), episodes_per_object=1,
+                   execute_steps=args.execute_steps, max_steps=args.max_steps, workers=args.workers,
+                   threads_per_worker=max(1, args.threads // args.workers), out=folder / "eval-val",
+                   record_per_object=0)
+    )
+    agg = info["aggregated"]
+    result = {
+        "rung": args.name,
+        "note": args.note,
+        "command": "python benchmarks/ladder.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
+        "settings": {"pooling": args.pooling, "history": args.history, "epochs": args.epochs, "steps": steps,
+                     "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
+                     "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames},
+        "train_l1_final": _last(log, "loss"),
+        "val_l1_final": _last(log, "val_loss"),
+        "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),
+        "val_toys": {"pc_success": agg["pc_success"], "ci_low": agg["ci_low"], "ci_high": agg["ci_high"],
+                     "n_trials": len(info["per_episode"]), "n_success": sum(e["success"] for e in info["per_episode"])},
+        "how_trials_ended": closing_summary(info["per_episode"]),
+        "success_rule": info["protocol"]["success"],
+        "seconds": {"train_and_setup": round(train_s, 1), "eval": round(agg.get("eval_s") or 0.0, 1)},
+        "per_trial_success": {e["object_id"]: e["success"] for e in info["per_episode"]},
+    }
+    out = REPO / "results" / "ladder" / f"{args.name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(json.dumps({k: result[k] for k in ("rung", "train_l1_final", "val_l1_final", "val_toys", "how_trials_ended")}, indent=1))
+    return 0
+
+
+def _read_log(path: Path) -> list[dict]:
+    import csv
+
+    if not path.exists():
+        return []
+    with path.open() as handle:
+        return list(csv.DictReader(handle))
+
+
+def _last(rows: list[dict], key: str) -> float | None:
+    values = [float(r[key]) for r in rows if r.get(key) not in ("", None)]
+    return values[-1] if values else None
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
