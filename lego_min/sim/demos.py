@@ -27,6 +27,7 @@ from lego_min.sim.grasps import GraspConfig, Grasp, diverse_order, offset_pose, 
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
 
+GRASP_CHOICES = ("diverse", "best")
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
 
 
@@ -43,6 +44,10 @@ class DemoConfig:
     max_reach_steps: int = 60  # longest accepted path to the pre-grasp (3 s); RRT detours are rejected
     max_episode_steps: int = 180  # the env's time limit is 200 steps
     max_executions: int = 2  # candidates executed in physics per reset (each one costs a fresh reset)
+    # "diverse": each demo of a toy draws among the best candidates, preferring grasp points earlier demos
+    # did not use (the paper's diverse grasps); "best": always the best-scoring feasible candidate, so one
+    # object state has one grasp to imitate (a deterministic function a small policy can learn)
+    grasp_choice: str = "diverse"
     table_obstacle: bool = True  # add the table top to the planner's obstacles
     grasp: GraspConfig = field(default_factory=GraspConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -265,7 +270,7 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             mesh, com = object_world_mesh(env)
             grasps = sample_grasps(mesh, com, table_z=0.0, config=config.grasp, rng=rng)
             world_from_object = object_pose_matrix(env)
-            ordered = diverse_order(grasps, used_local, world_from_object, rng)
+            ordered = diverse_order(grasps, used_local, world_from_object, rng) if config.grasp_choice == "diverse" else grasps
             grasp_seconds = time.perf_counter() - t0
             result = plan_and_execute(env, planner, ordered, config) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
             result.plan_seconds += grasp_seconds
@@ -344,6 +349,7 @@ class CollectConfig:
     seed: int = 0
     max_attempts_per_demo: int = 6
     min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
+    grasp_choice: str = "diverse"  # "diverse" (the paper's varied grasps) or "best" (one grasp per object state)
     progress: bool = True
 
 
@@ -432,6 +438,10 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
         raise ValueError("--demos-per-toy and --workers must be >= 1")
     if config.min_demos and shard_count > 1:
         raise ValueError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
+    if config.grasp_choice not in GRASP_CHOICES:
+        raise ValueError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
+    if demo_config is None and config.grasp_choice != DemoConfig.grasp_choice:
+        demo_config = DemoConfig(grasp_choice=config.grasp_choice)
     toys = resolve_toys(config.toys)
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
@@ -465,6 +475,8 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
     """A resumed run must use the same toys and demos per toy, or episode ids would mean other things."""
     run_file = out / "run.json"
     current = dict(toys=[t.toy_id for t in toys], demos_per_toy=config.demos_per_toy, seed=config.seed)
+    if config.grasp_choice != DemoConfig.grasp_choice:  # recorded only when not the default (older runs match)
+        current["grasp_choice"] = config.grasp_choice
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:
