@@ -208,16 +208,18 @@ def pregrasp_pose(grasp_pose, distance: float):
 
 
 # %% [markdown]
-# When is a pick a success? The paper's rule: the object's centre of mass is lifted above 0.3 m. A quick
-# jerk can fling an object above the line for one frame, so our demos also hold it there: the episode
-# succeeds only if the last `hold_steps` heights are all above the threshold.
+# When is a pick a success? The paper's rule is a *held* grasp: the object's centre of mass lifted above
+# 0.3 m while the gripper holds it. A quick jerk can fling an object above the line for one frame, and a
+# finger can knock it upward without holding it, so the env (`lego_min.sim.success`) asks for both
+# conditions during `hold_steps` consecutive control steps (5, a quarter of a second).
 
 
 # %%
-def lift_success(heights, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 1) -> bool:
-    """True if the last `hold_steps` object heights (centre of mass above the table, m) exceed success_height."""
-    ## Hint: an empty sequence or fewer than hold_steps heights is not a success.
-    raise NotImplementedError('Exercise 2.5: the lift-success predicate')
+def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 5) -> bool:
+    """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
+    exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
+    ## Hint: combine the two conditions per step, then count the longest run of consecutive Trues.
+    raise NotImplementedError('Exercise 2.5: the held-lift success predicate')
 
 
 # %%
@@ -229,13 +231,13 @@ if __name__ == "__main__":
     best = grasps[0].matrix()
     print("grasp TCP position", best[:3, 3].round(3), "-> pre-grasp", pregrasp_pose(best, 0.08)[:3, 3].round(3))
     result = plan_and_execute(env, planner, grasps, DemoConfig())
-    heights = []
+    heights, grasped = [], []
     if result.success:
-        target = result.env_states["actors"]["target"]
-        heights = target[:, 2]  # actor origin height; the env judges the centre of mass
+        heights = result.env_states["actors"]["target"][1:, 2]  # after each step; actor origin (the env uses the centre of mass)
+        grasped = result.grasped_flags
     print(f"demo: {result.reason}, {0 if result.actions is None else len(result.actions)} steps, "
           f"planning {result.plan_seconds:.2f}s, physics {result.sim_seconds:.2f}s, "
-          f"held up: {lift_success(heights, SUCCESS_HEIGHT, hold_steps=3)}")
+          f"held up: {lift_success(heights, grasped, SUCCESS_HEIGHT)}")
     env.close()
 
 # %% [markdown]

@@ -234,20 +234,27 @@ def pregrasp_pose(grasp_pose, distance: float):
 
 
 # %% [markdown]
-# When is a pick a success? The paper's rule: the object's centre of mass is lifted above 0.3 m. A quick
-# jerk can fling an object above the line for one frame, so our demos also hold it there: the episode
-# succeeds only if the last `hold_steps` heights are all above the threshold.
+# When is a pick a success? The paper's rule is a *held* grasp: the object's centre of mass lifted above
+# 0.3 m while the gripper holds it. A quick jerk can fling an object above the line for one frame, and a
+# finger can knock it upward without holding it, so the env (`lego_min.sim.success`) asks for both
+# conditions during `hold_steps` consecutive control steps (5, a quarter of a second).
 
 
 # %%
-def lift_success(heights, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 1) -> bool:
-    """True if the last `hold_steps` object heights (centre of mass above the table, m) exceed success_height."""
-    ### BEGIN SOLUTION Exercise 2.5: the lift-success predicate
-    ## Hint: an empty sequence or fewer than hold_steps heights is not a success.
-    heights = np.asarray(heights, dtype=float).reshape(-1)
-    if hold_steps < 1 or len(heights) < hold_steps:
+def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 5) -> bool:
+    """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
+    exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
+    ### BEGIN SOLUTION Exercise 2.5: the held-lift success predicate
+    ## Hint: combine the two conditions per step, then count the longest run of consecutive Trues.
+    held = (np.asarray(heights, dtype=float).reshape(-1) > success_height) & np.asarray(grasped, dtype=bool).reshape(-1)
+    if hold_steps < 1:
         return False
-    return bool(np.all(heights[-hold_steps:] > success_height))
+    run = 0
+    for ok in held:
+        run = run + 1 if ok else 0
+        if run >= hold_steps:
+            return True
+    return False
     ### END SOLUTION
 
 
@@ -260,13 +267,13 @@ if __name__ == "__main__":
     best = grasps[0].matrix()
     print("grasp TCP position", best[:3, 3].round(3), "-> pre-grasp", pregrasp_pose(best, 0.08)[:3, 3].round(3))
     result = plan_and_execute(env, planner, grasps, DemoConfig())
-    heights = []
+    heights, grasped = [], []
     if result.success:
-        target = result.env_states["actors"]["target"]
-        heights = target[:, 2]  # actor origin height; the env judges the centre of mass
+        heights = result.env_states["actors"]["target"][1:, 2]  # after each step; actor origin (the env uses the centre of mass)
+        grasped = result.grasped_flags
     print(f"demo: {result.reason}, {0 if result.actions is None else len(result.actions)} steps, "
           f"planning {result.plan_seconds:.2f}s, physics {result.sim_seconds:.2f}s, "
-          f"held up: {lift_success(heights, SUCCESS_HEIGHT, hold_steps=3)}")
+          f"held up: {lift_success(heights, grasped, SUCCESS_HEIGHT)}")
     env.close()
 
 # %% [markdown]

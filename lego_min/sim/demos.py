@@ -62,6 +62,7 @@ class DemoResult:
     actions: np.ndarray | None = None
     env_states: dict | None = None
     success_flags: np.ndarray | None = None
+    grasped_flags: np.ndarray | None = None  # per step: agent.is_grasping(object)
     grasp: Grasp | None = None
     failures: dict = field(default_factory=dict)  # reason -> count for the candidates rejected before it
     plan_seconds: float = 0.0
@@ -112,6 +113,7 @@ class _Recorder:
         self.actions: list[np.ndarray] = []
         self.states = [env.unwrapped.get_state_dict()]
         self.success: list[bool] = []
+        self.grasped: list[bool] = []
 
     def step(self, arm: np.ndarray, gripper: float) -> dict:
         action = np.append(np.asarray(arm, np.float32), np.float32(gripper)).astype(np.float32)
@@ -119,6 +121,7 @@ class _Recorder:
         self.actions.append(action)
         self.states.append(self.env.unwrapped.get_state_dict())
         self.success.append(bool(np.asarray(info["success"]).reshape(-1)[0]))
+        self.grasped.append(bool(np.asarray(info["grasped"]).reshape(-1)[0]))
         return info
 
     def follow(self, positions: np.ndarray, gripper: float, settle: int = 0) -> dict | None:
@@ -198,7 +201,7 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     sim_seconds += time.perf_counter() - t3
     if bool(np.asarray(info["success"]).reshape(-1)[0]):  # the env's rule: lifted and held for 5 steps
         return DemoResult(True, "ok", np.stack(rec.actions), recording.stack_states(rec.states), np.array(rec.success),
-                          grasp, failures, plan_seconds, sim_seconds)
+                          np.array(rec.grasped), grasp, failures, plan_seconds, sim_seconds)
     lifted = float(np.asarray(info["lifted_height"]).reshape(-1)[0])
     reason = "slipped" if lifted > 0.02 else "missed"
     failures[reason] = failures.get(reason, 0) + 1

@@ -94,15 +94,18 @@ def test_pregrasp_backs_off_along_the_approach_axis(ch):
 
 @pytest.mark.ex2_5
 @pytest.mark.points(1)
-def test_lift_success_needs_the_last_heights_above_the_threshold(ch):
-    heights = [0.02, 0.1, 0.25, 0.31, 0.33, 0.34]
-    assert ch.lift_success(heights, 0.3)
-    assert ch.lift_success(heights, 0.3, hold_steps=3)
-    assert not ch.lift_success(heights, 0.3, hold_steps=4)
-    assert not ch.lift_success([0.02, 0.35, 0.29], 0.3)  # flung up, then dropped
-    assert not ch.lift_success([0.3], 0.3)  # strictly above
-    assert not ch.lift_success([], 0.3)
-    assert not ch.lift_success([0.4], 0.3, hold_steps=2)
+def test_lift_success_needs_a_held_lift_for_consecutive_steps(ch):
+    heights = [0.02, 0.1, 0.25, 0.31, 0.33, 0.34, 0.35, 0.36]
+    held = [False, True, True, True, True, True, True, True]
+    assert ch.lift_success(heights, held, 0.3)  # five steps above the line and held
+    assert ch.lift_success(heights, held, 0.3, hold_steps=3)
+    assert not ch.lift_success(heights, held, 0.3, hold_steps=6)
+    assert not ch.lift_success(heights, [False] * 8, 0.3)  # knocked or flung up, never held
+    assert not ch.lift_success([0.4] * 4 + [0.2] + [0.4] * 4, [True] * 9, 0.3)  # two runs of four are not five
+    assert ch.lift_success([0.4] * 4 + [0.2] + [0.4] * 5, [True] * 10, 0.3)
+    assert not ch.lift_success([0.3] * 6, [True] * 6, 0.3)  # strictly above
+    assert not ch.lift_success([], [], 0.3)
+    assert not ch.lift_success([0.4], [True], 0.3, hold_steps=2)
 
 
 # --- 2.6 subsets ------------------------------------------------------------------------------------------
