@@ -16,13 +16,14 @@
 # x, y in {-0.075, -0.025, 0.025, 0.075} m around the workspace centre, its yaw drawn from a seed. At every
 # control step the policy sees the two tabletop cameras and the ground-truth mask of the target; it predicts
 # K=16 future joint targets, of which we execute the first `execute_steps` open loop (the paper does not say
-# how many; we use 8). A trial succeeds if the object rises above 0.3 m before the time limit.
+# how many; we use 8). A trial succeeds if the gripper holds the object above 0.3 m (its centre of mass) for
+# 5 consecutive control steps before the time limit.
 #
 # **What you implement** — the statistics and bookkeeping that turn trials into a claim:
 # 1. the Wilson interval of a success rate (5.1),
 # 2. the evaluation grid (5.2),
 # 3. the open-loop chunk schedule (5.3),
-# 4. success detection from the object's height (5.4),
+# 4. success detection from the object's height and the grasp (5.4),
 # 5. aggregating per-object results (5.5),
 # 6. the paired difference between two poolings (5.6).
 #
@@ -109,15 +110,19 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
 # %% [markdown]
 # ## 5.4 When is a trial a success?
 #
-# The simulator tells us, but it is worth writing down: the trial succeeds at the first step the object is
-# above the threshold, and only if that happens within the time limit.
+# The simulator tells us, but it is worth writing down, because the rule decides what the table measures. A
+# success is a *held* grasp: the object above the threshold while the gripper holds it, for `hold_steps`
+# consecutive control steps (5 here, as in `lego_min.sim.success`). An object knocked upward, or above the
+# line for one frame, does not count. The trial ends at the step that completes the hold, and only counts if
+# that happens within the time limit.
 
 
 # %%
-def first_success_step(heights: np.ndarray, max_steps: int, threshold: float = SUCCESS_HEIGHT) -> int | None:
-    """Index of the first step (< max_steps) with height > threshold, or None for a failed trial."""
-    ## Hint: look only at heights[:max_steps]; np.flatnonzero(...) gives the indices where it is above.
-    raise NotImplementedError("Exercise 5.4: detect success from the object's height trace")
+def first_success_step(heights: np.ndarray, grasped: np.ndarray, max_steps: int, threshold: float = SUCCESS_HEIGHT,
+                       hold_steps: int = 5) -> int | None:
+    """Index of the step (< max_steps) that completes `hold_steps` consecutive held steps above the threshold."""
+    ## Hint: a step counts if height > threshold and grasped; keep a running count that resets to 0 otherwise.
+    raise NotImplementedError('Exercise 5.4: detect a held lift from the height and grasp traces')
 
 
 # %% [markdown]

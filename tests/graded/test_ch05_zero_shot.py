@@ -68,11 +68,14 @@ def test_action_schedule_replans_every_execute_steps(ch):
 @pytest.mark.ex5_4
 @pytest.mark.points(1)
 def test_first_success_step(ch):
-    heights = np.array([0.02, 0.02, 0.1, 0.25, 0.31, 0.35, 0.2])
-    assert ch.first_success_step(heights, max_steps=10) == 4
-    assert ch.first_success_step(heights, max_steps=4) is None  # lifted too late
-    assert ch.first_success_step(heights, max_steps=10, threshold=0.4) is None
-    assert ch.first_success_step(np.full(5, 0.3), max_steps=5) is None  # strictly above
+    heights = np.array([0.02, 0.02, 0.1, 0.25, 0.31, 0.35, 0.36, 0.37, 0.38, 0.2])
+    held = np.array([False, False, True, True, True, True, True, True, True, True])
+    assert ch.first_success_step(heights, held, max_steps=12) == 8  # above and held at steps 4..8
+    assert ch.first_success_step(heights, held, max_steps=8) is None  # the hold completes too late
+    assert ch.first_success_step(heights, held, max_steps=12, hold_steps=2) == 5
+    assert ch.first_success_step(heights, np.zeros(10, bool), max_steps=12) is None  # never held: knocked up
+    assert ch.first_success_step(heights, held, max_steps=12, threshold=0.4) is None
+    assert ch.first_success_step(np.full(8, 0.3), np.ones(8, bool), max_steps=8) is None  # strictly above
 
 
 @pytest.mark.ex5_5
