@@ -48,6 +48,10 @@ class DemoConfig:
     # did not use (the paper's diverse grasps); "best": always the best-scoring feasible candidate, so one
     # object state has one grasp to imitate (a deterministic function a small policy can learn)
     grasp_choice: str = "diverse"
+    # DART (Laskey et al. 2017): during the reach, execute the plan plus a smooth random joint offset of this
+    # size (rad, std) that fades to zero before the pre-grasp, while the recorded actions stay the plan's. The
+    # demos then show states off the plan labelled with the way back to it. 0: execute the plan exactly.
+    reach_noise: float = 0.0
     table_obstacle: bool = True  # add the table top to the planner's obstacles
     grasp: GraspConfig = field(default_factory=GraspConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -115,25 +119,39 @@ class _Recorder:
         self.success: list[bool] = []
         self.grasped: list[bool] = []
 
-    def step(self, arm: np.ndarray, gripper: float) -> dict:
+    def step(self, arm: np.ndarray, gripper: float, offset: np.ndarray | None = None) -> dict:
+        """Record `arm` as the action; execute `arm + offset` (a DART perturbation) when an offset is given."""
         action = np.append(np.asarray(arm, np.float32), np.float32(gripper)).astype(np.float32)
-        _, _, _, _, info = self.env.step(action)
+        executed = action if offset is None else action + np.append(offset, 0.0).astype(np.float32)
+        _, _, _, _, info = self.env.step(executed)
         self.actions.append(action)
         self.states.append(self.env.unwrapped.get_state_dict())
         self.success.append(bool(np.asarray(info["success"]).reshape(-1)[0]))
         self.grasped.append(bool(np.asarray(info["grasped"]).reshape(-1)[0]))
         return info
 
-    def follow(self, positions: np.ndarray, gripper: float, settle: int = 0) -> dict | None:
+    def follow(self, positions: np.ndarray, gripper: float, settle: int = 0, offsets: np.ndarray | None = None) -> dict | None:
         info = None
-        for q in positions:
-            info = self.step(q, gripper)
+        for t, q in enumerate(positions):
+            info = self.step(q, gripper, None if offsets is None else offsets[t])
         for _ in range(settle):
             info = self.step(positions[-1], gripper)
         return info
 
 
-def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig) -> DemoResult:
+def reach_offsets(n_steps: int, std: float, rng: np.random.Generator, correlation: float = 0.9) -> np.ndarray:
+    """(n_steps, 7) smooth joint offsets (an AR(1) walk of stationary std `std`) fading to 0 over the last third."""
+    offsets = np.zeros((n_steps, 7))
+    value = rng.normal(0.0, std, 7)
+    for t in range(n_steps):
+        value = correlation * value + math.sqrt(1 - correlation**2) * rng.normal(0.0, std, 7)
+        offsets[t] = value
+    fade = np.clip((n_steps - 1 - np.arange(n_steps)) / max(1.0, n_steps / 3), 0.0, 1.0)
+    return offsets * fade[:, None]
+
+
+def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig,
+                     rng: np.random.Generator | None = None) -> DemoResult:
     """Plan the first feasible candidate(s), execute in physics, return the first that lifts the object.
 
     The env must be freshly reset; a failed execution leaves it dirty, so at most one execution is done
@@ -177,7 +195,10 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     grasp, pre, approach = chosen
     t1 = time.perf_counter()
     rec = _Recorder(env)
-    rec.follow(pre.positions, open_value, config.settle_steps)
+    offsets = None
+    if config.reach_noise > 0:
+        offsets = reach_offsets(len(pre.positions), config.reach_noise, rng if rng is not None else np.random.default_rng())
+    rec.follow(pre.positions, open_value, config.settle_steps, offsets)
     rec.follow(approach.positions, open_value, config.settle_steps)
     hold = approach.positions[-1]
     for _ in range(config.close_steps):
@@ -275,7 +296,7 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             world_from_object = object_pose_matrix(env)
             ordered = diverse_order(grasps, used_local, world_from_object, rng) if config.grasp_choice == "diverse" else grasps
             grasp_seconds = time.perf_counter() - t0
-            result = plan_and_execute(env, planner, ordered, config) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
+            result = plan_and_execute(env, planner, ordered, config, rng) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
             result.plan_seconds += grasp_seconds
             if not grasps:
                 ungraspable_poses.add(placement["pose_index"])
@@ -353,6 +374,7 @@ class CollectConfig:
     max_attempts_per_demo: int = 6
     min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
     grasp_choice: str = "diverse"  # "diverse" (the paper's varied grasps) or "best" (one grasp per object state)
+    reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during the reach; labels stay the plan's
     progress: bool = True
 
 
@@ -443,8 +465,10 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
         raise ValueError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
     if config.grasp_choice not in GRASP_CHOICES:
         raise ValueError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
-    if demo_config is None and config.grasp_choice != DemoConfig.grasp_choice:
-        demo_config = DemoConfig(grasp_choice=config.grasp_choice)
+    if config.reach_noise < 0:
+        raise ValueError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
+    if demo_config is None and (config.grasp_choice, config.reach_noise) != (DemoConfig.grasp_choice, DemoConfig.reach_noise):
+        demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise)
     toys = resolve_toys(config.toys)
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
@@ -480,6 +504,8 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
     current = dict(toys=[t.toy_id for t in toys], demos_per_toy=config.demos_per_toy, seed=config.seed)
     if config.grasp_choice != DemoConfig.grasp_choice:  # recorded only when not the default (older runs match)
         current["grasp_choice"] = config.grasp_choice
+    if config.reach_noise:
+        current["reach_noise"] = config.reach_noise
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:
