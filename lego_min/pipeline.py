@@ -50,6 +50,7 @@ class Profile:
     n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
+    grasp_choice: str = "diverse"  # demos: "diverse" (each demo draws among the best grasps) or "best" (lego_min.sim.demos)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
@@ -147,6 +148,8 @@ class PipelineConfig:
     'oracle' adds the policy that reads the object's true state instead of the cameras (the ladder's first rung)"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
+    grasp_choice: Literal["diverse", "best"] | None = None
+    """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state)"""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -229,7 +232,7 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
     def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int) -> dict:
         folder = collect_demos(
             CollectConfig(
-                out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos,
+                out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, grasp_choice=profile.grasp_choice,
                 workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
             )
         )
@@ -382,7 +385,7 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "min_demos", "val_demos_per_toy", "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "val_demos_per_toy", "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
@@ -449,6 +452,8 @@ def run(argv: list[str], prog: str) -> int:
         profile = dataclasses.replace(profile, episodes_per_object=config.episodes_per_object)
     if config.poolings:
         profile = dataclasses.replace(profile, poolings=tuple(dict.fromkeys(config.poolings)))
+    if config.grasp_choice:
+        profile = dataclasses.replace(profile, grasp_choice=config.grasp_choice)
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
     result = run_profile(profile, config)
