@@ -99,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     agg = info["aggregated"]
     result = {
         "rung": args.name,
+        "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"),
         "note": args.note,
         "command": "python benchmarks/ladder.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
         "settings": {"pooling": args.pooling, "history": args.history, "epochs": args.epochs, "steps": steps,

@@ -330,6 +330,45 @@ if __name__ == "__main__":
         print("episode highlights (successes, then failures):", *videos, sep="\n  ")
 
 # %% [markdown]
+# ## Why the first version failed: a ladder of measurements
+#
+# The first course run of this kit gave DetPool 12.9 % on ycb16 (the paper: 56.6 % at 250 demos), barely
+# above mean pooling, and only 31 % on its own training toys. Guessing at fixes (a bigger encoder, more
+# epochs) would have cost hours each on a CPU. Instead we asked where the success is lost, one rung at a
+# time, and measured every rung on **48 validation toys** (same generator as the training toys, another
+# seed, never trained on) -- never on ycb16, which stays the test set, measured once at the end.
+#
+# 1. **The oracle.** Same demos, same policy, same training, but the camera features are replaced by the
+#    object's *true* centre of mass, size and footprint axis (`lego_min.policy.oracle`). If even this policy
+#    misses, no encoder can save it: the bottleneck is the data or the policy, not vision.
+# 2. **The probe.** A ridge regression from the cached features to the object's x, y, fitted on the training
+#    demos and scored on the validation toys' demos (`benchmarks/ladder_probe.py`): does the feature still
+#    say where the object is?
+# 3. **The policy with each pooling**, then the changes the first two rungs point at.
+#
+# The rungs' results are committed under `results/ladder/` with the command that made each one.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.paths import REPO_ROOT
+
+    ladder_dir = REPO_ROOT / "results" / "ladder"
+    rungs = [json.loads(p.read_text()) for p in sorted(ladder_dir.glob("*.json")) if "val_toys" in p.read_text()]
+    print("| rung | what it tests | val-toy success | 95% CI | closing offset (median cm) | train / val L1 |")
+    print("|---|---|---:|---:|---:|---:|")
+    for rung in sorted(rungs, key=lambda r: r["finished_at"]):  # in the order they were measured
+        v, ended = rung["val_toys"], rung["how_trials_ended"]
+        print(f"| {rung['rung']} | {rung['note']} | {v['n_success']}/{v['n_trials']} ({v['pc_success']:.1f}%) | "
+              f"{v['ci_low']:.0f}-{v['ci_high']:.0f} | {ended['close_offset_horizontal_median_cm']} | "
+              f"{rung['train_l1_final']:.3f} / {rung['val_l1_final']:.3f} |")
+    probe_file = ladder_dir / "probe.json"
+    if probe_file.exists():
+        for pooling, rows in json.loads(probe_file.read_text())["poolings"].items():
+            print(f"probe {pooling}: object x, y within {rows['rest']['median_cm']} cm (arm at rest), "
+                  f"{rows['closing']['median_cm']} cm (hand over the object); guessing the mean: "
+                  f"{rows['rest']['always_the_mean_median_cm']} cm")
+
+# %% [markdown]
 # ## What to take away
 #
 # - At course scale the numbers are far below the paper's (a 6-layer ViT pretrained for minutes on toy frames

@@ -18,5 +18,6 @@ def test_chapter05_quick_run_prints_the_table(tmp_path_factory):
     assert "8/16:  50.0%  Wilson 95% CI  28.0 -  72.0" in out
     assert "| Ours - Det Pooling |" in out and "56.63" in out and "80.00" in out
     assert "DetPool - Mean Pooling" in out
+    assert "| oracle-c16 |" in out and "probe detpool" in out  # the ladder's committed rungs
     ch05 = Path(env["LEGO_DATA"]) / "ch05"
     assert (ch05 / "sim_table.md").exists() and (ch05 / "poolings.png").exists()
