@@ -190,6 +190,19 @@ if __name__ == "__main__":
     plt.close(fig)
 
 # %% [markdown]
+# **Which of the good grasps should a demo use?** This choice matters more than it looks. A policy trained
+# with an L1 loss predicts one action per situation; if the demos of similar toys at similar places close the
+# hand at *different* good grasps (another point of the toy, another tilt of up to 40°, the wrist turned by π
+# because the jaw is symmetric), the regression lands between them, on no grasp at all. We found this by
+# measurement (chapter 5's ladder): a policy handed the object's *true* position and size, on demos that draw
+# each grasp at random among the best twelve, still closed the gripper a median 3.9 cm from the object's
+# centre and succeeded on a quarter of the validation toys. So the kit's demos (1) keep the closing sign that
+# turns the wrist least from its rest angle (`GraspConfig.closing_reference`: a grasp and its π-turned twin are
+# one grasp), and (2) in the course profile take the best-scoring feasible grasp (`grasp_choice="best"`), so
+# one object state has one grasp to imitate. The paper's varied grasps (`grasp_choice="diverse"`) come from
+# teleoperation with 10 demos per toy and a ViT-B policy; at 2 demos per toy they are label noise.
+
+# %% [markdown]
 # ## 4. One grasp, end to end
 #
 # A grasp pose is a TCP frame whose z axis is the approach and y axis the closing direction (ManiSkill's

@@ -99,9 +99,9 @@ PROFILES: dict[str, Profile] = {
         notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
     ),
     "course": Profile(
-        name="course", n_toys=250, demos_per_toy=2, min_demos=500, val_demos_per_toy=1, eval_val_toys=True,
-        collect_workers=2, mae_steps=1000, mae_batch=64,
-        policy_preset="mini", policy_epochs=20, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
+        name="course", n_toys=250, demos_per_toy=2, min_demos=500, grasp_choice="best", val_demos_per_toy=1,
+        eval_val_toys=True, collect_workers=2, mae_steps=1000, mae_batch=64,
+        policy_preset="mini", policy_epochs=10, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
             "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
@@ -348,10 +348,12 @@ def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
         return {"pc_success": info["aggregated"]["pc_success"], "eval_info": str(out / "eval_info.json")}
 
     results, val_results = {}, {}
-    for pooling, checkpoint in run.outputs("train")["checkpoints"].items():
-        if profile.eval_val_toys:  # the validation toys first: they are what choices are made on
-            val_results[pooling] = run_one(checkpoint, (VALIDATION_OBJECTS,), 1, run.val_eval_dir(pooling))
-            print(f"{pooling}: {val_results[pooling]['pc_success']:.1f}% success on the validation toys")
+    checkpoints = run.outputs("train")["checkpoints"]
+    for pooling, checkpoint in checkpoints.items() if profile.eval_val_toys else ():
+        # the validation toys first, for every policy: they are what choices are made on
+        val_results[pooling] = run_one(checkpoint, (VALIDATION_OBJECTS,), 1, run.val_eval_dir(pooling))
+        print(f"{pooling}: {val_results[pooling]['pc_success']:.1f}% success on the validation toys")
+    for pooling, checkpoint in checkpoints.items():
         results[pooling] = run_one(checkpoint, profile.eval_objects, profile.episodes_per_object, run.eval_dir(pooling))
         print(f"{pooling}: {results[pooling]['pc_success']:.1f}% success on {', '.join(profile.eval_objects)}")
     return {"results": results, "val_results": val_results}

@@ -15,6 +15,8 @@ def test_profiles_name_the_requested_sizes():
     assert set(quick.poolings) == {"detpool", "mean"} and quick.n_demos <= 20
     assert course.n_toys == 250 and course.n_demos >= 500 and set(course.poolings) == set(pipeline.POOLINGS_ALL)
     assert course.eval_objects == ("ycb16",) and course.episodes_per_object == 16
+    # choices are made on the validation toys: their demos give the validation L1, their trials the success
+    assert course.val_demos_per_toy >= 1 and course.eval_val_toys and course.grasp_choice in ("best", "diverse")
     assert paper.n_demos == 2500 and paper.policy_preset == "vit-b" and paper.policy_batch == 512
     assert paper.vit_preset == "vit-l" and paper.policy_epochs == 900
     # 900 epochs of 2500 demos x ~150 frames at batch 512
