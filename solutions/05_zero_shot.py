@@ -356,7 +356,7 @@ if __name__ == "__main__":
     rungs = [json.loads(p.read_text()) for p in sorted(ladder_dir.glob("*.json")) if "val_toys" in p.read_text()]
     print("| rung | what it tests | val-toy success | 95% CI | closing offset (median cm) | train / val L1 |")
     print("|---|---|---:|---:|---:|---:|")
-    for rung in sorted(rungs, key=lambda r: r["finished_at"]):  # in the order they were measured
+    for rung in sorted(rungs, key=lambda r: r.get("finished_at", "")):  # in the order they were measured
         v, ended = rung["val_toys"], rung["how_trials_ended"]
         print(f"| {rung['rung']} | {rung['note']} | {v['n_success']}/{v['n_trials']} ({v['pc_success']:.1f}%) | "
               f"{v['ci_low']:.0f}-{v['ci_high']:.0f} | {ended['close_offset_horizontal_median_cm']} | "
