@@ -196,11 +196,13 @@ if __name__ == "__main__":
 # because the jaw is symmetric), the regression lands between them, on no grasp at all. We found this by
 # measurement (chapter 5's ladder): a policy handed the object's *true* position and size, on demos that draw
 # each grasp at random among the best twelve, still closed the gripper a median 3.9 cm from the object's
-# centre and succeeded on a quarter of the validation toys. So the kit's demos (1) keep the closing sign that
-# turns the wrist least from its rest angle (`GraspConfig.closing_reference`: a grasp and its π-turned twin are
-# one grasp), and (2) in the course profile take the best-scoring feasible grasp (`grasp_choice="best"`), so
-# one object state has one grasp to imitate. The paper's varied grasps (`grasp_choice="diverse"`) come from
-# teleoperation with 10 demos per toy and a ViT-B policy; at 2 demos per toy they are label noise.
+# centre (the demos themselves close 1.7 cm from it) and succeeded on a quarter of the validation toys. So the
+# kit's demos (1) keep the closing sign that turns the wrist least from its rest angle
+# (`GraspConfig.closing_reference`: a grasp and its π-turned twin are one grasp), and (2) in the course
+# profile take the best-scoring feasible grasp (`grasp_choice="best"`), so one object state has one grasp to
+# imitate. The paper's varied grasps (`grasp_choice="diverse"`) came from teleoperation with 10 demos per toy
+# and a ViT-B policy. Whether (2) helps at our scale is still an open measurement: chapter 5 lists what the
+# ladder has shown so far, and what it has not.
 
 # %% [markdown]
 # ## 4. One grasp, end to end

@@ -386,7 +386,10 @@ if __name__ == "__main__":
 # ## What to take away
 #
 # * The policy is small and simple: one token per step, a transformer, one linear head for the whole chunk.
-#   The interesting work was done by the vision encoder (chapter 3).
+# * A low training loss is not a grasp. Teacher-forced windows start on the demo's own trajectory; in closed
+#   loop the policy starts from its own mistakes. Chapter 5's ladder shows that at course scale even a policy
+#   given the object's *true* position closes the gripper centimetres off, so what the demos ask it to imitate
+#   and how it recovers matter as much as the encoder.
 # * Windows, normalisation and masking are where behaviour cloning code usually goes wrong; the runner must
 #   pad its history exactly like the training windows, and denormalise with the training statistics.
 # * Next, chapter 5 runs such policies in closed loop on YCB objects they have never seen.

@@ -324,12 +324,34 @@ if __name__ == "__main__":
         print(f"| {rung['rung']} | {rung['note']} | {v['n_success']}/{v['n_trials']} ({v['pc_success']:.1f}%) | "
               f"{v['ci_low']:.0f}-{v['ci_high']:.0f} | {ended['close_offset_horizontal_median_cm']} | "
               f"{rung['train_l1_final']:.3f} / {rung['val_l1_final']:.3f} |")
+    course_dir = REPO_ROOT / "results" / "course"  # the course run: best-grasp demos, 10 epochs
+    for pooling_dir in sorted((course_dir / "eval-val").glob("*")):
+        info = json.loads((pooling_dir / "eval_info.json").read_text())
+        agg = info["aggregated"]
+        wins = sum(e["success"] for e in info["per_episode"])
+        print(f"course run, {pooling_dir.name}, validation toys: {wins}/{len(info['per_episode'])} "
+              f"({agg['pc_success']:.1f}%, {agg['ci_low']:.0f}-{agg['ci_high']:.0f})")
     probe_file = ladder_dir / "probe.json"
     if probe_file.exists():
         for pooling, rows in json.loads(probe_file.read_text())["poolings"].items():
             print(f"probe {pooling}: object x, y within {rows['rest']['median_cm']} cm (arm at rest), "
                   f"{rows['closing']['median_cm']} cm (hand over the object); guessing the mean: "
                   f"{rows['rest']['always_the_mean_median_cm']} cm")
+
+# %% [markdown]
+# **What the ladder showed** (numbers in `results/ladder/`, validation toys, 48 trials each):
+# - *The oracle is not the ceiling we hoped for.* With the object's true state instead of the cameras, the
+#   policy succeeded on 12 of 48 validation toys (25 %, 95 % CI 15-39) and closed the gripper a median 3.9 cm
+#   from the object's centre of mass, where the demos close 1.7 cm from it. Perfect vision would not fix the
+#   course numbers: the loss is between the demos and the closed-loop policy.
+# - *The encoder keeps the position.* A linear probe places the object within 1.5 cm (DetPool) and 1.6 cm
+#   (mean pooling) with the arm at rest, 1.9 and 2.2 cm with the hand over it, against 7.4 cm for guessing.
+# - *Demos with one grasp per object state* (the best-scoring grasp, the wrist turned least) gave DetPool 25 %
+#   and mean pooling 12.5 % on the validation toys. DetPool leads, as in the paper, and both are far below
+#   the paper's 56.6 % at 250 demos.
+# - Still to measure: the same policy on the diverse demos (to say what the grasp choice is worth), a short
+#   state history against the copycat problem, and recovery data (`lego-min collect --reach-noise`, DART).
+#   The closing offset says where to look: the hand closes about 2 cm too high and 3 cm to the side.
 
 # %% [markdown]
 # ## What to take away
