@@ -13,12 +13,12 @@ Profiles (sizes, and the time measured on this project's 2-core CPU machine):
   quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): 333 s from a
           fresh clone at load 3-5 (demos 44 s, MAE 51 s, features 22 s, training 12 s, evaluation 202 s);
           12 min at load 6-10
-  course  the paper's 250 toys x 2 demos (topped up to 500), four poolings, ycb16 x 16 placements; the `mini`
-          policy for 20 epochs. Measured on a quiet 2-core machine: demos 633 s (collection 213 s, top-up
-          36 s, rendering 384 s), MAE 1000 x 64 254 s, features 460 s (two ViT passes over 42,697 frames x 2
-          cameras), training 4305 s (pooled-feature policies 614-751 s each, the attention policy on tokens
-          2226 s), evaluation ~11 min per pooling (256 trials on 2 workers): about 2 h in all, over the
-          60-minute target. Most of it is the attention policy and the 1,024 closed-loop trials.
+  course  the paper's 250 toys x 2 demos (topped up to 500, the best-scoring grasp each), 48 validation toys
+          x 1 demo, four poolings, each policy on the validation toys then on ycb16 x 16 placements; the
+          `mini` policy for 10 epochs. Measured with `--poolings detpool mean` on this 2-core machine: demos
+          23 min (shared with another job), MAE 11 min, features ~10 min, training 20 min, evaluation ~28 min.
+          The attention policy on tokens trains about 3x longer than a pooled one (last measured: 2226 s at
+          20 epochs); all four poolings took about 2 h at 20 epochs.
   paper   the paper's sizes: 250 toys x 10 demos (2500), ViT-L MVP encoder (--encoder-init), ViT-B policy,
           900 epochs at batch 512 -- for a GPU machine; see `PROFILES["paper"].notes`.
 """
