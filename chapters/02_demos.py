@@ -201,8 +201,9 @@ if __name__ == "__main__":
 # (`GraspConfig.closing_reference`: a grasp and its π-turned twin are one grasp), and (2) in the course
 # profile take the best-scoring feasible grasp (`grasp_choice="best"`), so one object state has one grasp to
 # imitate. The paper's varied grasps (`grasp_choice="diverse"`) came from teleoperation with 10 demos per toy
-# and a ViT-B policy. Whether (2) helps at our scale is still an open measurement: chapter 5 lists what the
-# ladder has shown so far, and what it has not.
+# and a ViT-B policy. Measured on the validation toys, (2) did **not** help: DetPool reached 27 % (13/48) on
+# diverse demos and 25 % (12/48) on best-grasp demos, a difference well inside the noise. The course profile
+# keeps "best" because its committed ycb16 table was measured with it; the lever lies elsewhere (chapter 5).
 
 # %% [markdown]
 # ## 4. One grasp, end to end

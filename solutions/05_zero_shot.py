@@ -383,11 +383,13 @@ if __name__ == "__main__":
 #   course numbers: the loss is between the demos and the closed-loop policy.
 # - *The encoder keeps the position.* A linear probe places the object within 1.5 cm (DetPool) and 1.6 cm
 #   (mean pooling) with the arm at rest, 1.9 and 2.2 cm with the hand over it, against 7.4 cm for guessing.
-# - *Demos with one grasp per object state* (the best-scoring grasp, the wrist turned least) gave DetPool 25 %
-#   and mean pooling 12.5 % on the validation toys. DetPool leads, as in the paper, and both are far below
-#   the paper's 56.6 % at 250 demos.
-# - Still to measure: the same policy on the diverse demos (to say what the grasp choice is worth), a short
-#   state history against the copycat problem, and recovery data (`lego-min collect --reach-noise`, DART).
+# - *DetPool itself* reached 27 % (13/48) on the diverse demos: as good as the oracle, so the encoder is not
+#   what holds it back.
+# - *Demos with one grasp per object state* (the best-scoring grasp) gave DetPool 25 % and mean pooling 12.5 %:
+#   no gain over the diverse demos (the difference is inside the noise). DetPool leads mean pooling, as in
+#   the paper, and both are far below the paper's 56.6 % at 250 demos.
+# - Still to measure: a short state history against the copycat problem, recovery data
+#   (`lego-min collect --reach-noise`, DART), and the timing of the closing command.
 #   The closing offset says where to look: the hand closes about 2 cm too high and 3 cm to the side.
 
 # %% [markdown]
