@@ -22,24 +22,17 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parent.parent
 
 
 def closing_summary(episodes: list[dict]) -> dict:
-    """How trials ended and the median closing offset, as in the pipeline report's table."""
-    lifted = 0.02
-    failed = [e for e in episodes if not e["success"]]
-    offsets = np.array([e["close_offset_m"] for e in episodes if e.get("close_offset_m")]).reshape(-1, 3)
-    return {
-        "lifted_then_lost": sum(e.get("max_lift_m", 0) >= lifted for e in failed),
-        "closed_nothing_lifted": sum(e.get("close_step") is not None and e.get("max_lift_m", 0) < lifted for e in failed),
-        "never_closed": sum(e.get("close_step") is None for e in failed),
-        "close_offset_horizontal_median_cm": round(100 * float(np.median(np.linalg.norm(offsets[:, :2], axis=1))), 2) if len(offsets) else None,
-        "close_offset_vertical_median_cm": round(100 * float(np.median(offsets[:, 2])), 2) if len(offsets) else None,
-        "min_tcp_distance_median_cm": round(100 * float(np.median([e["min_tcp_distance_m"] for e in episodes])), 2),
-    }
+    """How trials ended and the median closing offset (lego_min.report.trial_endings), rounded for the file."""
+    from lego_min.report import trial_endings
+
+    ended = trial_endings(episodes)
+    keys = ("lifted_then_lost", "closed_nothing_lifted", "never_closed", "close_offset_horizontal_median_cm",
+            "close_offset_vertical_median_cm", "min_tcp_distance_median_cm")
+    return {k: round(ended[k], 2) if isinstance(ended[k], float) else ended[k] for k in keys}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -85,10 +85,27 @@ def paired_table(results: dict[str, dict]) -> str:
 LIFTED_M = 0.02  # an object that rose this much was held at some point
 
 
-def failure_table(results: dict[str, dict]) -> str:
-    """How the trials ended, per pooling, from the eval's grasp diagnostics (lego_min.policy.evaluate._GraspTrace)."""
+def trial_endings(episodes: list[dict]) -> dict:
+    """How trials ended, from the eval's grasp diagnostics (lego_min.policy.evaluate._GraspTrace): counts of
+    successes and of each kind of failure, and medians (cm) of the closing offset and the closest approach."""
     import numpy as np
 
+    failed = [e for e in episodes if not e["success"]]
+    offsets = np.array([e["close_offset_m"] for e in episodes if e["close_offset_m"] is not None]).reshape(-1, 3)
+    return {
+        "trials": len(episodes),
+        "success": len(episodes) - len(failed),
+        "lifted_then_lost": sum(e["max_lift_m"] >= LIFTED_M for e in failed),
+        "closed_nothing_lifted": sum(e["close_step"] is not None and e["max_lift_m"] < LIFTED_M for e in failed),
+        "never_closed": sum(e["close_step"] is None for e in failed),
+        "close_offset_horizontal_median_cm": 100 * float(np.median(np.linalg.norm(offsets[:, :2], axis=1))) if len(offsets) else None,
+        "close_offset_vertical_median_cm": 100 * float(np.median(offsets[:, 2])) if len(offsets) else None,
+        "min_tcp_distance_median_cm": 100 * float(np.median([e["min_tcp_distance_m"] for e in episodes])),
+    }
+
+
+def failure_table(results: dict[str, dict]) -> str:
+    """How the trials ended, per pooling (see trial_endings)."""
     lines = [
         "| pooling | trials | success | lifted, then lost | closed, nothing lifted | never closed | "
         "offset at closing, horizontal (median cm) | vertical (median cm, + = object above the TCP) |",
@@ -98,18 +115,14 @@ def failure_table(results: dict[str, dict]) -> str:
         episodes = [e for e in info["per_episode"] if "max_lift_m" in e]
         if not episodes:
             continue
-        n = len(episodes)
-        failed = [e for e in episodes if not e["success"]]
-        lost = sum(e["max_lift_m"] >= LIFTED_M for e in failed)
-        missed = sum(e["close_step"] is not None and e["max_lift_m"] < LIFTED_M for e in failed)
-        never = sum(e["close_step"] is None for e in failed)
-        offsets = np.array([e["close_offset_m"] for e in episodes if e["close_offset_m"] is not None]).reshape(-1, 3)
-        horizontal = f"{100 * np.median(np.linalg.norm(offsets[:, :2], axis=1)):.1f}" if len(offsets) else "-"
-        vertical = f"{100 * np.median(offsets[:, 2]):+.1f}" if len(offsets) else "-"
+        ended = trial_endings(episodes)
+        n = ended["trials"]
+        horizontal, vertical = ended["close_offset_horizontal_median_cm"], ended["close_offset_vertical_median_cm"]
         share = lambda k: f"{100 * k / n:.0f}%"  # noqa: E731
         lines.append(
-            f"| {POOLING_NAMES[pooling]} | {n} | {share(n - len(failed))} | {share(lost)} | {share(missed)} | "
-            f"{share(never)} | {horizontal} | {vertical} |"
+            f"| {POOLING_NAMES[pooling]} | {n} | {share(ended['success'])} | {share(ended['lifted_then_lost'])} | "
+            f"{share(ended['closed_nothing_lifted'])} | {share(ended['never_closed'])} | "
+            f"{'-' if horizontal is None else f'{horizontal:.1f}'} | {'-' if vertical is None else f'{vertical:+.1f}'} |"
         )
     return "\n".join(lines) if len(lines) > 2 else ""
 
