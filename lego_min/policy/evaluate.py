@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lego_min.policy import stats
+from lego_min.sim.success import SUCCESS_RULE  # imports no simulator
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "eval_config.json"
@@ -539,8 +540,6 @@ def _run_all(todo: list[dict], worker_config: dict, workers: int):
     with ctx.Pool(workers, initializer=_init_worker, initargs=(worker_config,)) as pool:
         yield from pool.imap_unordered(_run_task, todo, chunksize=1)
 
-
-from lego_min.sim.success import SUCCESS_RULE  # noqa: E402  (no simulator import: the rule's words only)
 
 # Per-episode diagnostics beside lerobot-eval's fields (see _GraspTrace)
 DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m")
