@@ -51,6 +51,7 @@ class Profile:
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
     grasp_choice: str = "diverse"  # demos: "diverse" (each demo draws among the best grasps) or "best" (lego_min.sim.demos)
+    reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
@@ -150,6 +151,8 @@ class PipelineConfig:
     """torch device for pretraining, features and training"""
     grasp_choice: Literal["diverse", "best"] | None = None
     """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state)"""
+    reach_noise: float | None = None
+    """override the profile's DART noise (rad) on the training demos' reach; the validation demos stay clean"""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -229,19 +232,22 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
     from lego_min.sim.dataset import DemoDataset
     from lego_min.sim.demos import CollectConfig, collect_demos
 
-    def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int) -> dict:
+    def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int, reach_noise: float) -> dict:
         folder = collect_demos(
             CollectConfig(
                 out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, grasp_choice=profile.grasp_choice,
+                reach_noise=reach_noise,
                 workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
             )
         )
         dataset = DemoDataset(folder, image_size=profile.image_size)
         return {"dataset": str(folder), "n_demos": len(dataset), "n_frames": int(sum(r["length"] for r in dataset.records))}
 
-    outputs = collect(run.root / "demos", run.outputs("toys")["toys_json"], profile.demos_per_toy, profile.min_demos)
+    outputs = collect(run.root / "demos", run.outputs("toys")["toys_json"], profile.demos_per_toy, profile.min_demos,
+                      profile.reach_noise)
     if profile.val_demos_per_toy:  # the validation toys' demos: never trained on, they give the validation L1
-        val = collect(run.root / "val-demos", "val", profile.val_demos_per_toy, 0)
+        # clean demos, like the closed loop's target: the validation L1 measures the plan, not the noise
+        val = collect(run.root / "val-demos", "val", profile.val_demos_per_toy, 0, 0.0)
         outputs.update({f"val_{k}": v for k, v in val.items()})
     return outputs
 
@@ -387,7 +393,7 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "val_demos_per_toy", "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "val_demos_per_toy", "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
@@ -456,6 +462,10 @@ def run(argv: list[str], prog: str) -> int:
         profile = dataclasses.replace(profile, poolings=tuple(dict.fromkeys(config.poolings)))
     if config.grasp_choice:
         profile = dataclasses.replace(profile, grasp_choice=config.grasp_choice)
+    if config.reach_noise is not None:
+        if config.reach_noise < 0:
+            raise SystemExit(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
+        profile = dataclasses.replace(profile, reach_noise=config.reach_noise)
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
     result = run_profile(profile, config)

@@ -24,6 +24,18 @@ def test_profiles_name_the_requested_sizes():
     assert pipeline.policy_steps(quick, n_frames=10) == quick.policy_steps
 
 
+def test_demo_choices_invalidate_the_demos_step_and_speed_settings_do_not():
+    import dataclasses
+
+    course = pipeline.PROFILES["course"]
+    recorded = json.loads(json.dumps(dataclasses.asdict(course)))
+    for change in (dict(reach_noise=0.05), dict(grasp_choice="diverse" if course.grasp_choice == "best" else "best")):
+        current = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, **change))))
+        assert not pipeline._same_sizes(recorded, current, "demos"), change
+    faster = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, collect_workers=8, threads=8))))
+    assert all(pipeline._same_sizes(recorded, faster, step) for step in pipeline.STEPS)
+
+
 def test_paper_profile_demands_an_encoder_checkpoint(tmp_path):
     run = pipeline.Run("paper", tmp_path)
     with pytest.raises(ValueError, match="--encoder-init"):

@@ -201,6 +201,26 @@ def test_tiny_dataset_overfits_tenfold(tmp_path):
     assert (tmp_path / "loss.png").stat().st_size > 0
 
 
+def test_history_noise_perturbs_the_past_states_only():
+    from lego_min.policy.train import noisy_history
+
+    torch.manual_seed(0)
+    state = torch.zeros(5, 4, 8)
+    noisy = noisy_history(state, 0.5)
+    assert torch.equal(noisy[:, -1], state[:, -1])  # the current step stays what the robot reports
+    assert noisy[:, :-1].abs().min() > 0 and 0.3 < noisy[:, :-1].std().item() < 0.7
+    assert torch.equal(state, torch.zeros(5, 4, 8))  # the batch itself is left alone
+
+
+def test_history_noise_changes_training_and_stays_seeded(tmp_path):
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "plain"), source=source)
+    train(tiny_train_config(tmp_path / "a", history_noise=0.2), source=source)
+    train(tiny_train_config(tmp_path / "b", history_noise=0.2), source=source)
+    assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    assert losses(tmp_path / "a") != losses(tmp_path / "plain")
+
+
 def test_same_seed_same_losses_other_seed_other_losses(tmp_path):
     source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
     train(tiny_train_config(tmp_path / "a", seed=1), source=source)

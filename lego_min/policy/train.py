@@ -77,6 +77,10 @@ class TrainConfig:
     overwrite: bool = False  # allow writing into an out folder that already has checkpoints
     progress: bool = True  # tqdm progress bar
     oracle: bool = False  # replace the camera features by the true object state (chapter 5's oracle rung; not deployable)
+    # Gaussian noise (std, in normalised units) added to the past C-1 states of every training window, never to
+    # the current one: the policy cannot then extrapolate the demo's own joint path and must read the scene
+    # (the copycat problem of behaviour cloning with state history). 0 = the paper's plain training.
+    history_noise: float = 0.0
 
     def resolved_out(self) -> Path:
         if self.out is not None:
@@ -128,6 +132,13 @@ def validation_loss(model: LegoPolicy, dataset: WindowDataset, device, batch_siz
         count += weights
     model.train()
     return total / max(count, 1.0)
+
+
+def noisy_history(state: torch.Tensor, std: float) -> torch.Tensor:
+    """state (B, C, A) with N(0, std) added to steps 0 .. C-2; the current step C-1 stays exact."""
+    noise = torch.randn_like(state) * std
+    noise[:, -1] = 0.0
+    return state + noise
 
 
 def split_episodes(episode_ids: list, val_episodes: int) -> tuple[list, list]:
@@ -397,6 +408,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         indices = batch_indices(step, len(dataset), config.batch_size, config.seed)
         batch = dataset.batch(indices[dist_info.rank :: dist_info.world_size])  # this rank's share of the batch
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        if config.history_noise > 0:
+            batch["state"] = noisy_history(batch["state"], config.history_noise)
         pred = trained(batch["vision"], batch["state"])
         loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
         optimizer.zero_grad(set_to_none=True)

@@ -1,0 +1,226 @@
+"""Where a policy leaves its demonstrations: closed loop at a demo's own placement, beside the demo.
+
+    python benchmarks/ladder_trace.py --run data/runs/course --rung oracle-c16 --demos val --n 12
+
+For each of the first N demos (of the validation toys, or of the training toys with `--demos train`) the
+env is reset exactly as the demo was (same seed, placement and object), then
+  - the demo's recorded actions are replayed (the reference: it must succeed),
+  - the rung's policy runs in closed loop from the same start,
+  - the policy is also fed the demo's own history (teacher forcing) at every step, and its first predicted
+    action is compared with the demo's next action.
+It reports per trial: success of both, the TCP's height above the object's centre of mass and its
+horizontal distance when the gripper is first commanded closed, the step of that command, and the
+teacher-forced error of the arm joints (rad) and gripper command by phase (reach, close, lift).
+Writes results/ladder/trace-<rung>-<demos>.json. Validation and training toys only; never ycb16.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def tcp_and_com(env) -> tuple[np.ndarray, np.ndarray]:
+    from lego_min.sim.observe import _numpy
+
+    base = env.unwrapped
+    return _numpy(base.agent.tcp.pose.p).astype(float), _numpy(base._object_com()).astype(float)
+
+
+def closing_geometry(env, action: np.ndarray, state: dict, step: int) -> None:
+    """Record, once, where the TCP was relative to the object when the gripper was first commanded closed."""
+    if state.get("close_step") is None and float(action[-1]) < 0:
+        tcp, com = tcp_and_com(env)
+        state["close_step"] = step
+        state["close_dz_cm"] = round(100 * float(tcp[2] - com[2]), 2)
+        state["close_dxy_cm"] = round(100 * float(np.linalg.norm(tcp[:2] - com[:2])), 2)
+
+
+def reset_like(env, record: dict):
+    from lego_min.sim.objects import ObjectSpec
+
+    options = {"object": ObjectSpec.from_dict(record["env_kwargs"]["obj"]), **record["reset_kwargs"].get("options", {})}
+    return env.reset(seed=record["reset_kwargs"].get("seed"), options=options)
+
+
+def replay(env, record: dict, actions: np.ndarray) -> dict:
+    reset_like(env, record)
+    state: dict = {}
+    success = False
+    for t, action in enumerate(actions):
+        _, _, _, _, info = env.step(action.astype(np.float32))
+        closing_geometry(env, action, state, t + 1)
+        success = success or bool(np.asarray(info["success"]).reshape(-1)[0])
+    return {"success": success, **state}
+
+
+def ensembled(chunks: list[tuple[int, np.ndarray]], t: int, decay: float) -> np.ndarray:
+    """ACT's temporal ensemble: every stored chunk's action for step t, weighted exp(-decay * i), i = 0 the oldest."""
+    actions = [chunk[t - start] for start, chunk in chunks if 0 <= t - start < len(chunk)]
+    weights = np.exp(-decay * np.arange(len(actions)))
+    return (np.stack(actions) * weights[:, None]).sum(0) / weights.sum()
+
+
+def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, ensemble: float | None = None) -> dict:
+    from lego_min.sim.observe import observe
+
+    obs, _ = reset_like(env, record)
+    runner.reset()
+    state: dict = {}
+    chunk, success, qpos, chunks = None, False, [], []
+    for t in range(max_steps):
+        observation = observe(env, obs)
+        rgb = {c: observation.rgb[c] for c in runner.cameras}
+        mask = {c: observation.mask[c] for c in runner.cameras}
+        prediction = runner.act_features(runner.encode(rgb, mask), observation.state)
+        if ensemble is not None:
+            chunks = [(s, c) for s, c in chunks if t - s < len(c)] + [(t, prediction)]
+            action = ensembled(chunks, t, ensemble)
+        else:
+            if t % execute_steps == 0:
+                chunk = prediction
+            action = chunk[t % execute_steps]
+        qpos.append(np.asarray(observation.state, float))
+        obs, _, _, truncated, info = env.step(action.astype(np.float32))
+        closing_geometry(env, action, state, t + 1)
+        if bool(np.asarray(info["success"]).reshape(-1)[0]):
+            success = True
+            break
+    return {"success": success, "steps": t + 1, **state, "_qpos": np.stack(qpos)}
+
+
+def teacher_forced(runner, vision: np.ndarray, states: np.ndarray, actions: np.ndarray, phases: np.ndarray) -> dict:
+    """Per phase: mean |first predicted arm action - demo action| (rad, mean over joints) and gripper error."""
+    import torch
+
+    runner.reset()
+    arm_err, grip_err = [], []
+    for t in range(len(states)):
+        prediction = runner.act_features(torch.from_numpy(vision[t]), states[t])
+        arm_err.append(float(np.abs(prediction[0, :7] - actions[t, :7]).mean()))
+        grip_err.append(float(abs(prediction[0, 7] - actions[t, 7])))
+    arm_err, grip_err = np.array(arm_err), np.array(grip_err)
+    out = {}
+    for name in ("reach", "close", "lift"):
+        sel = phases == name
+        if sel.any():
+            out[name] = {"arm_rad": round(float(arm_err[sel].mean()), 4), "gripper": round(float(grip_err[sel].mean()), 3)}
+    return out
+
+
+def demo_phases(actions: np.ndarray, grasped: np.ndarray | None) -> np.ndarray:
+    """reach until the first closed command, close until the object is first grasped (or 8 steps), then lift."""
+    closed = np.flatnonzero(actions[:, 7] < 0)
+    phases = np.full(len(actions), "reach", dtype=object)
+    if len(closed):
+        first = closed[0]
+        held = np.flatnonzero(grasped[first:]) if grasped is not None else np.array([])
+        lift_from = first + (held[0] if len(held) else 8)
+        phases[first:lift_from] = "close"
+        phases[lift_from:] = "lift"
+    return phases
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", type=Path, required=True)
+    parser.add_argument("--rung", required=True, help="a ladder rung of this run (ladder/<rung>/policy)")
+    parser.add_argument("--demos", choices=("val", "train"), default="val")
+    parser.add_argument("--n", type=int, default=12)
+    parser.add_argument("--execute-steps", type=int, default=8)
+    parser.add_argument("--max-steps", type=int, default=160)
+    parser.add_argument("--ensemble", type=float, default=None,
+                        help="ACT temporal ensembling with this decay (replaces --execute-steps): a new chunk every step")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+
+    sys.path.insert(0, str(REPO))
+    import torch
+
+    from lego_min.pipeline import Run
+    from lego_min.policy.checkpoint import read_config
+    from lego_min.policy.data import open_feature_cache
+    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.oracle import OracleFeatures
+    from lego_min.rendering import configure_vulkan
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.sim.recording import read_json, read_trajectory
+
+    configure_vulkan()
+    torch.set_num_threads(args.threads)
+    run = Run(args.run.name, args.run.resolve())
+    checkpoint = run.root / "ladder" / args.rung / "policy" / "checkpoints" / "last"
+    runner = load_runner(checkpoint, None)
+    oracle = hasattr(runner.encoder, "bind")
+    features = run.outputs("features")
+    key = "val_caches" if args.demos == "val" else "caches"
+    pooling = read_config(checkpoint).get("features", {}).get("pooling") or "detpool"
+    cache_path = Path(features[key].get(pooling) or next(iter(features[key].values())))
+    cache = open_feature_cache(cache_path)
+    source = OracleFeatures(cache) if oracle else cache
+    dataset = Path(cache.path).parent.parent
+    records = {str(r["episode_id"]): r for r in read_json(dataset / "trajectories.json")["episodes"]}
+
+    env, trials = None, []
+    t0 = time.perf_counter()
+    for episode_id in list(source.episode_ids)[: args.n]:
+        record = records[str(episode_id)]
+        episode = source.load_episode(episode_id)
+        trajectory = read_trajectory(dataset, int(str(episode_id)))
+        grasped = np.asarray(trajectory["grasped"]) if "grasped" in trajectory else None
+        if env is None:
+            scene = SceneConfig(**{**record["env_kwargs"]["scene_config"], "image_size": 128,
+                                   "cameras": tuple(runner.cameras)})
+            env = make_env(ObjectSpec.from_dict(record["env_kwargs"]["obj"]), scene,
+                           max_episode_steps=args.max_steps + 1)
+        if oracle:
+            runner.encoder.bind(env)
+        demo = replay(env, record, np.asarray(episode["action"]))
+        policy = closed_loop(env, record, runner, args.execute_steps, args.max_steps, args.ensemble)
+        qpos = policy.pop("_qpos")
+        n = min(len(qpos), len(episode["state"]))
+        tf = teacher_forced(runner, np.asarray(episode["features"], np.float32), np.asarray(episode["state"], np.float32),
+                            np.asarray(episode["action"], np.float32), demo_phases(np.asarray(episode["action"]), grasped))
+        trials.append({"episode_id": str(episode_id), "toy_id": record.get("toy_id"), "demo": demo, "policy": policy,
+                       "arm_drift_rad_median": round(float(np.median(np.abs(qpos[:n, :7] - np.asarray(episode["state"])[:n, :7]))), 4),
+                       "teacher_forced": tf})
+        print(json.dumps(trials[-1]), flush=True)
+    env.close()
+
+    def median(path):
+        values = [v for v in (path(t) for t in trials) if v is not None]
+        return round(float(np.median(values)), 2) if values else None
+
+    summary = {
+        "demo_success": sum(t["demo"]["success"] for t in trials),
+        "policy_success": sum(t["policy"]["success"] for t in trials),
+        "n": len(trials),
+        "close_dz_cm_median": {"demo": median(lambda t: t["demo"].get("close_dz_cm")),
+                               "policy": median(lambda t: t["policy"].get("close_dz_cm"))},
+        "close_dxy_cm_median": {"demo": median(lambda t: t["demo"].get("close_dxy_cm")),
+                                "policy": median(lambda t: t["policy"].get("close_dxy_cm"))},
+        "close_step_median": {"demo": median(lambda t: t["demo"].get("close_step")),
+                              "policy": median(lambda t: t["policy"].get("close_step"))},
+        "teacher_forced_arm_rad_median": {ph: median(lambda t, ph=ph: t["teacher_forced"].get(ph, {}).get("arm_rad"))
+                                          for ph in ("reach", "close", "lift")},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    result = {"command": "python benchmarks/ladder_trace.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "summary": summary, "trials": trials}
+    mode = f"ensemble{args.ensemble:g}" if args.ensemble is not None else f"exec{args.execute_steps}"
+    out = REPO / "results" / "ladder" / f"trace-{args.rung}-{args.demos}-{mode}.json"
+    out.write_text(json.dumps(result, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
