@@ -15,6 +15,7 @@ it from the live env (`OracleEncoder`, bound to the env by the evaluation worker
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -52,6 +53,15 @@ def encode_state_vector(values: np.ndarray) -> np.ndarray:
     return np.concatenate([np.sin(phases), np.cos(phases)], axis=-1).reshape(*values.shape[:-1], ORACLE_DIM)
 
 
+@functools.lru_cache(maxsize=64)
+def object_vertices_and_com(spec_json: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mesh vertices and centre of mass (object frame) of an ObjectSpec given as sorted JSON, built once per object."""
+    from lego_min.sim.objects import ObjectSpec, object_geometry
+
+    geometry = object_geometry(ObjectSpec.from_dict(json.loads(spec_json)))
+    return np.asarray(geometry.mesh.vertices), np.asarray(geometry.center_mass)
+
+
 def _pose_matrix(raw_pose: np.ndarray) -> np.ndarray:
     """ManiSkill's raw pose (x, y, z, qw, qx, qy, qz, ...) -> 4x4."""
     from transforms3d.quaternions import quat2mat
@@ -78,20 +88,10 @@ class OracleFeatures:
                      "image_size": cache.meta.get("spec", {}).get("image_size") if hasattr(cache, "meta") else None}
         records = read_json(self.dataset_dir / "trajectories.json")["episodes"]
         self._objects = {str(r["episode_id"]): r["env_kwargs"]["obj"] for r in records}
-        self._geometry: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def episode_ids(self) -> list:
         return list(self.cache.episode_ids)
-
-    def _object_geometry(self, obj: dict) -> tuple[np.ndarray, np.ndarray]:
-        from lego_min.sim.objects import ObjectSpec, object_geometry
-
-        key = json.dumps(obj, sort_keys=True)
-        if key not in self._geometry:
-            geometry = object_geometry(ObjectSpec.from_dict(obj))
-            self._geometry[key] = (np.asarray(geometry.mesh.vertices), np.asarray(geometry.center_mass))
-        return self._geometry[key]
 
     def load_episode(self, episode_id) -> dict:
         from lego_min.sim.recording import read_trajectory
@@ -102,7 +102,7 @@ class OracleFeatures:
         T = len(episode["state"])
         trajectory = read_trajectory(self.dataset_dir, int(str(episode_id)))
         poses = np.asarray(trajectory["env_states"]["actors"]["target"])[:T, :7]
-        vertices, com_local = self._object_geometry(self._objects[str(episode_id)])
+        vertices, com_local = object_vertices_and_com(json.dumps(self._objects[str(episode_id)], sort_keys=True))
         values = np.stack([object_state_vector(_pose_matrix(p), vertices, com_local) for p in poses])
         episode["features"] = encode_state_vector(values)[:, None, :]
         return episode
@@ -116,7 +116,6 @@ class OracleEncoder:
 
     def __init__(self):
         self._env = None
-        self._geometry = None  # (spec, vertices, centre of mass) of the object last seen
 
     def bind(self, env) -> None:
         self._env = env.unwrapped
@@ -128,11 +127,6 @@ class OracleEncoder:
         if self._env is None:
             raise RuntimeError("OracleEncoder reads the simulator: call bind(env) before the episode")
         base = self._env
-        if self._geometry is None or self._geometry[0] != base.obj_spec:
-            from lego_min.sim.objects import object_geometry
-
-            geometry = object_geometry(base.obj_spec)
-            self._geometry = (base.obj_spec, np.asarray(geometry.mesh.vertices), np.asarray(geometry.center_mass))
-        pose = base.obj.pose.sp.to_transformation_matrix()
-        values = object_state_vector(pose, self._geometry[1], self._geometry[2])
+        vertices, com_local = object_vertices_and_com(json.dumps(base.obj_spec.to_dict(), sort_keys=True))
+        values = object_state_vector(base.obj.pose.sp.to_transformation_matrix(), vertices, com_local)
         return torch.from_numpy(encode_state_vector(values)[None])
