@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--dropout", type=float, default=0.0)
     parser.add_argument("--history-noise", type=float, default=0.0, help="std of noise on past states (TrainConfig.history_noise)")
+    parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
     parser.add_argument("--execute-steps", type=int, default=8)
     parser.add_argument("--max-steps", type=int, default=160)
     parser.add_argument("--workers", type=int, default=2)
@@ -77,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
             TrainConfig(
                 features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
                 policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
-                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, num_threads=args.threads, val_features=val_cache,
+                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=(folder / "policy" / "checkpoints").exists(),
                 progress=False,
             )
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python benchmarks/ladder.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
         "settings": {"pooling": args.pooling, "history": args.history, "epochs": args.epochs, "steps": steps,
                      "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
-                     "history_noise": args.history_noise,
+                     "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),

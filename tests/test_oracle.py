@@ -64,3 +64,22 @@ def test_a_centimetre_moves_the_encoding():
 def test_encoding_needs_eight_values(bad):
     with pytest.raises(ValueError):
         encode_state_vector(bad)
+
+
+def test_fewer_octaves_give_a_smaller_smoother_encoding_and_the_runner_rebuilds_it():
+    from lego_min.policy.oracle import oracle_dim
+    from lego_min.policy.runner import load_frozen_encoder
+
+    values = np.zeros((4, 8), dtype=np.float32)
+    assert encode_state_vector(values, octaves=3).shape == (4, oracle_dim(3)) == (4, 48)
+    base, moved = np.zeros(8, np.float32), np.zeros(8, np.float32)
+    moved[0] = 0.01
+    # the highest octave sets how far a centimetre moves the input: the 3-octave code moves 8x less
+    step6 = np.linalg.norm(encode_state_vector(moved) - encode_state_vector(base))
+    step3 = np.linalg.norm(encode_state_vector(moved, 3) - encode_state_vector(base, 3))
+    assert 4 < step6 / step3 < 12
+    encoder = load_frozen_encoder({"pooling": "oracle", "oracle_octaves": 3})
+    assert encoder.octaves == 3 and encoder.dim == 48
+    assert load_frozen_encoder({"pooling": "oracle"}).dim == ORACLE_DIM  # checkpoints from before the option
+    with pytest.raises(ValueError, match="octave"):
+        encode_state_vector(values, octaves=0)

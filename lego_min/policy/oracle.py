@@ -23,10 +23,14 @@ import numpy as np
 import torch
 
 ORACLE_POOLING = "oracle"
-OCTAVES = 6
+OCTAVES = 6  # default number of octaves; high ones let the policy tell toys apart (and memorise them)
 SCALE_M = 0.5  # metres mapped to 1 before encoding: positions and sizes lie well inside +-0.5 m
 N_VALUES = 8
 ORACLE_DIM = N_VALUES * OCTAVES * 2
+
+
+def oracle_dim(octaves: int = OCTAVES) -> int:
+    return N_VALUES * octaves * 2
 ORACLE_CAMERAS = ("left",)  # one stand-in "camera"; its image is rendered but never read
 
 
@@ -43,14 +47,16 @@ def object_state_vector(pose_matrix: np.ndarray, mesh_vertices: np.ndarray, com_
     return np.concatenate([com, extents, [np.cos(2 * theta), np.sin(2 * theta)]]).astype(np.float32)
 
 
-def encode_state_vector(values: np.ndarray) -> np.ndarray:
-    """(..., 8) -> (..., ORACLE_DIM): sin and cos of pi * 2^k * v at k = 0..5 (metres divided by SCALE_M)."""
+def encode_state_vector(values: np.ndarray, octaves: int = OCTAVES) -> np.ndarray:
+    """(..., 8) -> (..., oracle_dim(octaves)): sin and cos of pi * 2^k * v at k = 0..octaves-1 (metres / SCALE_M)."""
+    if octaves < 1:
+        raise ValueError(f"the oracle needs at least one octave, got {octaves}")
     values = np.asarray(values, dtype=np.float32).copy()
     if values.shape[-1:] != (N_VALUES,):
         raise ValueError(f"the oracle encodes {N_VALUES} values per frame (centre of mass, extents, axis), got shape {values.shape}")
     values[..., :6] /= SCALE_M
-    phases = np.pi * values[..., :, None] * (2.0 ** np.arange(OCTAVES, dtype=np.float32))
-    return np.concatenate([np.sin(phases), np.cos(phases)], axis=-1).reshape(*values.shape[:-1], ORACLE_DIM)
+    phases = np.pi * values[..., :, None] * (2.0 ** np.arange(octaves, dtype=np.float32))
+    return np.concatenate([np.sin(phases), np.cos(phases)], axis=-1).reshape(*values.shape[:-1], oracle_dim(octaves))
 
 
 @functools.lru_cache(maxsize=64)
@@ -75,16 +81,17 @@ def _pose_matrix(raw_pose: np.ndarray) -> np.ndarray:
 class OracleFeatures:
     """FeatureSource over a demo dataset: state and action from a feature cache, 'features' from the true object.
 
-    features (T, 1, ORACLE_DIM): frame t uses env state t, the state the policy's observation t was rendered in.
+    features (T, 1, oracle_dim(octaves)): frame t uses env state t, the state the policy's observation t was rendered in.
     """
 
-    def __init__(self, cache, dataset_dir: Path | None = None):
+    def __init__(self, cache, dataset_dir: Path | None = None, octaves: int = OCTAVES):
         from lego_min.sim.recording import read_json
 
         self.cache = cache
         self.dataset_dir = Path(dataset_dir) if dataset_dir else Path(cache.path).parent.parent
         self.path = None
-        self.meta = {"pooling": ORACLE_POOLING, "cameras": list(ORACLE_CAMERAS), "dataset": str(self.dataset_dir),
+        self.octaves = octaves
+        self.meta = {"pooling": ORACLE_POOLING, "oracle_octaves": octaves, "cameras": list(ORACLE_CAMERAS), "dataset": str(self.dataset_dir),
                      "image_size": cache.meta.get("spec", {}).get("image_size") if hasattr(cache, "meta") else None}
         records = read_json(self.dataset_dir / "trajectories.json")["episodes"]
         self._objects = {str(r["episode_id"]): r["env_kwargs"]["obj"] for r in records}
@@ -104,7 +111,7 @@ class OracleFeatures:
         poses = np.asarray(trajectory["env_states"]["actors"]["target"])[:T, :7]
         vertices, com_local = object_vertices_and_com(json.dumps(self._objects[str(episode_id)], sort_keys=True))
         values = np.stack([object_state_vector(_pose_matrix(p), vertices, com_local) for p in poses])
-        episode["features"] = encode_state_vector(values)[:, None, :]
+        episode["features"] = encode_state_vector(values, self.octaves)[:, None, :]
         return episode
 
 
@@ -112,10 +119,11 @@ class OracleEncoder:
     """The evaluation side: reads the live env's object instead of the images. `bind(env)` before each episode."""
 
     pooling = ORACLE_POOLING
-    dim = ORACLE_DIM
 
-    def __init__(self):
+    def __init__(self, octaves: int = OCTAVES):
         self._env = None
+        self.octaves = octaves
+        self.dim = oracle_dim(octaves)
 
     def bind(self, env) -> None:
         self._env = env.unwrapped
@@ -129,4 +137,4 @@ class OracleEncoder:
         base = self._env
         vertices, com_local = object_vertices_and_com(json.dumps(base.obj_spec.to_dict(), sort_keys=True))
         values = object_state_vector(base.obj.pose.sp.to_transformation_matrix(), vertices, com_local)
-        return torch.from_numpy(encode_state_vector(values)[None])
+        return torch.from_numpy(encode_state_vector(values, self.octaves)[None])

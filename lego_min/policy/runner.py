@@ -26,10 +26,10 @@ DEFAULT_CAMERAS = ("left", "right")
 
 def load_frozen_encoder(features_meta: dict):
     """The VisionEncoder named in a policy's config.json ("features": encoder_checkpoint, pooling, image_size)."""
-    from lego_min.policy.oracle import ORACLE_POOLING, OracleEncoder
+    from lego_min.policy.oracle import OCTAVES, ORACLE_POOLING, OracleEncoder
 
     if features_meta.get("pooling") == ORACLE_POOLING:
-        return OracleEncoder()  # reads the simulator's object, not the images (chapter 5's oracle rung)
+        return OracleEncoder(int(features_meta.get("oracle_octaves", OCTAVES)))  # reads the simulator's object, not the images (chapter 5's oracle rung)
     path = features_meta.get("encoder_checkpoint")
     if not path:
         raise ValueError(

@@ -77,6 +77,7 @@ class TrainConfig:
     overwrite: bool = False  # allow writing into an out folder that already has checkpoints
     progress: bool = True  # tqdm progress bar
     oracle: bool = False  # replace the camera features by the true object state (chapter 5's oracle rung; not deployable)
+    oracle_octaves: int = 6  # octaves of the oracle's Fourier encoding (lego_min.policy.oracle)
     # Gaussian noise (std, in normalised units) added to the past C-1 states of every training window, never to
     # the current one: the policy cannot then extrapolate the demo's own joint path and must read the scene
     # (the copycat problem of behaviour cloning with state history). 0 = the paper's plain training.
@@ -278,7 +279,7 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
         if config.oracle:
             from lego_min.policy.oracle import OracleFeatures
 
-            source = OracleFeatures(source)  # same episodes, states and actions; the object's true state as input
+            source = OracleFeatures(source, octaves=config.oracle_octaves)  # same episodes, states and actions; the object's true state as input
     out = config.resolved_out()
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
@@ -316,7 +317,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         if config.oracle:
             from lego_min.policy.oracle import OracleFeatures
 
-            val_source = OracleFeatures(val_source)
+            val_source = OracleFeatures(val_source, octaves=config.oracle_octaves)
         val_set = WindowDataset(val_source, policy.history, policy.chunk, config.action_mode)
     policy_config = _policy_config(config, dataset)
     if dist_info.world_size > 1:
