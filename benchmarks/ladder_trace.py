@@ -9,8 +9,10 @@ env is reset exactly as the demo was (same seed, placement and object), then
   - the policy is also fed the demo's own history (teacher forcing) at every step, and its first predicted
     action is compared with the demo's next action.
 It reports per trial: success of both, the TCP's height above the object's centre of mass and its
-horizontal distance when the gripper is first commanded closed, the step of that command, and the
-teacher-forced error of the arm joints (rad) and gripper command by phase (reach, close, lift).
+horizontal distance when the gripper is first commanded closed, the step of that command, how far the
+closed-loop joints drift from the demo's (rad), the teacher-forced error of the arm joints (rad) and gripper
+command by phase (reach, close, lift), and the teacher-forced error (TCP, cm) of the grasp the policy heads
+for: the last action of the chunk it predicts 16 steps before the demo closes.
 Writes results/ladder/trace-<rung>-<demos>.json. Validation and training toys only; never ycb16.
 """
 
@@ -96,18 +98,44 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, e
     return {"success": success, "steps": t + 1, **state, "_qpos": np.stack(qpos)}
 
 
-def teacher_forced(runner, vision: np.ndarray, states: np.ndarray, actions: np.ndarray, phases: np.ndarray) -> dict:
-    """Per phase: mean |first predicted arm action - demo action| (rad, mean over joints) and gripper error."""
+class TcpKinematics:
+    """Forward kinematics of the Panda's TCP (mplib's pinocchio model): joint targets -> a point in metres."""
+
+    def __init__(self, env):
+        from lego_min.sim.planner import ArmPlanner
+
+        planner = ArmPlanner(env).planner
+        self.model, self.link = planner.robot.get_pinocchio_model(), planner.move_group_link_id
+
+    def __call__(self, arm: np.ndarray) -> np.ndarray:
+        self.model.compute_forward_kinematics(np.concatenate([arm, [0.04, 0.04]]))
+        return np.asarray(self.model.get_link_pose(self.link))[:3]
+
+
+def teacher_forced(runner, vision: np.ndarray, states: np.ndarray, actions: np.ndarray, phases: np.ndarray,
+                   tcp: TcpKinematics) -> dict:
+    """The policy fed the demo's own history at every step.
+
+    Per phase: mean |first predicted arm action - demo action| (rad, mean over joints) and gripper error.
+    grasp_cm: how far (TCP, cm) the last action of the chunk predicted 16 steps before the demo closes lies
+    from the demo's action at that step -- how well the policy knows the grasp it is heading for.
+    """
     import torch
 
     runner.reset()
     arm_err, grip_err = [], []
+    closing = np.flatnonzero(actions[:, 7] < 0)
+    ahead_from = int(closing[0]) - 16 if len(closing) else -1
+    grasp_cm = None
     for t in range(len(states)):
         prediction = runner.act_features(torch.from_numpy(vision[t]), states[t])
         arm_err.append(float(np.abs(prediction[0, :7] - actions[t, :7]).mean()))
         grip_err.append(float(abs(prediction[0, 7] - actions[t, 7])))
+        if t == ahead_from:
+            last = len(prediction) - 1
+            grasp_cm = round(100 * float(np.linalg.norm(tcp(prediction[last, :7]) - tcp(actions[t + last, :7]))), 2)
     arm_err, grip_err = np.array(arm_err), np.array(grip_err)
-    out = {}
+    out = {"grasp_cm": grasp_cm}
     for name in ("reach", "close", "lift"):
         sel = phases == name
         if sel.any():
@@ -181,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                                    "cameras": tuple(runner.cameras)})
             env = make_env(ObjectSpec.from_dict(record["env_kwargs"]["obj"]), scene,
                            max_episode_steps=args.max_steps + 1)
+            tcp = TcpKinematics(env)
         if oracle:
             runner.encoder.bind(env)
         demo = replay(env, record, np.asarray(episode["action"]))
@@ -188,16 +217,16 @@ def main(argv: list[str] | None = None) -> int:
         qpos = policy.pop("_qpos")
         n = min(len(qpos), len(episode["state"]))
         tf = teacher_forced(runner, np.asarray(episode["features"], np.float32), np.asarray(episode["state"], np.float32),
-                            np.asarray(episode["action"], np.float32), demo_phases(np.asarray(episode["action"]), grasped))
+                            np.asarray(episode["action"], np.float32), demo_phases(np.asarray(episode["action"]), grasped), tcp)
         trials.append({"episode_id": str(episode_id), "toy_id": record.get("toy_id"), "demo": demo, "policy": policy,
                        "arm_drift_rad_median": round(float(np.median(np.abs(qpos[:n, :7] - np.asarray(episode["state"])[:n, :7]))), 4),
                        "teacher_forced": tf})
         print(json.dumps(trials[-1]), flush=True)
     env.close()
 
-    def median(path):
+    def median(path, digits=2):
         values = [v for v in (path(t) for t in trials) if v is not None]
-        return round(float(np.median(values)), 2) if values else None
+        return round(float(np.median(values)), digits) if values else None
 
     summary = {
         "demo_success": sum(t["demo"]["success"] for t in trials),
@@ -209,8 +238,10 @@ def main(argv: list[str] | None = None) -> int:
                                 "policy": median(lambda t: t["policy"].get("close_dxy_cm"))},
         "close_step_median": {"demo": median(lambda t: t["demo"].get("close_step")),
                               "policy": median(lambda t: t["policy"].get("close_step"))},
-        "teacher_forced_arm_rad_median": {ph: median(lambda t, ph=ph: t["teacher_forced"].get(ph, {}).get("arm_rad"))
+        "teacher_forced_arm_rad_median": {ph: median(lambda t, ph=ph: t["teacher_forced"].get(ph, {}).get("arm_rad"), 3)
                                           for ph in ("reach", "close", "lift")},
+        "teacher_forced_grasp_cm_median": median(lambda t: t["teacher_forced"].get("grasp_cm")),
+        "arm_drift_rad_median": median(lambda t: t["arm_drift_rad_median"], 3),
         "seconds": round(time.perf_counter() - t0, 1),
     }
     result = {"command": "python benchmarks/ladder_trace.py " + " ".join(argv if argv is not None else sys.argv[1:]),
