@@ -368,6 +368,12 @@ if __name__ == "__main__":
         wins = sum(e["success"] for e in info["per_episode"])
         print(f"course run, {pooling_dir.name}, validation toys: {wins}/{len(info['per_episode'])} "
               f"({agg['pc_success']:.1f}%, {agg['ci_low']:.0f}-{agg['ci_high']:.0f})")
+    for trace_file in sorted(ladder_dir.glob("trace-*.json")):  # closed loop beside the demo (ladder_trace.py)
+        t = json.loads(trace_file.read_text())["summary"]
+        print(f"{trace_file.stem}: demos replayed {t['demo_success']}/{t['n']}, policy {t['policy_success']}/{t['n']}; "
+              f"teacher-forced grasp {t.get('teacher_forced_grasp_cm_median')} cm off; in closed loop the hand closes "
+              f"{t['close_dxy_cm_median']['policy']} cm to the side and {t['close_dz_cm_median']['policy']} cm above "
+              f"the centre of mass (demos: {t['close_dxy_cm_median']['demo']} and {t['close_dz_cm_median']['demo']})")
     probe_file = ladder_dir / "probe.json"
     if probe_file.exists():
         for pooling, rows in json.loads(probe_file.read_text())["poolings"].items():

@@ -19,5 +19,6 @@ def test_chapter05_quick_run_prints_the_table(tmp_path_factory):
     assert "| Ours - Det Pooling |" in out and "56.63" in out and "80.00" in out
     assert "DetPool - Mean Pooling" in out
     assert "| oracle-c16 |" in out and "probe detpool" in out  # the ladder's committed rungs
+    assert "trace-detpool-c16-val-exec8: demos replayed" in out  # and where the closed loop leaves the demos
     ch05 = Path(env["LEGO_DATA"]) / "ch05"
     assert (ch05 / "sim_table.md").exists() and (ch05 / "poolings.png").exists()
