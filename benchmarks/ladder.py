@@ -3,6 +3,10 @@
     python benchmarks/ladder.py --run data/runs/course --name oracle-c16 --pooling oracle --history 16 --epochs 10
     python benchmarks/ladder.py --run data/runs/course --name detpool-c16 --pooling detpool --history 16 --epochs 10
 
+The runs they read: `lego-min pipeline --profile course --root data/runs/course --grasp-choice diverse
+--until features` (the diverse-grasp demos), `--root data/runs/course-best` (the course profile's best-grasp
+demos) and `--root data/runs/course-dart --poolings detpool --reach-noise 0.05 --until features` (DART).
+
 Each rung trains a policy from the run's feature cache (the `course` pipeline's, after `--until features`),
 logs its L1 on the validation toys' demos, and evaluates it in closed loop on the 48 validation toys (one
 staggered grid placement each). ycb16 is never touched here: it is the test set, measured once at the end

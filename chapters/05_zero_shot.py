@@ -331,6 +331,12 @@ if __name__ == "__main__":
         wins = sum(e["success"] for e in info["per_episode"])
         print(f"course run, {pooling_dir.name}, validation toys: {wins}/{len(info['per_episode'])} "
               f"({agg['pc_success']:.1f}%, {agg['ci_low']:.0f}-{agg['ci_high']:.0f})")
+    for trace_file in sorted(ladder_dir.glob("trace-*.json")):  # closed loop beside the demo (ladder_trace.py)
+        t = json.loads(trace_file.read_text())["summary"]
+        print(f"{trace_file.stem}: demos replayed {t['demo_success']}/{t['n']}, policy {t['policy_success']}/{t['n']}; "
+              f"teacher-forced grasp {t.get('teacher_forced_grasp_cm_median')} cm off; in closed loop the hand closes "
+              f"{t['close_dxy_cm_median']['policy']} cm to the side and {t['close_dz_cm_median']['policy']} cm above "
+              f"the centre of mass (demos: {t['close_dxy_cm_median']['demo']} and {t['close_dz_cm_median']['demo']})")
     probe_file = ladder_dir / "probe.json"
     if probe_file.exists():
         for pooling, rows in json.loads(probe_file.read_text())["poolings"].items():
@@ -339,7 +345,8 @@ if __name__ == "__main__":
                   f"{rows['rest']['always_the_mean_median_cm']} cm")
 
 # %% [markdown]
-# **What the ladder showed** (numbers in `results/ladder/`, validation toys, 48 trials each):
+# **What the ladder showed** (numbers in `results/ladder/`, validation toys, 48 trials each; paired differences
+# from `benchmarks/ladder_compare.py A.json B.json`):
 # - *The oracle is not the ceiling we hoped for.* With the object's true state instead of the cameras, the
 #   policy succeeded on 12 of 48 validation toys (25 %, 95 % CI 15-39) and closed the gripper a median 3.9 cm
 #   from the object's centre of mass, where the demos close 1.7 cm from it. Perfect vision would not fix the
@@ -348,12 +355,42 @@ if __name__ == "__main__":
 #   (mean pooling) with the arm at rest, 1.9 and 2.2 cm with the hand over it, against 7.4 cm for guessing.
 # - *DetPool itself* reached 27 % (13/48) on the diverse demos: as good as the oracle, so the encoder is not
 #   what holds it back.
-# - *Demos with one grasp per object state* (the best-scoring grasp) gave DetPool 25 % and mean pooling 12.5 %:
-#   no gain over the diverse demos (the difference is inside the noise). DetPool leads mean pooling, as in
-#   the paper, and both are far below the paper's 56.6 % at 250 demos.
-# - Still to measure: a short state history against the copycat problem, recovery data
-#   (`lego-min collect --reach-noise`, DART), and the timing of the closing command.
-#   The closing offset says where to look: the hand closes about 2 cm too high and 3 cm to the side.
+# - *One grasp per object state* (the best-scoring grasp instead of a draw among the best): DetPool 25 %, mean
+#   pooling 12.5 %, the oracle 22.9 %. No gain: the grasp choice is not the lever.
+# - *Not the copycat problem.* A history of C = 2 steps instead of 16 (20.8 %) and noise on the past states
+#   (18.8 %) both leave the oracle where it was. The paper found the same direction: C = 4 falls to 22 % at
+#   250 demos, where C = 16 gives 57 % (its appendix table of C and K).
+# - *Recovery data (DART)*: demos whose reach is pushed off the plan by a smooth 0.05 rad joint offset while the
+#   recorded actions stay the plan's (`--reach-noise 0.05`). The oracle rises to 33.3 % (+10.4 points over the
+#   same demos without noise, 95 % CI -2.1 to +22.9), DetPool to 27.1 % (+2.1, CI -14.6 to +18.8), and the hand
+#   closes nearer the object (2.4 cm to the side instead of 3.0). A hint, not a result: both intervals
+#   contain zero.
+# - *A smoother oracle* (3 octaves instead of 6): its validation L1 improves (0.089 -> 0.071), its success does
+#   not (20.8 %). Neither here nor for DART does the validation L1 predict the closed-loop success.
+# - *Training three times longer* (30 epochs instead of 10, best-grasp demos): the training L1 falls from 0.052
+#   to 0.022 and the validation L1 from 0.079 to 0.061, yet DetPool succeeds 22.9 % (-2.1 points against the
+#   course run, 95 % CI -18.8 to +14.6). A closer fit, even one that generalises in L1, does not grasp more.
+#
+# **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
+# exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
+# - *On validation toys* DetPool succeeds 5 of 24 times. Fed the demo's own history (teacher forcing), it heads
+#   for a grasp 1.4 cm from the demo's; in closed loop the hand closes 3.8 cm to the side and 2.7 cm higher
+#   than the demo's, and the target it commands while hovering lies about 2 cm *below* the hand: a finger
+#   rests on the object and the hand cannot descend. Replanning more or less often does not change this
+#   (oracle: 8/24 replanning every 8 steps, 7/24 every 16, 6/24 with ACT's temporal ensemble).
+# - *On its own training toys, at their demos' placements*, DetPool succeeds only 10 of 24 times, although it
+#   closes 1.1 cm to the side and 0.6 cm above the demos' grasp (teacher forcing: 0.8 cm). Watching those
+#   trials step by step (toy_053, toy_054): the fingers do close on the object (`is_grasping` turns true for a
+#   step), then the object squeezes out and the fingers shut on air. toy_054 lies flat, its centre of mass
+#   8 mm above the table; the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to
+#   the side, and the pads miss the part that holds.
+#
+# So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
+# or two. It fails the last centimetre, even in distribution, and its own closed loop roughly doubles the
+# error on new toys. What is left to try: grasps that tolerate a centimetre (the planner could prefer deeper
+# pad contact over flat objects' table-limited grasps), recovery data for the descent as well as the reach,
+# more demos per toy (the paper's strongest lever), higher resolution, and far longer training (the paper:
+# 900 epochs).
 
 # %% [markdown]
 # ## What to take away
