@@ -422,12 +422,17 @@ if __name__ == "__main__":
 #   8 mm above the table; the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to
 #   the side, and the pads miss the part that holds.
 #
+# - *How precise must a grasp be?* `benchmarks/grasp_tolerance.py` replans and executes each demo's own grasp
+#   shifted on purpose. On 24 validation demos, 5 mm off in any direction still lifts 92-100 % of the time,
+#   1 cm off 62-92 % (most failures: the planner refuses a descent that would land a finger on the object).
+#   toy_053 and toy_054 are less forgiving: 1 cm across the pads fails in 6 of 8 tries, and toy_054 already
+#   fails 5 mm higher, where the policy closed.
+#
 # So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
-# or two. It fails the last centimetre, even in distribution, and its own closed loop roughly doubles the
-# error on new toys. What is left to try: grasps that tolerate a centimetre (the planner could prefer deeper
-# pad contact over flat objects' table-limited grasps), recovery data for the descent as well as the reach,
-# more demos per toy (the paper's strongest lever), higher resolution, and far longer training (the paper:
-# 900 epochs).
+# or two. It fails the last centimetre: a demo's grasp needs about 5 mm to 1 cm, the policy reaches about
+# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. What
+# is left to try: recovery data for the descent as well as the reach, more demos per toy (the paper's
+# strongest lever), higher resolution, and far longer training (the paper: 900 epochs).
 
 # %% [markdown]
 # ## What to take away

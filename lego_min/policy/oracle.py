@@ -26,12 +26,15 @@ ORACLE_POOLING = "oracle"
 OCTAVES = 6  # default number of octaves; high ones let the policy tell toys apart (and memorise them)
 SCALE_M = 0.5  # metres mapped to 1 before encoding: positions and sizes lie well inside +-0.5 m
 N_VALUES = 8
-ORACLE_DIM = N_VALUES * OCTAVES * 2
+ORACLE_CAMERAS = ("left",)  # one stand-in "camera"; its image is rendered but never read
 
 
 def oracle_dim(octaves: int = OCTAVES) -> int:
+    """Width of the encoding: a (sin, cos) pair per value and octave."""
     return N_VALUES * octaves * 2
-ORACLE_CAMERAS = ("left",)  # one stand-in "camera"; its image is rendered but never read
+
+
+ORACLE_DIM = oracle_dim()
 
 
 def object_state_vector(pose_matrix: np.ndarray, mesh_vertices: np.ndarray, com_local: np.ndarray) -> np.ndarray:
