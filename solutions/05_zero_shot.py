@@ -421,7 +421,6 @@ if __name__ == "__main__":
 #   step), then the object squeezes out and the fingers shut on air. toy_054 lies flat, its centre of mass
 #   8 mm above the table; the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to
 #   the side, and the pads miss the part that holds.
-#
 # - *How precise must a grasp be?* `benchmarks/grasp_tolerance.py` replans and executes each demo's own grasp
 #   shifted on purpose. On 24 validation demos, 5 mm off in any direction still lifts 92-100 % of the time,
 #   1 cm off 62-92 % (most failures: the planner refuses a descent that would land a finger on the object).
