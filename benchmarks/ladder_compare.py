@@ -4,9 +4,9 @@
 
 Each argument is a rung file (results/ladder/<name>.json) or an eval_info.json of the validation toys (e.g.
 results/course/eval-val/detpool/eval_info.json). Prints A - B in points with a 95 % bootstrap interval over
-the paired trials, and the discordant counts (A only, B only) of McNemar's test. With one trial per toy the
-bootstrap resamples trials; lego_min.policy.stats.paired_difference stratifies by object, which needs
-several trials per object (the ycb16 protocol).
+the paired trials, and the discordant counts (A only, B only) of McNemar's test. Rung files keep one outcome
+per toy (no placement), so this pairs by toy and resamples trials, as lego_min.policy.stats.paired_difference
+does for eval_info files with one trial per object.
 """
 
 from __future__ import annotations

@@ -72,6 +72,15 @@ def test_paired_difference_counts_discordant_pairs():
         stats.paired_difference(a, _episodes({"z": [1]}))
 
 
+def test_paired_difference_with_one_trial_per_object_resamples_trials():
+    # the validation toys' protocol: 48 toys, one trial each; strata of one trial would give a zero-width interval
+    a = _episodes({f"toy_{i}": [int(i % 3 == 0)] for i in range(48)})
+    b = _episodes({f"toy_{i}": [int(i % 4 == 0)] for i in range(48)})
+    d = stats.paired_difference(a, b)
+    assert d["n_pairs"] == 48 and d["diff"] == pytest.approx(100 * (16 - 12) / 48)
+    assert d["ci_low"] < d["diff"] < d["ci_high"] and d["ci_high"] - d["ci_low"] > 5
+
+
 # ---- protocol pieces ------------------------------------------------------------------------------------
 
 

@@ -149,7 +149,9 @@ def paired_difference(
 
     Pairing removes the placement-to-placement difficulty that both policies share, so the interval is
     narrower than comparing two independent rates. The interval is a bootstrap over the paired trials,
-    stratified by object; `a_only` / `b_only` are the discordant pairs (McNemar's counts).
+    stratified by object; `a_only` / `b_only` are the discordant pairs (McNemar's counts). When every object
+    has a single trial (the validation toys' protocol), strata of one trial cannot vary, so the bootstrap
+    resamples the trials themselves.
     """
     a = {(str(e["object_id"]), int(e["placement"])): bool(e["success"]) for e in episodes_a}
     b = {(str(e["object_id"]), int(e["placement"])): bool(e["success"]) for e in episodes_b}
@@ -159,6 +161,8 @@ def paired_difference(
     diffs: dict[str, list[float]] = defaultdict(list)
     for key in keys:
         diffs[key[0]].append(float(a[key]) - float(b[key]))
+    if max(len(d) for d in diffs.values()) == 1:
+        diffs = {"every trial": [d[0] for d in diffs.values()]}
     rng = np.random.default_rng(seed)
     boot = np.zeros((n_resamples, len(diffs)))
     for j, d in enumerate(diffs.values()):
