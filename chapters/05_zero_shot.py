@@ -373,17 +373,19 @@ if __name__ == "__main__":
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
-# - *On validation toys* DetPool succeeds 5 of 24 times. Fed the demo's own history (teacher forcing), it heads
-#   for a grasp 1.4 cm from the demo's; in closed loop the hand closes 3.8 cm to the side and 2.7 cm higher
-#   than the demo's, and the target it commands while hovering lies about 2 cm *below* the hand: a finger
-#   rests on the object and the hand cannot descend. Replanning more or less often does not change this
-#   (oracle: 8/24 replanning every 8 steps, 7/24 every 16, 6/24 with ACT's temporal ensemble).
+# - *On validation toys* DetPool succeeds 5 of 24 times. Fed the demo's own history (teacher forcing), it
+#   heads for a grasp 1.4 cm from the demo's; in closed loop the hand closes 3.8 cm to the side of the
+#   object's centre of mass and 2.7 cm above it (the demos: 1.2 and 0.35 cm), and the target it commands
+#   while hovering lies about 2 cm *below* the hand: a finger rests on the object and the hand cannot
+#   descend. Replanning more or less often does not change this (oracle: 8/24 replanning every 8 steps,
+#   7/24 every 16, 6/24 with ACT's temporal ensemble).
 # - *On its own training toys, at their demos' placements*, DetPool succeeds only 10 of 24 times, although it
-#   closes 1.1 cm to the side and 0.6 cm above the demos' grasp (teacher forcing: 0.8 cm). Watching those
-#   trials step by step (toy_053, toy_054): the fingers do close on the object (`is_grasping` turns true for a
-#   step), then the object squeezes out and the fingers shut on air. toy_054 lies flat, its centre of mass
-#   8 mm above the table; the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to
-#   the side, and the pads miss the part that holds.
+#   closes 1.1 cm to the side of the centre of mass and 0.6 cm above it (the demos: 0.3 cm, and 0.2 cm
+#   below; teacher forcing: 0.8 cm from the demo's grasp). Watching those trials step by step (toy_053,
+#   toy_054): the fingers do close on the object (`is_grasping` turns true for a step), then the object
+#   squeezes out and the fingers shut on air. toy_054 lies flat, its centre of mass 8 mm above the table;
+#   the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to the side, and
+#   the pads miss the part that holds.
 # - *How precise must a grasp be?* `benchmarks/grasp_tolerance.py` replans and executes each demo's own grasp
 #   shifted on purpose. On 24 validation demos, 5 mm off in any direction still lifts 92-100 % of the time,
 #   1 cm off 62-92 % (most failures: the planner refuses a descent that would land a finger on the object).
