@@ -29,20 +29,15 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 
 
-def tcp_and_com(env) -> tuple[np.ndarray, np.ndarray]:
-    from lego_min.sim.observe import _numpy
-
-    base = env.unwrapped
-    return _numpy(base.agent.tcp.pose.p).astype(float), _numpy(base._object_com()).astype(float)
-
-
-def closing_geometry(env, action: np.ndarray, state: dict, step: int) -> None:
-    """Record, once, where the TCP was relative to the object when the gripper was first commanded closed."""
-    if state.get("close_step") is None and float(action[-1]) < 0:
-        tcp, com = tcp_and_com(env)
-        state["close_step"] = step
-        state["close_dz_cm"] = round(100 * float(tcp[2] - com[2]), 2)
-        state["close_dxy_cm"] = round(100 * float(np.linalg.norm(tcp[:2] - com[:2])), 2)
+def closing_geometry(trace) -> dict:
+    """Where the TCP was relative to the object's centre of mass at the first closing command (cm), from the
+    evaluation's own diagnostics (lego_min.policy.evaluate._GraspTrace); empty if the gripper never closed."""
+    summary = trace.summary()
+    offset = summary.get("close_offset_m")  # object centre of mass minus TCP, metres
+    if offset is None:
+        return {}
+    return {"close_step": summary["close_step"], "close_dz_cm": round(-100 * offset[2], 2),
+            "close_dxy_cm": round(100 * float(np.hypot(offset[0], offset[1])), 2)}
 
 
 def reset_like(env, record: dict):
@@ -53,14 +48,16 @@ def reset_like(env, record: dict):
 
 
 def replay(env, record: dict, actions: np.ndarray) -> dict:
+    from lego_min.policy.evaluate import _GraspTrace, _to_bool
+
     reset_like(env, record)
-    state: dict = {}
+    trace = _GraspTrace(env)
     success = False
     for t, action in enumerate(actions):
         _, _, _, _, info = env.step(action.astype(np.float32))
-        closing_geometry(env, action, state, t + 1)
-        success = success or bool(np.asarray(info["success"]).reshape(-1)[0])
-    return {"success": success, **state}
+        trace.after_step(action, t + 1)
+        success = success or _to_bool(info["success"])
+    return {"success": success, **closing_geometry(trace)}
 
 
 def ensembled(chunks: list[tuple[int, np.ndarray]], t: int, decay: float) -> np.ndarray:
@@ -71,11 +68,12 @@ def ensembled(chunks: list[tuple[int, np.ndarray]], t: int, decay: float) -> np.
 
 
 def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, ensemble: float | None = None) -> dict:
+    from lego_min.policy.evaluate import _GraspTrace, _to_bool, chunk_schedule
     from lego_min.sim.observe import observe
 
     obs, _ = reset_like(env, record)
     runner.reset()
-    state: dict = {}
+    trace = _GraspTrace(env)
     chunk, success, qpos, chunks = None, False, [], []
     for t in range(max_steps):
         observation = observe(env, obs)
@@ -86,16 +84,17 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, e
             chunks = [(s, c) for s, c in chunks if t - s < len(c)] + [(t, prediction)]
             action = ensembled(chunks, t, ensemble)
         else:
-            if t % execute_steps == 0:
+            _, index = chunk_schedule(t, execute_steps)  # the evaluation's replanning schedule
+            if index == 0:
                 chunk = prediction
-            action = chunk[t % execute_steps]
+            action = chunk[index]
         qpos.append(np.asarray(observation.state, float))
         obs, _, _, truncated, info = env.step(action.astype(np.float32))
-        closing_geometry(env, action, state, t + 1)
-        if bool(np.asarray(info["success"]).reshape(-1)[0]):
+        trace.after_step(action, t + 1)
+        if _to_bool(info["success"]):
             success = True
             break
-    return {"success": success, "steps": t + 1, **state, "_qpos": np.stack(qpos)}
+    return {"success": success, "steps": t + 1, **closing_geometry(trace), "_qpos": np.stack(qpos)}
 
 
 class TcpKinematics:

@@ -125,6 +125,7 @@ class OracleEncoder:
 
     def __init__(self, octaves: int = OCTAVES):
         self._env = None
+        self._spec_key = (None, None)  # (the env's ObjectSpec, its JSON key): the key is made once per object
         self.octaves = octaves
         self.dim = oracle_dim(octaves)
 
@@ -138,6 +139,8 @@ class OracleEncoder:
         if self._env is None:
             raise RuntimeError("OracleEncoder reads the simulator: call bind(env) before the episode")
         base = self._env
-        vertices, com_local = object_vertices_and_com(json.dumps(base.obj_spec.to_dict(), sort_keys=True))
+        if self._spec_key[0] is not base.obj_spec:  # called every control step: serialise only a new object
+            self._spec_key = (base.obj_spec, json.dumps(base.obj_spec.to_dict(), sort_keys=True))
+        vertices, com_local = object_vertices_and_com(self._spec_key[1])
         values = object_state_vector(base.obj.pose.sp.to_transformation_matrix(), vertices, com_local)
         return torch.from_numpy(encode_state_vector(values, self.octaves)[None])
