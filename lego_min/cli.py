@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "features": ("lego_min.vision.cli:run_features", "build the frozen-encoder feature cache (chapter 3)"),
     "train": ("lego_min.policy.cli:run_train", "train the LEGO policy (chapter 4)"),
     "eval": ("lego_min.policy.cli:run_eval", "closed-loop zero-shot evaluation on ycb16 (chapter 5)"),
+    "serve": ("lego_min.deploy.server:run_serve", "serve a policy checkpoint over a websocket, openpi's wire format (chapter 7)"),
+    "deploy": ("lego_min.deploy.loop:run_deploy", "run a robot (the simulator or a DROID Franka) from a policy server (chapter 7)"),
     "pipeline": ("lego_min.pipeline:run", "run the whole course pipeline at a profile's scale (quick, course, paper)"),
     "course": ("lego_min.course.cli:run_course", "build student chapters from solutions/, write notebooks"),
     "grade": ("lego_min.course.cli:run_grade", "grade a chapter's exercises and print the score table"),

@@ -76,7 +76,8 @@ def render_episode(env, record: dict, data: dict) -> dict:
     )
 
 
-def _write_observation_file(path: Path, episode_id: int, obs: dict) -> None:
+def write_observation_file(path: Path, episode_id: int, obs: dict) -> None:
+    """One episode's observations (rgb, mask per camera, state, action) as traj_<id> of a new h5 file, atomically."""
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     with h5py.File(tmp, "w") as handle:
         _write_obs_group(handle.create_group(f"traj_{episode_id}"), obs)
@@ -114,7 +115,7 @@ def _render_worker(args) -> RenderTiming:
         timing.cpu_seconds += time.process_time() - c0
         timing.frames += len(obs["action"]) * len(cameras)
         timing.episodes += 1
-        _write_observation_file(parts / f"ep_{episode_id:06d}.h5", episode_id, obs)
+        write_observation_file(parts / f"ep_{episode_id:06d}.h5", episode_id, obs)
         if queue is not None:
             queue.put(1)
     if env is not None:

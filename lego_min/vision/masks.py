@@ -266,8 +266,54 @@ class Sam2Mask(MaskSource):
         return np.asarray(masks[0], dtype=bool)
 
 
+@dataclass
+class ColorThresholdMask(MaskSource):
+    """The single-colour toys on a real table: pixels whose hue lies near the toy colour's, saturated and
+    bright enough not to be table or shadow. No model, no prompt; a first segmenter for a real camera.
+
+    `color` is a toy colour name (lego_min.toys TOY_COLORS) or an RGB triple in 0-1.
+    """
+
+    color: str | tuple = "blue"
+    hue_tolerance_deg: float = 18.0
+    min_saturation: float = 0.35
+    min_value: float = 0.2
+
+    def __post_init__(self):
+        from lego_min.toys.primitives import TOY_COLORS
+
+        if isinstance(self.color, str):
+            if self.color not in TOY_COLORS:
+                raise ValueError(f"unknown toy colour {self.color!r}; choose one of {sorted(TOY_COLORS)} or give an RGB triple")
+            rgb = TOY_COLORS[self.color][:3]
+        else:
+            rgb = tuple(float(v) for v in self.color)
+            if len(rgb) != 3 or not all(0 <= v <= 1 for v in rgb):
+                raise ValueError(f"ColorThresholdMask.color: expected a toy colour name or 3 values in 0-1, got {self.color!r}")
+        self._hue = _hue_deg(np.asarray(rgb, float)[None])[0]
+
+    @property
+    def name(self):
+        return f"color-{self.color}" if isinstance(self.color, str) else "color-" + "-".join(f"{v:g}" for v in self.color)
+
+    def __call__(self, rgb, *, gt_mask=None, box=None, frame_key=0):
+        pixels = np.asarray(rgb, float) / 255.0
+        value = pixels.max(axis=-1)
+        saturation = np.where(value > 0, (value - pixels.min(axis=-1)) / np.maximum(value, 1e-9), 0.0)
+        distance = np.abs((_hue_deg(pixels) - self._hue + 180.0) % 360.0 - 180.0)
+        return (distance <= self.hue_tolerance_deg) & (saturation >= self.min_saturation) & (value >= self.min_value)
+
+
+def _hue_deg(rgb: np.ndarray) -> np.ndarray:
+    """Hue in degrees (0-360) of RGB values in 0-1, any leading shape."""
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return np.degrees(np.arctan2(np.sqrt(3.0) * (g - b), 2.0 * r - g - b)) % 360.0
+
+
 def mask_source_from_name(name: str) -> MaskSource:
-    """Parse a CLI spelling: "gt", "box", "grabcut", "noisy-box:0.8" or "noisy-box:0.6:seed=3"."""
+    """Parse a CLI spelling: "gt", "box", "grabcut", "noisy-box:0.8", "noisy-box:0.6:seed=3" or "color:blue"."""
+    if name.startswith("color:"):
+        return ColorThresholdMask(name.split(":", 1)[1])
     if name == "gt":
         return GroundTruthMask()
     if name == "box":
@@ -282,4 +328,4 @@ def mask_source_from_name(name: str) -> MaskSource:
                 raise ValueError(f"bad mask source {name!r}: expected noisy-box:IOU[:seed=N].")
             seed = int(part[5:])
         return NoisyBoxMask(iou=float(parts[0]), seed=seed)
-    raise ValueError(f"unknown mask source {name!r}; use gt, box, grabcut or noisy-box:IOU[:seed=N].")
+    raise ValueError(f"unknown mask source {name!r}; use gt, box, grabcut, noisy-box:IOU[:seed=N] or color:<toy colour>.")

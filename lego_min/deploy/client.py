@@ -1,0 +1,82 @@
+"""The robot side's connection to `lego-min serve` (openpi's `WebsocketClientPolicy` works too; this one adds
+reset messages, a reply deadline for the watchdog, and error replies raised as ServerError)."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+import numpy as np
+
+from lego_min.deploy import wire
+
+
+class ServerError(RuntimeError):
+    """The server answered with an error (bad input named by field, or an internal error)."""
+
+
+class LateReply(TimeoutError):
+    """No answer within the deadline; the late answer is discarded when it comes."""
+
+
+class PolicyClient:
+    def __init__(self, url: str, connect_timeout: float = 30.0):
+        from websockets.sync.client import connect
+
+        if not url.startswith(("ws://", "wss://")):
+            raise ValueError(f"--server {url!r}: expected a websocket address such as ws://127.0.0.1:8000")
+        deadline = time.monotonic() + connect_timeout
+        self._stack = contextlib.ExitStack()
+        while True:  # the server may still be loading its checkpoint
+            try:
+                self._ws = self._stack.enter_context(connect(url, compression=None, max_size=None, open_timeout=5))
+                break
+            except (ConnectionRefusedError, OSError, TimeoutError):
+                if time.monotonic() > deadline:
+                    raise ConnectionError(f"no policy server answers at {url} after {connect_timeout:.0f} s; "
+                                          "start one with `lego-min serve --checkpoint ...`") from None
+                time.sleep(0.25)
+        self.metadata = self._decode(self._ws.recv())
+        self._pending = 0  # requests whose replies came too late and must be skipped
+
+    def _decode(self, frame) -> dict:
+        if isinstance(frame, str):
+            raise ServerError(frame)
+        return wire.unpackb(frame)
+
+    def _request(self, message: dict, timeout: float | None) -> dict:
+        while self._pending:  # drop the answers that missed their deadline
+            self._ws.recv()
+            self._pending -= 1
+        self._ws.send(wire.packb(message))
+        try:
+            frame = self._ws.recv(timeout=timeout)
+        except TimeoutError:
+            self._pending += 1
+            raise LateReply(f"the server did not answer within {timeout:.3f} s") from None
+        return self._decode(frame)
+
+    def reset(self, execute_steps: int | None = None, timeout: float | None = 30.0) -> dict:
+        message = {"type": "reset"}
+        if execute_steps is not None:
+            message["execute_steps"] = int(execute_steps)
+        return self._request(message, timeout)
+
+    def infer(self, rgb: dict, state: np.ndarray, mask: dict | None = None, timeout: float | None = None) -> dict:
+        """One control step: the policy cameras' images (and masks), the 8-D state -> the server's reply."""
+        state = np.asarray(state, dtype=np.float32)
+        message = {wire.IMAGE_KEY.format(camera=c): np.ascontiguousarray(image) for c, image in rgb.items()}
+        for c, m in (mask or {}).items():
+            message[wire.MASK_KEY.format(camera=c)] = np.ascontiguousarray(m, dtype=bool)
+        message[wire.JOINTS_KEY] = state[:7]
+        message[wire.GRIPPER_KEY] = state[7:8]
+        return self._request(message, timeout)
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,311 @@
+"""`lego-min deploy`: the robot-side loop. Observe, ask the policy server, pass the safety layer, command.
+
+    lego-min serve --checkpoint CKPT &                # the policy, anywhere on the network
+    lego-min deploy --robot sim --objects ycb16       # the chapter 5 trials, through the server
+    lego-min deploy --robot droid --droid-cameras 24259877 24514023 13062452 --masks color:blue
+
+Every control step: read the robot, send the policy cameras' images (and the target's mask) with the
+8-D state, execute the answer's `action` after the safety layer, then wait for the next tick of the control
+rate (the real robot always; the simulator only with --realtime, so it runs as fast as it can otherwise).
+The watchdog holds the robot when the answer is later than `limits.max_reply_s` or the observation older
+than `limits.max_observation_age_s`. Ctrl-C holds the robot, finishes the log and stops.
+
+Writes <out>/episodes/episode_<i>.h5 (per episode: rgb/<camera>, mask/<camera>, state, action, the demos'
+observation layout), <out>/episodes.jsonl (one line per episode: success, steps, latency, safety events)
+and <out>/deploy_info.json. A rerun with the same --out skips the episodes already done.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from lego_min.deploy.safety import SafetyEvent, SafetyLayer, SafetyLimits
+
+INFO_FILE = "deploy_info.json"
+EPISODES_FILE = "episodes.jsonl"
+
+
+@dataclass
+class DeployConfig:
+    """Options of `lego-min deploy`."""
+
+    robot: Literal["sim", "droid"] = "sim"
+    """'sim': the LegoPick scene of chapter 5; 'droid': a Franka through DROID's RobotEnv (on the robot's computer)"""
+    server: str = "ws://127.0.0.1:8000"
+    """the policy server (`lego-min serve`)"""
+    objects: tuple[str, ...] = ("ycb16",)
+    """sim: the objects, as for `lego-min eval` ('ycb16', 'val-toys', ids)"""
+    episodes_per_object: int = 16
+    """sim: trials per object, the evaluation's grid placements"""
+    episodes: int = 1
+    """droid: episodes to run (the operator places the object and says whether each one succeeded)"""
+    seed: int = 0
+    """sim: the evaluation's base seed (same seed, same placements and episodes as `lego-min eval`)"""
+    max_steps: int = 200
+    """time limit in control steps"""
+    execute_steps: int = 8
+    """actions of each chunk run open loop (sent to the server with the reset)"""
+    masks: str = "gt"
+    """the target's mask: 'gt' (the simulator's), 'server' (send none: the server segments), 'color:<toy colour>'"""
+    realtime: bool = False
+    """sim: pace the loop at the control rate like a real robot (a real robot is always paced)"""
+    control_hz: float | None = None
+    """control rate; default the robot's (DROID 15 Hz, the simulator 20 Hz)"""
+    droid_cameras: tuple[str, str, str] | None = None
+    """droid: the serial numbers of the left, right and wrist cameras"""
+    toys_path: Path | None = None
+    """sim: toys JSON for toy ids"""
+    out: Path = Path("data/deploy")
+    """output folder"""
+    limits: SafetyLimits = field(default_factory=SafetyLimits)
+
+
+def _client_masks(observation, spec: str, cameras, segmenter):
+    if spec == "server":
+        return None
+    if spec == "gt":
+        missing = [c for c in cameras if c not in observation.masks]
+        if missing:
+            raise ValueError(f"--masks gt: this robot has no ground-truth mask for {missing}; use --masks server or color:<colour>")
+        return {c: observation.masks[c] for c in cameras}
+    return {c: segmenter(observation.images[c]) for c in cameras}
+
+
+class _StopRequested:
+    """Ctrl-C (SIGINT) or SIGTERM sets a flag; the loop finishes the step, holds the robot and stops cleanly."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __enter__(self):
+        self._old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def _handle(self, signum, frame):
+        self.requested = True
+
+    def __exit__(self, *exc):
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
+
+
+def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfig, cameras, segmenter=None,
+                         stop: _StopRequested | None = None) -> tuple[dict, dict]:
+    """One episode through the server. Returns (the episode's record, its observations for the h5 file)."""
+    from lego_min.deploy.client import LateReply
+
+    limits = config.limits
+    period = 1.0 / (config.control_hz or robot.control_hz)
+    paced = config.robot != "sim" or config.realtime
+    safety.reset()
+    client.reset(execute_steps=config.execute_steps)
+    events: list[SafetyEvent] = []
+    frames = {"rgb": {c: [] for c in cameras}, "mask": {c: [] for c in cameras}, "state": [], "action": []}
+    latencies, ended, step = [], None, 0
+    next_tick = time.monotonic()
+    for step in range(config.max_steps):
+        observation = robot.observe()
+        state = observation.state
+        masks = _client_masks(observation, config.masks, cameras, segmenter)
+        if time.monotonic() - observation.timestamp > limits.max_observation_age_s:
+            command = safety.hold(state)
+            events.append(SafetyEvent(step, "watchdog", f"observation {time.monotonic() - observation.timestamp:.3f} s old; holding"))
+        else:
+            t0 = time.monotonic()
+            try:
+                reply = client.infer({c: observation.images[c] for c in cameras}, state, masks,
+                                     timeout=limits.max_reply_s if paced else None)
+                latencies.append(1000 * (time.monotonic() - t0))
+                command, fired = safety.filter(reply["action"], state, step)
+                events += fired
+            except LateReply as late:
+                command = safety.hold(state)
+                events.append(SafetyEvent(step, "watchdog", f"{late}; holding"))
+        robot.command(command)
+        for c in cameras:
+            frames["rgb"][c].append(observation.images[c])
+            frames["mask"][c].append(masks[c] if masks else np.zeros(observation.images[c].shape[:2], bool))
+        frames["state"].append(state)
+        frames["action"].append(command)
+        ended = robot.done()
+        if ended is not None:
+            break
+        if stop is not None and stop.requested:
+            robot.command(safety.hold(robot.observe().state))
+            events.append(SafetyEvent(step, "stop", "interrupted (Ctrl-C or SIGTERM): the robot holds where it is"))
+            ended = {"success": False, "steps": step + 1, "interrupted": True}
+            break
+        if paced:
+            next_tick += period
+            time.sleep(max(0.0, next_tick - time.monotonic()))
+    if ended is None:
+        ended = {"success": False, "steps": step + 1}
+    record = {**ended, "latency_ms": _percentiles(latencies), "safety_events": [e.to_dict() for e in events]}
+    data = {"rgb": {c: np.stack(v) for c, v in frames["rgb"].items()}, "mask": {c: np.stack(v) for c, v in frames["mask"].items()},
+            "state": np.stack(frames["state"]).astype(np.float32), "action": np.stack(frames["action"]).astype(np.float32)}
+    return record, data
+
+
+def _percentiles(values: list[float]) -> dict:
+    if not values:
+        return {}
+    v = np.asarray(values)
+    return {"median": round(float(np.median(v)), 2), "p99": round(float(np.percentile(v, 99)), 2), "n": len(v)}
+
+
+def _read_done(path: Path) -> dict[int, dict]:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:  # a line cut by a kill: that episode runs again
+                continue
+            done[record["episode_ix"]] = record
+    return done
+
+
+def deploy(config: DeployConfig) -> dict:
+    """Run (or resume) the episodes; writes and returns deploy_info.json's dict."""
+    from lego_min.deploy.client import PolicyClient
+
+    if config.max_steps < 1 or config.execute_steps < 1 or config.episodes_per_object < 1 or config.episodes < 1:
+        raise ValueError("--max-steps, --execute-steps, --episodes-per-object and --episodes must all be at least 1")
+    if config.masks not in ("gt", "server") and not config.masks.startswith("color:"):
+        raise ValueError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
+    if config.masks.startswith("color:"):
+        from lego_min.vision.masks import ColorThresholdMask
+
+        ColorThresholdMask(config.masks.split(":", 1)[1])  # an unknown colour fails here, before anything starts
+    out = Path(config.out)
+    (out / "episodes").mkdir(parents=True, exist_ok=True)
+    plan = _plan(config)
+    with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
+        client = PolicyClient(config.server)
+        meta = client.metadata
+        if config.masks == "server" and meta.get("masks") != "server":
+            client.close()
+            raise ValueError("--masks server: this server takes masks from the client; start it with --segmenter "
+                             "color:<colour> or deploy with --masks gt / color:<colour>")
+        robot = _make_robot(config, meta)
+        try:
+            info = _run_plan(config, plan, client, robot, meta, stop, out)
+        finally:
+            robot.close()
+            client.close()
+    (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+    return info
+
+
+def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict, stop: _StopRequested, out: Path) -> dict:
+    from lego_min.sim.replay import write_observation_file
+
+    segmenter = None
+    if config.masks.startswith("color:"):
+        from lego_min.vision.masks import ColorThresholdMask
+
+        segmenter = ColorThresholdMask(config.masks.split(":", 1)[1])
+    cameras = tuple(meta["cameras"])
+    episodes_path = out / EPISODES_FILE
+    done = _read_done(episodes_path)
+    safety = SafetyLayer(config.limits)
+    t0 = time.perf_counter()
+    with episodes_path.open("a") as sink:
+        for task in plan:
+            if task["episode_ix"] in done:
+                continue
+            if stop.requested:
+                break
+            if config.robot == "sim":
+                from lego_min.sim.env import evaluation_grid
+
+                robot.start(task["object_id"], evaluation_grid(task["grid_seed"])[task["placement"]], task["seed"],
+                            config.toys_path)
+            else:
+                input(f"episode {task['episode_ix']}: place the object, then press Enter ")
+            print(f"  episode {task['episode_ix']:4d} started", flush=True)
+            record, data = run_deployed_episode(robot, client, safety, config, cameras, segmenter, stop)
+            if config.robot == "droid" and not record.get("interrupted"):
+                record["success"] = input("did it grasp and lift the object? [y/N] ").strip().lower() == "y"
+            write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
+            record = {**task, **record}
+            sink.write(json.dumps(record) + "\n")
+            sink.flush()
+            done[task["episode_ix"]] = record
+            fired = sorted({e["limit"] for e in record["safety_events"]})
+            print(f"  episode {task['episode_ix']:4d} {task.get('object_id', 'robot'):<24} "
+                  f"{'success' if record['success'] else 'fail   '} in {record['steps']:3d} steps, "
+                  f"latency {record['latency_ms'].get('median', float('nan')):.1f} ms"
+                  + (f", safety: {', '.join(fired)}" if fired else ""), flush=True)
+            if stop.requested:
+                print("stopped: the robot holds; rerun with the same --out to continue", flush=True)
+                break
+    episodes = [done[t["episode_ix"]] for t in plan if t["episode_ix"] in done]
+    return _info(episodes, config, meta, time.perf_counter() - t0)
+
+
+def _plan(config: DeployConfig) -> list[dict]:
+    if config.robot == "droid":
+        return [{"episode_ix": i, "object_id": "robot"} for i in range(config.episodes)]
+    from lego_min.policy.evaluate import VALIDATION_OBJECTS, episode_plan, resolve_objects
+
+    object_ids = resolve_objects(config.objects, config.toys_path)
+    return episode_plan(object_ids, config.episodes_per_object, config.seed, stagger=VALIDATION_OBJECTS in config.objects)
+
+
+def _make_robot(config: DeployConfig, meta: dict):
+    from lego_min.deploy.robot import DroidCameras, DroidRobot, SimRobot
+
+    if config.robot == "sim":
+        # the policy cameras only: the wrist camera would cost a third more rendering and the policy never reads it
+        return SimRobot(int(meta["image_size"]), tuple(meta["cameras"]), config.max_steps)
+    if config.droid_cameras is None:
+        raise ValueError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
+    return DroidRobot(DroidCameras(*config.droid_cameras), int(meta["image_size"]))
+
+
+def _info(episodes: list[dict], config: DeployConfig, meta: dict, seconds: float) -> dict:
+    from lego_min.policy.stats import wilson_interval
+
+    n, wins = len(episodes), sum(bool(e["success"]) for e in episodes)
+    low, high = wilson_interval(wins, n) if n else (0.0, 0.0)
+    medians = [e["latency_ms"]["median"] for e in episodes if e.get("latency_ms")]
+    p99s = [e["latency_ms"]["p99"] for e in episodes if e.get("latency_ms")]
+    limits_fired: dict[str, int] = {}
+    for e in episodes:
+        for event in e["safety_events"]:
+            limits_fired[event["limit"]] = limits_fired.get(event["limit"], 0) + 1
+    return {
+        "robot": config.robot, "server": config.server, "checkpoint": meta.get("checkpoint"),
+        "aggregated": {"n_episodes": n, "n_success": wins, "pc_success": 100.0 * wins / n if n else 0.0,
+                       "ci_low": 100 * low, "ci_high": 100 * high},
+        "latency_ms": {"median_of_episode_medians": float(np.median(medians)) if medians else None,
+                       "max_episode_p99": float(np.max(p99s)) if p99s else None,
+                       "budget_15hz": round(1000 / 15, 1)},
+        "safety_events": limits_fired,
+        "per_episode": [{k: e[k] for k in ("episode_ix", "object_id", "placement", "seed", "success", "steps") if k in e}
+                        for e in episodes],
+        "config": json.loads(json.dumps(asdict(config), default=str)),
+        "seconds": round(seconds, 1),
+    }
+
+
+def run_deploy(argv: list[str], prog: str) -> int:
+    import tyro
+
+    from lego_min.rendering import configure_vulkan
+
+    config = tyro.cli(DeployConfig, args=argv, prog=prog)
+    configure_vulkan()
+    info = deploy(config)
+    agg = info["aggregated"]
+    print(f"{agg['n_success']}/{agg['n_episodes']} succeeded ({agg['pc_success']:.1f} %); "
+          f"latency median {info['latency_ms']['median_of_episode_medians']} ms; wrote {Path(config.out) / INFO_FILE}")
+    return 0
