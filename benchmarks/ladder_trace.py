@@ -10,6 +10,8 @@ env is reset exactly as the demo was (same seed, placement and object), then
     action is compared with the demo's next action.
 It reports per trial: success of both, the TCP's height above the object's centre of mass and its
 horizontal distance when the gripper is first commanded closed, the step of that command, how far the
+hand then sits above the TCP its commanded joints would give (blocked_cm: a finger resting on the object
+holds it up), the wrist angle q7 of both, how far the
 closed-loop joints drift from the demo's (rad), the teacher-forced error of the arm joints (rad) and gripper
 command by phase (reach, close, lift), and the teacher-forced error (TCP, cm) of the grasp the policy heads
 for: the last action of the chunk it predicts 16 steps before the demo closes.
@@ -57,7 +59,9 @@ def replay(env, record: dict, actions: np.ndarray) -> dict:
         _, _, _, _, info = env.step(action.astype(np.float32))
         trace.after_step(action, t + 1)
         success = success or _to_bool(info["success"])
-    return {"success": success, **closing_geometry(trace)}
+    closed = np.flatnonzero(actions[:, 7] < 0)
+    wrist = {"q7": round(float(actions[closed[0], 6]), 3)} if len(closed) else {}
+    return {"success": success, **closing_geometry(trace), **wrist}
 
 
 def ensembled(chunks: list[tuple[int, np.ndarray]], t: int, decay: float) -> np.ndarray:
@@ -67,14 +71,18 @@ def ensembled(chunks: list[tuple[int, np.ndarray]], t: int, decay: float) -> np.
     return (np.stack(actions) * weights[:, None]).sum(0) / weights.sum()
 
 
-def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, ensemble: float | None = None) -> dict:
+def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, tcp: "TcpKinematics",
+                ensemble: float | None = None) -> dict:
+    """The policy from the demo's start. Besides the evaluation's diagnostics, at the first closing command:
+    blocked_cm, how far the real TCP sits above the TCP the commanded joints would give (a finger resting on
+    the object holds the hand up), and the commanded wrist angle q7 (rad)."""
     from lego_min.policy.evaluate import _GraspTrace, _to_bool, chunk_schedule
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observe import _numpy, observe
 
     obs, _ = reset_like(env, record)
     runner.reset()
     trace = _GraspTrace(env)
-    chunk, success, qpos, chunks = None, False, [], []
+    chunk, success, qpos, chunks, at_close = None, False, [], [], {}
     for t in range(max_steps):
         observation = observe(env, obs)
         rgb = {c: observation.rgb[c] for c in runner.cameras}
@@ -91,24 +99,35 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, e
         qpos.append(np.asarray(observation.state, float))
         obs, _, _, truncated, info = env.step(action.astype(np.float32))
         trace.after_step(action, t + 1)
+        if not at_close and float(action[7]) < 0:
+            actual = _numpy(env.unwrapped.agent.tcp.pose.p).astype(float)
+            at_close = {"blocked_cm": round(100 * float(actual[2] - tcp.world(action[:7])[2]), 2), "q7": round(float(action[6]), 3)}
         if _to_bool(info["success"]):
             success = True
             break
-    return {"success": success, "steps": t + 1, **closing_geometry(trace), "_qpos": np.stack(qpos)}
+    return {"success": success, "steps": t + 1, **closing_geometry(trace), **at_close, "_qpos": np.stack(qpos)}
 
 
 class TcpKinematics:
     """Forward kinematics of the Panda's TCP (mplib's pinocchio model): joint targets -> a point in metres."""
 
     def __init__(self, env):
+        from lego_min.sim.observe import _numpy
         from lego_min.sim.planner import ArmPlanner
 
         planner = ArmPlanner(env).planner
         self.model, self.link = planner.robot.get_pinocchio_model(), planner.move_group_link_id
+        root = env.unwrapped.agent.robot.pose  # the model's frame is the robot's base
+        self.base = np.asarray(root.sp.to_transformation_matrix()) if hasattr(root, "sp") else np.eye(4)
 
     def __call__(self, arm: np.ndarray) -> np.ndarray:
-        self.model.compute_forward_kinematics(np.concatenate([arm, [0.04, 0.04]]))
+        """The TCP in the robot's base frame."""
+        self.model.compute_forward_kinematics(np.concatenate([np.asarray(arm, float), [0.04, 0.04]]))
         return np.asarray(self.model.get_link_pose(self.link))[:3]
+
+    def world(self, arm: np.ndarray) -> np.ndarray:
+        """The TCP in the world frame."""
+        return self.base[:3, :3] @ self(arm) + self.base[:3, 3]
 
 
 def teacher_forced(runner, vision: np.ndarray, states: np.ndarray, actions: np.ndarray, phases: np.ndarray,
@@ -212,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         if oracle:
             runner.encoder.bind(env)
         demo = replay(env, record, np.asarray(episode["action"]))
-        policy = closed_loop(env, record, runner, args.execute_steps, args.max_steps, args.ensemble)
+        policy = closed_loop(env, record, runner, args.execute_steps, args.max_steps, tcp, args.ensemble)
         qpos = policy.pop("_qpos")
         n = min(len(qpos), len(episode["state"]))
         tf = teacher_forced(runner, np.asarray(episode["features"], np.float32), np.asarray(episode["state"], np.float32),
@@ -241,6 +260,13 @@ def main(argv: list[str] | None = None) -> int:
                                           for ph in ("reach", "close", "lift")},
         "teacher_forced_grasp_cm_median": median(lambda t: t["teacher_forced"].get("grasp_cm")),
         "arm_drift_rad_median": median(lambda t: t["arm_drift_rad_median"], 3),
+        # a failed trial whose hand sits over 1 cm above where its joints point: a finger rests on the object
+        "failures_blocked": sum(not t["policy"]["success"] and t["policy"].get("blocked_cm", 0) > 1.0 for t in trials),
+        "failures": sum(not t["policy"]["success"] for t in trials),
+        "blocked_cm_median": {"success": median(lambda t: t["policy"].get("blocked_cm") if t["policy"]["success"] else None),
+                              "failure": median(lambda t: None if t["policy"]["success"] else t["policy"].get("blocked_cm"))},
+        "wrist_error_rad_median": median(lambda t: abs(t["policy"]["q7"] - t["demo"]["q7"])
+                                         if "q7" in t["policy"] and "q7" in t["demo"] else None, 3),
         "seconds": round(time.perf_counter() - t0, 1),
     }
     result = {"command": "python benchmarks/ladder_trace.py " + " ".join(argv if argv is not None else sys.argv[1:]),

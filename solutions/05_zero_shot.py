@@ -373,7 +373,9 @@ if __name__ == "__main__":
         print(f"{trace_file.stem}: demos replayed {t['demo_success']}/{t['n']}, policy {t['policy_success']}/{t['n']}; "
               f"teacher-forced grasp {t.get('teacher_forced_grasp_cm_median')} cm off; in closed loop the hand closes "
               f"{t['close_dxy_cm_median']['policy']} cm to the side and {t['close_dz_cm_median']['policy']} cm above "
-              f"the centre of mass (demos: {t['close_dxy_cm_median']['demo']} and {t['close_dz_cm_median']['demo']})")
+              f"the centre of mass (demos: {t['close_dxy_cm_median']['demo']} and {t['close_dz_cm_median']['demo']})"
+              + (f"; {t['failures_blocked']} of {t['failures']} failures with the hand held up over 1 cm by the object, "
+                 f"wrist {t['wrist_error_rad_median']} rad off the demo's" if "failures_blocked" in t else ""))
     probe_file = ladder_dir / "probe.json"
     if probe_file.exists():
         for pooling, rows in json.loads(probe_file.read_text())["poolings"].items():
@@ -414,8 +416,12 @@ if __name__ == "__main__":
 #   heads for a grasp 1.4 cm from the demo's; in closed loop the hand closes 3.8 cm to the side of the
 #   object's centre of mass and 2.7 cm above it (the demos: 1.2 and 0.35 cm), and the target it commands
 #   while hovering lies about 2 cm *below* the hand: a finger rests on the object and the hand cannot
-#   descend. Replanning more or less often does not change this (oracle: 8/24 replanning every 8 steps,
-#   7/24 every 16, 6/24 with ACT's temporal ensemble).
+#   descend. Counted per trial at the first closing command, the hand sits over 1 cm above the pose its
+#   own joint targets give in 11 of DetPool's 19 failures (median 1.4 cm; successes -0.1 cm) and in 10 of
+#   the oracle's 14 (DART demos; median 2.4 cm), and the wrist angle q7 is a median 0.6 rad (DetPool) to
+#   0.8 rad (oracle) off the demo's: the fingers come down on the object instead of around it. Replanning
+#   more or less often does not change this (oracle: 8/24 replanning every 8 steps, 7/24 every 16, 6/24
+#   with ACT's temporal ensemble).
 # - *On its own training toys, at their demos' placements*, DetPool succeeds only 10 of 24 times, although it
 #   closes 1.1 cm to the side of the centre of mass and 0.6 cm above it (the demos: 0.3 cm, and 0.2 cm
 #   below; teacher forcing: 0.8 cm from the demo's grasp). Watching those trials step by step (toy_053,
