@@ -419,3 +419,18 @@ def test_torchrun_ddp_keeps_ranks_in_step_and_only_rank0_writes(tmp_path):
     assert len(log) == 1 + 6  # one row per step, written once (by rank 0)
     assert sorted(p.name for p in (tmp_path / "policy" / "checkpoints").iterdir()) == ["000006", "last"]
     assert result.stdout.count("training LegoPolicy") == 1 and "2 processes" in result.stdout
+
+
+def test_overwrite_deletes_the_old_checkpoints_only_after_every_check_passed(tmp_path):
+    """Issue 10: `--lr -1 --overwrite` used to delete the existing checkpoints before refusing the option."""
+    source = synthetic_features(n_episodes=2, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path, save_every=10), source=source)
+    before = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert len(before) >= 3
+    for bad, message in ((dict(lr=-1.0), "--lr must be positive"), (dict(grad_clip=0.0), "--grad-clip"),
+                         (dict(val_features=tmp_path / "no_such_cache"), "no_such_cache")):
+        with pytest.raises((ValueError, FileNotFoundError), match=message):
+            train(tiny_train_config(tmp_path, overwrite=True, **bad), source=source)
+        assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == before  # nothing lost
+    train(tiny_train_config(tmp_path, overwrite=True, steps=5), source=source)  # a good overwrite replaces them
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["000005", "last"]

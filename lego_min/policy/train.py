@@ -272,6 +272,7 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
         raise ValueError(f"action_mode={config.action_mode!r}; choose one of {ACTION_MODES}.")
     if config.steps < 1 or config.batch_size < 1:
         raise ValueError("steps and batch_size must be at least 1.")
+    _check_numbers(config)
     if source is None:
         if config.features is None:
             raise ValueError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
@@ -284,8 +285,9 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
         raise FileExistsError(f"{out} already holds checkpoints; pass --resume to continue, --overwrite, or another --out.")
-    if resume_from is None and config.overwrite and (out / "checkpoints").exists():
-        shutil.rmtree(out / "checkpoints")  # stale checkpoints of an older run would mix with this one's
+    # stale checkpoints of an older run would mix with this one's; they are deleted only once everything
+    # else has been checked and loaded (a bad option must not cost the old run)
+    stale = out / "checkpoints" if resume_from is None and config.overwrite and (out / "checkpoints").exists() else None
 
     dist_info = Distributed.from_env()
     if config.batch_size % dist_info.world_size:
@@ -296,15 +298,36 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads or max(1, min(os.cpu_count() or 1, 8) // dist_info.world_size))
     try:
-        return _train(config, source, out, resume_from, dist_info)
+        return _train(config, source, out, resume_from, dist_info, stale)
     finally:
         torch.set_num_threads(previous_threads)
         if dist_info.world_size > 1 and dist.is_initialized():
             dist.destroy_process_group()
 
 
+def _check_numbers(config: TrainConfig) -> None:
+    """Every numeric option in range, before anything is read or written."""
+    checks = [
+        (config.lr > 0, f"--lr must be positive, got {config.lr}"),
+        (config.weight_decay >= 0, f"--weight-decay must be 0 or more, got {config.weight_decay}"),
+        (config.grad_clip > 0, f"--grad-clip must be positive, got {config.grad_clip}"),
+        (0 <= config.min_lr <= config.lr, f"--min-lr must lie in [0, --lr = {config.lr}], got {config.min_lr}"),
+        (config.warmup_steps is None or 0 <= config.warmup_steps <= config.steps,
+         f"--warmup-steps must lie in [0, --steps = {config.steps}], got {config.warmup_steps}"),
+        (config.history_noise >= 0, f"--history-noise must be 0 or more, got {config.history_noise}"),
+        (config.eval_every >= 1, f"--eval-every must be at least 1, got {config.eval_every}"),
+        (config.save_every >= 0, f"--save-every must be 0 (only at the end) or more, got {config.save_every}"),
+        (config.val_episodes >= 0, f"--val-episodes must be 0 or more, got {config.val_episodes}"),
+        (config.oracle_octaves >= 1, f"--oracle-octaves must be at least 1, got {config.oracle_octaves}"),
+        (config.num_threads >= 0, f"--num-threads must be 0 (all cores) or more, got {config.num_threads}"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ValueError(message)
+
+
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
-           dist_info: Distributed = Distributed()) -> Path:
+           dist_info: Distributed = Distributed(), stale: Path | None = None) -> Path:
     torch.manual_seed(config.seed)
     policy = config.policy
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
@@ -368,6 +391,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         from torch.nn.parallel import DistributedDataParallel
 
         trained = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    if stale is not None and dist_info.main:
+        shutil.rmtree(stale)
     if dist_info.main:
         print(
             f"training LegoPolicy ({model.num_parameters() / 1e6:.2f}M parameters, width={policy_config.width} "
