@@ -15,7 +15,7 @@ import sys
 def _user_errors() -> tuple[type[BaseException], ...]:
     from lego_min.sim.recording import DatasetError
 
-    return (FileNotFoundError, NotADirectoryError, ValueError, DatasetError)
+    return (FileNotFoundError, FileExistsError, NotADirectoryError, ValueError, DatasetError)
 
 
 # name -> ("module:function", one-line help). Order is the order the course meets them.

@@ -269,6 +269,7 @@ def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: boo
             data=run.outputs("demos")["dataset"], out=str(out), steps=profile.mae_steps, batch_size=profile.mae_batch,
             model=profile.vit_preset, image_size=profile.image_size, init=str(init) if init else None,
             threads=profile.threads, device=config.device, progress=False,
+            overwrite=True,  # the run owns its folder: an encoder there is this step's own, cut short
         )
     )
     return {"encoder": str(out), "mae_steps": profile.mae_steps}

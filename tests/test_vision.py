@@ -238,6 +238,15 @@ def test_pretrain_cli_reduces_loss_and_writes_outputs(tmp_path):
     vit, report = load_encoder(out)
     assert any(k.startswith("decoder_") for k in report.ignored)
     assert json.loads((out / "config.json").read_text())["vit"]["width"] == 192
+    # the same --out again refuses instead of silently replacing the encoder (issue 10); --overwrite replaces it
+    digest = (out / "model.safetensors").read_bytes()
+    short = ["--data", "synthetic", "--out", str(out), "--steps", "2", "--batch-size", "4", "--synthetic-frames", "8",
+             "--warmup-steps", "1", "--no-progress"]
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        run_pretrain(short, prog="lego-min pretrain")
+    assert (out / "model.safetensors").read_bytes() == digest
+    run_pretrain([*short, "--overwrite"], prog="lego-min pretrain")
+    assert (out / "model.safetensors").read_bytes() != digest
 
 
 # ------------------------------------------------------------------------------------------ feature cache

@@ -151,6 +151,7 @@ class PretrainConfig:
     device: str = "cpu"
     threads: int = 0  # torch CPU threads; 0 leaves torch's default
     progress: bool = True
+    overwrite: bool = False  # replace an encoder already in --out (without it, pretraining refuses, as training does)
 
 
 def load_training_frames(config: PretrainConfig) -> np.ndarray:
@@ -266,6 +267,9 @@ def pretrain(config: PretrainConfig) -> Path:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     out = Path(config.out) if config.out else data_dir() / "encoder"
+    if (out / CHECKPOINT_FILE).exists() and not config.overwrite:
+        raise FileExistsError(f"{out / CHECKPOINT_FILE} already holds an encoder; pass --overwrite to replace it "
+                              "or another --out")
     out.mkdir(parents=True, exist_ok=True)
 
     frames = load_training_frames(config)
