@@ -420,6 +420,15 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     if profile.threads:
         torch.set_num_threads(profile.threads)
     run = Run(profile.name, (Path(config.root) if config.root else run_dir(profile.name)).resolve())
+    existing = run.root / "profile.json"
+    if existing.exists():  # refuse before anything is written: the other run's files must survive
+        try:
+            other = json.loads(existing.read_text()).get("name")
+        except (json.JSONDecodeError, AttributeError) as error:
+            raise ValueError(f"{existing} is not a profile written by the pipeline ({error}); pass another --root") from None
+        if other != profile.name:
+            raise ValueError(f"{run.root} holds a run of the {other!r} profile; pass another --root for the "
+                             f"{profile.name!r} profile, or delete that folder to replace it")
     (run.root / "steps").mkdir(parents=True, exist_ok=True)
     (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))
     profile_json = json.loads(json.dumps(dataclasses.asdict(profile)))

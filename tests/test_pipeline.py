@@ -1,5 +1,6 @@
 """The one-command pipeline at its smoke profile: every step runs, the report is written, a rerun skips."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -34,6 +35,19 @@ def test_demo_choices_invalidate_the_demos_step_and_speed_settings_do_not():
         assert not pipeline._same_sizes(recorded, current, "demos"), change
     faster = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, collect_workers=8, threads=8))))
     assert all(pipeline._same_sizes(recorded, faster, step) for step in pipeline.STEPS)
+
+
+def test_a_root_holding_another_profiles_run_is_refused_before_anything_is_written(tmp_path):
+    """Issue 10: `--profile quick --root <a smoke run>` used to overwrite profile.json and toys.json first."""
+    smoke = json.dumps(dataclasses.asdict(pipeline.PROFILES["smoke"]))
+    (tmp_path / "profile.json").write_text(smoke)
+    (tmp_path / "toys").mkdir()
+    (tmp_path / "toys" / "toys.json").write_text("[the smoke run's toys]")
+    with pytest.raises(ValueError, match="holds a run of the 'smoke' profile"):
+        pipeline.run_profile(pipeline.PROFILES["quick"], pipeline.PipelineConfig(profile="quick", root=tmp_path))
+    assert (tmp_path / "profile.json").read_text() == smoke
+    assert (tmp_path / "toys" / "toys.json").read_text() == "[the smoke run's toys]"
+    assert not (tmp_path / "steps").exists()
 
 
 def test_paper_profile_demands_an_encoder_checkpoint(tmp_path):
