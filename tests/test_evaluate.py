@@ -182,6 +182,26 @@ def test_resume_skips_finished_episodes_and_reruns_a_cut_line(tiny_checkpoint, t
         evaluate(EvalConfig(episodes_per_object=3, **{**base, "max_steps": 5}))
 
 
+def test_a_retrained_policy_in_the_same_folder_does_not_resume_the_old_episodes(tmp_path):
+    """Issue 10: the resume fingerprint held the checkpoint's path only, so retraining into the same folder and
+    evaluating into the same --out mixed the old policy's episodes with the new one's."""
+    from lego_min.policy.evaluate import CONFIG_FILE, EvalConfig, _fingerprint, evaluate
+
+    (tmp_path / "run").mkdir()
+    checkpoint = make_tiny_checkpoint(tmp_path / "run")
+    cfg = EvalConfig(checkpoint=checkpoint, objects=("011_banana",), out=tmp_path / "eval", max_steps=4)
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / CONFIG_FILE).write_text(json.dumps({"fingerprint": _fingerprint(cfg, ["011_banana"])}))
+    (tmp_path / "eval" / "episodes.jsonl").write_text('{"episode_ix": 0, "object_id": "011_banana", "success": true}\n')
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    weights = load_file(str(checkpoint / "model.safetensors"))  # "retrain": new weights, same folder
+    save_file({k: v + 0.01 * torch.randn_like(v) for k, v in weights.items()}, str(checkpoint / "model.safetensors"))
+    with pytest.raises(ValueError, match="different weights"):
+        evaluate(cfg)
+
+
 def test_bad_inputs_are_named(tmp_path):
     from lego_min.policy.evaluate import EvalConfig, evaluate, resolve_objects
 

@@ -415,10 +415,25 @@ def _write_video(folder: Path, task: dict, success: bool, frames: list[np.ndarra
 # The whole evaluation.
 
 
+def _file_digest(path: Path) -> str | None:
+    """sha256 of a file's bytes (a checkpoint's weights), or None when it does not exist."""
+    import hashlib
+
+    if not path.is_file():
+        return None
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
     """What the stored episodes depend on: a resumed run must match it."""
     return {
         "checkpoint": str(Path(cfg.checkpoint).resolve()),
+        # the path alone would let a retrained policy in the same folder resume the old one's episodes
+        "weights": _file_digest(Path(cfg.checkpoint) / "model.safetensors"),
         "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
         "objects": object_ids,
         "execute_steps": cfg.execute_steps,
@@ -467,8 +482,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     config_path = out / CONFIG_FILE
     if config_path.exists():
         stored = json.loads(config_path.read_text())["fingerprint"]
-        if stored != fingerprint:
-            changed = sorted(k for k in fingerprint if stored.get(k) != fingerprint[k])
+        changed = sorted(k for k in fingerprint if k in stored and stored[k] != fingerprint[k])  # (older files lack "weights")
+        if changed:
             raise ValueError(
                 f"{out} holds an evaluation with a different {', '.join(changed)}: pass another --out or delete it"
             )
