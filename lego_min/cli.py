@@ -13,9 +13,10 @@ import os
 import sys
 
 def _user_errors() -> tuple[type[BaseException], ...]:
+    from lego_min.locks import FolderBusyError
     from lego_min.sim.recording import DatasetError
 
-    return (FileNotFoundError, FileExistsError, NotADirectoryError, ValueError, DatasetError)
+    return (FileNotFoundError, FileExistsError, NotADirectoryError, ValueError, DatasetError, FolderBusyError)
 
 
 # name -> ("module:function", one-line help). Order is the order the course meets them.

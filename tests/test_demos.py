@@ -308,3 +308,26 @@ def test_min_demos_tops_up_with_extra_demos_of_graspable_toys(tmp_path):
     assert sorted((r["episode_id"], r["demo_index"]) for r in index) == [(0, 0), (1, 1)]
     assert (out / "stats" / "extra" / "ep_000001.json").exists()
     assert read_json(out / "stats.json")["extra_episodes"] == 1
+
+
+def test_a_second_collection_into_one_folder_is_refused_naming_the_first(tmp_path):
+    """Issue 10: two collections into one folder raced each other; now the second one names the first."""
+    import subprocess
+    import sys
+
+    from lego_min.cli import main
+    from lego_min.locks import FolderBusyError
+    from lego_min.sim.demos import CollectConfig, collect_demos
+
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from lego_min.locks import FolderLock\n"
+                               "with FolderLock(sys.argv[1], 'lego-min collect'):\n print('held', flush=True); time.sleep(30)",
+                               str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderBusyError, match=f"pid {holder.pid}"):
+            collect_demos(CollectConfig(out=tmp_path, toys="2", demos_per_toy=1, progress=False))
+        assert main(["collect", "--out", str(tmp_path), "--toys", "2", "--demos-per-toy", "1"]) == 2  # a message, no traceback
+        assert not (tmp_path / "run.json").exists()  # refused before writing anything
+    finally:
+        holder.kill()
+        holder.wait()

@@ -308,6 +308,86 @@ def test_feature_cache_matches_encoder_and_reuses(tmp_path, encoder_dir):
     assert longer.loads == 1 and cache.load_episode(1)["features"].shape == (4, 2, 192)
 
 
+def test_a_killed_feature_build_loses_one_episode_and_a_damaged_file_is_rebuilt(tmp_path, encoder_dir, capsys):
+    """Issue 10: a kill during `lego-min features` left a corrupt features.h5 that every rerun crashed on."""
+    from lego_min.vision.features import FEATURES_FILE, PARTS_DIR
+
+    ds = TinyDemos(tmp_path)
+    cache = build_feature_cache(ds, encoder_dir, "detpool", progress=False)
+    reference = cache.load_episode(1)["features"]
+    folder = Path(cache.path)
+    # a kill mid-merge or mid-write in an older version: the file is garbage; a part cut short lies beside it
+    (folder / FEATURES_FILE).write_bytes(b"\x89HDF\r\n half a file")
+    (folder / PARTS_DIR).mkdir(exist_ok=True)
+    (folder / PARTS_DIR / "ep_000001.h5.tmp999").write_bytes(b"cut")
+    with pytest.raises(OSError, match="rerun `lego-min features`"):
+        cache.load_episode(1)
+    ds.loads = 0
+    again = build_feature_cache(ds, encoder_dir, "detpool", progress=False)
+    assert "is damaged" in capsys.readouterr().out and ds.loads == 2  # said so, rebuilt both episodes
+    np.testing.assert_allclose(again.load_episode(1)["features"], reference, atol=1e-6)
+    assert not list((folder / PARTS_DIR).iterdir())  # merged, and the cut part removed
+    # a kill after episode 0 was written (its part is there, the merge never ran): the rerun computes only episode 1
+    from lego_min.vision.features import _write_part
+
+    first = again.load_episode(0)
+    (folder / FEATURES_FILE).unlink()
+    _write_part(folder, 0, first)
+    ds.loads = 0
+    build_feature_cache(ds, encoder_dir, "detpool", progress=False)
+    assert ds.loads == 1 and sorted(FeatureCache(folder).episode_ids) == ["0", "1"]
+
+
+def test_two_feature_builds_into_one_dataset_are_refused(tmp_path, encoder_dir):
+    import subprocess
+    import sys
+
+    from lego_min.locks import FolderBusyError, FolderLock
+
+    ds = TinyDemos(tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from lego_min.locks import FolderLock\n"
+                               f"with FolderLock(sys.argv[1], 'feature build'):\n print('held', flush=True); time.sleep(30)",
+                               str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderBusyError, match=f"pid {holder.pid}"):
+            build_feature_cache(ds, encoder_dir, "detpool", progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
+    build_feature_cache(ds, encoder_dir, "detpool", progress=False)  # the kernel freed the dead holder's lock
+    with FolderLock(tmp_path, "feature build"):
+        pass
+
+
+def test_pool_workers_die_with_their_parent(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = ("import multiprocessing as mp, os, sys, time\n"
+              "from lego_min.locks import die_with_parent\n"
+              "def work(_):\n    time.sleep(60)\n"
+              "if __name__ == '__main__':\n"
+              "    pool = mp.get_context('spawn').Pool(2, initializer=die_with_parent, initargs=(os.getpid(),))\n"
+              "    pool.map_async(work, range(2))\n    time.sleep(3)\n"
+              "    print(' '.join(str(p.pid) for p in pool._pool), flush=True)\n    time.sleep(60)\n")
+    (tmp_path / "parent.py").write_text(script)
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "parent.py")], stdout=subprocess.PIPE, text=True)
+    workers = [int(p) for p in parent.stdout.readline().split()]
+    assert len(workers) == 2
+    parent.send_signal(signal.SIGKILL)  # as a preempted job is killed
+    parent.wait()
+    deadline = time.monotonic() + 10
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        alive = [p for p in workers if os.path.exists(f"/proc/{p}") and "Z" not in open(f"/proc/{p}/stat").read().split()[2]]
+        time.sleep(0.2)
+    assert not alive, f"workers {alive} outlived their parent"
+
+
 def test_feature_cache_key_changes_rebuild(tmp_path, encoder_dir):
     ds = TinyDemos(tmp_path, lengths=(2,))
     base = build_feature_cache(ds, encoder_dir, "detpool", progress=False)

@@ -350,6 +350,10 @@ _WORKER: dict = {}
 
 
 def _init_worker(config: dict) -> None:
+    from lego_min.locks import die_with_parent
+
+    if "parent_pid" in config:
+        die_with_parent(config["parent_pid"])  # a killed evaluation takes its workers with it
     os.environ.setdefault("OMP_NUM_THREADS", str(config["threads_per_worker"]))
     import torch
 
@@ -552,7 +556,7 @@ def _run_all(todo: list[dict], worker_config: dict, workers: int):
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # fork would copy SAPIEN's render state and torch threads
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(worker_config,)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=({**worker_config, "parent_pid": os.getpid()},)) as pool:
         yield from pool.imap_unordered(_run_task, todo, chunksize=1)
 
 

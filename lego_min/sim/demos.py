@@ -470,6 +470,13 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     if demo_config is None and (config.grasp_choice, config.reach_noise) != (DemoConfig.grasp_choice, DemoConfig.reach_noise):
         demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise)
     toys = resolve_toys(config.toys)
+    from lego_min.locks import FolderLock
+
+    with FolderLock(out, "lego-min collect"):  # a second collection into this folder is refused, naming this one
+        return _collect_locked(out, config, demo_config, toys, shard_index, shard_count)
+
+
+def _collect_locked(out: Path, config: CollectConfig, demo_config, toys: list, shard_index: int, shard_count: int) -> Path:
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
     done = recording.completed_episode_ids(out)
@@ -564,11 +571,14 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
         _worker((str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
         bar.close()
         return
+    from lego_min.locks import die_with_parent
+
     context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
     with context.Manager() as manager:
         queue = manager.Queue()
         chunks = _split(todo, config.workers)
-        with context.Pool(len(chunks)) as pool:
+        # workers die with this process: killed, it must not leave them writing into the folder
+        with context.Pool(len(chunks), initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
             pending = pool.map_async(_worker, [(str(out), c, demo_dict, sorted(done), config.seed,
                                                 config.max_attempts_per_demo, queue) for c in chunks])
             while not pending.ready() or not queue.empty():

@@ -160,10 +160,12 @@ def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAME
         for k, ids in enumerate(by_toy.values()):
             chunks[k % workers].extend(ids)
         chunks = [c for c in chunks if c]
+        from lego_min.locks import die_with_parent
+
         context = mp.get_context("spawn")
         with context.Manager() as manager:
             queue = manager.Queue()
-            with context.Pool(len(chunks)) as pool:
+            with context.Pool(len(chunks), initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
                 pending = pool.map_async(_render_worker, [(str(dataset_dir), c, image_size, tuple(cameras), scene_overrides, queue) for c in chunks])
                 while not pending.ready() or not queue.empty():
                     try:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,10 +99,9 @@ class FeatureCache:
 
         try:
             return h5py.File(self.path / FEATURES_FILE, "r")
-        except OSError as error:  # HDF5 locks a file while a writer has it open
-            raise OSError(f"cannot read {self.path / FEATURES_FILE}: it is being written by a running "
-                          f"`lego-min features` / build_feature_cache (wait for it), or it is corrupt (delete the "
-                          f"folder and rebuild). ({error})") from error
+        except OSError as error:  # builds swap the file in whole, so this is damage, not a build in progress
+            raise OSError(f"cannot read {self.path / FEATURES_FILE}: the file is damaged; rerun `lego-min features` "
+                          f"(or build_feature_cache), which reports the damage and rebuilds it. ({error})") from error
 
     def __contains__(self, episode_id) -> bool:
         return str(episode_id) in self.episode_ids
@@ -116,6 +116,83 @@ class FeatureCache:
                 raise KeyError(f"episode {episode_id!r} is not in the cache {self.path}; run build_feature_cache "
                                "with this dataset (it adds missing episodes).")
             return {key: f[name][key][()] for key in (self.kind, "visible", "state", "action")}
+
+
+# A build writes each finished episode to its own small file under parts/ (atomically: a kill loses at most the
+# episode in progress), and merges them into features.h5 at the end, again atomically. A rerun after a kill
+# keeps the parts; a features.h5 damaged by an older build is reported and rebuilt.
+PARTS_DIR = "parts"
+
+
+def _complete_episodes(path: Path) -> dict[str, int]:
+    """{group name: length} of the complete episodes of a features.h5 (empty if absent; a damaged one is removed)."""
+    import h5py
+
+    if not path.exists():
+        return {}
+    try:
+        with h5py.File(path, "r") as f:
+            return {name: int(f[name]["state"].shape[0]) for name in f if f[name].attrs.get("complete", False)}
+    except (OSError, KeyError) as error:
+        print(f"features: {path} is damaged (a build was cut short before this version wrote caches atomically): "
+              f"rebuilding it ({error})")
+        path.unlink()
+        return {}
+
+
+def _complete_parts(folder: Path) -> dict[str, int]:
+    import h5py
+
+    found = {}
+    for part in sorted((folder / PARTS_DIR).glob("ep_*.h5")):
+        with h5py.File(part, "r") as f:
+            for name in f:
+                found[name] = int(f[name]["state"].shape[0])
+    return found
+
+
+def _write_part(folder: Path, episode_id, data: dict[str, np.ndarray]) -> None:
+    import h5py
+
+    parts = folder / PARTS_DIR
+    parts.mkdir(exist_ok=True)
+    name = _group(episode_id)
+    path = parts / f"ep_{name[3:]}.h5"
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        entry = f.create_group(name)
+        for key, value in data.items():
+            entry.create_dataset(key, data=np.ascontiguousarray(value))
+        entry.attrs["complete"] = True
+    os.replace(tmp, path)
+
+
+def _merge_parts(folder: Path) -> None:
+    """Fold parts/ into features.h5: a new file holding the old episodes and the parts, swapped in at once."""
+    import h5py
+
+    parts = sorted((folder / PARTS_DIR).glob("ep_*.h5")) if (folder / PARTS_DIR).exists() else []
+    if not parts:
+        return
+    target = folder / FEATURES_FILE
+    tmp = target.with_name(target.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as merged:
+        fresh = set()
+        for part in parts:
+            with h5py.File(part, "r") as f:
+                for name in f:
+                    f.copy(f[name], merged, name=name)
+                    fresh.add(name)
+        if target.exists():
+            with h5py.File(target, "r") as old:
+                for name in old:
+                    if name not in fresh and old[name].attrs.get("complete", False):
+                        old.copy(old[name], merged, name=name)
+    os.replace(tmp, target)
+    for part in parts:
+        part.unlink()
+    for leftover in (folder / PARTS_DIR).glob("*.tmp*"):  # a part cut short by a kill
+        leftover.unlink()
 
 
 def _frame_masks(source: MaskSource, rgb: np.ndarray, gt: np.ndarray | None, episode_id, camera) -> np.ndarray:
@@ -175,9 +252,6 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
     Each cache is the one `build_feature_cache(..., pooling)` builds (same key, same values), but mean, CLS and
     attention pooling share one ViT pass per frame, so all four poolings cost two passes instead of four.
     """
-    import h5py
-    from tqdm.auto import tqdm
-
     unknown = [p for p in poolings if p not in POOLINGS]
     if unknown or not poolings:
         raise ValueError(f"unknown pooling(s) {unknown or poolings!r}; choose from {POOLINGS}.")
@@ -212,42 +286,44 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
     shared = [p for p in poolings if p != "detpool"]
     if shared:
         passes.append((VisionEncoder(vit, "mean", patch_threshold), shared, True))
+    from lego_min.locks import FolderLock
+
+    with FolderLock(dataset_root(ds), "feature build"):  # one build per dataset at a time
+        _build_passes(ds, passes, folders, cameras, source, batch_size, device, progress)
+        for pooling in poolings:
+            _merge_parts(folders[pooling][0])
+    return {pooling: FeatureCache(folders[pooling][0]) for pooling in poolings}
+
+
+def _build_passes(ds, passes, folders, cameras, source, batch_size, device, progress) -> None:
+    from tqdm.auto import tqdm
+
     lengths = {r["episode_id"]: r.get("length") for r in ds.records}
     for encoder, group, from_tokens in passes:
         encoder = encoder.to(device).eval()
-        files = {p: h5py.File(folders[p][0] / FEATURES_FILE, "a") for p in group}
-        try:
-            def up_to_date(f, e):  # complete, and as long as the dataset says (a re-rendered dataset is recomputed)
-                entry = f.get(_group(e))
-                return (entry is not None and entry.attrs.get("complete", False)
-                        and (lengths[e] is None or entry["state"].shape[0] == lengths[e]))
+        # what is already done: complete episodes of the merged file, and parts a cut-short build left
+        done = {p: {**_complete_episodes(folders[p][0] / FEATURES_FILE), **_complete_parts(folders[p][0])} for p in group}
 
-            todo = [e for e in episode_ids(ds) if not all(up_to_date(files[p], e) for p in group)]
-            for episode_id in tqdm(todo, desc=f"features {'+'.join(group)}", disable=not progress or not todo):
-                episode = ds.load_episode(episode_id)
-                missing = [c for c in cameras if c not in episode["rgb"]]
-                if missing:
-                    raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
-                T = len(episode["state"])
-                # all cameras in one stream of frames, so every forward pass gets a full batch
-                rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])
-                masks = np.concatenate([_frame_masks(source, np.asarray(episode["rgb"][c]),
-                                                     episode.get("mask", {}).get(c), episode_id, c) for c in cameras])
-                out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=from_tokens)
-                visible = visible.reshape(len(cameras), T).T
-                for pooling in group:
-                    values = _FROM_TOKENS[pooling](out) if from_tokens else out
-                    values = values.reshape(len(cameras), T, *values.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
-                    f, name = files[pooling], _group(episode_id)
-                    if name in f:  # an interrupted or outdated earlier build
-                        del f[name]
-                    entry = f.create_group(name)
-                    entry.create_dataset(folders[pooling][1], data=np.ascontiguousarray(values))
-                    entry.create_dataset("visible", data=np.ascontiguousarray(visible))
-                    entry.create_dataset("state", data=np.asarray(episode["state"], dtype=np.float32))
-                    entry.create_dataset("action", data=np.asarray(episode["action"], dtype=np.float32))
-                    entry.attrs["complete"] = True
-        finally:
-            for f in files.values():
-                f.close()
-    return {pooling: FeatureCache(folders[pooling][0]) for pooling in poolings}
+        def up_to_date(pooling, e):  # complete, and as long as the dataset says (a re-rendered dataset is recomputed)
+            length = done[pooling].get(_group(e))
+            return length is not None and (lengths[e] is None or length == lengths[e])
+
+        todo = [e for e in episode_ids(ds) if not all(up_to_date(p, e) for p in group)]
+        for episode_id in tqdm(todo, desc=f"features {'+'.join(group)}", disable=not progress or not todo):
+            episode = ds.load_episode(episode_id)
+            missing = [c for c in cameras if c not in episode["rgb"]]
+            if missing:
+                raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
+            T = len(episode["state"])
+            # all cameras in one stream of frames, so every forward pass gets a full batch
+            rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])
+            masks = np.concatenate([_frame_masks(source, np.asarray(episode["rgb"][c]),
+                                                 episode.get("mask", {}).get(c), episode_id, c) for c in cameras])
+            out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=from_tokens)
+            visible = visible.reshape(len(cameras), T).T
+            for pooling in group:
+                values = _FROM_TOKENS[pooling](out) if from_tokens else out
+                values = values.reshape(len(cameras), T, *values.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
+                _write_part(folders[pooling][0], episode_id, {
+                    folders[pooling][1]: values, "visible": visible,
+                    "state": np.asarray(episode["state"], dtype=np.float32), "action": np.asarray(episode["action"], dtype=np.float32)})
