@@ -187,6 +187,25 @@ def test_cuboid_demo_succeeds_and_is_recorded(cuboid_dataset):
 
 @pytest.mark.sim
 @pytest.mark.slow
+def test_a_deleted_corrupt_episode_is_collected_again(cuboid_dataset, tmp_path):
+    """Issue 10: following the advice "delete it and re-run" used to shrink the dataset for good."""
+    import shutil
+
+    from lego_min.sim.demos import CollectConfig, collect_demos
+
+    copy = tmp_path / "ds"
+    shutil.copytree(cuboid_dataset, copy)
+    before = {e["episode_id"]: e for e in read_json(copy / "trajectories.json")["episodes"]}
+    (copy / "episodes" / "ep_000001.h5").unlink()  # as a user deletes a corrupt episode file
+    collect_demos(CollectConfig(out=copy, toys=str(cuboid_dataset.parent / "toys.json"), demos_per_toy=2, workers=1,
+                                progress=False))
+    after = {e["episode_id"]: e for e in read_json(copy / "trajectories.json")["episodes"]}
+    assert sorted(after) == sorted(before) == [0, 1]
+    assert after[1]["reset_kwargs"] == before[1]["reset_kwargs"]  # the same seeds give the same demo back
+
+
+@pytest.mark.sim
+@pytest.mark.slow
 def test_replaying_actions_from_the_recorded_reset_reproduces_the_object_trajectory(cuboid_dataset):
     from lego_min.sim.env import SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec

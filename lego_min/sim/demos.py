@@ -434,8 +434,11 @@ def _worker(args) -> list[dict]:
     for toy_index, toy_dict, first_episode_id, first_demo_index, n_demos, stats_name in jobs:
         toy = Toy.from_dict(toy_dict)
 
-        def store(episode, _queue=queue):
+        written = []
+
+        def store(episode, _queue=queue, _written=written):
             recording.write_episode(out, episode)
+            _written.append(episode.episode_id)
             if _queue is not None:
                 _queue.put(("episode", episode.toy_id))
 
@@ -445,6 +448,9 @@ def _worker(args) -> list[dict]:
         stats_dict = asdict(stats)
         stats_dict["cpu_seconds"] = time.process_time() - cpu0  # this toy's cost without start-up or contention
         stats_path = Path(out) / "stats" / f"{stats_name}.json"
+        # the episodes this toy has on disk: one deleted later (a corrupt file) makes the toy unfinished again
+        earlier = recording.read_json(stats_path).get("episodes", []) if stats_path.exists() else []
+        stats_dict["episodes"] = sorted(set(earlier) | set(written))
         stats_path.parent.mkdir(parents=True, exist_ok=True)
         recording.atomic_write_text(stats_path, json.dumps(stats_dict))
         all_stats.append(stats_dict)
@@ -480,8 +486,7 @@ def _collect_locked(out: Path, config: CollectConfig, demo_config, toys: list, s
     _check_run_matches(out, config, toys)
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
     done = recording.completed_episode_ids(out)
-    # a toy is finished when its stats file exists (written after its last attempt), even if it fell short
-    finished = {p.stem for p in (out / "stats").glob("*.json")}
+    finished = _finished_jobs(out / "stats", done)
     todo = [(i, t, i * config.demos_per_toy, 0, config.demos_per_toy, t["toy_id"]) for i, t in mine
             if t["toy_id"] not in finished and any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
     wanted = len(mine) * config.demos_per_toy
@@ -503,6 +508,20 @@ def _collect_locked(out: Path, config: CollectConfig, demo_config, toys: list, s
         render_observations(out, image_size=config.image_size, cameras=config.cameras, workers=config.workers,
                             progress=config.progress)
     return out
+
+
+def _finished_jobs(stats_dir: Path, done: set[int]) -> set[str]:
+    """A toy (or extra demo) is finished when its stats file exists (written after its last attempt), even if it
+    fell short, unless an episode it wrote is gone (deleted as corrupt): then it collects that episode again."""
+    finished = set()
+    for path in sorted(stats_dir.glob("*.json")):
+        wrote = recording.read_json(path).get("episodes")  # None: a file of an older version, which did not say
+        gone = [e for e in wrote or [] if e not in done]
+        if gone:
+            print(f"collect: {path.stem}'s episode(s) {gone} are no longer on disk: collecting them again")
+        else:
+            finished.add(path.stem)
+    return finished
 
 
 def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
@@ -545,7 +564,7 @@ def _top_up(out: Path, toys: list, config: CollectConfig, demo_dict) -> None:
         missing = config.min_demos - len(done)
         if missing <= 0:
             return
-        tried = {p.stem for p in (out / "stats" / "extra").glob("*.json")}
+        tried = _finished_jobs(out / "stats" / "extra", done)
         jobs = [job for job in extra_demo_jobs(toys, config.demos_per_toy, done) if Path(job[5]).name not in tried]
         if not jobs:
             print(f"collect: {len(done)} demos, short of --min-demos {config.min_demos}: every extra demo was tried")
