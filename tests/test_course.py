@@ -145,3 +145,32 @@ def test_each_exercise_is_graded_on_its_own(tmp_path, source, exercise):
     assert report.results, f"no graded test ran for Exercise {exercise.id}"
     failed = [f"{r.nodeid}: {r.outcome} {r.message}" for r in report.results if not r.passed]
     assert not failed, f"Exercise {exercise.id} solved alone still fails:\n" + "\n".join(failed)
+
+
+def test_course_start_gives_the_student_a_folder_of_their_own(tmp_path):
+    """Issue 11: a student edits their own copy in work/, never a generated file, and grading reads it."""
+    from lego_min.course.build import CHAPTERS_DIR, GENERATED_NOTICE, start_work
+    from lego_min.course.loader import load_chapter
+
+    copied, kept = start_work(CHAPTERS_DIR, tmp_path / "work")
+    assert [p.name for p in copied] == [p.name for p in sorted(CHAPTERS_DIR.glob("[0-9][0-9]_*.py"))] and not kept
+    first = copied[0].read_text()
+    assert first.startswith("# Your copy of chapter 1: write your answers") and "lego-min grade 1" in first.splitlines()[1]
+    assert "GENERATED FILE" not in first and "do not edit" not in first
+    assert first.split("\n", 2)[2] == (CHAPTERS_DIR / copied[0].name).read_text()[len(GENERATED_NOTICE.format(name=copied[0].name, number=1)):]
+    copied[0].write_text(first + "\nMY_ANSWER = 42\n")  # the student works
+    again, kept = start_work(CHAPTERS_DIR, tmp_path / "work")
+    assert not again and copied[0] in kept and "MY_ANSWER = 42" in copied[0].read_text()  # never overwritten
+    assert load_chapter(1, "work", tmp_path).MY_ANSWER == 42  # and it is what grading loads
+
+
+def test_course_notebook_keeps_existing_notebooks(tmp_path):
+    from lego_min.course.notebook import write_notebooks
+
+    written, kept = write_notebooks(REPO_ROOT / "chapters", tmp_path)
+    assert written and not kept
+    written[0].write_text("{my answers}")
+    again, kept = write_notebooks(REPO_ROOT / "chapters", tmp_path)
+    assert written[0] in kept and written[0].read_text() == "{my answers}"
+    write_notebooks(REPO_ROOT / "chapters", tmp_path, overwrite=True)
+    assert written[0].read_text() != "{my answers}"

@@ -34,6 +34,32 @@ GENERATED_NOTICE = (
 )
 
 
+WORK_DIR = REPO_ROOT / "work"  # the student's copies; git ignores it and no test reads it
+STUDENT_NOTICE = (
+    "# Your copy of chapter {number}: write your answers in this file (it is yours; nothing regenerates it).\n"
+    "# Each exercise raises NotImplementedError until you fill it in. Grade it with `lego-min grade {number}`.\n"
+)
+
+
+def start_work(chapters_dir: Path = CHAPTERS_DIR, work_dir: Path = WORK_DIR) -> tuple[list[Path], list[Path]]:
+    """Copy the student chapters into work_dir with the student's header; (copied, kept). A file already in
+    work_dir holds the student's answers and is never overwritten (new chapters are added beside it)."""
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    copied, kept = [], []
+    for chapter in sorted(Path(chapters_dir).glob("[0-9][0-9]_*.py")):
+        target = work_dir / chapter.name
+        if target.exists():
+            kept.append(target)
+            continue
+        text = chapter.read_text(encoding="utf-8")
+        notice = GENERATED_NOTICE.format(name=chapter.name, number=chapter_number(chapter))
+        body = text[len(notice):] if text.startswith(notice) else text
+        target.write_text(STUDENT_NOTICE.format(number=chapter_number(chapter)) + body, encoding="utf-8")
+        copied.append(target)
+    return copied, kept
+
+
 class ChapterFormatError(ValueError):
     """A solution file whose exercise markers cannot be turned into a student chapter."""
 

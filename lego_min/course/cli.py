@@ -9,7 +9,7 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
-from lego_min.course.build import CHAPTERS_DIR, SOLUTIONS_DIR, build_chapter, build_chapters, solution_files
+from lego_min.course.build import CHAPTERS_DIR, SOLUTIONS_DIR, WORK_DIR, build_chapter, build_chapters, solution_files, start_work
 from lego_min.paths import REPO_ROOT
 
 
@@ -23,19 +23,38 @@ class Build:
 
 
 @dataclass
+class Start:
+    """Copy the chapters into work/, your own folder: write your answers there; `lego-min grade N` grades it."""
+
+    out: Path = WORK_DIR
+    """where your copies go (git ignores work/); a file already there is yours and is never overwritten"""
+
+
+@dataclass
 class Notebook:
     """Write Jupyter notebooks (.ipynb, no outputs) from the chapters."""
 
-    source: Literal["chapters", "solutions"] = "chapters"
+    source: Literal["chapters", "solutions", "work"] = "chapters"
     out: Path = REPO_ROOT / "notebooks"
+    force: bool = False
+    """replace notebooks that already exist (they may hold your answers: without --force they are kept)"""
 
 
 def run_course(argv: list[str], prog: str) -> int:
     command = tyro.cli(
-        Union[Annotated[Build, tyro.conf.subcommand("build")], Annotated[Notebook, tyro.conf.subcommand("notebook")]],
+        Union[Annotated[Build, tyro.conf.subcommand("build")], Annotated[Start, tyro.conf.subcommand("start")],
+              Annotated[Notebook, tyro.conf.subcommand("notebook")]],
         args=argv,
         prog=prog,
     )
+    if isinstance(command, Start):
+        copied, kept = start_work(CHAPTERS_DIR, command.out)
+        for path in copied:
+            print(f"wrote {path}")
+        for path in kept:
+            print(f"kept {path} (your answers; delete it yourself to start that chapter over)")
+        print(f"write your answers in {command.out}/NN_*.py, then `lego-min grade N` grades them")
+        return 0
     if isinstance(command, Build):
         if command.check:
             stale = [
@@ -52,8 +71,12 @@ def run_course(argv: list[str], prog: str) -> int:
         return 0
     from lego_min.course.notebook import write_notebooks
 
-    for path in write_notebooks(REPO_ROOT / command.source, command.out):
+    source = WORK_DIR if command.source == "work" else REPO_ROOT / command.source
+    written, kept = write_notebooks(source, command.out, overwrite=command.force)
+    for path in written:
         print(f"wrote {path}")
+    for path in kept:
+        print(f"kept {path} (it exists and may hold your answers; --force replaces it)")
     return 0
 
 
@@ -62,8 +85,9 @@ class Grade:
     """Grade a chapter's exercises (a fresh pytest process) and print the score table."""
 
     chapter: tyro.conf.Positional[int]
-    source: Literal["chapters", "solutions"] = "chapters"
-    """grade the student files (chapters/) or the reference answers (solutions/)"""
+    source: Literal["auto", "work", "chapters", "solutions"] = "auto"
+    """auto: your copy in work/ when you have one (`lego-min course start`), else chapters/; or the reference
+    answers (solutions/)"""
     gradescope: Path | None = None
     """also write a Gradescope-style results.json here"""
 
@@ -71,9 +95,14 @@ class Grade:
 def run_grade(argv: list[str], prog: str) -> int:
     from lego_min.course.grading import run_graded_tests
 
+    from lego_min.course.loader import chapter_path
+
     args = tyro.cli(Grade, args=argv, prog=prog)
-    report = run_graded_tests(args.chapter, args.source)
-    print(f"Chapter {args.chapter}\n")
+    source = args.source
+    if source == "auto":
+        source = "work" if list(WORK_DIR.glob(f"{args.chapter:02d}_*.py")) else "chapters"
+    report = run_graded_tests(args.chapter, source)
+    print(f"Chapter {args.chapter}: {chapter_path(args.chapter, source)}\n")
     print(report.table())
     if args.gradescope:
         args.gradescope.parent.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,7 @@ from types import ModuleType
 
 from lego_min.paths import REPO_ROOT
 
-SOURCES = ("chapters", "solutions")
+SOURCES = ("chapters", "solutions", "work")  # work/: the student's own copies (`lego-min course start`)
 
 
 def chapter_path(number: int, source: str = "chapters", root: Path = REPO_ROOT) -> Path:
@@ -22,7 +22,7 @@ def chapter_path(number: int, source: str = "chapters", root: Path = REPO_ROOT) 
 
 
 def load_chapter(number: int, source: str = "chapters", root: Path = REPO_ROOT) -> ModuleType:
-    """Load chapter `number` from chapters/ or solutions/ as a fresh module.
+    """Load chapter `number` from chapters/, solutions/ or work/ as a fresh module.
 
     The module's __name__ is not "__main__", so cells guarded by `if __name__ == "__main__":` do not run.
     """

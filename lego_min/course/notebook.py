@@ -46,14 +46,17 @@ def percent_to_notebook(text: str) -> nbformat.NotebookNode:
     return notebook
 
 
-def write_notebooks(source_dir: Path, out_dir: Path) -> list[Path]:
-    """Write one .ipynb per chapter file in `source_dir`; returns the paths written."""
+def write_notebooks(source_dir: Path, out_dir: Path, overwrite: bool = False) -> tuple[list[Path], list[Path]]:
+    """Write one .ipynb per chapter file in `source_dir`; returns (written, kept). An existing notebook may hold a
+    student's answers, so it is kept unless `overwrite`."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    written, kept = [], []
     for path in sorted(Path(source_dir).glob("[0-9][0-9]_*.py")):
-        notebook = percent_to_notebook(path.read_text(encoding="utf-8"))
         target = out_dir / (path.stem + ".ipynb")
-        nbformat.write(notebook, target)
+        if target.exists() and not overwrite:
+            kept.append(target)
+            continue
+        nbformat.write(percent_to_notebook(path.read_text(encoding="utf-8")), target)
         written.append(target)
-    return written
+    return written, kept
