@@ -369,7 +369,7 @@ def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
 def step_report(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
     from lego_min.report import write_report
 
-    return {"report": str(write_report(run, profile))}
+    return {"report": str(write_report(run, profile, STEPS))}
 
 
 STEP_FUNCTIONS = {

@@ -9,16 +9,7 @@ from pathlib import Path
 
 from lego_min.policy import stats
 
-# Table "Results of zero-shot grasping in simulation" of the paper: success % by number of demos.
-PAPER_DEMOS = (250, 500, 1000, 1500, 2000, 2500)
-PAPER_SIM_TABLE = {
-    "attn": (34.71, 40.10, 44.23, 48.27, 49.81, 51.63),
-    "cls": (24.71, 20.29, 36.92, 41.44, 42.40, 49.81),
-    "mean": (32.98, 30.38, 36.15, 39.90, 40.29, 40.58),
-    "detpool": (56.63, 68.17, 71.15, 74.62, 76.83, 80.00),
-}
-POOLING_NAMES = {"oracle": "Oracle (true object state)", "detpool": "Det Pooling", "attn": "Attn Pooling",
-                 "cls": "CLS Pooling", "mean": "Mean Pooling"}
+from lego_min.paper import PAPER_DEMOS, PAPER_SIM_TABLE, POOLING_NAMES
 
 
 def load_results(run, validation: bool = False) -> dict[str, dict]:
@@ -169,10 +160,9 @@ def _figure(root: Path, path: Path | str | None, caption: str) -> str:
     return f"![{caption}]({os.path.relpath(path, root)})\n*{caption}*\n"
 
 
-def write_report(run, profile) -> Path:
-    """Write <run>/report.md (and its figures) from the step records and eval_info files; returns its path."""
-    from lego_min.pipeline import STEPS
-
+def write_report(run, profile, steps: tuple[str, ...]) -> Path:
+    """Write <run>/report.md (and its figures) from the step records and eval_info files; returns its path.
+    `steps`: the pipeline's steps in order, for the timing table (passed in: the report does not import the pipeline)."""
     root = Path(run.root)
     results = load_results(run)
     parts = [f"# lego-min pipeline report: profile `{profile.name}`\n", f"{profile.notes}\n"]
@@ -192,7 +182,7 @@ def write_report(run, profile) -> Path:
         f"execute {profile.execute_steps} of K={profile.chunk} actions per chunk, time limit {profile.max_steps} steps\n"
     )
     parts.append("## Where the time went\n")
-    parts.append(timing_table(run, STEPS) + "\n")
+    parts.append(timing_table(run, steps) + "\n")
     if results:
         any_info = next(iter(results.values()))
         split = any_info["aggregated"].get("step_ms", {})

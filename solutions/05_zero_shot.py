@@ -39,7 +39,7 @@ from collections import defaultdict
 import numpy as np
 
 # The paper's simulation table (success %, mean over YCB objects x 16 grid placements), by number of demos.
-from lego_min.report import PAPER_DEMOS, PAPER_SIM_TABLE, POOLING_NAMES
+from lego_min.paper import PAPER_DEMOS, PAPER_SIM_TABLE, POOLING_NAMES
 
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # metres, around the workspace centre (paper appendix)
 SUCCESS_HEIGHT = 0.3  # metres
