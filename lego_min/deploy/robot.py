@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.sim.cameras import POLICY_CAMERAS
+
 PANDA_MAX_OPENING = 0.08  # m, both fingers: the range of the policy's state[7]
 
 
@@ -58,7 +60,7 @@ class Robot:
 class SimRobot(Robot):
     """The evaluation's LegoPick scene as a robot. `start(...)` resets it exactly as `lego-min eval` would."""
 
-    def __init__(self, image_size: int = 128, cameras=("left", "right"), max_steps: int = 200):
+    def __init__(self, image_size: int = 128, cameras=POLICY_CAMERAS, max_steps: int = 200):
         self.image_size, self.cameras, self.max_steps = image_size, tuple(cameras), max_steps
         self.control_hz = 20.0  # the env's control rate
         self._env, self._object_id, self._obs, self._info, self._steps = None, None, None, None, 0

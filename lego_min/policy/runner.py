@@ -21,7 +21,7 @@ import torch
 from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
 from lego_min.policy.normalize import from_delta
 
-DEFAULT_CAMERAS = ("left", "right")
+from lego_min.sim.cameras import POLICY_CAMERAS as DEFAULT_CAMERAS  # the one definition
 
 
 def load_frozen_encoder(features_meta: dict):

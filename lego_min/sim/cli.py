@@ -8,6 +8,8 @@ from pathlib import Path
 
 import tyro
 
+from lego_min.sim.cameras import POLICY_CAMERAS
+
 
 @dataclass
 class RenderArgs:
@@ -15,7 +17,7 @@ class RenderArgs:
 
     dataset: Path  # a folder written by `lego-min collect`
     image_size: int = 128
-    cameras: tuple[str, ...] = ("left", "right")  # add "wrist" for the hand camera
+    cameras: tuple[str, ...] = POLICY_CAMERAS  # add "wrist" for the hand camera
     workers: int = 1
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from lego_min.sim.grasps import GraspConfig, Grasp, diverse_order, offset_pose, outside_jaw, sample_grasps
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
+from lego_min.sim.cameras import POLICY_CAMERAS
 
 GRASP_CHOICES = ("diverse", "best")
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
@@ -369,7 +370,7 @@ class CollectConfig:
     shard: str = "0/1"  # "i/n": this job collects toys i, i+n, i+2n, ...
     render: bool = False  # render observations_<size>.h5 after planning
     image_size: int = 128
-    cameras: tuple[str, ...] = ("left", "right")
+    cameras: tuple[str, ...] = POLICY_CAMERAS
     seed: int = 0
     max_attempts_per_demo: int = 6
     min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others

@@ -23,7 +23,7 @@ import numpy as np
 
 from lego_min.sim import recording
 
-DEFAULT_CAMERAS = ("left", "right")
+from lego_min.sim.cameras import POLICY_CAMERAS as DEFAULT_CAMERAS
 
 
 @dataclass

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from lego_min.sim.cameras import POLICY_CAMERAS
+
 from .masks import DEFAULT_PATCH_THRESHOLD
 
 
@@ -25,7 +27,7 @@ class FeaturesConfig:
     data: str  # the demo dataset folder
     encoder: str  # a `lego-min pretrain` folder, an MAE/MVP .pth or a timm state dict
     pooling: Literal["detpool", "mean", "cls", "attn"] = "detpool"  # attn stores the output tokens (float16)
-    cameras: tuple[str, ...] = ("left", "right")
+    cameras: tuple[str, ...] = POLICY_CAMERAS
     patch_threshold: float = DEFAULT_PATCH_THRESHOLD
     mask_source: str = "gt"  # gt | box | grabcut | noisy-box:IOU[:seed=N]
     image_size: int = 128

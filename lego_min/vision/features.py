@@ -37,8 +37,7 @@ from .pooling import POOLINGS, VisionEncoder
 from .pretrained import load_encoder, state_dict_digest
 
 CACHE_VERSION = 1
-# Mirrors lego_min.sim.POLICY_CAMERAS (not imported: that would load ManiSkill just to read two names).
-POLICY_CAMERAS = ("left", "right")
+from lego_min.sim.cameras import POLICY_CAMERAS  # numpy only: no ManiSkill start-up
 FEATURES_FILE = "features.h5"
 META_FILE = "meta.json"
 
