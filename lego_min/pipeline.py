@@ -153,6 +153,9 @@ class PipelineConfig:
     """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state)"""
     reach_noise: float | None = None
     """override the profile's DART noise (rad) on the training demos' reach; the validation demos stay clean"""
+    demos_per_toy: int | None = None
+    """override the profile's demos per toy (the paper's scaling axis); a profile that tops up to a number of
+    demos (course: 500) tops up to n_toys x this instead"""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -455,15 +458,8 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     return run
 
 
-def run(argv: list[str], prog: str) -> int:
-    """`lego-min pipeline --profile quick|course|paper`."""
-    import tyro
-
-    from lego_min.rendering import configure_vulkan
-
-    configure_vulkan()
-    config = tyro.cli(PipelineConfig, args=argv, prog=prog)
-    profile = PROFILES[config.profile]
+def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
+    """The profile with the command line's overrides (each checked; a bad one exits with a message)."""
     if config.episodes_per_object is not None:
         if config.episodes_per_object < 1:
             raise SystemExit(f"--episodes-per-object must be >= 1, got {config.episodes_per_object}")
@@ -476,6 +472,23 @@ def run(argv: list[str], prog: str) -> int:
         if config.reach_noise < 0:
             raise SystemExit(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
         profile = dataclasses.replace(profile, reach_noise=config.reach_noise)
+    if config.demos_per_toy is not None:
+        if config.demos_per_toy < 1:
+            raise SystemExit(f"--demos-per-toy must be >= 1, got {config.demos_per_toy}")
+        profile = dataclasses.replace(profile, demos_per_toy=config.demos_per_toy,
+                                      min_demos=profile.n_toys * config.demos_per_toy if profile.min_demos else 0)
+    return profile
+
+
+def run(argv: list[str], prog: str) -> int:
+    """`lego-min pipeline --profile quick|course|paper`."""
+    import tyro
+
+    from lego_min.rendering import configure_vulkan
+
+    configure_vulkan()
+    config = tyro.cli(PipelineConfig, args=argv, prog=prog)
+    profile = with_overrides(PROFILES[config.profile], config)
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
     result = run_profile(profile, config)

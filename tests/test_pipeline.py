@@ -37,6 +37,15 @@ def test_demo_choices_invalidate_the_demos_step_and_speed_settings_do_not():
     assert all(pipeline._same_sizes(recorded, faster, step) for step in pipeline.STEPS)
 
 
+def test_command_line_overrides_of_a_profile():
+    course = pipeline.PROFILES["course"]
+    more = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=4, reach_noise=0.05))
+    assert (more.demos_per_toy, more.min_demos, more.reach_noise) == (4, 1000, 0.05) and more.n_toys == 250
+    assert pipeline.with_overrides(pipeline.PROFILES["quick"], pipeline.PipelineConfig(demos_per_toy=3)).min_demos == 0
+    with pytest.raises(SystemExit, match="--demos-per-toy"):
+        pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=0))
+
+
 def test_a_root_holding_another_profiles_run_is_refused_before_anything_is_written(tmp_path):
     """Issue 10: `--profile quick --root <a smoke run>` used to overwrite profile.json and toys.json first."""
     smoke = json.dumps(dataclasses.asdict(pipeline.PROFILES["smoke"]))
