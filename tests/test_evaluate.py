@@ -84,6 +84,16 @@ def test_paired_difference_with_one_trial_per_object_resamples_trials():
 # ---- protocol pieces ------------------------------------------------------------------------------------
 
 
+def test_the_gripper_command_can_be_snapped_to_its_sign():
+    from lego_min.policy.evaluate import executed_action
+
+    action = np.array([0.1, 0, 0, -2, 0, 2, 0.8, -0.35], np.float32)
+    assert executed_action(action, False) is action  # the paper's protocol: as regressed
+    snapped = executed_action(action, True)
+    assert snapped[7] == -1.0 and np.array_equal(snapped[:7], action[:7]) and action[7] == np.float32(-0.35)
+    assert executed_action(np.r_[action[:7], 0.02], True)[7] == 1.0
+
+
 def test_chunk_schedule_replans_every_execute_steps():
     assert [chunk_schedule(t, 8) for t in (0, 7, 8, 17)] == [(0, 0), (0, 7), (1, 0), (2, 1)]
     assert [chunk_schedule(t, 1)[1] for t in range(3)] == [0, 0, 0]

@@ -53,6 +53,9 @@ class EvalConfig:
     """trials per object: the first n grid placements; more than 16 repeats the grid with new yaws"""
     execute_steps: int = 8
     """actions of each predicted K-step chunk run open loop before the policy's next chunk is used"""
+    binarize_gripper: bool = False
+    """send the gripper command as +1 (open) or -1 (closed), its sign, as the demos do and as a robot client
+    does (chapter 7's safety layer); off: the regressed value as it is (a partly closed target)"""
     max_steps: int = 200
     """time limit in control steps"""
     workers: int = 1
@@ -249,8 +252,18 @@ def _placement_dict(placement) -> dict:
     return {"value": repr(placement)}
 
 
+def executed_action(action: np.ndarray, binarize_gripper: bool) -> np.ndarray:
+    """The action sent to the env: the policy's, with the gripper command snapped to its sign if asked."""
+    if not binarize_gripper:
+        return action
+    action = np.array(action, dtype=np.float32)
+    action[-1] = 1.0 if action[-1] > 0 else -1.0
+    return action
+
+
 def run_episode(
-    env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2
+    env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
+    binarize_gripper: bool = False,
 ) -> dict:
     """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
@@ -282,13 +295,14 @@ def run_episode(
             if execute_steps > len(chunk):
                 raise ValueError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
         t2 = time.perf_counter()
-        obs, reward, terminated, truncated, info = env.step(chunk[action_ix].astype(np.float32))
+        action = executed_action(chunk[action_ix], binarize_gripper)
+        obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
         t3 = time.perf_counter()
         timing["encoder_s"] += t1 - t0
         timing["policy_s"] += t2 - t1
         timing["env_s"] += t3 - t2  # physics and the rendering of the next observation
         steps = t + 1
-        trace.after_step(chunk[action_ix], steps)
+        trace.after_step(action, steps)
         if reward is not None:
             sum_reward += _to_float(reward)
             max_reward = max(max_reward, _to_float(reward))
@@ -397,7 +411,7 @@ def _run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
-        config["video_stride"],
+        config["video_stride"], config.get("binarize_gripper", False),
     )
     frames = result.pop("frames", None)
     episode = {**task, **result, "placement_pose": _placement_dict(placement), "time_s": time.perf_counter() - t0}
@@ -441,6 +455,7 @@ def _fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
         "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
         "objects": object_ids,
         "execute_steps": cfg.execute_steps,
+        "binarize_gripper": cfg.binarize_gripper,
         "max_steps": cfg.max_steps,
         "seed": cfg.seed,
         "image_size": cfg.image_size,
@@ -504,6 +519,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "encoder_checkpoint": str(cfg.encoder_checkpoint) if cfg.encoder_checkpoint else None,
         "toys_path": str(toys_path) if toys_path else None,
         "execute_steps": cfg.execute_steps,
+        "binarize_gripper": cfg.binarize_gripper,
         "max_steps": cfg.max_steps,
         "record_per_object": cfg.record_per_object,
         "video_stride": cfg.video_stride,
@@ -606,6 +622,7 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
             if VALIDATION_OBJECTS in cfg.objects else "each object walks the grid in GRID_ORDER from cell 0",
             "close_offset": "object's centre of mass minus the TCP (world frame, m) at the first closing command",
             "execute_steps": cfg.execute_steps,
+            "gripper_command": "binarised to its sign (+1 open, -1 closed)" if cfg.binarize_gripper else "as the policy regressed it",
             "max_steps": cfg.max_steps,
             "per_object_ci": "Wilson score, 95%",
             "mean_ci": aggregated.get("ci_method"),
