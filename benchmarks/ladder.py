@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--history-noise", type=float, default=0.0, help="std of noise on past states (TrainConfig.history_noise)")
     parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
     parser.add_argument("--execute-steps", type=int, default=8)
+    parser.add_argument("--raw-gripper", action="store_true",
+                        help="send the regressed gripper command as it is (the rungs measured before binarising was the default)")
     parser.add_argument("--max-steps", type=int, default=160)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--threads", type=int, default=2)
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         EvalConfig(checkpoint=checkpoint, objects=(VALIDATION_OBJECTS,), episodes_per_object=1,
                    execute_steps=args.execute_steps, max_steps=args.max_steps, workers=args.workers,
                    threads_per_worker=max(1, args.threads // args.workers), out=folder / "eval-val",
-                   record_per_object=0)
+                   record_per_object=0, binarize_gripper=not args.raw_gripper)
     )
     agg = info["aggregated"]
     result = {
@@ -104,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         "settings": {"pooling": args.pooling, "history": args.history, "epochs": args.epochs, "steps": steps,
                      "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
                      "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
-                     "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames},
+                     "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
+                     "binarize_gripper": not args.raw_gripper},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),
         "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),

@@ -51,6 +51,7 @@ class Profile:
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
     grasp_choice: str = "diverse"  # demos: "diverse" (each demo draws among the best grasps) or "best" (lego_min.sim.demos)
+    binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
@@ -352,6 +353,7 @@ def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
             EvalConfig(
                 checkpoint=Path(checkpoint), objects=objects, episodes_per_object=episodes_per_object,
                 execute_steps=profile.execute_steps, max_steps=profile.max_steps, workers=workers, out=out,
+                binarize_gripper=profile.binarize_gripper,
                 threads_per_worker=max(1, profile.threads // workers),
             )
         )
@@ -401,14 +403,20 @@ STEP_FIELDS = {
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
-    "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "eval_val_toys", "poolings"),
+    "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "eval_val_toys", "poolings",
+             "binarize_gripper"),
     "report": (),
 }
 
 
+# What a field meant in runs recorded before it existed (a field not listed here counts as equal).
+LEGACY_VALUES = {"binarize_gripper": False}
+
+
 def _same_sizes(recorded: dict, current: dict, step: str) -> bool:
-    """The recorded profile matches on every field this step depends on (one it does not know yet counts as equal)."""
-    return bool(recorded) and all(recorded.get(k, current[k]) == current[k] for k in STEP_FIELDS[step])
+    """The recorded profile matches on every field this step depends on (one it does not know yet counts as equal,
+    unless LEGACY_VALUES says what it was)."""
+    return bool(recorded) and all(recorded.get(k, LEGACY_VALUES.get(k, current[k])) == current[k] for k in STEP_FIELDS[step])
 
 
 def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
@@ -438,13 +446,14 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     redo, upstream_ran = set(config.redo), False
     for step in STEPS:
         record = run.record(step)
-        done = record is not None and _same_sizes(record.get("profile", {}), profile_json, step) and _outputs_exist(record)
+        changed = record is not None and not _same_sizes(record.get("profile", {}), profile_json, step)
+        done = record is not None and not changed and _outputs_exist(record)
         if done and step not in redo and not upstream_ran:
             print(f"[{profile.name}] {step}: done ({record['seconds']:.0f} s), skipping")
         else:
-            # fresh: redo from scratch (asked for, or an earlier step changed its inputs); otherwise an
-            # interrupted step resumes from what it left
-            fresh = step in redo or upstream_ran
+            # fresh: redo from scratch (asked for, its settings changed, or an earlier step changed its inputs);
+            # otherwise an interrupted step resumes from what it left
+            fresh = step in redo or upstream_ran or changed  # changed: this step's own settings differ from its record
             upstream_ran = True  # everything after a step that ran depends on it, so runs again too
             print(f"[{profile.name}] {step} ...", flush=True)
             t0 = time.perf_counter()

@@ -35,6 +35,10 @@ def test_demo_choices_invalidate_the_demos_step_and_speed_settings_do_not():
         assert not pipeline._same_sizes(recorded, current, "demos"), change
     faster = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, collect_workers=8, threads=8))))
     assert all(pipeline._same_sizes(recorded, faster, step) for step in pipeline.STEPS)
+    # a run recorded before the gripper option existed sent the raw command: its evaluation is out of date
+    older = {k: v for k, v in recorded.items() if k != "binarize_gripper"}
+    assert course.binarize_gripper and not pipeline._same_sizes(older, recorded, "eval")
+    assert pipeline._same_sizes(older, recorded, "train")
 
 
 def test_command_line_overrides_of_a_profile():

@@ -53,9 +53,10 @@ class EvalConfig:
     """trials per object: the first n grid placements; more than 16 repeats the grid with new yaws"""
     execute_steps: int = 8
     """actions of each predicted K-step chunk run open loop before the policy's next chunk is used"""
-    binarize_gripper: bool = False
-    """send the gripper command as +1 (open) or -1 (closed), its sign, as the demos do and as a robot client
-    does (chapter 7's safety layer); off: the regressed value as it is (a partly closed target)"""
+    binarize_gripper: bool = True
+    """send the gripper command as +1 (open) or -1 (closed), its sign: the demos only ever command these two,
+    and a robot client does the same (chapter 7's safety layer). --no-binarize-gripper sends the regressed
+    value as it is: a value between the two is a partly closed jaw, narrower while it descends"""
     max_steps: int = 200
     """time limit in control steps"""
     workers: int = 1
@@ -411,7 +412,7 @@ def _run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
-        config["video_stride"], config.get("binarize_gripper", False),
+        config["video_stride"], config["binarize_gripper"],
     )
     frames = result.pop("frames", None)
     episode = {**task, **result, "placement_pose": _placement_dict(placement), "time_s": time.perf_counter() - t0}
@@ -501,6 +502,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     config_path = out / CONFIG_FILE
     if config_path.exists():
         stored = json.loads(config_path.read_text())["fingerprint"]
+        stored = {"binarize_gripper": False, **stored}  # evaluations older than the option sent the raw command
         changed = sorted(k for k in fingerprint if k in stored and stored[k] != fingerprint[k])  # (older files lack "weights")
         if changed:
             raise ValueError(
