@@ -174,3 +174,17 @@ def test_course_notebook_keeps_existing_notebooks(tmp_path):
     assert written[0] in kept and written[0].read_text() == "{my answers}"
     write_notebooks(REPO_ROOT / "chapters", tmp_path, overwrite=True)
     assert written[0].read_text() != "{my answers}"
+
+
+def test_score_table_shows_the_whole_first_failure_and_how_to_see_more():
+    from lego_min.course.grading import GradeReport, TestResult
+
+    long = "assert [0, 0, 0, 1] == [0, 0, 1, 2]  (history of step 1 with C = 4: the expected value is at the end)"
+    report = GradeReport(chapter=4, source="work", results=[
+        TestResult("tests/graded/test_ch04_policy.py::test_windows_pad_the_start", "4.1", 2, "failed", long),
+        TestResult("tests/graded/test_ch04_policy.py::test_normalisation_statistics", "4.2", 2, "passed"),
+    ])
+    table = report.table()
+    assert long in table and "test_windows_pad_the_start" in table
+    assert table.splitlines()[-1] == "details of one exercise: .venv/bin/python -m pytest -m ex4_1 --chapter-source work"
+    assert "2/4" in table

@@ -52,16 +52,23 @@ class GradeReport:
         for result in self.results:
             by_exercise.setdefault(result.exercise, []).append(result)
         rows = [f"{'exercise':<10} {'points':>9}  {'result':<6}  first failure", "-" * 78]
+        failing = []
         for exercise in sorted(by_exercise, key=lambda e: tuple(int(x) for x in e.split("."))):
             results = by_exercise[exercise]
             earned = sum(r.points for r in results if r.passed)
             possible = sum(r.points for r in results)
             failures = [r for r in results if not r.passed]
             status = "pass" if not failures else "FAIL"
-            first = f"{failures[0].nodeid.split('::')[-1]}: {failures[0].message}" if failures else ""
-            rows.append(f"{exercise:<10} {earned:>4g}/{possible:<4g}  {status:<6}  {first[:90]}")
+            rows.append(f"{exercise:<10} {earned:>4g}/{possible:<4g}  {status:<6}  "
+                        + (failures[0].nodeid.split("::")[-1] if failures else ""))
+            if failures:  # the whole message, on its own lines: the expected value is usually at its end
+                rows += [f"{'':<29}{line}" for line in failures[0].message.splitlines() or [""]]
+                failing.append(exercise)
         rows.append("-" * 78)
         rows.append(f"{'total':<10} {self.earned:>4g}/{self.possible:<4g}  ({self.source}/)")
+        if failing:
+            marker = "ex" + failing[0].replace(".", "_")
+            rows.append(f"details of one exercise: .venv/bin/python -m pytest -m {marker} --chapter-source {self.source}")
         return "\n".join(rows)
 
     def gradescope(self) -> dict:
