@@ -372,6 +372,17 @@ if __name__ == "__main__":
 # - *Training three times longer* (30 epochs instead of 10, best-grasp demos): the training L1 falls from 0.052
 #   to 0.022 and the validation L1 from 0.079 to 0.061, yet DetPool succeeds 22.9 % (-2.1 points against the
 #   course run, 95 % CI -18.8 to +14.6). A closer fit, even one that generalises in L1, does not grasp more.
+# - *A four times wider policy* (the oracle with preset `small`, 3.3M parameters instead of 0.8M): 27.1 %
+#   against 25.0 %. The two differ on 13 of the 48 toys (7 one way, 6 the other): retraining alone moves a
+#   toy in or out, and capacity is not what 500 demos lack.
+# - *The gripper command, snapped to its sign.* The demos only ever command +1 (open) or -1 (closed); the
+#   regressed command passes through values in between around the moment of closing, and the env maps
+#   [-1, 1] linearly onto the finger targets, so +0.06 during the descent is a jaw 3.3 cm wide instead of
+#   8 cm, and -0.2 a grip that barely squeezes. Sending the sign instead (what a robot client does, and what
+#   chapter 7's safety layer does): DetPool 15 of 48 (31.2 %) against 12 (25.0 %), 3 toys gained and none
+#   lost (+6.2 points, 95 % CI +0.0 to +14.6); the oracle 11 against 11 (one gained, one lost). A small,
+#   principled gain: the evaluation sends the sign from here on (`EvalConfig.binarize_gripper`, on by
+#   default), and the table above was measured that way.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
