@@ -178,6 +178,8 @@ def deploy(config: DeployConfig) -> dict:
 
     if config.max_steps < 1 or config.execute_steps < 1 or config.episodes_per_object < 1 or config.episodes < 1:
         raise ValueError("--max-steps, --execute-steps, --episodes-per-object and --episodes must all be at least 1")
+    if config.robot == "droid" and config.droid_cameras is None:
+        raise ValueError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
     if config.masks not in ("gt", "server") and not config.masks.startswith("color:"):
         raise ValueError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
     if config.masks.startswith("color:"):

@@ -52,8 +52,14 @@ def read_config(path: Path) -> dict:
     """config.json of a checkpoint folder."""
     file = Path(path) / CONFIG_FILE
     if not file.exists():
+        if (Path(path) / "checkpoints" / "last" / CONFIG_FILE).exists():
+            raise FileNotFoundError(f"{path} is a training output folder; pass its checkpoint: {Path(path) / 'checkpoints' / 'last'}")
         raise FileNotFoundError(f"{file} not found: {path} is not a policy checkpoint folder (see `lego-min train`).")
-    config = json.loads(file.read_text())
+    try:
+        config = json.loads(file.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{file} is not valid JSON ({error}): the checkpoint is damaged; use another one "
+                         "(e.g. an earlier step under checkpoints/) or train again") from None
     if config.get("type") != "lego_policy":
         raise CheckpointMismatchError(f"{file} is not a lego_policy config (type={config.get('type')!r}).")
     return config

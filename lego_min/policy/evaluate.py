@@ -485,6 +485,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Run (or resume) the evaluation; writes and returns the eval_info dict."""
     checkpoint = Path(cfg.checkpoint)
     if not (checkpoint / "config.json").exists():
+        if (checkpoint / "checkpoints" / "last" / "config.json").exists():
+            raise FileNotFoundError(f"{checkpoint} is a training output folder; pass its checkpoint: {checkpoint / 'checkpoints' / 'last'}")
         raise FileNotFoundError(f"{checkpoint} is not a policy checkpoint (no config.json): run `lego-min train` first")
     if cfg.execute_steps < 1 or cfg.max_steps < 1 or cfg.workers < 1:
         raise ValueError("execute_steps, max_steps and workers must all be >= 1")

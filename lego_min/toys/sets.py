@@ -157,9 +157,14 @@ def load_toys(path) -> list[Toy]:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no toy file at {path}; write one with `lego-min toys --out {path.parent}`")
-    data = json.loads(path.read_text())
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error}); write it with `lego-min toys` or fix it by hand") from None
     if not isinstance(data, list):
         raise ValueError(f"{path} must hold a JSON list of toy dicts, got {type(data).__name__}")
+    if not data:
+        raise ValueError(f"{path} holds no toys: an empty list has nothing to collect, evaluate or print")
     toys = []
     for i, d in enumerate(data):
         try:

@@ -157,12 +157,21 @@ def load_encoder(path: str | Path, image_size: int | None = None) -> tuple[ViT, 
     """Build a ViT of the checkpoint's size (at `image_size`, default the checkpoint's own) and load it."""
     path = Path(path)
     config_path = (path if path.is_dir() else path.parent) / CONFIG_FILE
-    state = read_state_dict(path)
     if config_path.exists() and (path.is_dir() or path.name == CHECKPOINT_FILE):
-        config = ViTConfig.from_dict(json.loads(config_path.read_text())["vit"])
+        try:
+            meta = json.loads(config_path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{config_path} is not valid JSON ({error}); restore it or pretrain the encoder again") from None
+        if "vit" not in meta:
+            kind = "a policy checkpoint (from `lego-min train`)" if "policy" in meta else "not an encoder's config"
+            raise ValueError(f"{path} is {kind}, not an encoder: pass the folder `lego-min pretrain` wrote "
+                             "(its config.json has a \"vit\" entry), or an MAE / MVP / timm weights file")
+        config = ViTConfig.from_dict(meta["vit"])
         if image_size is not None and image_size != config.image_size:
             config = ViTConfig.from_dict({**config.to_dict(), "image_size": image_size})
+        state = read_state_dict(path)
     else:
+        state = read_state_dict(path)
         config = vit_config_from_state_dict(state, image_size=image_size)
     vit = ViT(config)
     report = load_pretrained(vit, state)
