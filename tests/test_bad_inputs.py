@@ -41,6 +41,13 @@ def _prepare(tmp: Path, checkpoint: Path) -> None:
     (tmp / "broken_ckpt" / "config.json").write_text("{not json")
     (tmp / "smoke_root").mkdir()
     (tmp / "smoke_root" / "profile.json").write_text(json.dumps({"name": "smoke"}))
+    weights = (checkpoint / "model.safetensors").read_bytes()
+    (tmp / "cut.safetensors").write_bytes(weights[:1000])  # a copy cut short
+    shutil.copytree(checkpoint, tmp / "cut_ckpt")
+    (tmp / "cut_ckpt" / "model.safetensors").write_bytes(weights[: len(weights) // 2])
+    from test_vision import write_demo_folder
+
+    write_demo_folder(tmp / "demos")
 
 
 def _cases(tmp: Path, checkpoint: Path) -> dict:
@@ -82,6 +89,15 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
                                                   None),
         "a pretraining mask ratio of 1": (["pretrain", "--data", "synthetic", "--mask-ratio", "1.0", "--out", tmp / "m1"],
                                           "mask_ratio"),
+        "a truncated --init weights file": (["pretrain", "--data", "synthetic", "--init", tmp / "cut.safetensors",
+                                             "--out", tmp / "m2", "--steps", "1"], "cut.safetensors cannot be read as weights"),
+        "a checkpoint with truncated weights": (["serve", "--checkpoint", tmp / "cut_ckpt"], "model.safetensors cannot be read"),
+        "an unknown camera": (["features", "--data", tmp / "demos", "--encoder", tmp / "encoder_for_features", "--cameras", "top"],
+                              "--cameras: ['top'] not in episode"),
+        "pretraining on a camera the demos lack": (["pretrain", "--data", tmp / "demos", "--cameras", "top", "--out", tmp / "m3",
+                                                    "--steps", "1"], "has no camera 'top'"),
+        "the checkpoint folder given as --features": (["train", "--features", checkpoint, "--out", tmp / "t4"],
+                                                      "is not a feature cache"),
         "pretraining into an encoder folder": (["pretrain", "--data", "synthetic", "--out", tmp / "encoder", "--steps", "1"],
                                                "already holds an encoder"),
     }
@@ -94,11 +110,12 @@ CASES = sorted(_cases(Path("/nonexistent"), Path("/nonexistent/a/b/c")))
 def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
     _prepare(tmp_path, checkpoint)
     argv, expected = _cases(tmp_path, checkpoint)[case]
-    if case == "pretraining into an encoder folder":
+    if case in ("pretraining into an encoder folder", "an unknown camera"):
         from lego_min.vision.mae import MaskedAutoencoder, PretrainConfig, save_checkpoint
         from lego_min.vision.vit import ViT
 
-        save_checkpoint(tmp_path / "encoder", MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
+        for name in ("encoder", "encoder_for_features"):
+            save_checkpoint(tmp_path / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
     if expected is None:  # validated by the option parser or with SystemExit: a message and a non-zero exit, no traceback
         with pytest.raises(SystemExit) as exit_info:
             main([str(a) for a in argv])
@@ -108,3 +125,20 @@ def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
         return
     err = _run(argv, capsys)
     assert expected in err, err
+
+
+def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):
+    """Pretraining used to take fewer frames, silently, from an episode whose observation file lacked a camera."""
+    import numpy as np
+
+    from lego_min.vision.data import sample_frames
+
+    class TwoEpisodes:
+        records = [{"episode_id": 0}, {"episode_id": 1}]
+
+        def load_episode(self, episode_id):
+            cameras = ("left", "right") if episode_id == 0 else ("left",)
+            return {"rgb": {c: np.zeros((2, 8, 8, 3), np.uint8) for c in cameras}}
+
+    with pytest.raises(ValueError, match="episode 1 has no camera 'right'"):
+        sample_frames(TwoEpisodes(), seed=1)

@@ -129,6 +129,11 @@ def load_policy(path: Path, feature_dim: int | None = None, n_cams: int | None =
     if not weights_file.exists():
         raise FileNotFoundError(f"{weights_file} not found: the checkpoint is incomplete.")
     model = LegoPolicy(policy_config)
-    load_state_dict_strict(model, load_file(str(weights_file)), str(weights_file))
+    try:
+        weights = load_file(str(weights_file))
+    except Exception as error:  # a cut or foreign file: name it instead of a Rust traceback
+        raise ValueError(f"{weights_file} cannot be read ({type(error).__name__}: {error}); the checkpoint is damaged: "
+                         "use another one (an earlier step under checkpoints/) or train again") from None
+    load_state_dict_strict(model, weights, str(weights_file))
     model.eval()
     return model, config, Normalizer.load(path / NORMALIZATION_FILE)

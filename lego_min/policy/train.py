@@ -362,7 +362,12 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         differences = config_differences(policy_config_from_dict(saved["policy"]), policy_config)
         if differences:
             raise CheckpointMismatchError(f"cannot resume from {resume_from}: " + "; ".join(differences))
-        state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
+        try:
+            state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
+        except Exception as error:  # a file cut by a kill while it was written, or another file
+            raise ValueError(f"{resume_from / TRAINING_STATE_FILE} cannot be read ({type(error).__name__}: {error}); "
+                             f"resume from an earlier checkpoint with --resume-from {resume_from.parent}/<step>, or "
+                             "train again without --resume") from None
         if state["n_windows"] != len(dataset):
             raise CheckpointMismatchError(
                 f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "

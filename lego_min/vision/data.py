@@ -46,11 +46,16 @@ def sample_frames(ds, cameras=None, stride: int = 1, max_frames: int | None = No
         raise ValueError("the dataset has no episodes.")
     order = np.random.default_rng(seed).permutation(len(ids))
     frames, total = [], 0
+    wanted = tuple(cameras) if cameras else None
     for i in order:
         rgb = ds.load_episode(ids[i])["rgb"]
-        for camera in cameras or sorted(rgb):
+        if wanted is None:
+            wanted = tuple(sorted(rgb))  # every camera of the first episode; each later one must have them all
+        for camera in wanted:
             if camera not in rgb:
-                raise KeyError(f"camera {camera!r} not in the dataset (it has {sorted(rgb)}).")
+                what = "--cameras names" if cameras else "the dataset's first episode has"
+                raise ValueError(f"episode {ids[i]} has no camera {camera!r} ({what} it; this one has {sorted(rgb)}): "
+                                 "render the dataset again (`lego-min render`) or pick the cameras with --cameras")
             chunk = np.asarray(rgb[camera][::stride])
             if max_frames is not None:
                 chunk = chunk[: max_frames - total]

@@ -312,7 +312,8 @@ def _build_passes(ds, passes, folders, cameras, source, batch_size, device, prog
             episode = ds.load_episode(episode_id)
             missing = [c for c in cameras if c not in episode["rgb"]]
             if missing:
-                raise KeyError(f"camera(s) {missing} not in episode {episode_id} (has {sorted(episode['rgb'])}).")
+                raise ValueError(f"--cameras: {missing} not in episode {episode_id} of {dataset_root(ds)} (it has "
+                                 f"{sorted(episode['rgb'])}); pick from those, or render the dataset with that camera")
             T = len(episode["state"])
             # all cameras in one stream of frames, so every forward pass gets a full batch
             rgb = np.concatenate([np.asarray(episode["rgb"][c]) for c in cameras])

@@ -53,12 +53,16 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint at {path}: pass a .pth/.safetensors file or a `lego-min pretrain` "
                                 "output folder.")
-    if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
 
-        state = load_file(str(path))
-    else:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+            state = load_file(str(path))
+        else:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # safetensors' and torch's errors for a cut or foreign file: name the file
+        raise ValueError(f"{path} cannot be read as weights ({type(error).__name__}: {error}); it is truncated or not "
+                         "a weights file: copy it again, or pass another checkpoint") from None
     for wrapper in ("model", "state_dict", "module"):  # MAE/MVP save {"model": ...}; Lightning "state_dict"
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]
