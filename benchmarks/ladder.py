@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--dropout", type=float, default=0.0)
     parser.add_argument("--history-noise", type=float, default=0.0, help="std of noise on past states (TrainConfig.history_noise)")
+    parser.add_argument("--episodes-every", type=int, default=1,
+                        help="train on every n-th demo (2: one demo per toy, half the data; the epochs stay the same)")
     parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
     parser.add_argument("--execute-steps", type=int, default=8)
     parser.add_argument("--raw-gripper", action="store_true",
@@ -74,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     cache_of = lambda caches: caches[args.pooling] if args.pooling in caches else next(iter(caches.values()))  # noqa: E731
     cache, val_cache = Path(cache_of(features["caches"])), Path(cache_of(features["val_caches"]))
     n_frames = run.outputs("demos")["n_frames"]
-    steps = max(1, math.ceil(args.epochs * n_frames / args.batch_size))
+    steps = max(1, math.ceil(args.epochs * n_frames / args.episodes_every / args.batch_size))
     folder = run.root / "ladder" / args.name
     t0 = time.perf_counter()
     checkpoint = folder / "policy" / "checkpoints" / "last"
@@ -84,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             TrainConfig(
                 features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
                 policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
-                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
+                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=(folder / "policy" / "checkpoints").exists(),
                 progress=False,
             )
@@ -107,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                      "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
                      "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
-                     "binarize_gripper": not args.raw_gripper},
+                     "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),
         "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),

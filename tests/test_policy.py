@@ -434,3 +434,16 @@ def test_overwrite_deletes_the_old_checkpoints_only_after_every_check_passed(tmp
         assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == before  # nothing lost
     train(tiny_train_config(tmp_path, overwrite=True, steps=5), source=source)  # a good overwrite replaces them
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["000005", "last"]
+
+
+def test_episodes_every_trains_on_a_subset_of_the_demos(tmp_path):
+    source = synthetic_features(n_episodes=4, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "half", episodes_every=2, steps=2), source=source)
+    config = json.loads((tmp_path / "half" / "checkpoints" / "last" / "config.json").read_text())
+    assert config["train"]["episodes_every"] == 2
+    from lego_min.policy.train import every_nth_episode
+
+    assert every_nth_episode(["0", "1", "2", "3", "10", "11"], 2) == ["0", "2", "10"]  # toy i's first demo: 2i
+    assert every_nth_episode(["a", "b", "c"], 2) == ["a", "c"]
+    with pytest.raises(ValueError, match="--episodes-every"):
+        train(tiny_train_config(tmp_path / "bad", episodes_every=0), source=source)

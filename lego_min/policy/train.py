@@ -82,6 +82,9 @@ class TrainConfig:
     # the current one: the policy cannot then extrapolate the demo's own joint path and must read the scene
     # (the copycat problem of behaviour cloning with state history). 0 = the paper's plain training.
     history_noise: float = 0.0
+    # Train on every n-th episode of the cache (by episode id): 2 keeps one demo per toy of a collection with two
+    # per toy (toy i's demos are episodes 2i and 2i + 1), for a data-scaling study. 1 = every episode.
+    episodes_every: int = 1
 
     def resolved_out(self) -> Path:
         if self.out is not None:
@@ -305,6 +308,14 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
             dist.destroy_process_group()
 
 
+def every_nth_episode(ids: list, n: int) -> list:
+    """The episodes whose numeric id is a multiple of n (a demo collection's ids), else every n-th in order."""
+    try:
+        return [e for e in ids if int(str(e)) % n == 0]
+    except ValueError:
+        return list(ids)[::n]
+
+
 def _check_numbers(config: TrainConfig) -> None:
     """Every numeric option in range, before anything is read or written."""
     checks = [
@@ -320,6 +331,7 @@ def _check_numbers(config: TrainConfig) -> None:
         (config.val_episodes >= 0, f"--val-episodes must be 0 or more, got {config.val_episodes}"),
         (config.oracle_octaves >= 1, f"--oracle-octaves must be at least 1, got {config.oracle_octaves}"),
         (config.num_threads >= 0, f"--num-threads must be 0 (all cores) or more, got {config.num_threads}"),
+        (config.episodes_every >= 1, f"--episodes-every must be at least 1, got {config.episodes_every}"),
     ]
     for ok, message in checks:
         if not ok:
@@ -331,6 +343,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     torch.manual_seed(config.seed)
     policy = config.policy
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
+    if config.episodes_every > 1:
+        train_ids = every_nth_episode(train_ids, config.episodes_every)
     dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids)
     val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
     if config.val_features is not None:
