@@ -400,7 +400,14 @@ if __name__ == "__main__":
 #
 # `benchmarks/bench_serve.py` runs `lego-min serve` and `lego-min deploy --robot sim` as two processes over a
 # localhost websocket, on the course run's DetPool checkpoint and the 48 validation toys, and compares every
-# trial with the course run's own `lego-min eval` of them (`results/deploy/`).
+# trial with the course run's own `lego-min eval` of them (`results/deploy/`). On this 2-core machine a step
+# costs about 20 ms round trip (two 128 px cameras; most of it the encoder), a third of DROID's 66.7 ms. The
+# served trials end as the evaluation's in 47 of 48; the one that differs (val_016) also differs between two
+# runs of `lego-min eval` itself, because which worker ran which trial changes the physics engine's history.
+# The velocity clamp fired in 33 trials (where one chunk hands over to the next) and the workspace box in a
+# few (the hand pressed towards the table), without changing an outcome. An earlier measurement, against an
+# evaluation that still sent the raw gripper command, agreed on 45 of 48: all three differences were the
+# binary gripper's doing, which is why chapter 5's evaluation now sends the sign too.
 
 # %%
 if __name__ == "__main__":
