@@ -383,6 +383,12 @@ if __name__ == "__main__":
 #   lost (+6.2 points, 95 % CI +0.0 to +14.6); the oracle 11 against 11 (one gained, one lost). A small,
 #   principled gain: the evaluation sends the sign from here on (`EvalConfig.binarize_gripper`, on by
 #   default), and the table above was measured that way.
+# - *Half the data* (one demo per toy: 250 demos, the same 10 epochs; `--episodes-every 2`): the oracle
+#   falls from 22.9 % to 14.6 %, DetPool from 33.3 % to 16.7 % (the full data gains 16.7 points, 95 % CI
+#   +2.1 to +33.3: 12 toys grasped only with 500 demos, 4 only with 250), and the validation L1 rises from
+#   0.089 to 0.168 (oracle) and from 0.079 to 0.125 (DetPool). Of everything on this ladder, the number of
+#   demos is the one lever that moves success by more than the noise; the paper's own curve gains 11.5
+#   points from 250 to 500 demos and 3 more to 1,000.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -411,9 +417,10 @@ if __name__ == "__main__":
 #
 # So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
 # or two. It fails the last centimetre: a demo's grasp needs about 5 mm to 1 cm, the policy reaches about
-# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. What
-# is left to try: recovery data for the descent as well as the reach, more demos per toy (the paper's
-# strongest lever), higher resolution, and far longer training (the paper: 900 epochs).
+# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. The
+# data rung says what would close that gap: halving the demos halves the success, so the next measurement is
+# doubling them (`lego-min pipeline --profile course --demos-per-toy 4`), then recovery data for the descent
+# as well as the reach, higher resolution, and far longer training (the paper: 900 epochs).
 
 # %% [markdown]
 # ## What to take away
