@@ -380,9 +380,11 @@ if __name__ == "__main__":
 #   [-1, 1] linearly onto the finger targets, so +0.06 during the descent is a jaw 3.3 cm wide instead of
 #   8 cm, and -0.2 a grip that barely squeezes. Sending the sign instead (what a robot client does, and what
 #   chapter 7's safety layer does): DetPool 15 of 48 (31.2 %) against 12 (25.0 %), 3 toys gained and none
-#   lost (+6.2 points, 95 % CI +0.0 to +14.6); the oracle 11 against 11 (one gained, one lost). A small,
-#   principled gain: the evaluation sends the sign from here on (`EvalConfig.binarize_gripper`, on by
-#   default), and the table above was measured that way.
+#   lost; the oracle 11 against 11 (one each way); on the DART demos the oracle 18 against 16 (3 gained, 1
+#   lost) and DetPool 10 against 13 (3 lost). Over the four pairs, 7 trials gained and 5 lost: no gain we
+#   can tell from noise. The evaluation sends the sign from here on anyway (`EvalConfig.binarize_gripper`,
+#   on by default), because that is what the demos command and what a robot is sent (chapter 7), so the
+#   simulator measures the policy the robot would run; the table above was measured that way.
 # - *Half the data* (one demo per toy: 250 demos, the same 10 epochs; `--episodes-every 2`): the oracle
 #   falls from 22.9 % to 14.6 %, DetPool from 33.3 % to 16.7 % (the full data gains 16.7 points, 95 % CI
 #   +2.1 to +33.3: 12 toys grasped only with 500 demos, 4 only with 250), and the validation L1 rises from
