@@ -479,7 +479,8 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     toys = resolve_toys(config.toys)
     from lego_min.locks import FolderLock
 
-    with FolderLock(out, "lego-min collect"):  # a second collection into this folder is refused, naming this one
+    # a second collection of the same shard into this folder is refused, naming this one (other shards may run)
+    with FolderLock(out, f"lego-min collect {shard_index}of{shard_count}" if shard_count > 1 else "lego-min collect"):
         return _collect_locked(out, config, demo_config, toys, shard_index, shard_count)
 
 
