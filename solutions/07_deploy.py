@@ -210,16 +210,19 @@ def tcp_position(joints) -> np.ndarray:
 #
 # The box is where the TCP may go: above the table, inside the reach the demos used. A command whose TCP
 # leaves it is not sent; the robot holds its previous command. The check returns *why*, in words, because
-# the log is the first thing one reads after a robot stopped.
+# the log is the first thing one reads after a robot stopped. It uses the library's forward kinematics
+# (`lego_min.deploy.kinematics.panda_tcp_position`, the reference for 7.5), so it works before 7.5 does.
 
 
 # %%
 def workspace_violation(joints, low, high) -> str | None:
     """None if the command's TCP lies inside [low, high] (base frame, m); else which axis it leaves, in words."""
+    from lego_min.deploy.kinematics import panda_tcp_position
+
     ### BEGIN SOLUTION Exercise 7.6: the TCP of the command, checked against the box, axis by axis
-    ## Hint: tcp = tcp_position(joints); for each axis i in "xyz" compare tcp[i] with low[i] and high[i]
+    ## Hint: tcp = panda_tcp_position(joints); for each axis i in "xyz" compare tcp[i] with low[i] and high[i]
     ## Hint: say e.g. "z 0.031 m is below 0.05 m" for the first axis that fails
-    tcp = tcp_position(joints)
+    tcp = panda_tcp_position(joints)
     for i, axis in enumerate("xyz"):
         if tcp[i] < low[i]:
             return f"{axis} {tcp[i]:.3f} m is below {low[i]} m"
