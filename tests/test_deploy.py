@@ -101,14 +101,10 @@ def checkpoint(tmp_path_factory):
     return make_tiny_checkpoint(tmp_path_factory.mktemp("deploy"), image_size=SIZE)
 
 
-@pytest.fixture(scope="module")
-def served(checkpoint):
-    """A PolicyServer on a free port in a background thread; yields (url, server)."""
-    from lego_min.deploy.server import PolicyServer, warm_up
-    from lego_min.policy.evaluate import load_runner
+def _serve_in_thread(runner, checkpoint):
+    """A PolicyServer on a free port in a background thread; returns (url, server, stop)."""
+    from lego_min.deploy.server import PolicyServer
 
-    runner = load_runner(checkpoint)
-    warm_up(runner)
     server = PolicyServer(runner, checkpoint, execute_steps=4)
     loop = asyncio.new_event_loop()
     ready, stop = asyncio.Event(), asyncio.Event()
@@ -118,9 +114,25 @@ def served(checkpoint):
     while not ready.is_set() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert ready.is_set(), "the policy server did not start"
-    yield f"ws://127.0.0.1:{server.port}", server
-    loop.call_soon_threadsafe(stop.set)
-    thread.join(timeout=10)
+
+    def shutdown():
+        loop.call_soon_threadsafe(stop.set)
+        thread.join(timeout=10)
+
+    return f"ws://127.0.0.1:{server.port}", server, shutdown
+
+
+@pytest.fixture(scope="module")
+def served(checkpoint):
+    """The tiny checkpoint served in this process; yields (url, server)."""
+    from lego_min.deploy.server import warm_up
+    from lego_min.policy.evaluate import load_runner
+
+    runner = load_runner(checkpoint)
+    warm_up(runner)
+    url, server, shutdown = _serve_in_thread(runner, checkpoint)
+    yield url, server
+    shutdown()
 
 
 def _state(obs):
@@ -438,18 +450,33 @@ def test_serve_and_deploy_agree_with_eval(checkpoint, tmp_path):
 
 @pytest.mark.sim
 @pytest.mark.slow
-def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(served, tmp_path):
+def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(checkpoint, tmp_path):
     from lego_min.deploy.client import PolicyClient
     from lego_min.deploy.loop import DeployConfig, run_deployed_episode
     from lego_min.deploy.robot import SimRobot
     from lego_min.rendering import configure_vulkan
     from lego_min.sim.env import evaluation_grid
 
+    class SlowRunner:
+        """The real runner, 50 ms slower per step: a server on an overloaded machine."""
+
+        def __init__(self, runner):
+            self._runner = runner
+
+        def __getattr__(self, name):
+            return getattr(self._runner, name)
+
+        def act_features(self, *args):
+            time.sleep(0.05)
+            return self._runner.act_features(*args)
+
+    from lego_min.policy.evaluate import load_runner
+
     configure_vulkan()
-    url, _ = served
+    url, _, shutdown = _serve_in_thread(SlowRunner(load_runner(checkpoint)), checkpoint)
     robot = SimRobot(SIZE, ("left", "right"), max_steps=6)
     try:
-        for limits, why in ((SafetyLimits(max_reply_s=1e-4), "did not answer"), (SafetyLimits(max_observation_age_s=1e-9), "old")):
+        for limits, why in ((SafetyLimits(max_reply_s=0.01), "did not answer"), (SafetyLimits(max_observation_age_s=1e-9), "old")):
             robot.start("061_foam_brick", evaluation_grid(0)[0], seed=0)
             start = robot.observe().joint_positions.copy()
             config = DeployConfig(max_steps=6, realtime=True, limits=limits, execute_steps=4)
@@ -459,3 +486,4 @@ def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(se
             np.testing.assert_allclose(data["action"][:, :7], np.repeat(start[None], 6, 0), atol=0.05)  # held near start
     finally:
         robot.close()
+        shutdown()
