@@ -139,6 +139,21 @@ def _state(obs):
     return np.concatenate([obs[wire.JOINTS_KEY], obs[wire.GRIPPER_KEY]])
 
 
+def test_a_server_that_segments_fills_in_the_masks_a_client_did_not_send(checkpoint):
+    from lego_min.deploy.server import PolicySession, segmenter_from_name
+    from lego_min.policy.evaluate import load_runner
+
+    session = PolicySession(load_runner(checkpoint), 4, segmenter_from_name("color:blue"))
+    obs = _observation()
+    obs.pop("observation/mask/right")  # the left camera's mask comes from the client, the right one's from the server
+    obs["observation/image/right"] = np.full((SIZE, SIZE, 3), 150, np.uint8)  # a grey table, no toy in view
+    reply = session.infer(obs)
+    assert reply["visible"] == {"left": True, "right": False}
+    obs["observation/image/right"][10:20, 10:20] = (31, 102, 204)  # a blue toy
+    assert session.infer(obs)["visible"] == {"left": True, "right": True}
+    assert session.spec.masks_required is False
+
+
 def test_metadata_and_health_check(served):
     from lego_min.deploy.client import PolicyClient
 

@@ -78,8 +78,9 @@ class PolicySession:
         if self.episode < 0:  # openpi-client never sends a reset: its first observation starts an episode
             self.reset({})
         rgb, mask, state = self.spec.parse(message)  # raises WireError before anything changes
-        if mask is None:
-            mask = {camera: self.segmenter(rgb[camera]) for camera in self.spec.cameras}
+        if self.segmenter is not None:  # the server segments every camera the client sent no mask for
+            mask = {camera: (mask or {}).get(camera, None) for camera in self.spec.cameras}
+            mask = {camera: m if m is not None else self.segmenter(rgb[camera]) for camera, m in mask.items()}
         t0 = time.perf_counter()
         prediction = self.runner.act_features(self.runner.encode(rgb, mask), state)
         infer_ms = 1000 * (time.perf_counter() - t0)
