@@ -185,16 +185,11 @@ if __name__ == "__main__":
     from pathlib import Path
 
     from lego_min import pipeline
-    from lego_min.paths import data_dir, quick_mode
+    from lego_min.paths import data_dir
 
     out_dir = data_dir() / "ch05"
     out_dir.mkdir(parents=True, exist_ok=True)
-    run = pipeline.find_finished_run(("course", "quick", "smoke"))
-    if run is None:
-        profile = "smoke" if quick_mode() else "quick"
-        print(f"no finished pipeline run found under {data_dir() / 'runs'}: running the {profile!r} profile now")
-        pipeline.run_profile(pipeline.PROFILES[profile])
-        run = pipeline.find_finished_run((profile,))
+    run = pipeline.finished_or_new_run(("course", "quick", "smoke"))
     profile = pipeline.PROFILES[run.name]
     print(f"using the {run.name!r} run in {run.root}: {profile.n_toys} toys x {profile.demos_per_toy} demos")
     results = {pooling: json.loads(path.read_text()) for pooling, path in run.eval_infos().items()}

@@ -216,6 +216,20 @@ def find_finished_run(names=("course", "quick", "smoke")) -> Run | None:
     return None
 
 
+def finished_or_new_run(names=("course", "quick", "smoke")) -> Run:
+    """The largest finished run (as find_finished_run); if there is none, run one now: the smoke profile in
+    quick mode (LEGO_QUICK=1), else quick. What the chapters that read a pipeline's results start from."""
+    from lego_min.paths import data_dir, quick_mode
+
+    run = find_finished_run(names)
+    if run is None:
+        profile = "smoke" if quick_mode() else "quick"
+        print(f"no finished pipeline run found under {data_dir() / 'runs'}: running the {profile!r} profile now")
+        run_profile(PROFILES[profile])
+        run = find_finished_run((profile,))
+    return run
+
+
 # ----------------------------------------------------------------------------------------------------------
 # The steps. Each returns a dict of its outputs (paths as strings); run_profile times and records it.
 

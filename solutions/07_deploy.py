@@ -292,17 +292,12 @@ if __name__ == "__main__":
 
     from lego_min import pipeline
     from lego_min.deploy.server import PolicyServer, warm_up
-    from lego_min.paths import REPO_ROOT, data_dir, quick_mode
+    from lego_min.paths import REPO_ROOT, quick_mode
     from lego_min.policy.evaluate import load_runner
     from lego_min.rendering import configure_vulkan
 
     configure_vulkan()
-    run = pipeline.find_finished_run(("course", "quick", "smoke"))
-    if run is None:
-        profile = "smoke" if quick_mode() else "quick"
-        print(f"no finished pipeline run found under {data_dir() / 'runs'}: running the {profile!r} profile now")
-        pipeline.run_profile(pipeline.PROFILES[profile])
-        run = pipeline.find_finished_run((profile,))
+    run = pipeline.finished_or_new_run(("course", "quick", "smoke"))
     checkpoint = Path(run.outputs("train")["checkpoints"]["detpool"])
     runner = load_runner(checkpoint)
     warm_up(runner)
