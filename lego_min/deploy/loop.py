@@ -182,10 +182,11 @@ def deploy(config: DeployConfig) -> dict:
         raise ValueError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
     if config.masks not in ("gt", "server") and not config.masks.startswith("color:"):
         raise ValueError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
+    segmenter = None
     if config.masks.startswith("color:"):
-        from lego_min.vision.masks import ColorThresholdMask
+        from lego_min.vision.masks import mask_source_from_name
 
-        ColorThresholdMask(config.masks.split(":", 1)[1])  # an unknown colour fails here, before anything starts
+        segmenter = mask_source_from_name(config.masks)  # an unknown colour fails here, before anything starts
     out = Path(config.out)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     plan = _plan(config)
@@ -198,7 +199,7 @@ def deploy(config: DeployConfig) -> dict:
                              "color:<colour> or deploy with --masks gt / color:<colour>")
         robot = _make_robot(config, meta)
         try:
-            info = _run_plan(config, plan, client, robot, meta, stop, out)
+            info = _run_plan(config, plan, client, robot, meta, stop, out, segmenter)
         finally:
             robot.close()
             client.close()
@@ -206,14 +207,10 @@ def deploy(config: DeployConfig) -> dict:
     return info
 
 
-def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict, stop: _StopRequested, out: Path) -> dict:
+def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict, stop: _StopRequested, out: Path,
+              segmenter=None) -> dict:
     from lego_min.sim.replay import write_observation_file
 
-    segmenter = None
-    if config.masks.startswith("color:"):
-        from lego_min.vision.masks import ColorThresholdMask
-
-        segmenter = ColorThresholdMask(config.masks.split(":", 1)[1])
     cameras = tuple(meta["cameras"])
     episodes_path = out / EPISODES_FILE
     done = _read_done(episodes_path)
@@ -268,8 +265,6 @@ def _make_robot(config: DeployConfig, meta: dict):
     if config.robot == "sim":
         # the policy cameras only: the wrist camera would cost a third more rendering and the policy never reads it
         return SimRobot(int(meta["image_size"]), tuple(meta["cameras"]), config.max_steps)
-    if config.droid_cameras is None:
-        raise ValueError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
     return DroidRobot(DroidCameras(*config.droid_cameras), int(meta["image_size"]))
 
 

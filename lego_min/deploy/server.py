@@ -200,9 +200,9 @@ def segmenter_from_name(name: str):
     if name == "client":
         return None
     if name.startswith("color:"):
-        from lego_min.vision.masks import ColorThresholdMask
+        from lego_min.vision.masks import mask_source_from_name
 
-        return ColorThresholdMask(name.split(":", 1)[1])
+        return mask_source_from_name(name)
     raise ValueError(f"--segmenter {name!r}: use 'client' or 'color:<toy colour>' (blue, red, green, yellow)")
 
 
