@@ -109,21 +109,17 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
 
 
 class TcpKinematics:
-    """Forward kinematics of the Panda's TCP (mplib's pinocchio model): joint targets -> a point in metres."""
+    """Forward kinematics of the Panda's TCP (lego_min.deploy.kinematics, numpy): joint targets -> a point in metres."""
 
     def __init__(self, env):
-        from lego_min.sim.observe import _numpy
-        from lego_min.sim.planner import ArmPlanner
-
-        planner = ArmPlanner(env).planner
-        self.model, self.link = planner.robot.get_pinocchio_model(), planner.move_group_link_id
-        root = env.unwrapped.agent.robot.pose  # the model's frame is the robot's base
+        root = env.unwrapped.agent.robot.pose  # the kinematics' frame is the robot's base
         self.base = np.asarray(root.sp.to_transformation_matrix()) if hasattr(root, "sp") else np.eye(4)
 
     def __call__(self, arm: np.ndarray) -> np.ndarray:
         """The TCP in the robot's base frame."""
-        self.model.compute_forward_kinematics(np.concatenate([np.asarray(arm, float), [0.04, 0.04]]))
-        return np.asarray(self.model.get_link_pose(self.link))[:3]
+        from lego_min.deploy.kinematics import panda_tcp_position
+
+        return panda_tcp_position(arm)
 
     def world(self, arm: np.ndarray) -> np.ndarray:
         """The TCP in the world frame."""
