@@ -4,7 +4,7 @@
 
 Trains a DetPool policy on the run's feature cache (long enough to fit the demos), then resets the
 simulator exactly as each of the first `--demos` demonstrations was reset (same object, seed, placement)
-and runs the policy in closed loop through `lego_min.policy.evaluate.run_episode`. A policy that fits its
+and runs the policy in closed loop through `lego_min.policy.evaluation.run_episode`. A policy that fits its
 data must lift the object here; a failure points at a mismatch between what training saw and what the
 evaluation feeds the policy (images, masks, state, action alignment, normalisation, history, chunking).
 """
@@ -34,7 +34,8 @@ def main() -> None:
 
     from lego_min.pipeline import Run
     from lego_min.policy import TrainConfig, train
-    from lego_min.policy.evaluate import load_runner, run_episode
+    from lego_min.policy.runner import load_policy_runner
+    from lego_min.policy.evaluation import run_episode
     from lego_min.rendering import configure_vulkan
 
     configure_vulkan()
@@ -49,7 +50,7 @@ def main() -> None:
                                    steps=args.steps, batch_size=args.batch_size, num_threads=1, overwrite=True,
                                    progress=False))
     print(f"trained {args.preset} for {args.steps} steps in {time.perf_counter() - t0:.0f} s: {checkpoint}")
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     size = runner.config["features"]["image_size"]
     demos = json.loads((run.root / "demos" / "trajectories.json").read_text())["episodes"][: args.demos]
     successes = 0

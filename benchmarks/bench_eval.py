@@ -3,7 +3,7 @@
     python benchmarks/bench_eval.py [--checkpoint DIR] [--object 061_foam_brick] [--steps 100]
                                     [--episodes 4] [--workers 1 2]
 
-The step split times each part of `lego_min.policy.evaluate.run_episode` separately:
+The step split times each part of `lego_min.policy.evaluation.run_episode` separately:
   render   ManiSkill get_obs: the two policy cameras (RGB + segmentation) on the CPU renderer
   encoder  the frozen ViT on both images with the target masks (PolicyRunner.encode)
   policy   the transformer over the C-step history (PolicyRunner.act_features)
@@ -24,7 +24,6 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np
 
 
 def default_checkpoint() -> Path:
@@ -40,13 +39,14 @@ def step_split(checkpoint: Path, object_id: str, steps: int, execute_steps: int)
     """Mean milliseconds per control step of render / encoder / policy / physics over one episode."""
     import torch
 
-    from lego_min.policy.evaluate import chunk_schedule, load_runner
+    from lego_min.policy.evaluation import chunk_schedule
+    from lego_min.policy.runner import load_policy_runner
     from lego_min.sim.env import SceneConfig, evaluation_grid, make_env
     from lego_min.sim.objects import ObjectSpec
     from lego_min.sim.observe import observe
 
     torch.set_num_threads(1)
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     size = runner.config.get("features", {}).get("image_size") or 128
     env = make_env(ObjectSpec.ycb(object_id), SceneConfig(image_size=size, cameras=tuple(runner.cameras)),
                    max_episode_steps=steps + 1)
@@ -78,7 +78,7 @@ def step_split(checkpoint: Path, object_id: str, steps: int, execute_steps: int)
 
 
 def episodes_per_minute(checkpoint: Path, object_id: str, steps: int, episodes: int, workers: int) -> float:
-    from lego_min.policy.evaluate import EvalConfig, evaluate
+    from lego_min.policy.evaluation import EvalConfig, evaluate
 
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()

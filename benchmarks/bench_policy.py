@@ -62,15 +62,14 @@ def bench_inference(checkpoint, repeats: int) -> dict:
 
 def bench_training(source, preset: str, batch_size: int, steps: int) -> dict:
     from lego_min.policy import LegoPolicy, PolicyConfig, TrainConfig, WindowDataset, chunked_l1_loss
-    from lego_min.policy.model import PRESETS
+    from lego_min.policy.model import with_preset
     from lego_min.policy.train import batch_indices, build_optimizer
 
     config = PolicyConfig()
     dataset = WindowDataset(source, config.history, config.chunk)
     dataset.fit_normalizer()
-    width, depth, heads = PRESETS[preset]
-    config = PolicyConfig(width=width, depth=depth, heads=heads, feature_dim=dataset.feature_dim,
-                          n_cams=dataset.n_cams, input_kind=dataset.input_kind)
+    config = with_preset(PolicyConfig(feature_dim=dataset.feature_dim, n_cams=dataset.n_cams,
+                                      input_kind=dataset.input_kind), preset)
     model = LegoPolicy(config)
     optimizer = build_optimizer(model, TrainConfig())
     step_counter = iter(range(10**9))

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(REPO))
     from lego_min.pipeline import ORACLE, Run
     from lego_min.policy import PolicyConfig, TrainConfig, train
-    from lego_min.policy.evaluate import VALIDATION_OBJECTS, EvalConfig, evaluate
+    from lego_min.policy.evaluation import VALIDATION_OBJECTS, EvalConfig, evaluate
 
     run = Run(args.run.name, args.run.resolve())
     features = run.outputs("features")

@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 def closing_geometry(trace) -> dict:
     """Where the TCP was relative to the object's centre of mass at the first closing command (cm), from the
-    evaluation's own diagnostics (lego_min.policy.evaluate._GraspTrace); empty if the gripper never closed."""
+    evaluation's own diagnostics (lego_min.policy.evaluation.rollout.GraspTrace); empty if the gripper never closed."""
     summary = trace.summary()
     offset = summary.get("close_offset_m")  # object centre of mass minus TCP, metres
     if offset is None:
@@ -50,15 +50,15 @@ def reset_like(env, record: dict):
 
 
 def replay(env, record: dict, actions: np.ndarray) -> dict:
-    from lego_min.policy.evaluate import _GraspTrace, _to_bool
+    from lego_min.policy.evaluation.rollout import GraspTrace, to_bool
 
     reset_like(env, record)
-    trace = _GraspTrace(env)
+    trace = GraspTrace(env)
     success = False
     for t, action in enumerate(actions):
         _, _, _, _, info = env.step(action.astype(np.float32))
         trace.after_step(action, t + 1)
-        success = success or _to_bool(info["success"])
+        success = success or to_bool(info["success"])
     closed = np.flatnonzero(actions[:, 7] < 0)
     wrist = {"q7": round(float(actions[closed[0], 6]), 3)} if len(closed) else {}
     return {"success": success, **closing_geometry(trace), **wrist}
@@ -76,12 +76,13 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
     """The policy from the demo's start. Besides the evaluation's diagnostics, at the first closing command:
     blocked_cm, how far the real TCP sits above the TCP the commanded joints would give (a finger resting on
     the object holds the hand up), and the commanded wrist angle q7 (rad)."""
-    from lego_min.policy.evaluate import _GraspTrace, _to_bool, chunk_schedule
+    from lego_min.policy.evaluation import GraspTrace, chunk_schedule
+    from lego_min.policy.evaluation.rollout import to_bool
     from lego_min.sim.observe import _numpy, observe
 
     obs, _ = reset_like(env, record)
     runner.reset()
-    trace = _GraspTrace(env)
+    trace = GraspTrace(env)
     chunk, success, qpos, chunks, at_close = None, False, [], [], {}
     for t in range(max_steps):
         observation = observe(env, obs)
@@ -102,7 +103,7 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
         if not at_close and float(action[7]) < 0:
             actual = _numpy(env.unwrapped.agent.tcp.pose.p).astype(float)
             at_close = {"blocked_cm": round(100 * float(actual[2] - tcp.world(action[:7])[2]), 2), "q7": round(float(action[6]), 3)}
-        if _to_bool(info["success"]):
+        if to_bool(info["success"]):
             success = True
             break
     return {"success": success, "steps": t + 1, **closing_geometry(trace), **at_close, "_qpos": np.stack(qpos)}
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     from lego_min.pipeline import Run
     from lego_min.policy.checkpoint import read_config
     from lego_min.policy.data import open_feature_cache
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
     from lego_min.policy.oracle import OracleFeatures
     from lego_min.rendering import configure_vulkan
     from lego_min.sim.env import SceneConfig, make_env
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     run = Run(args.run.name, args.run.resolve())
     checkpoint = run.root / "ladder" / args.rung / "policy" / "checkpoints" / "last"
-    runner = load_runner(checkpoint, None)
+    runner = load_policy_runner(checkpoint, None)
     oracle = hasattr(runner.encoder, "bind")
     features = run.outputs("features")
     key = "val_caches" if args.demos == "val" else "caches"

@@ -182,7 +182,6 @@ if __name__ == "__main__":
 # %%
 if __name__ == "__main__":
     import json
-    from pathlib import Path
 
     from lego_min import pipeline
     from lego_min.paths import data_dir

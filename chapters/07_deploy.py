@@ -257,13 +257,13 @@ if __name__ == "__main__":
     from lego_min import pipeline
     from lego_min.deploy.server import PolicyServer, warm_up
     from lego_min.paths import REPO_ROOT, quick_mode
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
     from lego_min.rendering import configure_vulkan
 
     configure_vulkan()
     run = pipeline.finished_or_new_run(("course", "quick", "smoke"))
     checkpoint = Path(run.outputs("train")["checkpoints"]["detpool"])
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     warm_up(runner)
     server = PolicyServer(runner, checkpoint, execute_steps=8)
     loop = asyncio.new_event_loop()
@@ -316,7 +316,7 @@ if __name__ == "__main__":
     from lego_min.deploy.loop import DeployConfig, run_deployed_episode
     from lego_min.deploy.robot import SimRobot
     from lego_min.deploy.safety import SafetyLayer
-    from lego_min.policy.evaluate import episode_plan, resolve_objects, run_episode
+    from lego_min.policy.evaluation import episode_plan, resolve_objects, run_episode
     from lego_min.sim.env import evaluation_grid
 
     n_trials, max_steps = (2, 30) if quick_mode() else (4, 160)

@@ -30,7 +30,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -354,7 +354,7 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
 
 
 def step_eval(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
-    from lego_min.policy.evaluate import VALIDATION_OBJECTS, EvalConfig, evaluate
+    from lego_min.policy.evaluation import VALIDATION_OBJECTS, EvalConfig, evaluate
 
     import shutil
 

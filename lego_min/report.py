@@ -77,7 +77,7 @@ LIFTED_M = 0.02  # an object that rose this much was held at some point
 
 
 def trial_endings(episodes: list[dict]) -> dict:
-    """How trials ended, from the eval's grasp diagnostics (lego_min.policy.evaluate._GraspTrace): counts of
+    """How trials ended, from the eval's grasp diagnostics (lego_min.policy.evaluation.rollout.GraspTrace): counts of
     successes and of each kind of failure, and medians (cm) of the closing offset and the closest approach."""
     import numpy as np
 

@@ -126,9 +126,9 @@ def _serve_in_thread(runner, checkpoint):
 def served(checkpoint):
     """The tiny checkpoint served in this process; yields (url, server)."""
     from lego_min.deploy.server import warm_up
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
 
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     warm_up(runner)
     url, server, shutdown = _serve_in_thread(runner, checkpoint)
     yield url, server
@@ -141,9 +141,9 @@ def _state(obs):
 
 def test_a_server_that_segments_fills_in_the_masks_a_client_did_not_send(checkpoint):
     from lego_min.deploy.server import PolicySession, segmenter_from_name
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
 
-    session = PolicySession(load_runner(checkpoint), 4, segmenter_from_name("color:blue"))
+    session = PolicySession(load_policy_runner(checkpoint), 4, segmenter_from_name("color:blue"))
     obs = _observation()
     obs.pop("observation/mask/right")  # the left camera's mask comes from the client, the right one's from the server
     obs["observation/image/right"] = np.full((SIZE, SIZE, 3), 150, np.uint8)  # a grey table, no toy in view
@@ -169,10 +169,11 @@ def test_metadata_and_health_check(served):
 
 def test_the_served_policy_is_the_runner_with_its_open_loop_schedule(served, checkpoint):
     from lego_min.deploy.client import PolicyClient
-    from lego_min.policy.evaluate import chunk_schedule, load_runner
+    from lego_min.policy.evaluation import chunk_schedule
+    from lego_min.policy.runner import load_policy_runner
 
     url, _ = served
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     rng = np.random.default_rng(1)
     with PolicyClient(url) as client:
         assert client.reset(execute_steps=3)["execute_steps"] == 3
@@ -485,10 +486,10 @@ def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(ch
             time.sleep(0.05)
             return self._runner.act_features(*args)
 
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
 
     configure_vulkan()
-    url, _, shutdown = _serve_in_thread(SlowRunner(load_runner(checkpoint)), checkpoint)
+    url, _, shutdown = _serve_in_thread(SlowRunner(load_policy_runner(checkpoint)), checkpoint)
     robot = SimRobot(SIZE, ("left", "right"), max_steps=6)
     try:
         for limits, why in ((SafetyLimits(max_reply_s=0.01), "did not answer"), (SafetyLimits(max_observation_age_s=1e-9), "old")):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lego_min.policy import stats
-from lego_min.policy.evaluate import chunk_schedule, episode_plan, stable_seed
+from lego_min.policy.evaluation import chunk_schedule, episode_plan, stable_seed
 
 
 # ---- statistics -----------------------------------------------------------------------------------------
@@ -85,7 +85,7 @@ def test_paired_difference_with_one_trial_per_object_resamples_trials():
 
 
 def test_the_gripper_command_can_be_snapped_to_its_sign():
-    from lego_min.policy.evaluate import executed_action
+    from lego_min.policy.evaluation import executed_action
 
     action = np.array([0.1, 0, 0, -2, 0, 2, 0.8, -0.35], np.float32)
     assert executed_action(action, False) is action  # the paper's protocol: as regressed
@@ -174,7 +174,7 @@ def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
 @pytest.mark.sim
 @pytest.mark.slow
 def test_resume_skips_finished_episodes_and_reruns_a_cut_line(tiny_checkpoint, tmp_path):
-    from lego_min.policy.evaluate import EvalConfig, evaluate
+    from lego_min.policy.evaluation import EvalConfig, evaluate
 
     out = tmp_path / "eval"
     base = dict(checkpoint=tiny_checkpoint, objects=("056_tennis_ball",), max_steps=4, out=out, record_per_object=0)
@@ -195,13 +195,13 @@ def test_resume_skips_finished_episodes_and_reruns_a_cut_line(tiny_checkpoint, t
 def test_a_retrained_policy_in_the_same_folder_does_not_resume_the_old_episodes(tmp_path):
     """Issue 10: the resume fingerprint held the checkpoint's path only, so retraining into the same folder and
     evaluating into the same --out mixed the old policy's episodes with the new one's."""
-    from lego_min.policy.evaluate import CONFIG_FILE, EvalConfig, _fingerprint, evaluate
+    from lego_min.policy.evaluation import CONFIG_FILE, EvalConfig, evaluate, fingerprint
 
     (tmp_path / "run").mkdir()
     checkpoint = make_tiny_checkpoint(tmp_path / "run")
     cfg = EvalConfig(checkpoint=checkpoint, objects=("011_banana",), out=tmp_path / "eval", max_steps=4)
     (tmp_path / "eval").mkdir()
-    (tmp_path / "eval" / CONFIG_FILE).write_text(json.dumps({"fingerprint": _fingerprint(cfg, ["011_banana"])}))
+    (tmp_path / "eval" / CONFIG_FILE).write_text(json.dumps({"fingerprint": fingerprint(cfg, ["011_banana"])}))
     (tmp_path / "eval" / "episodes.jsonl").write_text('{"episode_ix": 0, "object_id": "011_banana", "success": true}\n')
     import torch
     from safetensors.torch import load_file, save_file
@@ -213,7 +213,7 @@ def test_a_retrained_policy_in_the_same_folder_does_not_resume_the_old_episodes(
 
 
 def test_bad_inputs_are_named(tmp_path):
-    from lego_min.policy.evaluate import EvalConfig, evaluate, resolve_objects
+    from lego_min.policy.evaluation import EvalConfig, evaluate, resolve_objects
 
     with pytest.raises(FileNotFoundError, match="lego-min train"):
         evaluate(EvalConfig(checkpoint=tmp_path))
@@ -225,7 +225,7 @@ def test_bad_inputs_are_named(tmp_path):
 
 
 def test_fewer_episodes_spread_over_the_grid_and_sixteen_visit_every_cell():
-    from lego_min.policy.evaluate import episode_plan
+    from lego_min.policy.evaluation import episode_plan
 
     four = [e["placement"] for e in episode_plan(["a"], 4, seed=0)]
     assert sorted(c // 4 for c in four) == [0, 1, 2, 3] and sorted(c % 4 for c in four) == [0, 1, 2, 3]

@@ -99,7 +99,7 @@ def test_evaluation_feeds_the_policy_what_training_saw(tmp_path_factory):
     """Reset the eval env like demo 0: same images, masks, state, and the runner's features equal the cache's."""
     import numpy as np
 
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
     from lego_min.sim.dataset import DemoDataset
     from lego_min.sim.env import SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec
@@ -112,7 +112,7 @@ def test_evaluation_feeds_the_policy_what_training_saw(tmp_path_factory):
         assert run_smoke_pipeline(env_vars).returncode == 0
     run = pipeline.Run("smoke", root)
     demo = json.loads((root / "demos" / "trajectories.json").read_text())["episodes"][0]
-    runner = load_runner(Path(run.outputs("train")["checkpoints"]["detpool"]))
+    runner = load_policy_runner(Path(run.outputs("train")["checkpoints"]["detpool"]))
     size = runner.config["features"]["image_size"]
     stored = DemoDataset(root / "demos", image_size=size).load_episode(demo["episode_id"])
     env = make_env(ObjectSpec.from_dict(demo["env_kwargs"]["obj"]), SceneConfig(image_size=size, cameras=runner.cameras))
@@ -153,7 +153,7 @@ class DemoReplayRunner:
 @pytest.mark.slow
 def test_run_episode_succeeds_when_the_chunks_are_the_demo(tmp_path_factory):
     """Open-loop chunks of the demo's own actions, executed 8 at a time, lift the toy: success is detected."""
-    from lego_min.policy.evaluate import run_episode
+    from lego_min.policy.evaluation import run_episode
     from lego_min.sim.dataset import DemoDataset
     from lego_min.sim.env import Placement, SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec
@@ -195,7 +195,8 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
     import numpy as np
 
     from lego_min.policy import PolicyConfig, TrainConfig, train
-    from lego_min.policy.evaluate import EvalConfig, evaluate, load_runner
+    from lego_min.policy.evaluation import EvalConfig, evaluate
+    from lego_min.policy.runner import load_policy_runner
     from lego_min.policy.oracle import ORACLE_DIM, OracleFeatures
     from lego_min.sim.env import SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec
@@ -213,7 +214,7 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
     trained_on = OracleFeatures(FeatureCache(cache)).load_episode(str(demo["episode_id"]))["features"]
     assert trained_on.shape[1:] == (1, ORACLE_DIM)
 
-    runner = load_runner(checkpoint)
+    runner = load_policy_runner(checkpoint)
     assert runner.cameras == ("left",) and runner.encoder.pooling == "oracle"
     env = make_env(ObjectSpec.from_dict(demo["env_kwargs"]["obj"]), SceneConfig(image_size=64, cameras=runner.cameras))
     try:

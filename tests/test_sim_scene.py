@@ -223,6 +223,16 @@ def test_object_spec_round_trip():
         ObjectSpec.from_dict({"object_id": "x"})
 
 
+def test_object_specs_of_two_toys_with_one_id_differ():
+    import dataclasses
+
+    toy = five_primitive_toy()
+    other = dataclasses.replace(toy, primitives=toy.primitives[:1])  # same toy_id, another shape
+    a, b = ObjectSpec.toy(toy), ObjectSpec.toy(other)
+    assert a != b
+    assert a == ObjectSpec.toy(toy) and hash(a) == hash(ObjectSpec.toy(toy))
+
+
 def test_lowpoly_decimation_keeps_the_shape():
     import trimesh
 

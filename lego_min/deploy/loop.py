@@ -253,7 +253,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
 def _plan(config: DeployConfig) -> list[dict]:
     if config.robot == "droid":
         return [{"episode_ix": i, "object_id": "robot"} for i in range(config.episodes)]
-    from lego_min.policy.evaluate import VALIDATION_OBJECTS, episode_plan, resolve_objects
+    from lego_min.policy.evaluation import VALIDATION_OBJECTS, episode_plan, resolve_objects
 
     object_ids = resolve_objects(config.objects, config.toys_path)
     return episode_plan(object_ids, config.episodes_per_object, config.seed, stagger=VALIDATION_OBJECTS in config.objects)

@@ -66,7 +66,7 @@ class SimRobot(Robot):
         self._env, self._object_id, self._obs, self._info, self._steps = None, None, None, None, 0
 
     def start(self, object_id: str, placement, seed: int, toys_path=None) -> None:
-        from lego_min.policy.evaluate import object_spec
+        from lego_min.policy.evaluation import object_spec
         from lego_min.sim.env import SceneConfig, make_env
 
         spec = object_spec(object_id, toys_path)
@@ -97,13 +97,13 @@ class SimRobot(Robot):
         self._steps += 1
 
     def done(self) -> dict | None:
-        from lego_min.policy.evaluate import _to_bool
+        from lego_min.policy.evaluation.rollout import to_bool
 
         if self._info is None:
             return None
-        if _to_bool(self._info["success"]):
+        if to_bool(self._info["success"]):
             return {"success": True, "steps": self._steps}
-        if _to_bool(self._info["truncated"]) or self._steps >= self.max_steps:
+        if to_bool(self._info["truncated"]) or self._steps >= self.max_steps:
             return {"success": False, "steps": self._steps}
         return None
 

@@ -212,7 +212,7 @@ def run_serve(argv: list[str], prog: str) -> int:
     config = tyro.cli(ServeConfig, args=argv, prog=prog)
     import torch
 
-    from lego_min.policy.evaluate import load_runner
+    from lego_min.policy.runner import load_policy_runner
 
     if not (Path(config.checkpoint) / "config.json").exists():
         raise FileNotFoundError(f"--checkpoint {config.checkpoint}: no config.json there; pass a policy checkpoint "
@@ -221,7 +221,7 @@ def run_serve(argv: list[str], prog: str) -> int:
         raise ValueError(f"--execute-steps must be at least 1, got {config.execute_steps}")
     segmenter = segmenter_from_name(config.segmenter)
     torch.set_num_threads(config.threads)
-    runner = load_runner(Path(config.checkpoint), config.encoder_checkpoint)
+    runner = load_policy_runner(Path(config.checkpoint), config.encoder_checkpoint)
     if config.execute_steps > runner.policy_config.chunk:
         raise ValueError(f"--execute-steps {config.execute_steps} is longer than the policy's chunk K = {runner.policy_config.chunk}")
     if hasattr(runner.encoder, "bind"):

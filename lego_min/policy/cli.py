@@ -1,4 +1,4 @@
-"""`lego-min train` (and `lego-min eval`, whose code lives in lego_min.policy.evaluate)."""
+"""`lego-min train` (and `lego-min eval`, whose code lives in lego_min.policy.evaluation)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,6 @@ def run_train(argv: list[str], prog: str) -> int:
 
 def run_eval(argv: list[str], prog: str):
     # Imported lazily: evaluation pulls in the simulator, training must not.
-    from lego_min.policy.evaluate import run_eval_cli
+    from lego_min.policy.evaluation.cli import run_eval_cli
 
     return run_eval_cli(argv, prog)

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 INPUT_KINDS = ("features", "tokens")
 
 # Transformer sizes by name: (width, depth, heads). "vit-b" is the paper's choice (Sec. 4.3, ~86M parameters).
-PRESETS: dict[str, tuple[int, int, int]] = {
+POLICY_PRESETS: dict[str, tuple[int, int, int]] = {
     "tiny": (64, 2, 2),
     "mini": (128, 4, 4),
     "small": (256, 4, 4),
@@ -60,12 +60,17 @@ class PolicyConfig:
                 raise ValueError(f"PolicyConfig.{name}={getattr(self, name)} must be at least 1.")
 
 
+def with_preset(config: PolicyConfig, name: str) -> PolicyConfig:
+    """`config` with the transformer size (width, depth, heads) of a named preset of POLICY_PRESETS."""
+    if name not in POLICY_PRESETS:
+        raise ValueError(f"unknown policy preset {name!r}; choose one of {sorted(POLICY_PRESETS)}.")
+    width, depth, heads = POLICY_PRESETS[name]
+    return replace(config, width=width, depth=depth, heads=heads)
+
+
 def policy_config_from_preset(name: str, **overrides) -> PolicyConfig:
     """A PolicyConfig with the transformer size of a named preset ("tiny", "mini", "small", "vit-s", "vit-b")."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown policy preset {name!r}; choose one of {sorted(PRESETS)}.")
-    width, depth, heads = PRESETS[name]
-    return replace(PolicyConfig(**overrides), width=width, depth=depth, heads=heads)
+    return with_preset(PolicyConfig(**overrides), name)
 
 
 def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

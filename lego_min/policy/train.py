@@ -43,7 +43,7 @@ from lego_min.policy.checkpoint import (
     save_checkpoint,
 )
 from lego_min.policy.data import ACTION_MODES, FeatureSource, WindowDataset, open_feature_cache
-from lego_min.policy.model import PRESETS, LegoPolicy, PolicyConfig, chunked_l1_loss
+from lego_min.policy.model import LegoPolicy, PolicyConfig, chunked_l1_loss, with_preset
 from lego_min.policy.normalize import Normalizer
 
 LOG_COLUMNS = ("step", "epoch", "loss", "val_loss", "lr", "grad_norm", "elapsed_s")
@@ -158,10 +158,7 @@ def split_episodes(episode_ids: list, val_episodes: int) -> tuple[list, list]:
 def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
     policy = config.policy
     if config.preset is not None:
-        if config.preset not in PRESETS:
-            raise ValueError(f"unknown preset {config.preset!r}; choose one of {sorted(PRESETS)}.")
-        width, depth, heads = PRESETS[config.preset]
-        policy = dataclasses.replace(policy, width=width, depth=depth, heads=heads)
+        policy = with_preset(policy, config.preset)
     # What the model reads is decided by the data, not by flags.
     return dataclasses.replace(
         policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind

@@ -1,7 +1,7 @@
 """Where the demonstrations close the gripper: the baseline for the evaluation's closing offset.
 
 The evaluation logs, per trial, the object's centre of mass minus the TCP when the policy first commands the
-gripper closed (`lego_min.policy.evaluate._GraspTrace`). A perfect imitator would match the demos, so the same
+gripper closed (`lego_min.policy.evaluation.rollout.GraspTrace`). A perfect imitator would match the demos, so the same
 number measured on the demos says how far from the centre of mass a *good* grasp closes (a composite toy is
 often grasped by one part, away from its centre). Measured by setting the simulator to the recorded state
 just after the first closing action (as the evaluation does) and reading the TCP and the object's centre.

@@ -36,7 +36,9 @@ class ObjectSpec:
 
     source: str  # one of SOURCES
     object_id: str  # toy_id, ycb16 id or ManiSkill YCB model id
-    toy_dict: dict | None = field(default=None, compare=False, hash=False)  # Toy.to_dict() for toys
+    # Toy.to_dict() for toys. Part of equality (two toys that share an id but not their shape are different
+    # objects), not of the hash (a dict is unhashable; equal specs still hash alike).
+    toy_dict: dict | None = field(default=None, hash=False)
     root: str | None = None  # ycb16 folder override
 
     @classmethod

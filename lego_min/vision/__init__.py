@@ -26,7 +26,7 @@ from .masks import (
 from .mae import MaskedAutoencoder, PretrainConfig, pretrain
 from .pooling import POOLINGS, AttentionPool, VisionEncoder, detpool_attention_mask, masked_mean
 from .pretrained import LoadReport, interpolate_pos_embed, load_encoder, load_pretrained, state_dict_digest
-from .vit import PRESETS, ViT, ViTConfig, preprocess_images
+from .vit import VIT_PRESETS, ViT, ViTConfig, preprocess_images
 
 __all__ = [
     "POLICY_CAMERAS", "FeatureCache", "build_feature_cache", "build_feature_caches",
@@ -35,5 +35,5 @@ __all__ = [
     "MaskedAutoencoder", "PretrainConfig", "pretrain",
     "POOLINGS", "AttentionPool", "VisionEncoder", "detpool_attention_mask", "masked_mean",
     "LoadReport", "interpolate_pos_embed", "load_encoder", "load_pretrained", "state_dict_digest",
-    "PRESETS", "ViT", "ViTConfig", "preprocess_images",
+    "VIT_PRESETS", "ViT", "ViTConfig", "preprocess_images",
 ]

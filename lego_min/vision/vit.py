@@ -66,14 +66,14 @@ class ViTConfig:
     @classmethod
     def preset(cls, name: str, image_size: int | None = None) -> "ViTConfig":
         """A named size: "tiny-128" (this course's default), "vit-s", "vit-b", "vit-l" (as in MVP)."""
-        if name not in PRESETS:
-            raise ValueError(f"unknown ViT preset {name!r}; choose one of {sorted(PRESETS)}.")
-        config = PRESETS[name]
+        if name not in VIT_PRESETS:
+            raise ValueError(f"unknown ViT preset {name!r}; choose one of {sorted(VIT_PRESETS)}.")
+        config = VIT_PRESETS[name]
         return config if image_size is None else replace(config, image_size=image_size)
 
 
 # MVP released ViT-S and ViT-B at 224 px and ViT-L at 256 px (the paper uses MVP ViT-L).
-PRESETS: dict[str, ViTConfig] = {
+VIT_PRESETS: dict[str, ViTConfig] = {
     "tiny-128": ViTConfig(),
     "vit-s": ViTConfig(image_size=224, width=384, depth=12, heads=6),
     "vit-b": ViTConfig(image_size=224, width=768, depth=12, heads=12),

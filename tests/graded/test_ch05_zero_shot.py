@@ -1,7 +1,6 @@
 """Graded tests for chapter 5: statistics and bookkeeping of the zero-shot evaluation."""
 
 import itertools
-import math
 
 import numpy as np
 import pytest

@@ -1,0 +1,124 @@
+"""One closed-loop episode: render, encode, act every step; run each chunk open loop between replans."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from lego_min.policy.evaluation.protocol import chunk_schedule, executed_action
+
+
+def to_bool(value) -> bool:
+    """A flag from the env (a tensor, an array or a plain value; the first env of a batch)."""
+    return bool(np.asarray(value.cpu() if hasattr(value, "cpu") else value).reshape(-1)[0])
+
+
+def to_float(value) -> float:
+    """A number from the env (a tensor, an array or a plain value; the first env of a batch)."""
+    return float(np.asarray(value.cpu() if hasattr(value, "cpu") else value, dtype=float).reshape(-1)[0])
+
+
+def placement_dict(placement) -> dict:
+    """A grid placement as JSON-ready numbers (eval_info's placement_pose)."""
+    if dataclasses.is_dataclass(placement):
+        return {k: float(v) if np.isscalar(v) else v for k, v in dataclasses.asdict(placement).items()}
+    return {"value": repr(placement)}
+
+
+def run_episode(
+    env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
+    binarize_gripper: bool = False,
+) -> dict:
+    """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
+
+    The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
+    returns is used only at the replanning steps of `chunk_schedule`.
+    """
+    from lego_min.sim.observe import observe  # the package attribute `observe` can be the submodule
+
+    cameras = runner.cameras
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=seed, options={"placement": placement})
+    runner.reset()
+    timing = {"env_s": time.perf_counter() - t0, "encoder_s": 0.0, "policy_s": 0.0}
+    frames: list[np.ndarray] = []
+    chunk = None
+    success, sum_reward, max_reward, steps = False, 0.0, -math.inf, 0
+    trace = GraspTrace(env)
+    for t in range(max_steps):
+        t0 = time.perf_counter()
+        observation = observe(env, obs)  # the images rendered by the last reset/step
+        rgb = {cam: observation.rgb[cam] for cam in cameras}
+        mask = {cam: observation.mask[cam] for cam in cameras}
+        features = runner.encode(rgb, mask)
+        t1 = time.perf_counter()
+        prediction = runner.act_features(features, observation.state)
+        _, action_ix = chunk_schedule(t, execute_steps)
+        if action_ix == 0:
+            chunk = np.asarray(prediction)
+            if execute_steps > len(chunk):
+                raise ValueError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
+        t2 = time.perf_counter()
+        action = executed_action(chunk[action_ix], binarize_gripper)
+        obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
+        t3 = time.perf_counter()
+        timing["encoder_s"] += t1 - t0
+        timing["policy_s"] += t2 - t1
+        timing["env_s"] += t3 - t2  # physics and the rendering of the next observation
+        steps = t + 1
+        trace.after_step(action, steps)
+        if reward is not None:
+            sum_reward += to_float(reward)
+            max_reward = max(max_reward, to_float(reward))
+        if record and t % max(1, video_stride) == 0:
+            frames.append(np.concatenate([rgb[cam] for cam in cameras], axis=1))
+        success = to_bool(info["success"])
+        if success or to_bool(truncated):
+            break
+    result = {"success": success, "steps": steps, "sum_reward": sum_reward,
+              "max_reward": max_reward if steps else None, **trace.summary(), **timing}
+    if record:
+        result["frames"] = frames
+    return result
+
+
+class GraspTrace:
+    """Where a trial went wrong: how close the gripper came, where it was when the policy first commanded it
+    closed (the object's centre of mass relative to the TCP, in the world frame), and how high the object rose.
+
+    Reads the TCP and the target's centre of mass from LegoPick-v1 (a mesh's origin can lie far from its
+    centre of mass: 2.5 cm on average for ycb16, 10.5 cm for the drill); an env without them yields no
+    diagnostics.
+    """
+
+    def __init__(self, env):
+        base = env.unwrapped
+        self._tcp = getattr(getattr(base, "agent", None), "tcp", None)
+        self._object_com = getattr(base, "_object_com", None)
+        self.enabled = self._tcp is not None and self._object_com is not None
+        self.start_z = self._positions()[1][2] if self.enabled else None
+        self.min_distance, self.max_lift, self.close_offset, self.close_step = math.inf, 0.0, None, None
+
+    def _positions(self) -> tuple[np.ndarray, np.ndarray]:
+        from lego_min.sim.observe import _numpy  # first env of a batched tensor, as numpy
+
+        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._object_com()).astype(np.float64)
+
+    def after_step(self, action: np.ndarray, step: int) -> None:
+        """Record the poses after control step `step` (1-based), which executed `action`."""
+        if not self.enabled:
+            return
+        tcp, obj = self._positions()
+        self.min_distance = min(self.min_distance, float(np.linalg.norm(obj - tcp)))
+        self.max_lift = max(self.max_lift, float(obj[2] - self.start_z))
+        if self.close_offset is None and float(action[-1]) < 0:  # gripper command: +1 open, -1 closed
+            self.close_offset, self.close_step = (obj - tcp).round(4).tolist(), step
+
+    def summary(self) -> dict:
+        if not self.enabled:
+            return {}
+        return {"min_tcp_distance_m": round(self.min_distance, 4), "max_lift_m": round(self.max_lift, 4),
+                "close_step": self.close_step, "close_offset_m": self.close_offset}

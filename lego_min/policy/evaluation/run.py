@@ -1,0 +1,234 @@
+"""Many episodes: the plan, worker processes that each keep a runner and one env, the resume fingerprint
+and `evaluate`, which appends every finished episode to episodes.jsonl so an interrupted run restarts where
+it stopped."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from lego_min.policy.evaluation.artefacts import (
+    INFO_FILE,
+    TABLE_FILE,
+    build_info,
+    config_dict,
+    markdown_table,
+    write_highlights,
+    write_video,
+)
+from lego_min.policy.evaluation.objects import object_spec, resolve_objects, training_toys
+from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, EvalConfig, episode_plan
+from lego_min.policy.evaluation.rollout import placement_dict, run_episode
+
+EPISODES_FILE = "episodes.jsonl"
+CONFIG_FILE = "eval_config.json"
+
+# Workers: each keeps its runner and the env of the object it is on.
+
+_WORKER: dict = {}
+
+
+def _init_worker(config: dict) -> None:
+    from lego_min.locks import die_with_parent
+
+    if "parent_pid" in config:
+        die_with_parent(config["parent_pid"])  # a killed evaluation takes its workers with it
+    os.environ.setdefault("OMP_NUM_THREADS", str(config["threads_per_worker"]))
+    import torch
+
+    from lego_min.policy.runner import load_policy_runner
+    from lego_min.rendering import configure_vulkan
+
+    configure_vulkan()
+    torch.set_num_threads(int(config["threads_per_worker"]))
+    _WORKER.clear()
+    _WORKER["config"] = config
+    _WORKER["runner"] = load_policy_runner(config["checkpoint"], config["encoder_checkpoint"])
+    _WORKER["env"], _WORKER["env_object"] = None, None
+
+
+def _env_for(object_id: str):
+    """The worker's one env, switched to `object_id` (LegoPick rebuilds its scene on an 'object' option)."""
+    from lego_min.sim.env import SceneConfig, make_env
+
+    config = _WORKER["config"]
+    spec = object_spec(object_id, config["toys_path"])
+    if _WORKER["env"] is None:
+        runner = _WORKER["runner"]
+        image_size = config["image_size"] or runner.config.get("features", {}).get("image_size") or 128
+        scene = SceneConfig(image_size=int(image_size), cameras=tuple(runner.cameras))
+        # the time limit is ours: max_steps, not the registered default
+        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config["max_steps"] + 1)
+    elif _WORKER["env_object"] != object_id:
+        _WORKER["env"].reset(options={"object": spec})
+    _WORKER["env_object"] = object_id
+    return _WORKER["env"]
+
+
+def _run_task(task: dict) -> dict:
+    from lego_min.sim.env import evaluation_grid
+
+    config = _WORKER["config"]
+    env = _env_for(task["object_id"])
+    placement = evaluation_grid(task["grid_seed"])[task["placement"]]
+    record = task.get("trial", task["placement"]) < config["record_per_object"]  # the object's first trials
+    if hasattr(_WORKER["runner"].encoder, "bind"):  # the oracle reads the true object from the env
+        _WORKER["runner"].encoder.bind(env)
+    t0 = time.perf_counter()
+    result = run_episode(
+        env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
+        config["video_stride"], config["binarize_gripper"],
+    )
+    frames = result.pop("frames", None)
+    episode = {**task, **result, "placement_pose": placement_dict(placement), "time_s": time.perf_counter() - t0}
+    if frames:
+        episode["video"] = write_video(Path(config["out"]) / "videos", task, result["success"], frames)
+    return episode
+
+
+def _file_digest(path: Path) -> str | None:
+    """sha256 of a file's bytes (a checkpoint's weights), or None when it does not exist."""
+    import hashlib
+
+    if not path.is_file():
+        return None
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
+    """What the stored episodes depend on: a resumed run must match it."""
+    return {
+        "checkpoint": str(Path(cfg.checkpoint).resolve()),
+        # the path alone would let a retrained policy in the same folder resume the old one's episodes
+        "weights": _file_digest(Path(cfg.checkpoint) / "model.safetensors"),
+        "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
+        "objects": object_ids,
+        "execute_steps": cfg.execute_steps,
+        "binarize_gripper": cfg.binarize_gripper,
+        "max_steps": cfg.max_steps,
+        "seed": cfg.seed,
+        "image_size": cfg.image_size,
+    }
+
+
+def _read_done(path: Path) -> dict[tuple[str, int], dict]:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if not line.strip():
+                continue
+            try:
+                episode = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by an interruption: that episode runs again
+            done[(episode["object_id"], int(episode["episode_ix"]))] = episode
+    return done
+
+
+def default_out(cfg: EvalConfig) -> Path:
+    return Path(cfg.checkpoint) / ("eval_" + "_".join(o.replace(":", "_") for o in cfg.objects)[:60])
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run (or resume) the evaluation; writes and returns the eval_info dict."""
+    checkpoint = Path(cfg.checkpoint)
+    if not (checkpoint / "config.json").exists():
+        if (checkpoint / "checkpoints" / "last" / "config.json").exists():
+            raise FileNotFoundError(f"{checkpoint} is a training output folder; pass its checkpoint: {checkpoint / 'checkpoints' / 'last'}")
+        raise FileNotFoundError(f"{checkpoint} is not a policy checkpoint (no config.json): run `lego-min train` first")
+    if cfg.execute_steps < 1 or cfg.max_steps < 1 or cfg.workers < 1:
+        raise ValueError("execute_steps, max_steps and workers must all be >= 1")
+    out = Path(cfg.out) if cfg.out else default_out(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    toys_path = cfg.toys_path
+    if toys_path is None and any(name == "toys" or not name[:3].isdigit() for name in cfg.objects if name not in ("ycb16", VALIDATION_OBJECTS)):
+        toys = training_toys(checkpoint)  # 'toys' means the ones this policy was trained on
+        if toys:
+            from lego_min.toys import save_toys
+
+            toys_path = save_toys(toys, out / "toys.json")
+    object_ids = resolve_objects(cfg.objects, toys_path)
+    stamp = fingerprint(cfg, object_ids)
+    config_path = out / CONFIG_FILE
+    if config_path.exists():
+        stored = json.loads(config_path.read_text())["fingerprint"]
+        stored = {"binarize_gripper": False, **stored}  # evaluations older than the option sent the raw command
+        changed = sorted(k for k in stamp if k in stored and stored[k] != stamp[k])  # (older files lack "weights")
+        if changed:
+            raise ValueError(
+                f"{out} holds an evaluation with a different {', '.join(changed)}: pass another --out or delete it"
+            )
+    config_path.write_text(json.dumps({"fingerprint": stamp, "config": config_dict(cfg)}, indent=2))
+
+    plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed, stagger=VALIDATION_OBJECTS in cfg.objects)
+    episodes_path = out / EPISODES_FILE
+    done = _read_done(episodes_path)
+    todo = [task for task in plan if (task["object_id"], task["episode_ix"]) not in done]
+    if done:
+        print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} episodes already done")
+    worker_config = {
+        "checkpoint": str(checkpoint),
+        "encoder_checkpoint": str(cfg.encoder_checkpoint) if cfg.encoder_checkpoint else None,
+        "toys_path": str(toys_path) if toys_path else None,
+        "execute_steps": cfg.execute_steps,
+        "binarize_gripper": cfg.binarize_gripper,
+        "max_steps": cfg.max_steps,
+        "record_per_object": cfg.record_per_object,
+        "video_stride": cfg.video_stride,
+        "threads_per_worker": cfg.threads_per_worker,
+        "image_size": cfg.image_size,
+        "out": str(out),
+    }
+    t0 = time.perf_counter()
+    if todo:
+        with episodes_path.open("a") as sink:
+            if episodes_path.stat().st_size and not episodes_path.read_bytes().endswith(b"\n"):
+                sink.write("\n")  # close a line cut by an interruption, so the next record starts clean
+            for episode in _run_all(todo, worker_config, min(cfg.workers, len(todo))):
+                sink.write(json.dumps(episode) + "\n")
+                sink.flush()
+                done[(episode["object_id"], episode["episode_ix"])] = episode
+                print(
+                    f"  episode {episode['episode_ix']:4d} {episode['object_id']:<24} placement {episode['placement']:2d}: "
+                    f"{'success' if episode['success'] else 'fail   '} in {episode['steps']:3d} steps "
+                    f"({episode['time_s']:.1f} s)  [{len(done)}/{len(plan)}]",
+                    flush=True,
+                )
+    eval_s = time.perf_counter() - t0
+    wanted = {(t["object_id"], t["episode_ix"]) for t in plan}
+    episodes = sorted((e for k, e in done.items() if k in wanted), key=lambda e: e["episode_ix"])
+    info = build_info(episodes, cfg, stamp, eval_s, len(todo))
+    info["video_paths"] = [e["video"] for e in episodes if e.get("video")]
+    highlights = write_highlights(out, episodes)
+    if highlights:
+        info["highlights_video"] = highlights
+    (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+    (out / TABLE_FILE).write_text(markdown_table(info))
+    return info
+
+
+def _run_all(todo: list[dict], worker_config: dict, workers: int):
+    """Yield finished episodes, in this process (workers == 1) or from a spawn pool."""
+    if workers <= 1:
+        saved = dict(_WORKER)
+        _init_worker(worker_config)
+        try:
+            for task in todo:
+                yield _run_task(task)
+        finally:
+            if _WORKER.get("env") is not None:
+                _WORKER["env"].close()
+            _WORKER.clear()
+            _WORKER.update(saved)
+        return
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # fork would copy SAPIEN's render state and torch threads
+    with ctx.Pool(workers, initializer=_init_worker, initargs=({**worker_config, "parent_pid": os.getpid()},)) as pool:
+        yield from pool.imap_unordered(_run_task, todo, chunksize=1)
