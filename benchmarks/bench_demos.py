@@ -40,7 +40,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="keep the dataset here (default: a temp folder)")
     args = parser.parse_args()
 
-    from lego_min.sim.demos import CollectConfig, collect_demos, format_stats
+    from lego_min.sim.collect import CollectConfig, collect_demos, format_stats
     from lego_min.sim.recording import read_json
     from lego_min.sim.replay import render_observations
     from lego_min.toys import paper_toy_set, save_toys

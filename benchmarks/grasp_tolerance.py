@@ -53,14 +53,14 @@ def main(argv: list[str] | None = None) -> int:
 
     sys.path.insert(0, str(REPO))
     from lego_min.rendering import configure_vulkan
-    from lego_min.sim.demos import DemoConfig, _make_planning_env, object_pose_matrix, plan_and_execute
+    from lego_min.sim.demos import DemoConfig, make_planning_env, object_pose_matrix, plan_and_execute
     from lego_min.sim.objects import ObjectSpec
     from lego_min.sim.planner import ArmPlanner
     from lego_min.sim.recording import read_json
 
     configure_vulkan()
     records = read_json(args.dataset / "trajectories.json")["episodes"][args.first : args.first + args.n]
-    env = _make_planning_env()
+    env = make_planning_env()
     planner = ArmPlanner(env)
     config = DemoConfig()
     outcomes: dict[str, list[bool]] = {}

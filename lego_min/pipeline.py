@@ -248,7 +248,7 @@ def step_toys(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
 
 def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
     from lego_min.sim.dataset import DemoDataset
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int, reach_noise: float) -> dict:
         folder = collect_demos(

@@ -329,7 +329,7 @@ def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
 # %%
 if __name__ == "__main__":
     from lego_min.sim import CollectConfig, DemoDataset, collect_demos, render_observations
-    from lego_min.sim.demos import format_stats
+    from lego_min.sim.collect import format_stats
     from lego_min.sim.recording import read_json
     from lego_min.sim.replay import write_demo_video
     from lego_min.toys import save_toys

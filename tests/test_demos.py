@@ -159,7 +159,7 @@ def _cuboid_toys(path: Path, n: int) -> Path:
 
 @pytest.fixture(scope="module")
 def cuboid_dataset(tmp_path_factory):
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     root = tmp_path_factory.mktemp("demos")
     toys = _cuboid_toys(root / "toys.json", 1)
@@ -191,7 +191,7 @@ def test_a_deleted_corrupt_episode_is_collected_again(cuboid_dataset, tmp_path):
     """Issue 10: following the advice "delete it and re-run" used to shrink the dataset for good."""
     import shutil
 
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     copy = tmp_path / "ds"
     shutil.copytree(cuboid_dataset, copy)
@@ -285,7 +285,7 @@ def test_killed_collection_resumes_without_duplicates_or_loss(tmp_path):
 
 
 def test_shards_and_resume_settings_are_checked(tmp_path):
-    from lego_min.sim.demos import CollectConfig, _check_run_matches, parse_shard, resolve_toys
+    from lego_min.sim.collect import CollectConfig, _check_run_matches, parse_shard, resolve_toys
 
     assert parse_shard("2/4") == (2, 4)
     for bad in ("4/4", "1", "a/b", "0/0"):
@@ -302,21 +302,21 @@ def test_shards_and_resume_settings_are_checked(tmp_path):
 
 
 def test_extra_demo_jobs_skip_ungraspable_toys_and_have_fixed_ids():
-    from lego_min.sim.demos import extra_demo_jobs
+    from lego_min.sim.collect import extra_demo_jobs
     from lego_min.toys import paper_toy_set
 
     toys = paper_toy_set()[:3]
     done = {0, 1, 4, 5}  # toy 1 (episodes 2, 3) gave nothing: it gets no extra demo
     jobs = extra_demo_jobs(toys, demos_per_toy=2, done=done)
-    assert [(j[0], j[2], j[3], j[4]) for j in jobs] == [(0, 6, 2, 1), (2, 7, 2, 1), (0, 8, 3, 1), (2, 9, 3, 1)]
-    assert jobs[0][5] == "extra/ep_000006"
+    assert [(j.toy_index, j.first_episode_id, j.first_demo_index, j.n_demos) for j in jobs] == [(0, 6, 2, 1), (2, 7, 2, 1), (0, 8, 3, 1), (2, 9, 3, 1)]
+    assert jobs[0].stats_name == "extra/ep_000006"
     assert extra_demo_jobs(toys, 2, done=set()) == []
 
 
 @pytest.mark.sim
 @pytest.mark.slow
 def test_min_demos_tops_up_with_extra_demos_of_graspable_toys(tmp_path):
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     toys = _cuboid_toys(tmp_path / "toys.json", 1)
     with pytest.raises(ValueError, match="single shard"):
@@ -336,7 +336,7 @@ def test_a_second_collection_into_one_folder_is_refused_naming_the_first(tmp_pat
 
     from lego_min.cli import main
     from lego_min.locks import FolderBusyError
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from lego_min.locks import FolderLock\n"
                                "with FolderLock(sys.argv[1], 'lego-min collect'):\n print('held', flush=True); time.sleep(30)",

@@ -25,7 +25,7 @@ _EXPORTS = {
     "stable_poses": "lego_min.sim.objects",
     "POLICY_CAMERAS": "lego_min.sim.cameras",
     "ALL_CAMERAS": "lego_min.sim.cameras",
-    # demonstrations (grasps.py, planner.py, demos.py, recording.py, replay.py, dataset.py)
+    # demonstrations (grasps.py, planner.py, demos.py, collect.py, recording.py, replay.py, dataset.py)
     "GraspConfig": "lego_min.sim.grasps",
     "Grasp": "lego_min.sim.grasps",
     "sample_grasps": "lego_min.sim.grasps",
@@ -33,8 +33,8 @@ _EXPORTS = {
     "ArmPlanner": "lego_min.sim.planner",
     "PlannerConfig": "lego_min.sim.planner",
     "DemoConfig": "lego_min.sim.demos",
-    "CollectConfig": "lego_min.sim.demos",
-    "collect_demos": "lego_min.sim.demos",
+    "CollectConfig": "lego_min.sim.collect",
+    "collect_demos": "lego_min.sim.collect",
     "plan_and_execute": "lego_min.sim.demos",
     "render_observations": "lego_min.sim.replay",
     "DemoDataset": "lego_min.sim.dataset",

@@ -24,12 +24,12 @@ class RenderArgs:
 def run_collect(argv: list[str], prog: str) -> int:
     """lego-min collect --toys paper|N|toys.json --demos-per-toy 4 --workers 2 --shard 0/1 --out DIR [--render]."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from lego_min.sim.demos import CollectConfig, collect_demos
+    from lego_min.sim.collect import CollectConfig, collect_demos
 
     config = tyro.cli(CollectConfig, args=argv, prog=prog)
     out = collect_demos(config)
     if not config.progress:  # with progress on, collect_demos printed the table already
-        from lego_min.sim.demos import format_stats
+        from lego_min.sim.collect import format_stats
         from lego_min.sim.recording import read_json
 
         print(format_stats(read_json(out / "stats.json")))

@@ -1,32 +1,24 @@
-"""Automatic grasp demonstrations: plan and execute one pick, and collect many with workers and resume.
+"""Automatic grasp demonstrations: plan and execute one pick, and collect one toy's demos.
 
 One demo: reset the env on a toy, sample antipodal grasps on its collision mesh (`grasps.py`), plan with
 mplib (`planner.py`) to a pre-grasp pose above, descend along the approach axis, close, lift; every
 motion is sent as absolute pd_joint_pos targets. Only episodes that end in the env's success (the object
 held above the success height for 5 steps) are kept, and demos of the same toy prefer grasps far from those used before (diverse grasps).
 
-Collection (`collect_demos`): toys are split across `--shard i/n` and then across spawned worker
-processes, each with its own env. Each finished episode is written crash-safely to its own file
-(`recording.write_episode`), so a killed run loses at most the episode in flight and a restart skips the
-episodes already on disk. At the end the files are merged into ManiSkill's trajectories.h5/.json.
+Collecting many toys (workers, shards, resume, top-up, statistics) is `lego_min.sim.collect`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import multiprocessing as mp
-import os
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from lego_min.sim.grasps import GraspConfig, Grasp, diverse_order, offset_pose, outside_jaw, sample_grasps
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
-from lego_min.sim.cameras import POLICY_CAMERAS
 
 GRASP_CHOICES = ("diverse", "best")
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
@@ -104,6 +96,13 @@ def table_points(center=(0.0, 0.0), half_size=0.3, spacing=0.02, z=-0.005) -> np
     ys = np.arange(center[1] - half_size, center[1] + half_size + 1e-9, spacing)
     grid = np.stack(np.meshgrid(xs, ys, [z], indexing="ij"), -1).reshape(-1, 3)
     return grid[grid[:, 0] > -0.4]
+
+
+def make_planning_env():
+    """A LegoPick env for planning and executing demos: no cameras, no rendering (pixels come later, by replay)."""
+    from lego_min.sim.env import SceneConfig, make_env
+
+    return make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None)
 
 
 def _current_qpos(env) -> np.ndarray:
@@ -352,310 +351,3 @@ def env_kwargs_for(spec, scene_config) -> dict:
     scene = asdict(scene_config)
     scene["cameras"] = list(scene["cameras"])
     return dict(obj=spec.to_dict(), scene_config=scene, control_mode="pd_joint_pos")
-
-
-# --------------------------------------------------------------------------------------------------
-# Collection over many toys
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class CollectConfig:
-    """A collection run (also the `lego-min collect` options)."""
-
-    out: Path
-    toys: str = "paper"  # "paper" (the 250), an integer N (first N of the paper set), or a toys .json
-    demos_per_toy: int = 4
-    workers: int = 1
-    shard: str = "0/1"  # "i/n": this job collects toys i, i+n, i+2n, ...
-    render: bool = False  # render observations_<size>.h5 after planning
-    image_size: int = 128
-    cameras: tuple[str, ...] = POLICY_CAMERAS
-    seed: int = 0
-    max_attempts_per_demo: int = 6
-    min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
-    grasp_choice: str = "diverse"  # "diverse" (the paper's varied grasps) or "best" (one grasp per object state)
-    reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during the reach; labels stay the plan's
-    progress: bool = True
-
-
-def parse_shard(shard: str) -> tuple[int, int]:
-    try:
-        index, count = (int(x) for x in str(shard).split("/"))
-    except ValueError:
-        raise ValueError(f"--shard must look like i/n (e.g. 0/4), got {shard!r}") from None
-    if count < 1 or not 0 <= index < count:
-        raise ValueError(f"--shard {shard!r}: need n >= 1 and 0 <= i < n")
-    return index, count
-
-
-def resolve_toys(toys: str) -> list:
-    """'paper' -> the paper's 250 toys; 'val' -> the 48 validation toys; 'N' -> the first N of the paper set;
-    a path -> lego_min.toys.load_toys."""
-    from lego_min.toys import load_toys, paper_toy_set, validation_toy_set
-
-    text = str(toys)
-    if text == "paper":
-        return paper_toy_set()
-    if text == "val":
-        return validation_toy_set()
-    if text.isdigit():
-        everything = paper_toy_set()
-        if not 1 <= int(text) <= len(everything):
-            raise ValueError(f"--toys {text}: choose 1..{len(everything)} toys of the paper set, or pass a toys .json")
-        return everything[: int(text)]
-    path = Path(text).expanduser()
-    if not path.is_file():
-        raise FileNotFoundError(f"--toys {text!r}: not 'paper', 'val', a number, or an existing toys .json (see `lego-min toys`)")
-    return load_toys(path)
-
-
-def _make_planning_env():
-    from lego_min.sim.env import SceneConfig, make_env
-
-    # planning needs no pixels: no cameras, no rendering
-    return make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None)
-
-
-def _worker(args) -> list[dict]:
-    """One worker process: its own env and planner, and a list of jobs
-    (toy_index, toy_dict, first_episode_id, first_demo_index, n_demos, stats_name)."""
-    out, jobs, config_dict, skip, seed, max_attempts, queue = args
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
-    from lego_min.toys import Toy
-
-    config = DemoConfig(**config_dict) if config_dict else DemoConfig()
-    env = _make_planning_env()
-    env.reset(seed=0)
-    planner = ArmPlanner(env, config.planner)
-    all_stats = []
-    for toy_index, toy_dict, first_episode_id, first_demo_index, n_demos, stats_name in jobs:
-        toy = Toy.from_dict(toy_dict)
-
-        written = []
-
-        def store(episode, _queue=queue, _written=written):
-            recording.write_episode(out, episode)
-            _written.append(episode.episode_id)
-            if _queue is not None:
-                _queue.put(("episode", episode.toy_id))
-
-        cpu0 = time.process_time()
-        stats = collect_toy_demos(env, planner, toy, toy_index, n_demos, first_episode_id, config, set(skip), seed,
-                                  max_attempts, on_episode=store, first_demo_index=first_demo_index)
-        stats_dict = asdict(stats)
-        stats_dict["cpu_seconds"] = time.process_time() - cpu0  # this toy's cost without start-up or contention
-        stats_path = Path(out) / "stats" / f"{stats_name}.json"
-        # the episodes this toy has on disk: one deleted later (a corrupt file) makes the toy unfinished again
-        earlier = recording.read_json(stats_path).get("episodes", []) if stats_path.exists() else []
-        stats_dict["episodes"] = sorted(set(earlier) | set(written))
-        stats_path.parent.mkdir(parents=True, exist_ok=True)
-        recording.atomic_write_text(stats_path, json.dumps(stats_dict))
-        all_stats.append(stats_dict)
-        if queue is not None:
-            queue.put(("toy", toy.toy_id))
-    env.close()
-    return all_stats
-
-
-def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) -> Path:
-    """Collect (or resume) a demo dataset; returns the dataset folder. See the module docstring."""
-    out = Path(config.out).expanduser()
-    (out / "stats").mkdir(parents=True, exist_ok=True)
-    shard_index, shard_count = parse_shard(config.shard)
-    if config.demos_per_toy < 1 or config.workers < 1:
-        raise ValueError("--demos-per-toy and --workers must be >= 1")
-    if config.min_demos and shard_count > 1:
-        raise ValueError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
-    if config.grasp_choice not in GRASP_CHOICES:
-        raise ValueError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
-    if config.reach_noise < 0:
-        raise ValueError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
-    if demo_config is None and (config.grasp_choice, config.reach_noise) != (DemoConfig.grasp_choice, DemoConfig.reach_noise):
-        demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise)
-    toys = resolve_toys(config.toys)
-    from lego_min.locks import FolderLock
-
-    # a second collection of the same shard into this folder is refused, naming this one (other shards may run)
-    with FolderLock(out, f"lego-min collect {shard_index}of{shard_count}" if shard_count > 1 else "lego-min collect"):
-        return _collect_locked(out, config, demo_config, toys, shard_index, shard_count)
-
-
-def _collect_locked(out: Path, config: CollectConfig, demo_config, toys: list, shard_index: int, shard_count: int) -> Path:
-    _check_run_matches(out, config, toys)
-    mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
-    done = recording.completed_episode_ids(out)
-    finished = _finished_jobs(out / "stats", done)
-    todo = [(i, t, i * config.demos_per_toy, 0, config.demos_per_toy, t["toy_id"]) for i, t in mine
-            if t["toy_id"] not in finished and any(i * config.demos_per_toy + d not in done for d in range(config.demos_per_toy))]
-    wanted = len(mine) * config.demos_per_toy
-    already = sum(1 for i, _ in mine for d in range(config.demos_per_toy) if i * config.demos_per_toy + d in done)
-    demo_dict = asdict(demo_config) if demo_config is not None else None
-    if demo_dict is not None:  # nested dataclasses travel as dicts; rebuild them in the worker
-        demo_dict["grasp"] = GraspConfig(**demo_dict["grasp"])
-        demo_dict["planner"] = PlannerConfig(**demo_dict["planner"])
-    t0 = time.perf_counter()
-    if todo:
-        _run_workers(out, todo, config, demo_dict, done, wanted, already)
-    if config.min_demos:
-        _top_up(out, toys, config, demo_dict)
-    seconds = time.perf_counter() - t0
-    summarize(out, toys, mine, config, seconds)
-    if config.render:
-        from lego_min.sim.replay import render_observations
-
-        render_observations(out, image_size=config.image_size, cameras=config.cameras, workers=config.workers,
-                            progress=config.progress)
-    return out
-
-
-def _finished_jobs(stats_dir: Path, done: set[int]) -> set[str]:
-    """A toy (or extra demo) is finished when its stats file exists (written after its last attempt), even if it
-    fell short, unless an episode it wrote is gone (deleted as corrupt): then it collects that episode again."""
-    finished = set()
-    for path in sorted(stats_dir.glob("*.json")):
-        wrote = recording.read_json(path).get("episodes")  # None: a file of an older version, which did not say
-        gone = [e for e in wrote or [] if e not in done]
-        if gone:
-            print(f"collect: {path.stem}'s episode(s) {gone} are no longer on disk: collecting them again")
-        else:
-            finished.add(path.stem)
-    return finished
-
-
-def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
-    """A resumed run must use the same toys and demos per toy, or episode ids would mean other things."""
-    run_file = out / "run.json"
-    current = dict(toys=[t.toy_id for t in toys], demos_per_toy=config.demos_per_toy, seed=config.seed)
-    if config.grasp_choice != DemoConfig.grasp_choice:  # recorded only when not the default (older runs match)
-        current["grasp_choice"] = config.grasp_choice
-    if config.reach_noise:
-        current["reach_noise"] = config.reach_noise
-    if run_file.exists():
-        previous = recording.read_json(run_file)
-        if previous != current:
-            raise ValueError(
-                f"{out} holds a collection with other settings ({run_file}: demos_per_toy="
-                f"{previous.get('demos_per_toy')}, {len(previous.get('toys', []))} toys, seed {previous.get('seed')}). "
-                "Use another --out folder, or the same --toys/--demos-per-toy/--seed to resume."
-            )
-    else:
-        recording.atomic_write_text(run_file, json.dumps(current))
-
-
-def extra_demo_jobs(toys: list, demos_per_toy: int, done: set[int], rounds: int = 2) -> list[tuple]:
-    """The extra demos that can make up a shortfall, in the order they are tried: one more demo of each toy whose
-    demos all succeeded, in toy order, then a second round. Extra j is episode len(toys) * demos_per_toy + j, so
-    its id, toy and seeds are fixed once the main pass is done, and a resumed top-up continues where it stopped."""
-    graspable = [(i, t) for i, t in enumerate(toys) if all(i * demos_per_toy + d in done for d in range(demos_per_toy))]
-    base = len(toys) * demos_per_toy
-    jobs = []
-    for j in range(rounds * len(graspable)):
-        i, toy = graspable[j % len(graspable)]
-        jobs.append((i, toy.to_dict(), base + j, demos_per_toy + j // len(graspable), 1, f"extra/ep_{base + j:06d}"))
-    return jobs
-
-
-def _top_up(out: Path, toys: list, config: CollectConfig, demo_dict) -> None:
-    """Collect extra demos until the collection holds config.min_demos (or every extra has been tried)."""
-    while True:
-        done = recording.completed_episode_ids(out)
-        missing = config.min_demos - len(done)
-        if missing <= 0:
-            return
-        tried = _finished_jobs(out / "stats" / "extra", done)
-        jobs = [job for job in extra_demo_jobs(toys, config.demos_per_toy, done) if Path(job[5]).name not in tried]
-        if not jobs:
-            print(f"collect: {len(done)} demos, short of --min-demos {config.min_demos}: every extra demo was tried")
-            return
-        if config.progress:
-            print(f"collect: {len(done)} demos; collecting extra demos of graspable toys towards {config.min_demos}")
-        _run_workers(out, jobs[:missing], config, demo_dict, done, len(done) + missing, len(done))
-
-
-def _split(jobs: list, n: int) -> list[list]:
-    return [jobs[i::n] for i in range(n) if jobs[i::n]]
-
-
-def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=wanted, initial=already, desc="demos", unit="demo", disable=not config.progress)
-    if config.workers == 1:
-        class _BarQueue:
-            def put(self, item):
-                if item[0] == "episode":
-                    bar.update(1)
-        _worker((str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
-        bar.close()
-        return
-    from lego_min.locks import die_with_parent
-
-    context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
-    with context.Manager() as manager:
-        queue = manager.Queue()
-        chunks = _split(todo, config.workers)
-        # workers die with this process: killed, it must not leave them writing into the folder
-        with context.Pool(len(chunks), initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-            pending = pool.map_async(_worker, [(str(out), c, demo_dict, sorted(done), config.seed,
-                                                config.max_attempts_per_demo, queue) for c in chunks])
-            while not pending.ready() or not queue.empty():
-                try:
-                    kind, _ = queue.get(timeout=0.5)
-                except Exception:
-                    continue
-                if kind == "episode":
-                    bar.update(1)
-            pending.get()  # re-raise a worker's exception here
-    bar.close()
-
-
-def summarize(out: Path, toys: list, mine: list, config: CollectConfig, seconds: float) -> dict:
-    """Merge episodes into the ManiSkill files, write stats.json and print per-toy and per-size stats."""
-    from lego_min.sim.env import ENV_ID, MAX_EPISODE_STEPS
-
-    index = recording.finalize(out, env_info=dict(env_id=ENV_ID, max_episode_steps=MAX_EPISODE_STEPS,
-                                                  env_kwargs=dict(control_mode="pd_joint_pos", obs_mode="none")))
-    per_toy = {}
-    for toy in toys:
-        path = out / "stats" / f"{toy.toy_id}.json"
-        if path.exists():
-            per_toy[toy.toy_id] = recording.read_json(path)
-    by_size: dict[int, dict] = {}
-    totals = dict(attempts=0, successes=0, failures={})
-    for s in per_toy.values():
-        row = by_size.setdefault(s["n_primitives"], dict(toys=0, attempts=0, successes=0))
-        row["toys"] += 1
-        row["attempts"] += s["attempts"]
-        row["successes"] += s["successes"]
-        totals["attempts"] += s["attempts"]
-        totals["successes"] += s["successes"]
-        for reason, count in s["failures"].items():
-            totals["failures"][reason] = totals["failures"].get(reason, 0) + count
-    for row in by_size.values():
-        row["success_rate"] = row["successes"] / max(row["attempts"], 1)
-    stats = dict(
-        episodes=len(index), wanted=max(len(toys) * config.demos_per_toy, config.min_demos), this_run_seconds=seconds,
-        extra_episodes=sum(1 for r in index if r["episode_id"] >= len(toys) * config.demos_per_toy),
-        totals=totals, by_n_primitives={str(k): by_size[k] for k in sorted(by_size)}, per_toy=per_toy,
-        missing=[t.toy_id for t in toys if sum(1 for r in index if r["toy_id"] == t.toy_id) < config.demos_per_toy],
-    )
-    recording.atomic_write_text(out / "stats.json", json.dumps(stats, indent=1))
-    if config.progress:
-        print(format_stats(stats))
-    return stats
-
-
-def format_stats(stats: dict) -> str:
-    lines = [f"{stats['episodes']} / {stats['wanted']} demos on disk"]
-    tot = stats["totals"]
-    lines.append(f"attempts {tot['attempts']}, successes {tot['successes']}, candidate failures {tot['failures']}")
-    lines.append("n_primitives  toys  attempts  successes  success/attempt")
-    for k, row in stats["by_n_primitives"].items():
-        lines.append(f"{k:>12}  {row['toys']:>4}  {row['attempts']:>8}  {row['successes']:>9}  {row['success_rate']:>15.2f}")
-    if stats["missing"]:
-        lines.append(f"toys short of demos (gave up after max attempts): {stats['missing'][:10]}{' ...' if len(stats['missing']) > 10 else ''}")
-    return "\n".join(lines)
