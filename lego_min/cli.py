@@ -12,11 +12,33 @@ import importlib
 import os
 import sys
 
-def _user_errors() -> tuple[type[BaseException], ...]:
-    from lego_min.locks import FolderBusyError
-    from lego_min.sim.recording import DatasetError
+# Raised with the path that could not be read or written: the path is the message.
+_FILE_ERRORS = (FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)
+_RENDERER_WORDS = ("vulkan", "vk::", "vk_", "icd", "render device", "physical device", "sapien")
 
-    return (FileNotFoundError, FileExistsError, NotADirectoryError, ValueError, DatasetError, FolderBusyError)
+
+def user_error_message(error: BaseException) -> str | None:
+    """What to print for an error that is the user's input (no traceback), or None for a bug in lego-min.
+
+    lego_min.errors.UserError and its subclasses name their input and the fix. An OS error about a path names
+    the path. A renderer that cannot start is the machine's set-up: `lego-min doctor` checks it. Anything else,
+    a plain ValueError from inside numpy included, is ours to fix and keeps its traceback.
+    """
+    from lego_min.errors import UserError
+
+    if isinstance(error, UserError):
+        return str(error)
+    if isinstance(error, _FILE_ERRORS):
+        what = {FileNotFoundError: "no such file or folder", FileExistsError: "it exists already",
+                NotADirectoryError: "a file is in the way of a folder", IsADirectoryError: "it is a folder, not a file",
+                PermissionError: "permission denied: choose a folder you can write (e.g. another --out), or fix its permissions"}
+        if error.filename is None:  # raised by lego_min with its own message
+            return str(error)
+        kind = next(k for k in what if isinstance(error, k))
+        return f"{error.filename}: {what[kind]}"
+    if isinstance(error, RuntimeError) and any(word in str(error).lower() for word in _RENDERER_WORDS):
+        return f"the renderer could not start ({error}). Run `lego-min doctor`: it checks Vulkan and names the fix."
+    return None
 
 
 # name -> ("module:function", one-line help). Order is the order the course meets them.
@@ -59,12 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     function = getattr(importlib.import_module(module_name), function_name)
     try:
         result = function(rest, prog=f"lego-min {name}")
-    except _user_errors() as error:
-        # Bad input (a missing file, a value out of range, a corrupt dataset): the message names the problem
-        # and the fix, so print it without a traceback. LEGO_DEBUG=1 shows the traceback too.
-        if os.environ.get("LEGO_DEBUG"):
+    except Exception as error:
+        message = user_error_message(error)
+        if message is None or os.environ.get("LEGO_DEBUG"):  # a bug: the traceback is what a report needs
             raise
-        print(f"lego-min {name}: error: {error}", file=sys.stderr)
+        print(f"lego-min {name}: error: {message}", file=sys.stderr)
         return 2
     return int(result or 0)
 

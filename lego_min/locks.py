@@ -20,9 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-
-class FolderBusyError(RuntimeError):
-    """Another process holds the folder's lock; the message names it."""
+from lego_min.errors import FolderBusyError  # raised here; callers import it from either place
 
 
 class FolderLock:

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from lego_min.errors import NotReadyError, UserError
 from lego_min.paths import data_dir
 
 POOLINGS_ALL = ("detpool", "attn", "cls", "mean")
@@ -179,7 +180,7 @@ class Run:
         """What a finished step produced; a clear error if it has not run."""
         record = self.record(step)
         if record is None:
-            raise RuntimeError(f"step {step!r} has not finished in {self.root}: run the pipeline up to it first")
+            raise NotReadyError(f"step {step!r} has not finished in {self.root}: run the pipeline up to it first")
         return record["outputs"]
 
     def eval_dir(self, pooling: str) -> Path:
@@ -239,7 +240,7 @@ def step_toys(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -
     from lego_min.toys.assets import make_toy_assets
 
     if profile.toy_subset not in ("spread", "first"):
-        raise ValueError(f"toy_subset must be 'spread' or 'first', got {profile.toy_subset!r}")
+        raise UserError(f"toy_subset must be 'spread' or 'first', got {profile.toy_subset!r}")
     # the first toys of the paper set are all single cuboids: a small run needs the spread subset
     toys = paper_toy_set()[: profile.n_toys] if profile.toy_subset == "first" else toy_set(n=profile.n_toys)
     paths = make_toy_assets(run.root / "toys", toys, stl=False)  # STL files are for printing, not for the sim
@@ -275,7 +276,7 @@ def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: boo
 
     init = config.encoder_init or profile.encoder_init
     if profile.mae_steps == 0 and init is None:
-        raise ValueError(
+        raise UserError(
             f"the {profile.name!r} profile starts from a pretrained encoder and trains no MAE itself: pass "
             "--encoder-init PATH (e.g. MVP's ViT-L .pth; nothing is downloaded)"
         )
@@ -297,7 +298,7 @@ def vision_poolings(poolings) -> tuple[str, ...]:
     """The poolings that need a feature cache (the oracle reuses the first one's states and actions)."""
     vision = tuple(p for p in poolings if p != ORACLE)
     if not vision:
-        raise ValueError("the oracle needs a pooling beside it (its states and actions come from that cache): add e.g. detpool")
+        raise UserError("the oracle needs a pooling beside it (its states and actions come from that cache): add e.g. detpool")
     return vision
 
 
@@ -438,7 +439,7 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     config = config or PipelineConfig(profile=profile.name)
     unknown = set(config.redo) - set(STEPS)
     if unknown:
-        raise ValueError(f"--redo names unknown step(s) {sorted(unknown)}; steps are {', '.join(STEPS)}")
+        raise UserError(f"--redo names unknown step(s) {sorted(unknown)}; steps are {', '.join(STEPS)}")
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, profile.threads)))
     import torch
 
@@ -450,9 +451,9 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
         try:
             other = json.loads(existing.read_text()).get("name")
         except (json.JSONDecodeError, AttributeError) as error:
-            raise ValueError(f"{existing} is not a profile written by the pipeline ({error}); pass another --root") from None
+            raise UserError(f"{existing} is not a profile written by the pipeline ({error}); pass another --root") from None
         if other != profile.name:
-            raise ValueError(f"{run.root} holds a run of the {other!r} profile; pass another --root for the "
+            raise UserError(f"{run.root} holds a run of the {other!r} profile; pass another --root for the "
                              f"{profile.name!r} profile, or delete that folder to replace it")
     (run.root / "steps").mkdir(parents=True, exist_ok=True)
     (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))

@@ -100,6 +100,10 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
                                                       "is not a feature cache"),
         "pretraining into an encoder folder": (["pretrain", "--data", "synthetic", "--out", tmp / "encoder", "--steps", "1"],
                                                "already holds an encoder"),
+        # /sys refuses new folders even to root, so this is unwritable on every machine
+        "an unwritable output folder": (["collect", "--out", "/sys/lego-min-test-out", "--toys", "2"],
+                                        "/sys/lego-min-test-out: permission denied"),
+        "toys written into an unwritable folder": (["toys", "--set", "2", "--out", "/sys/lego-min-test-toys"], "permission denied"),
     }
 
 
@@ -142,3 +146,61 @@ def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):
 
     with pytest.raises(ValueError, match="episode 1 has no camera 'right'"):
         sample_frames(TwoEpisodes(), seed=1)
+
+
+def test_resume_messages_do_not_send_the_user_in_a_circle(tmp_path):
+    """A run killed before its first save leaves an empty checkpoints/: without --resume training used to say
+    'pass --resume', and with --resume 'train once without --resume'. Both now name the way out."""
+    from test_policy import tiny_train_config
+
+    from lego_min.policy import synthetic_features, train
+
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    (tmp_path / "checkpoints").mkdir()
+    with pytest.raises(FileExistsError, match="holds no finished checkpoint.*--overwrite"):
+        train(tiny_train_config(tmp_path), source=source)
+    with pytest.raises(FileNotFoundError, match="holds no finished checkpoint.*--overwrite"):
+        train(tiny_train_config(tmp_path, resume=True), source=source)
+    with pytest.raises(FileNotFoundError, match="no checkpoints yet; train once without --resume"):
+        train(tiny_train_config(tmp_path / "never", resume=True), source=source)
+    # a kill between writing a step and relinking `last`: --resume takes the newest finished step
+    train(tiny_train_config(tmp_path, overwrite=True, steps=4, save_every=2), source=source)
+    (tmp_path / "checkpoints" / "last").unlink()
+    final = train(tiny_train_config(tmp_path, resume=True, steps=6), source=source)
+    assert final.name == "000006"
+
+
+def test_the_boundary_between_user_errors_and_bugs():
+    """User errors print one line; a bug inside lego-min (a numpy broadcast error, a KeyError) keeps its
+    traceback; a renderer that cannot start points at `lego-min doctor`."""
+    import numpy as np
+
+    from lego_min.cli import user_error_message
+    from lego_min.errors import DatasetError, MissingNameError, UserError
+
+    assert user_error_message(UserError("--lr must be positive")) == "--lr must be positive"
+    assert user_error_message(MissingNameError("no camera 'top'")) == "no camera 'top'"  # no KeyError quotes
+    assert "d.h5" in user_error_message(DatasetError("d.h5 is truncated"))
+    try:
+        open("/nonexistent/file.json")
+    except FileNotFoundError as error:
+        assert user_error_message(error) == "/nonexistent/file.json: no such file or folder"
+    try:
+        np.zeros(3) + np.zeros(4)
+    except ValueError as error:
+        assert user_error_message(error) is None
+    assert user_error_message(KeyError("pose")) is None
+    vulkan = RuntimeError("vk::Instance::enumeratePhysicalDevices: ErrorInitializationFailed")
+    assert "lego-min doctor" in user_error_message(vulkan)
+    assert user_error_message(RuntimeError("CUDA out of memory")) is None
+
+
+def test_a_bug_keeps_its_traceback(monkeypatch, capsys):
+    import lego_min.toys.cli
+
+    def broken(argv, prog):
+        return {}["missing key"]
+
+    monkeypatch.setattr(lego_min.toys.cli, "run", broken)
+    with pytest.raises(KeyError):
+        main(["toys"])

@@ -320,7 +320,9 @@ def test_a_killed_feature_build_loses_one_episode_and_a_damaged_file_is_rebuilt(
     (folder / FEATURES_FILE).write_bytes(b"\x89HDF\r\n half a file")
     (folder / PARTS_DIR).mkdir(exist_ok=True)
     (folder / PARTS_DIR / "ep_000001.h5.tmp999").write_bytes(b"cut")
-    with pytest.raises(OSError, match="rerun `lego-min features`"):
+    from lego_min.errors import DatasetError
+
+    with pytest.raises(DatasetError, match="rerun `lego-min features`"):
         cache.load_episode(1)
     ds.loads = 0
     again = build_feature_cache(ds, encoder_dir, "detpool", progress=False)

@@ -17,6 +17,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.paths import REPO_ROOT
 
 SOLUTIONS_DIR = REPO_ROOT / "solutions"
@@ -60,7 +61,7 @@ def start_work(chapters_dir: Path = CHAPTERS_DIR, work_dir: Path = WORK_DIR) -> 
     return copied, kept
 
 
-class ChapterFormatError(ValueError):
+class ChapterFormatError(UserError):
     """A solution file whose exercise markers cannot be turned into a student chapter."""
 
 

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from lego_min.errors import UserError
 from lego_min.paths import REPO_ROOT
 
 SOURCES = ("chapters", "solutions", "work")  # work/: the student's own copies (`lego-min course start`)
@@ -14,7 +15,7 @@ SOURCES = ("chapters", "solutions", "work")  # work/: the student's own copies (
 
 def chapter_path(number: int, source: str = "chapters", root: Path = REPO_ROOT) -> Path:
     if source not in SOURCES:
-        raise ValueError(f"chapter source must be one of {SOURCES}, got {source!r}")
+        raise UserError(f"chapter source must be one of {SOURCES}, got {source!r}")
     matches = sorted((Path(root) / source).glob(f"{number:02d}_*.py"))
     if not matches:
         raise FileNotFoundError(f"no chapter {number} in {Path(root) / source}/ (expected {number:02d}_<slug>.py)")

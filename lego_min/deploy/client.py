@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.deploy import wire
 
 
@@ -24,7 +25,7 @@ class PolicyClient:
         from websockets.sync.client import connect
 
         if not url.startswith(("ws://", "wss://")):
-            raise ValueError(f"--server {url!r}: expected a websocket address such as ws://127.0.0.1:8000")
+            raise UserError(f"--server {url!r}: expected a websocket address such as ws://127.0.0.1:8000")
         deadline = time.monotonic() + connect_timeout
         self._stack = contextlib.ExitStack()
         while True:  # the server may still be loading its checkpoint

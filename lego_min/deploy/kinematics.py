@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 # (a, d, alpha) per joint, metres and radians (Franka Control Interface documentation)
 PANDA_DH = (
     (0.0, 0.333, 0.0),
@@ -40,7 +42,7 @@ def panda_tcp_pose(joints) -> np.ndarray:
     """4x4 pose of the TCP in the base frame for 7 joint angles (rad)."""
     joints = np.asarray(joints, dtype=float).reshape(-1)
     if joints.shape != (7,):
-        raise ValueError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
+        raise UserError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
     pose = np.eye(4)
     for (a, d, alpha), theta in zip(PANDA_DH, joints):
         pose = pose @ _link(a, d, alpha, theta)

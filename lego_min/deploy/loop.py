@@ -26,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.deploy.safety import SafetyEvent, SafetyLayer, SafetyLimits
 
 INFO_FILE = "deploy_info.json"
@@ -73,7 +74,7 @@ def _client_masks(observation, spec: str, cameras, segmenter):
     if spec == "gt":
         missing = [c for c in cameras if c not in observation.masks]
         if missing:
-            raise ValueError(f"--masks gt: this robot has no ground-truth mask for {missing}; use --masks server or color:<colour>")
+            raise UserError(f"--masks gt: this robot has no ground-truth mask for {missing}; use --masks server or color:<colour>")
         return {c: observation.masks[c] for c in cameras}
     return {c: segmenter(observation.images[c]) for c in cameras}
 
@@ -177,11 +178,11 @@ def deploy(config: DeployConfig) -> dict:
     from lego_min.deploy.client import PolicyClient
 
     if config.max_steps < 1 or config.execute_steps < 1 or config.episodes_per_object < 1 or config.episodes < 1:
-        raise ValueError("--max-steps, --execute-steps, --episodes-per-object and --episodes must all be at least 1")
+        raise UserError("--max-steps, --execute-steps, --episodes-per-object and --episodes must all be at least 1")
     if config.robot == "droid" and config.droid_cameras is None:
-        raise ValueError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
+        raise UserError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
     if config.masks not in ("gt", "server") and not config.masks.startswith("color:"):
-        raise ValueError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
+        raise UserError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
     segmenter = None
     if config.masks.startswith("color:"):
         from lego_min.vision.masks import mask_source_from_name
@@ -195,7 +196,7 @@ def deploy(config: DeployConfig) -> dict:
         meta = client.metadata
         if config.masks == "server" and meta.get("masks") != "server":
             client.close()
-            raise ValueError("--masks server: this server takes masks from the client; start it with --segmenter "
+            raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
                              "color:<colour> or deploy with --masks gt / color:<colour>")
         robot = _make_robot(config, meta)
         try:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.errors import MissingNameError, UserError
 from lego_min.sim.cameras import POLICY_CAMERAS
 
 PANDA_MAX_OPENING = 0.08  # m, both fingers: the range of the policy's state[7]
@@ -149,15 +150,15 @@ def droid_observation(obs: dict, cameras: DroidCameras, image_size: int) -> Robo
         closure = float(state["gripper_position"])
         images_in = obs["image"]
     except KeyError as error:
-        raise KeyError(f"DROID observation lacks {error}; expected RobotEnv.get_observation()'s dict") from None
+        raise MissingNameError(f"DROID observation lacks {error}; expected RobotEnv.get_observation()'s dict") from None
     if joints.shape != (7,):
-        raise ValueError(f"DROID robot_state.joint_positions: expected 7 values, got {joints.shape}")
+        raise UserError(f"DROID robot_state.joint_positions: expected 7 values, got {joints.shape}")
     images = {}
     for name in ("left", "right", "wrist"):
         serial = getattr(cameras, name)
         key = f"{serial}_left"
         if key not in images_in:
-            raise KeyError(f"DROID observation has no image {key!r} for the {name} camera; it has {sorted(images_in)}")
+            raise MissingNameError(f"DROID observation has no image {key!r} for the {name} camera; it has {sorted(images_in)}")
         frame = np.asarray(images_in[key])
         images[name] = square_resize(np.ascontiguousarray(frame[..., :3][..., ::-1]), image_size)
     stamp_ms = obs.get("timestamp", {}).get("robot_state", {}).get("read_start")
@@ -171,7 +172,7 @@ def droid_command(action: np.ndarray) -> np.ndarray:
     """Our command (7 joints, +1 open / -1 closed) -> DROID's joint_position action (7 joints, 0 open / 1 closed)."""
     action = np.asarray(action, dtype=np.float64).reshape(-1)
     if action.shape != (8,):
-        raise ValueError(f"a command is 7 joint targets + a gripper command, got {action.shape[0]} values")
+        raise UserError(f"a command is 7 joint targets + a gripper command, got {action.shape[0]} values")
     return np.concatenate([action[:7], [0.0 if action[7] > 0 else 1.0]])
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.deploy.kinematics import panda_tcp_position
 
 # Franka Panda joint limits (rad), from Franka's robot specification.
@@ -44,14 +45,14 @@ class SafetyLimits:
 
     def __post_init__(self):
         if len(self.joint_min) != 7 or len(self.joint_max) != 7:
-            raise ValueError("SafetyLimits.joint_min and joint_max need 7 values each (the Panda's arm joints)")
+            raise UserError("SafetyLimits.joint_min and joint_max need 7 values each (the Panda's arm joints)")
         if np.any(np.asarray(self.joint_min) >= np.asarray(self.joint_max)):
-            raise ValueError("SafetyLimits: every joint_min must be below its joint_max")
+            raise UserError("SafetyLimits: every joint_min must be below its joint_max")
         if np.any(np.asarray(self.workspace_min) >= np.asarray(self.workspace_max)):
-            raise ValueError("SafetyLimits: workspace_min must be below workspace_max in x, y and z")
+            raise UserError("SafetyLimits: workspace_min must be below workspace_max in x, y and z")
         for name in ("max_step_rad", "max_lead_rad", "max_reply_s", "max_observation_age_s"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"SafetyLimits.{name} must be positive, got {getattr(self, name)}")
+                raise UserError(f"SafetyLimits.{name} must be positive, got {getattr(self, name)}")
 
 
 @dataclass
@@ -88,7 +89,7 @@ class SafetyLayer:
         measured = np.asarray(measured, dtype=float).reshape(-1)
         events: list[SafetyEvent] = []
         if command.shape != (8,):
-            raise ValueError(f"a command is 7 joint targets + a gripper command, got {command.shape[0]} values")
+            raise UserError(f"a command is 7 joint targets + a gripper command, got {command.shape[0]} values")
         if not np.all(np.isfinite(command)):
             events.append(SafetyEvent(step, "nonfinite", "the policy's command holds NaN or infinity; holding"))
             return self.hold(measured), events

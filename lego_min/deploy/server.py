@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.deploy import wire
 
 logger = logging.getLogger("lego_min.serve")
@@ -203,7 +204,7 @@ def segmenter_from_name(name: str):
         from lego_min.vision.masks import mask_source_from_name
 
         return mask_source_from_name(name)
-    raise ValueError(f"--segmenter {name!r}: use 'client' or 'color:<toy colour>' (blue, red, green, yellow)")
+    raise UserError(f"--segmenter {name!r}: use 'client' or 'color:<toy colour>' (blue, red, green, yellow)")
 
 
 def run_serve(argv: list[str], prog: str) -> int:
@@ -218,14 +219,14 @@ def run_serve(argv: list[str], prog: str) -> int:
         raise FileNotFoundError(f"--checkpoint {config.checkpoint}: no config.json there; pass a policy checkpoint "
                                 "folder such as <train out>/checkpoints/last")
     if config.execute_steps < 1:
-        raise ValueError(f"--execute-steps must be at least 1, got {config.execute_steps}")
+        raise UserError(f"--execute-steps must be at least 1, got {config.execute_steps}")
     segmenter = segmenter_from_name(config.segmenter)
     torch.set_num_threads(config.threads)
     runner = load_policy_runner(Path(config.checkpoint), config.encoder_checkpoint)
     if config.execute_steps > runner.policy_config.chunk:
-        raise ValueError(f"--execute-steps {config.execute_steps} is longer than the policy's chunk K = {runner.policy_config.chunk}")
+        raise UserError(f"--execute-steps {config.execute_steps} is longer than the policy's chunk K = {runner.policy_config.chunk}")
     if hasattr(runner.encoder, "bind"):
-        raise ValueError("the oracle policy reads the simulator's object state and cannot be served to a robot; "
+        raise UserError("the oracle policy reads the simulator's object state and cannot be served to a robot; "
                          "serve a policy trained on camera features")
     warm_up(runner)
     server = PolicyServer(runner, Path(config.checkpoint), config.execute_steps, segmenter)

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
+from lego_min.errors import UserError
+
 # The observation a client sends every control step (the policy's history needs every step).
 IMAGE_KEY = "observation/image/{camera}"  # uint8 (H, W, 3) RGB, the policy cameras at the served image size
 MASK_KEY = "observation/mask/{camera}"  # bool or uint8 (H, W): the target object; optional if the server segments
@@ -32,7 +34,7 @@ GRIPPER_KEY = "observation/gripper_position"  # float (1,) or scalar: finger ope
 MESSAGE_TYPES = ("reset", "infer")
 
 
-class WireError(ValueError):
+class WireError(UserError):
     """A message that does not follow the protocol; the text names the field and what was expected."""
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from lego_min.errors import UserError
 from lego_min.policy.model import LegoPolicy, PolicyConfig
 from lego_min.policy.normalize import Normalizer
 
@@ -29,7 +30,7 @@ CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE, TRAINING_STATE_FILE = (
 )
 
 
-class CheckpointMismatchError(ValueError):
+class CheckpointMismatchError(UserError):
     """The checkpoint and the code, config or data disagree; the message says where."""
 
 
@@ -58,7 +59,7 @@ def read_config(path: Path) -> dict:
     try:
         config = json.loads(file.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{file} is not valid JSON ({error}): the checkpoint is damaged; use another one "
+        raise UserError(f"{file} is not valid JSON ({error}): the checkpoint is damaged; use another one "
                          "(e.g. an earlier step under checkpoints/) or train again") from None
     if config.get("type") != "lego_policy":
         raise CheckpointMismatchError(f"{file} is not a lego_policy config (type={config.get('type')!r}).")
@@ -132,7 +133,7 @@ def load_policy(path: Path, feature_dim: int | None = None, n_cams: int | None =
     try:
         weights = load_file(str(weights_file))
     except Exception as error:  # a cut or foreign file: name it instead of a Rust traceback
-        raise ValueError(f"{weights_file} cannot be read ({type(error).__name__}: {error}); the checkpoint is damaged: "
+        raise UserError(f"{weights_file} cannot be read ({type(error).__name__}: {error}); the checkpoint is damaged: "
                          "use another one (an earlier step under checkpoints/) or train again") from None
     load_state_dict_strict(model, weights, str(weights_file))
     model.eval()

@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from lego_min.errors import UserError
 from lego_min.policy.normalize import Normalizer, to_delta
 
 ACTION_MODES = ("absolute", "delta")
@@ -117,11 +118,11 @@ class WindowDataset:
 
     def __init__(self, source: FeatureSource, history: int, chunk: int, action_mode: str = "absolute", episode_ids=None):
         if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
+            raise UserError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
         self.history, self.chunk, self.action_mode = history, chunk, action_mode
         self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)
         if not self.episode_ids:
-            raise ValueError("the feature source has no episodes to train on.")
+            raise UserError("the feature source has no episodes to train on.")
         vision, states, actions, hist_rows, chunk_rows, valid, starts = [], [], [], [], [], [], []
         offset = 0
         for eid in self.episode_ids:
@@ -131,7 +132,7 @@ class WindowDataset:
                 raise KeyError(f"episode {eid!r} has neither 'features' nor 'tokens' (keys: {sorted(ep)}).")
             T = len(ep["state"])
             if len(ep[key]) != T or len(ep["action"]) != T:
-                raise ValueError(f"episode {eid!r}: {key}, state and action lengths differ.")
+                raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
             vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
             states.append(np.asarray(ep["state"], dtype=np.float32))
             actions.append(np.asarray(ep["action"], dtype=np.float32))

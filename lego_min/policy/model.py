@@ -19,6 +19,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from lego_min.errors import UserError
+
 INPUT_KINDS = ("features", "tokens")
 
 # Transformer sizes by name: (width, depth, heads). "vit-b" is the paper's choice (Sec. 4.3, ~86M parameters).
@@ -52,18 +54,18 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         if self.input_kind not in INPUT_KINDS:
-            raise ValueError(f"PolicyConfig.input_kind={self.input_kind!r}; choose one of {INPUT_KINDS}.")
+            raise UserError(f"PolicyConfig.input_kind={self.input_kind!r}; choose one of {INPUT_KINDS}.")
         if self.width % self.heads != 0:
-            raise ValueError(f"PolicyConfig.width={self.width} must be divisible by heads={self.heads}.")
+            raise UserError(f"PolicyConfig.width={self.width} must be divisible by heads={self.heads}.")
         for name in ("history", "chunk", "width", "depth", "heads", "feature_dim", "n_cams"):
             if getattr(self, name) < 1:
-                raise ValueError(f"PolicyConfig.{name}={getattr(self, name)} must be at least 1.")
+                raise UserError(f"PolicyConfig.{name}={getattr(self, name)} must be at least 1.")
 
 
 def with_preset(config: PolicyConfig, name: str) -> PolicyConfig:
     """`config` with the transformer size (width, depth, heads) of a named preset of POLICY_PRESETS."""
     if name not in POLICY_PRESETS:
-        raise ValueError(f"unknown policy preset {name!r}; choose one of {sorted(POLICY_PRESETS)}.")
+        raise UserError(f"unknown policy preset {name!r}; choose one of {sorted(POLICY_PRESETS)}.")
     width, depth, heads = POLICY_PRESETS[name]
     return replace(config, width=width, depth=depth, heads=heads)
 
@@ -169,10 +171,10 @@ class LegoPolicy(nn.Module):
         cfg = self.config
         if cfg.input_kind == "tokens":
             if vision.dim() != 5:
-                raise ValueError(f"input_kind='tokens' expects (B, C, n_cams, 1+N, D), got {tuple(vision.shape)}.")
+                raise UserError(f"input_kind='tokens' expects (B, C, n_cams, 1+N, D), got {tuple(vision.shape)}.")
             vision = self.pool(vision)
         if vision.dim() != 4 or vision.shape[2:] != (cfg.n_cams, cfg.feature_dim):
-            raise ValueError(
+            raise UserError(
                 f"expected vision features (B, C, {cfg.n_cams}, {cfg.feature_dim}), got {tuple(vision.shape)}."
             )
         B, C = vision.shape[:2]
@@ -183,7 +185,7 @@ class LegoPolicy(nn.Module):
         """vision (B, C, n, D) features or (B, C, n, L, D) tokens; state (B, C, 8) -> actions (B, K, 8)."""
         cfg = self.config
         if state.shape[1:] != (cfg.history, cfg.state_dim):
-            raise ValueError(f"expected state (B, {cfg.history}, {cfg.state_dim}), got {tuple(state.shape)}.")
+            raise UserError(f"expected state (B, {cfg.history}, {cfg.state_dim}), got {tuple(state.shape)}.")
         x = self.encode_steps(vision, state) + self.pos_embed
         for block in self.blocks:
             x = block(x)

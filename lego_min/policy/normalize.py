@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 GRIPPER_DIM = 7  # index of the gripper in the 8-D state and action
 MIN_SCALE = 1e-3  # radians / metres: below this a dimension is treated as constant
 STAT_NAMES = ("state_offset", "state_scale", "action_offset", "action_scale")
@@ -26,7 +28,7 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
     """Per-dimension offset and scale of samples x (N, A): mean/std, except min/max -> [-1, 1] on minmax_dims."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or len(x) == 0:
-        raise ValueError(f"need a non-empty (N, dims) array to fit statistics, got shape {x.shape}.")
+        raise UserError(f"need a non-empty (N, dims) array to fit statistics, got shape {x.shape}.")
     offset, scale = x.mean(axis=0), x.std(axis=0)
     for d in minmax_dims:
         lo, hi = x[:, d].min(), x[:, d].max()
@@ -78,7 +80,7 @@ class Normalizer:
     def from_dict(cls, d: dict) -> "Normalizer":
         missing = set(STAT_NAMES) - set(d)
         if missing:
-            raise ValueError(f"normalization statistics lack {sorted(missing)}.")
+            raise UserError(f"normalization statistics lack {sorted(missing)}.")
         arrays = {k: np.asarray(d[k], dtype=np.float32) for k in STAT_NAMES}
         return cls(**arrays, action_mode=d.get("action_mode", "absolute"))
 

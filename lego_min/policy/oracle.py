@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lego_min.errors import UserError
+
 ORACLE_POOLING = "oracle"
 OCTAVES = 6  # default number of octaves; high ones let the policy tell toys apart (and memorise them)
 SCALE_M = 0.5  # metres mapped to 1 before encoding: positions and sizes lie well inside +-0.5 m
@@ -53,10 +55,10 @@ def object_state_vector(pose_matrix: np.ndarray, mesh_vertices: np.ndarray, com_
 def encode_state_vector(values: np.ndarray, octaves: int = OCTAVES) -> np.ndarray:
     """(..., 8) -> (..., oracle_dim(octaves)): sin and cos of pi * 2^k * v at k = 0..octaves-1 (metres / SCALE_M)."""
     if octaves < 1:
-        raise ValueError(f"the oracle needs at least one octave, got {octaves}")
+        raise UserError(f"the oracle needs at least one octave, got {octaves}")
     values = np.asarray(values, dtype=np.float32).copy()
     if values.shape[-1:] != (N_VALUES,):
-        raise ValueError(f"the oracle encodes {N_VALUES} values per frame (centre of mass, extents, axis), got shape {values.shape}")
+        raise UserError(f"the oracle encodes {N_VALUES} values per frame (centre of mass, extents, axis), got shape {values.shape}")
     values[..., :6] /= SCALE_M
     phases = np.pi * values[..., :, None] * (2.0 ** np.arange(octaves, dtype=np.float32))
     return np.concatenate([np.sin(phases), np.cos(phases)], axis=-1).reshape(*values.shape[:-1], oracle_dim(octaves))

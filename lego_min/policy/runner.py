@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lego_min.errors import MissingNameError, UserError
 from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
 from lego_min.policy.normalize import from_delta
 
@@ -32,7 +33,7 @@ def load_frozen_encoder(features_meta: dict):
         return OracleEncoder(int(features_meta.get("oracle_octaves", OCTAVES)))  # reads the simulator's object, not the images (chapter 5's oracle rung)
     path = features_meta.get("encoder_checkpoint")
     if not path:
-        raise ValueError(
+        raise UserError(
             "the policy checkpoint records no encoder checkpoint (config.json features.encoder_checkpoint); "
             "pass the encoder it was trained with: PolicyRunner(checkpoint_dir, encoder=VisionEncoder(...))."
         )
@@ -121,7 +122,7 @@ class PolicyRunner:
         """Both policy cameras in one encoder call: (n_cams, D) features or (n_cams, 1+N, D) tokens."""
         missing = [c for c in self.cameras if c not in rgb or c not in mask]
         if missing:
-            raise KeyError(f"observation lacks camera(s) {missing}; the policy needs rgb and mask for {self.cameras}.")
+            raise MissingNameError(f"observation lacks camera(s) {missing}; the policy needs rgb and mask for {self.cameras}.")
         images = np.stack([np.asarray(rgb[c]) for c in self.cameras])
         masks = torch.from_numpy(np.stack([np.asarray(mask[c], dtype=bool) for c in self.cameras]))
         if self.policy_config.input_kind == "tokens":
@@ -162,7 +163,7 @@ class PolicyRunner:
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=np.float32)
         if state.shape != (self.policy_config.state_dim,):
-            raise ValueError(f"state must be ({self.policy_config.state_dim},) joints + gripper, got {state.shape}.")
+            raise UserError(f"state must be ({self.policy_config.state_dim},) joints + gripper, got {state.shape}.")
         return state
 
 

@@ -33,6 +33,7 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
+from lego_min.errors import UserError
 from lego_min.policy.checkpoint import (
     TRAINING_STATE_FILE,
     CheckpointMismatchError,
@@ -148,7 +149,7 @@ def noisy_history(state: torch.Tensor, std: float) -> torch.Tensor:
 def split_episodes(episode_ids: list, val_episodes: int) -> tuple[list, list]:
     """(training ids, held-out ids): the last `val_episodes` episodes are held out."""
     if val_episodes < 0 or val_episodes >= len(episode_ids):
-        raise ValueError(
+        raise UserError(
             f"val_episodes={val_episodes} must be >= 0 and leave episodes to train on (the cache has {len(episode_ids)})."
         )
     cut = len(episode_ids) - val_episodes
@@ -178,14 +179,27 @@ def _features_meta(config: TrainConfig, source) -> dict:
     return flat
 
 
+def _finished_checkpoints(out: Path) -> list[Path]:
+    """The step folders of <out>/checkpoints that hold a complete checkpoint, oldest first."""
+    folder = out / "checkpoints"
+    steps = sorted(p for p in folder.glob("[0-9]*") if p.is_dir()) if folder.is_dir() else []
+    return [p for p in steps if all((p / name).exists() for name in ("config.json", "model.safetensors", TRAINING_STATE_FILE))]
+
+
 def _resume_checkpoint(config: TrainConfig, out: Path) -> Path | None:
     if config.resume_from is not None:
         return Path(config.resume_from)
     if config.resume:
         last = out / "checkpoints" / "last"
-        if not last.exists():
-            raise FileNotFoundError(f"--resume: no checkpoint at {last}; train once without --resume first.")
-        return last.resolve()
+        if last.exists():
+            return last.resolve()
+        finished = _finished_checkpoints(out)
+        if finished:  # `last` lost (e.g. a kill between writing a step and relinking): the newest step is as good
+            return finished[-1].resolve()
+        if (out / "checkpoints").exists():
+            raise FileNotFoundError(f"--resume: {out / 'checkpoints'} holds no finished checkpoint (the earlier run stopped "
+                                    "before its first save), so there is nothing to resume: start again with --overwrite.")
+        raise FileNotFoundError(f"--resume: {out} holds no checkpoints yet; train once without --resume first.")
     return None
 
 
@@ -269,13 +283,13 @@ def plot_loss(rows: list[dict], path: Path) -> None:
 def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     """Train a policy; returns the final checkpoint folder. `source` replaces config.features (e.g. in memory)."""
     if config.action_mode not in ACTION_MODES:
-        raise ValueError(f"action_mode={config.action_mode!r}; choose one of {ACTION_MODES}.")
+        raise UserError(f"action_mode={config.action_mode!r}; choose one of {ACTION_MODES}.")
     if config.steps < 1 or config.batch_size < 1:
-        raise ValueError("steps and batch_size must be at least 1.")
+        raise UserError("steps and batch_size must be at least 1.")
     _check_numbers(config)
     if source is None:
         if config.features is None:
-            raise ValueError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
+            raise UserError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
         source = open_feature_cache(config.features)
         if config.oracle:
             from lego_min.policy.oracle import OracleFeatures
@@ -284,6 +298,9 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     out = config.resolved_out()
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
+        if not _finished_checkpoints(out):
+            raise FileExistsError(f"{out / 'checkpoints'} holds no finished checkpoint (an earlier run stopped before its "
+                                  "first save): pass --overwrite to start again there, or another --out.")
         raise FileExistsError(f"{out} already holds checkpoints; pass --resume to continue, --overwrite, or another --out.")
     # stale checkpoints of an older run would mix with this one's; they are deleted only once everything
     # else has been checked and loaded (a bad option must not cost the old run)
@@ -291,7 +308,7 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
 
     dist_info = Distributed.from_env()
     if config.batch_size % dist_info.world_size:
-        raise ValueError(
+        raise UserError(
             f"--batch-size {config.batch_size} is the global batch and must split evenly over the "
             f"{dist_info.world_size} torchrun processes."
         )
@@ -332,7 +349,7 @@ def _check_numbers(config: TrainConfig) -> None:
     ]
     for ok, message in checks:
         if not ok:
-            raise ValueError(message)
+            raise UserError(message)
 
 
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
@@ -346,7 +363,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
     if config.val_features is not None:
         if val_ids:
-            raise ValueError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
+            raise UserError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
         val_source = open_feature_cache(config.val_features)
         if config.oracle:
             from lego_min.policy.oracle import OracleFeatures
@@ -376,7 +393,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         try:
             state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
         except Exception as error:  # a file cut by a kill while it was written, or another file
-            raise ValueError(f"{resume_from / TRAINING_STATE_FILE} cannot be read ({type(error).__name__}: {error}); "
+            raise UserError(f"{resume_from / TRAINING_STATE_FILE} cannot be read ({type(error).__name__}: {error}); "
                              f"resume from an earlier checkpoint with --resume-from {resume_from.parent}/<step>, or "
                              "train again without --resume") from None
         if state["n_windows"] != len(dataset):
@@ -391,7 +408,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         torch.set_rng_state(state["torch_rng"])
         start_step, rows = state["step"], state["log"]
         if start_step > config.steps:
-            raise ValueError(f"{resume_from} is at step {start_step}, beyond --steps {config.steps}; raise --steps.")
+            raise UserError(f"{resume_from} is at step {start_step}, beyond --steps {config.steps}; raise --steps.")
         normalizer = Normalizer.load(resume_from / "normalization.json")
         dataset.normalizer = normalizer
     if val_set is not None:

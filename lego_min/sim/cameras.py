@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 POLICY_CAMERAS: tuple[str, ...] = ("left", "right")
 ALL_CAMERAS: tuple[str, ...] = ("left", "right", "wrist")
 
@@ -68,12 +70,12 @@ def camera_configs(
             configs.append(CameraConfig(name, pose, image_size, image_size, cam.fov, 0.01, 10, shader_pack=shader))
         elif name == "wrist":
             if hand_link is None:
-                raise ValueError("the wrist camera needs the robot's hand link to mount on")
+                raise UserError("the wrist camera needs the robot's hand link to mount on")
             configs.append(
                 CameraConfig(
                     "wrist", wrist_mount_pose(), image_size, image_size, WRIST_FOV, 0.01, 10, mount=hand_link, shader_pack=shader
                 )
             )
         else:
-            raise ValueError(f"unknown camera {name!r}; choose from {sorted(set(tabletop) | {'wrist'})}")
+            raise UserError(f"unknown camera {name!r}; choose from {sorted(set(tabletop) | {'wrist'})}")
     return configs

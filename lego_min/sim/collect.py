@@ -16,6 +16,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.sim import recording
 from lego_min.sim.cameras import POLICY_CAMERAS
 from lego_min.sim.demos import GRASP_CHOICES, DemoConfig, collect_toy_demos, make_planning_env
@@ -47,9 +48,9 @@ def parse_shard(shard: str) -> tuple[int, int]:
     try:
         index, count = (int(x) for x in str(shard).split("/"))
     except ValueError:
-        raise ValueError(f"--shard must look like i/n (e.g. 0/4), got {shard!r}") from None
+        raise UserError(f"--shard must look like i/n (e.g. 0/4), got {shard!r}") from None
     if count < 1 or not 0 <= index < count:
-        raise ValueError(f"--shard {shard!r}: need n >= 1 and 0 <= i < n")
+        raise UserError(f"--shard {shard!r}: need n >= 1 and 0 <= i < n")
     return index, count
 
 
@@ -66,7 +67,7 @@ def resolve_toys(toys: str) -> list:
     if text.isdigit():
         everything = paper_toy_set()
         if not 1 <= int(text) <= len(everything):
-            raise ValueError(f"--toys {text}: choose 1..{len(everything)} toys of the paper set, or pass a toys .json")
+            raise UserError(f"--toys {text}: choose 1..{len(everything)} toys of the paper set, or pass a toys .json")
         return everything[: int(text)]
     path = Path(text).expanduser()
     if not path.is_file():
@@ -150,13 +151,13 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     (out / "stats").mkdir(parents=True, exist_ok=True)
     shard_index, shard_count = parse_shard(config.shard)
     if config.demos_per_toy < 1 or config.workers < 1:
-        raise ValueError("--demos-per-toy and --workers must be >= 1")
+        raise UserError("--demos-per-toy and --workers must be >= 1")
     if config.min_demos and shard_count > 1:
-        raise ValueError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
+        raise UserError("--min-demos counts the demos of the whole collection: use it with a single shard (--shard 0/1)")
     if config.grasp_choice not in GRASP_CHOICES:
-        raise ValueError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
+        raise UserError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
     if config.reach_noise < 0:
-        raise ValueError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
+        raise UserError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
     if demo_config is None and (config.grasp_choice, config.reach_noise) != (DemoConfig.grasp_choice, DemoConfig.reach_noise):
         demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise)
     toys = resolve_toys(config.toys)
@@ -220,7 +221,7 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:
-            raise ValueError(
+            raise UserError(
                 f"{out} holds a collection with other settings ({run_file}: demos_per_toy="
                 f"{previous.get('demos_per_toy')}, {len(previous.get('toys', []))} toys, seed {previous.get('seed')}). "
                 "Use another --out folder, or the same --toys/--demos-per-toy/--seed to resume."

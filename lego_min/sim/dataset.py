@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import MissingNameError, UserError
 from lego_min.sim.recording import DatasetError, open_h5, read_json
 
 RECORD_KEYS = ("episode_id", "toy_id", "n_primitives", "demo_index", "length")
@@ -58,11 +59,11 @@ class DemoDataset:
             wanted = set(toy_ids)
             unknown = wanted - {r["toy_id"] for r in records}
             if unknown:
-                raise ValueError(f"subset(toy_ids=...): {sorted(unknown)[:5]} not in this dataset (it has {len(self.toy_ids)} toys)")
+                raise UserError(f"subset(toy_ids=...): {sorted(unknown)[:5]} not in this dataset (it has {len(self.toy_ids)} toys)")
             records = [r for r in records if r["toy_id"] in wanted]
         if demos_per_toy is not None:
             if demos_per_toy < 1:
-                raise ValueError(f"demos_per_toy must be >= 1, got {demos_per_toy}")
+                raise UserError(f"demos_per_toy must be >= 1, got {demos_per_toy}")
             # the first k by demo_index: subsets for k=1,2,4 are nested, as a scaling study wants
             rank: dict[str, list[int]] = {}
             for r in records:
@@ -71,7 +72,7 @@ class DemoDataset:
             records = [r for r in records if r["demo_index"] in cut[r["toy_id"]]]
         if total is not None:
             if not 1 <= total <= len(records):
-                raise ValueError(f"subset(total={total}): only {len(records)} episodes are available after the other filters")
+                raise UserError(f"subset(total={total}): only {len(records)} episodes are available after the other filters")
             rng = np.random.default_rng(seed)
             keep = np.sort(rng.choice(len(records), size=total, replace=False))
             records = [records[i] for i in keep]
@@ -88,7 +89,7 @@ class DemoDataset:
         """dict(rgb={cam: (T,H,W,3) uint8}, mask={cam: (T,H,W) bool}, state=(T,8), action=(T,8))."""
         episode_id = int(episode_id)
         if episode_id not in self._by_id:
-            raise KeyError(f"episode {episode_id} is not in this dataset view ({len(self)} episodes)")
+            raise MissingNameError(f"episode {episode_id} is not in this dataset view ({len(self)} episodes)")
         if not self.observations_path.is_file():
             raise DatasetError(
                 f"missing {self.observations_path}: render it with `lego-min render --dataset {self.dataset_dir} --image-size {self.image_size}`"

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.rendering import configure_vulkan
 
 configure_vulkan()
@@ -62,7 +63,7 @@ class Placement:
             return cls(**value)
         if isinstance(value, (tuple, list)) and len(value) in (3, 4):
             return cls(*value)
-        raise ValueError(f"placement must be a Placement, a dict(x, y, yaw) or a tuple (x, y, yaw); got {value!r}")
+        raise UserError(f"placement must be a Placement, a dict(x, y, yaw) or a tuple (x, y, yaw); got {value!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -100,13 +101,13 @@ class SceneConfig:
         self.cameras = tuple(self.cameras)
         unknown = set(self.cameras) - set(ALL_CAMERAS)
         if unknown:
-            raise ValueError(f"SceneConfig.cameras has unknown camera(s) {sorted(unknown)}; choose from {ALL_CAMERAS}")
+            raise UserError(f"SceneConfig.cameras has unknown camera(s) {sorted(unknown)}; choose from {ALL_CAMERAS}")
         if not (16 <= int(self.image_size) <= 1024):
-            raise ValueError(f"SceneConfig.image_size must be 16-1024 pixels, got {self.image_size}")
+            raise UserError(f"SceneConfig.image_size must be 16-1024 pixels, got {self.image_size}")
         if self.toy_mass not in TOY_MASS_MODES:
-            raise ValueError(f"SceneConfig.toy_mass must be one of {TOY_MASS_MODES}, got {self.toy_mass!r}")
+            raise UserError(f"SceneConfig.toy_mass must be one of {TOY_MASS_MODES}, got {self.toy_mass!r}")
         if self.distractors < 0:
-            raise ValueError(f"SceneConfig.distractors must be >= 0, got {self.distractors}")
+            raise UserError(f"SceneConfig.distractors must be >= 0, got {self.distractors}")
 
 
 def default_object() -> ObjectSpec:
@@ -126,7 +127,7 @@ def _as_spec(obj) -> ObjectSpec:
         return ObjectSpec.from_dict(obj)
     if hasattr(obj, "primitives") and hasattr(obj, "to_dict"):
         return ObjectSpec.toy(obj)
-    raise ValueError(f"obj must be an ObjectSpec (ObjectSpec.toy/ycb/maniskill_ycb), got {obj!r}")
+    raise UserError(f"obj must be an ObjectSpec (ObjectSpec.toy/ycb/maniskill_ycb), got {obj!r}")
 
 
 @register_env(ENV_ID, max_episode_steps=MAX_EPISODE_STEPS)
@@ -220,7 +221,7 @@ class LegoPickEnv(BaseEnv):
         if index is None:
             index = int(rng.choice(len(probs), p=probs))
         if not 0 <= index < len(poses):
-            raise ValueError(f"placement.pose_index {index} out of range: this object has {len(poses)} stable poses")
+            raise UserError(f"placement.pose_index {index} out of range: this object has {len(poses)} stable poses")
         yaw = np.eye(4)
         yaw[:3, :3] = _rot_z(placement.yaw)
         cx, cy, _ = self.workspace_xyz

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from lego_min.errors import MissingNameError, UserError
 from lego_min.paths import ycb_dir
 
 TOY_MASS_MODES = ("printed", "solid")
@@ -70,7 +71,7 @@ class ObjectSpec:
     @classmethod
     def from_dict(cls, d: dict) -> "ObjectSpec":
         if not isinstance(d, dict) or d.get("source") not in SOURCES:
-            raise ValueError(f"an ObjectSpec dict needs 'source' in {SOURCES} and 'object_id'; got {d!r}")
+            raise UserError(f"an ObjectSpec dict needs 'source' in {SOURCES} and 'object_id'; got {d!r}")
         if d["source"] == "toy":
             from lego_min.toys import Toy
 
@@ -114,7 +115,7 @@ def ycb16_entry(object_id: str, root: str | Path | None = None) -> dict:
     folder = _ycb16_root(root)
     manifest = _ycb16_manifest(str(folder))
     if object_id not in manifest:
-        raise KeyError(f"{object_id!r} is not a ycb16 object in {folder}/manifest.json; choose one of {list(manifest)}")
+        raise MissingNameError(f"{object_id!r} is not a ycb16 object in {folder}/manifest.json; choose one of {list(manifest)}")
     entry = dict(manifest[object_id])
     entry["collision_path"] = folder / object_id / entry["collision"]
     entry["visual_path"] = folder / object_id / entry["visual"] if entry.get("visual") else None
@@ -144,7 +145,7 @@ def maniskill_ycb_entry(model_id: str) -> dict:
         )
     models = json.loads(info.read_text())
     if model_id not in models:
-        raise KeyError(f"{model_id!r} is not in {info}; choose one of {sorted(models)[:8]} ...")
+        raise MissingNameError(f"{model_id!r} is not in {info}; choose one of {sorted(models)[:8]} ...")
     entry = dict(models[model_id])
     entry["model_dir"] = folder / "models" / model_id
     if not (entry["model_dir"] / "collision.ply").is_file():
@@ -204,7 +205,7 @@ def toy_shapes(toy_dict: dict) -> list[tuple[str, np.ndarray, dict]]:
                 local[:3, 3] = [(outer - s["wall"] / 2) * math.cos(angle), (outer - s["wall"] / 2) * math.sin(angle), 0]
                 shapes.append(("box", pose @ local, {"half_size": half_size}))
         else:
-            raise ValueError(f"unknown primitive kind {p['kind']!r} in toy {toy_dict.get('toy_id')!r}")
+            raise UserError(f"unknown primitive kind {p['kind']!r} in toy {toy_dict.get('toy_id')!r}")
     return shapes
 
 
@@ -250,7 +251,7 @@ def _convex_pieces_from_file(path: Path, scale) -> list[trimesh.Trimesh]:
         parts = geom.split(only_watertight=False) if path.suffix == ".ply" else [geom]
         pieces.extend(part.convex_hull for part in parts if len(part.faces) >= 4)
     if not pieces:
-        raise ValueError(f"no meshes found in {path}")
+        raise UserError(f"no meshes found in {path}")
     return pieces
 
 
@@ -343,7 +344,7 @@ def toy_mass(toy_dict: dict, mode: str = "printed") -> float:
     from lego_min.toys import Toy, toy_mass_properties
 
     if mode not in TOY_MASS_MODES:
-        raise ValueError(f"toy mass mode must be one of {TOY_MASS_MODES}, got {mode!r}")
+        raise UserError(f"toy mass mode must be one of {TOY_MASS_MODES}, got {mode!r}")
     properties = toy_mass_properties(Toy.from_dict(toy_dict))
     return properties.printed_mass if mode == "printed" else properties.mass
 
@@ -401,6 +402,6 @@ def build_actor(scene, spec: ObjectSpec, name: str, color=None, initial_pose=Non
 
         builder = get_ycb_builder(scene, spec.object_id)
     else:
-        raise ValueError(f"ObjectSpec.source must be one of {SOURCES}, got {spec.source!r}")
+        raise UserError(f"ObjectSpec.source must be one of {SOURCES}, got {spec.source!r}")
     builder.initial_pose = initial_pose if initial_pose is not None else sapien.Pose(p=[0, 0, 0.5])
     return builder.build(name=name)

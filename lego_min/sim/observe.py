@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 
 @dataclass
 class Observation:
@@ -31,13 +33,13 @@ def observe(env, obs: dict | None = None) -> Observation:
     if obs is None:
         obs = base.get_obs()
     if "sensor_data" not in obs:
-        raise ValueError(f"observe() needs camera images: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
+        raise UserError(f"observe() needs camera images: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
     rgb, mask, params = {}, {}, {}
     for name, data in obs["sensor_data"].items():
         if "rgb" not in data:
             continue
         if "segmentation" not in data:
-            raise ValueError(f"observe() needs the target masks: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
+            raise UserError(f"observe() needs the target masks: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
         rgb[name] = _numpy(data["rgb"])[..., :3].astype(np.uint8)
         mask[name] = _numpy(data["segmentation"])[..., 0] == base.target_seg_id
         if "sensor_param" in obs and name in obs["sensor_param"]:

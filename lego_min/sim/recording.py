@@ -22,13 +22,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from lego_min.errors import DatasetError
+
 ENV_ID = "LegoPick-v1"
 SOURCE_TYPE = "motionplanning"
 SOURCE_DESC = "lego_min antipodal grasp sampling + mplib 0.1.1 screw/RRTConnect planning, pd_joint_pos"
 
 
-class DatasetError(RuntimeError):
-    """A dataset file is missing, truncated or corrupt; the message names the file and the fix."""
 
 
 @dataclass

@@ -6,6 +6,7 @@ import json
 import time
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.toys.meshes import BED_SIZE_MM, MIN_WALL_MM, export_sim_mesh, export_stl, toy_mass_properties, toy_mesh
 from lego_min.toys.pictures import gallery, scene_html
 from lego_min.toys.sets import count_groups, save_toys
@@ -29,11 +30,11 @@ def make_toy_assets(
     meshcat page. Returns the paths by name.
     """
     if not toys:
-        raise ValueError("make_toy_assets needs at least one toy")
+        raise UserError("make_toy_assets needs at least one toy")
     if gallery_max < 1 or scene_max < 1:
-        raise ValueError(f"gallery_max and scene_max must be at least 1, got {gallery_max} and {scene_max}")
+        raise UserError(f"gallery_max and scene_max must be at least 1, got {gallery_max} and {scene_max}")
     if not bed_mm > 0 or not min_wall_mm >= 0:
-        raise ValueError(f"bed_mm must be > 0 and min_wall_mm >= 0 (millimetres), got {bed_mm} and {min_wall_mm}")
+        raise UserError(f"bed_mm must be > 0 and min_wall_mm >= 0 (millimetres), got {bed_mm} and {min_wall_mm}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"toys": save_toys(toys, out / "toys.json"), "meshes": out / "meshes"}

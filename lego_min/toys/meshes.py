@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from lego_min.errors import UserError
 from lego_min.toys.primitives import Primitive
 from lego_min.toys.toy import Toy
 
@@ -53,7 +54,7 @@ def primitive_mesh(p: Primitive, resolution: MeshResolution = FINE, posed: bool 
             r_min=outer - s["wall"], r_max=outer, height=s["height"], sections=resolution.sections
         )
     else:  # Primitive validates its kind, so this is a programming error
-        raise ValueError(f"unknown primitive kind {p.kind!r}")
+        raise UserError(f"unknown primitive kind {p.kind!r}")
     if posed:
         mesh.apply_transform(p.transform())
     return mesh
@@ -206,7 +207,7 @@ def export_stl(
 ) -> PrintReport:
     """Write a print-ready binary STL (mm, on the bed, fits a `bed_mm` cube) and report what was done."""
     if not (bed_mm > 0 and math.isfinite(bed_mm)):
-        raise ValueError(f"bed_mm must be a positive number of millimetres, got {bed_mm!r}")
+        raise UserError(f"bed_mm must be a positive number of millimetres, got {bed_mm!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     solid = toy_mesh(toy) if mesh is None else mesh

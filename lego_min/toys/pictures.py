@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from lego_min.errors import UserError
 from lego_min.toys.meshes import COARSE, stable_rest_transform, toy_mesh
 from lego_min.toys.toy import MAX_PRIMITIVES, Toy
 
@@ -78,9 +79,9 @@ def gallery(toys: list[Toy], path, per_group: int = 8, title: str | None = None,
     import matplotlib.pyplot as plt
 
     if not toys:
-        raise ValueError("gallery needs at least one toy")
+        raise UserError("gallery needs at least one toy")
     if per_group < 1:
-        raise ValueError(f"per_group must be at least 1, got {per_group}")
+        raise UserError(f"per_group must be at least 1, got {per_group}")
     groups = _pick_per_group(toys, per_group)
     n_rows, n_cols = len(groups), max(len(g) for g in groups.values())
     cell = 1.55
@@ -133,7 +134,7 @@ def scene_html(toys: list[Toy], path, max_toys: int = 25, spacing: float = 0.05)
         from meshcat.path import Path as SceneryPath
 
     if not toys:
-        raise ValueError("scene_html needs at least one toy")
+        raise UserError("scene_html needs at least one toy")
     groups = _pick_per_group(toys, max(1, max_toys // MAX_PRIMITIVES))
     rows = [[] for _ in groups]
     row_names = [f"{n}_primitive{'s' if n > 1 else ''}" for n in groups]

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 PRIMITIVE_KINDS: tuple[str, ...] = ("cuboid", "sphere", "cylinder", "ring")
 
 # kind -> size field -> (lo, hi) in metres. The paper gives centimetres: cuboid width 2-7.2, height 1-20,
@@ -46,36 +48,36 @@ def _finite_vector(value, length: int, where: str) -> tuple[float, ...]:
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{where} must be a list of {length} numbers, got {value!r}") from None
+        raise UserError(f"{where} must be a list of {length} numbers, got {value!r}") from None
     if array.shape != (length,):
-        raise ValueError(f"{where} must be a list of {length} numbers, got {value!r}")
+        raise UserError(f"{where} must be a list of {length} numbers, got {value!r}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{where} must be finite (no NaN or inf), got {value!r}")
+        raise UserError(f"{where} must be finite (no NaN or inf), got {value!r}")
     return tuple(float(x) for x in array)
 
 
 def check_size(kind: str, size, where: str = "primitive") -> dict[str, float]:
     """Validate a primitive's kind and size; return the size as a plain dict of floats in metres."""
     if not isinstance(kind, str) or kind not in PRIMITIVE_RANGES:
-        raise ValueError(f"{where}.kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
+        raise UserError(f"{where}.kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
     if not isinstance(size, dict):
-        raise ValueError(f"{where}.size must be a dict with fields {list(PRIMITIVE_RANGES[kind])}, got {size!r}")
+        raise UserError(f"{where}.size must be a dict with fields {list(PRIMITIVE_RANGES[kind])}, got {size!r}")
     ranges = PRIMITIVE_RANGES[kind]
     unknown = sorted(set(size) - set(ranges))
     if unknown:
-        raise ValueError(f"{where}.size has unknown field(s) {unknown}; a {kind} has exactly {list(ranges)}")
+        raise UserError(f"{where}.size has unknown field(s) {unknown}; a {kind} has exactly {list(ranges)}")
     out = {}
     for name, (lo, hi) in ranges.items():
         if name not in size:
-            raise ValueError(f"{where}.size.{name} is missing; a {kind} needs {list(ranges)} (metres)")
+            raise UserError(f"{where}.size.{name} is missing; a {kind} needs {list(ranges)} (metres)")
         value = size[name]
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(f"{where}.size.{name} must be a number in metres, got {value!r}")
+            raise UserError(f"{where}.size.{name} must be a number in metres, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"{where}.size.{name} must be finite, got {value}; allowed {_fmt_range(lo, hi)}")
+            raise UserError(f"{where}.size.{name} must be finite, got {value}; allowed {_fmt_range(lo, hi)}")
         if not lo <= value <= hi:
-            raise ValueError(
+            raise UserError(
                 f"{where}.size.{name} = {value:g} m is out of range; allowed {_fmt_range(lo, hi)} "
                 "(sizes are in metres, not centimetres)"
             )
@@ -88,7 +90,7 @@ def check_quaternion(quaternion, where: str = "primitive") -> tuple[float, float
     q = np.array(_finite_vector(quaternion, 4, f"{where}.quaternion"))
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
-        raise ValueError(
+        raise UserError(
             f"{where}.quaternion must be a unit quaternion (w, x, y, z), got norm {norm:.6g}; "
             "divide it by its norm"
         )
@@ -121,13 +123,13 @@ class Primitive:
     @classmethod
     def from_dict(cls, d, where: str = "primitive") -> "Primitive":
         if not isinstance(d, dict):
-            raise ValueError(f"{where} must be a dict with kind, size, position, quaternion; got {d!r}")
+            raise UserError(f"{where} must be a dict with kind, size, position, quaternion; got {d!r}")
         unknown = sorted(set(d) - {"kind", "size", "position", "quaternion"})
         if unknown:
-            raise ValueError(f"{where} has unknown field(s) {unknown}; allowed: kind, size, position, quaternion")
+            raise UserError(f"{where} has unknown field(s) {unknown}; allowed: kind, size, position, quaternion")
         for key in ("kind", "size"):
             if key not in d:
-                raise ValueError(f"{where}.{key} is missing")
+                raise UserError(f"{where}.{key} is missing")
         return cls(
             kind=d["kind"],
             size=d["size"],
@@ -171,7 +173,7 @@ def primitive_volume(kind: str, size: dict[str, float]) -> float:
         outer = size["outer_diameter"] / 2.0
         inner = outer - size["wall"]
         return math.pi * (outer**2 - inner**2) * size["height"]
-    raise ValueError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
+    raise UserError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
 
 
 def contains_local(kind: str, size: dict[str, float], local, tolerance: float = 0.0) -> np.ndarray:
@@ -191,13 +193,13 @@ def contains_local(kind: str, size: dict[str, float], local, tolerance: float = 
         outer = size["outer_diameter"] / 2.0
         inner = outer - size["wall"]
         return in_height & (radial <= outer + t) & (radial >= inner - t)
-    raise ValueError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
+    raise UserError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
 
 
 def sample_size(kind: str, rng: np.random.Generator) -> dict[str, float]:
     """Each dimension uniform in its range (the paper randomises each one independently)."""
     if kind not in PRIMITIVE_RANGES:
-        raise ValueError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
+        raise UserError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
     return {name: round(float(rng.uniform(lo, hi)), SIZE_DECIMALS) for name, (lo, hi) in PRIMITIVE_RANGES[kind].items()}
 
 
@@ -219,7 +221,7 @@ def sample_point_local(kind: str, size: dict[str, float], rng: np.random.Generat
         angle = rng.uniform(0.0, 2.0 * math.pi)
         z = rng.uniform(-size["height"] / 2.0, size["height"] / 2.0)
         return np.array([radius * math.cos(angle), radius * math.sin(angle), z])
-    raise ValueError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
+    raise UserError(f"kind must be one of {list(PRIMITIVE_KINDS)}, got {kind!r}")
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.toys.primitives import PRIMITIVE_KINDS, TOY_COLORS
 from lego_min.toys.toy import MAX_PRIMITIVES, Toy, sample_toy
 
@@ -32,9 +33,9 @@ def _normalise_counts(counts) -> dict[str | int, int]:
         # JSON and the command line give "2" for 2.
         key = int(key) if isinstance(key, str) and key.isdigit() else key
         if key not in GROUP_KEYS:
-            raise ValueError(f"counts has unknown group {key!r}; groups are {list(GROUP_KEYS)} (kinds = single primitives)")
+            raise UserError(f"counts has unknown group {key!r}; groups are {list(GROUP_KEYS)} (kinds = single primitives)")
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-            raise ValueError(f"counts[{key!r}] must be a non-negative integer, got {value!r}")
+            raise UserError(f"counts[{key!r}] must be a non-negative integer, got {value!r}")
         out[key] = int(value)
     return {key: out.get(key, 0) for key in GROUP_KEYS}
 
@@ -44,7 +45,7 @@ def scale_counts(counts: dict, n: int) -> dict[str | int, int]:
     counts = _normalise_counts(counts)
     total = sum(counts.values())
     if total == 0:
-        raise ValueError("counts are all zero after filtering; nothing to scale (relax exclude_kind / n_primitives)")
+        raise UserError("counts are all zero after filtering; nothing to scale (relax exclude_kind / n_primitives)")
     exact = {k: n * c / total for k, c in counts.items()}
     out = {k: int(np.floor(v)) for k, v in exact.items()}
     order = sorted(counts, key=lambda k: (-(exact[k] - out[k]), GROUP_KEYS.index(k)))
@@ -82,21 +83,21 @@ def toy_set(
     counts = _normalise_counts(PAPER_COUNTS if counts is None else counts)
     target = sum(counts.values()) if n is None else n
     if isinstance(target, bool) or not isinstance(target, (int, np.integer)) or target < 0:
-        raise ValueError(f"n must be a non-negative integer, got {n!r}")
+        raise UserError(f"n must be a non-negative integer, got {n!r}")
     kinds = PRIMITIVE_KINDS
     if exclude_kind is not None:
         if exclude_kind not in PRIMITIVE_KINDS:
-            raise ValueError(f"exclude_kind must be one of {list(PRIMITIVE_KINDS)} or None, got {exclude_kind!r}")
+            raise UserError(f"exclude_kind must be one of {list(PRIMITIVE_KINDS)} or None, got {exclude_kind!r}")
         kinds = tuple(k for k in PRIMITIVE_KINDS if k != exclude_kind)
         counts[exclude_kind] = 0
     if n_primitives is not None:
         wanted = {n_primitives} if isinstance(n_primitives, (int, np.integer)) else set(n_primitives)
         bad = [k for k in wanted if not (isinstance(k, (int, np.integer)) and 1 <= k <= MAX_PRIMITIVES)]
         if bad or not wanted:
-            raise ValueError(f"n_primitives must be integers from 1 to {MAX_PRIMITIVES}, got {n_primitives!r}")
+            raise UserError(f"n_primitives must be integers from 1 to {MAX_PRIMITIVES}, got {n_primitives!r}")
         counts = {k: (c if group_n_primitives(k) in wanted else 0) for k, c in counts.items()}
     if color is not None and color not in TOY_COLORS:
-        raise ValueError(f"color must be one of {list(TOY_COLORS)} or None, got {color!r}")
+        raise UserError(f"color must be one of {list(TOY_COLORS)} or None, got {color!r}")
     if sum(counts.values()) != target:
         counts = scale_counts(counts, int(target)) if target else {k: 0 for k in counts}
 
@@ -160,18 +161,18 @@ def load_toys(path) -> list[Toy]:
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error}); write it with `lego-min toys` or fix it by hand") from None
+        raise UserError(f"{path} is not valid JSON ({error}); write it with `lego-min toys` or fix it by hand") from None
     if not isinstance(data, list):
-        raise ValueError(f"{path} must hold a JSON list of toy dicts, got {type(data).__name__}")
+        raise UserError(f"{path} must hold a JSON list of toy dicts, got {type(data).__name__}")
     if not data:
-        raise ValueError(f"{path} holds no toys: an empty list has nothing to collect, evaluate or print")
+        raise UserError(f"{path} holds no toys: an empty list has nothing to collect, evaluate or print")
     toys = []
     for i, d in enumerate(data):
         try:
             toys.append(Toy.from_dict(d))
         except ValueError as error:
-            raise ValueError(f"{path}: toys[{i}]: {error}") from None
+            raise UserError(f"{path}: toys[{i}]: {error}") from None
     ids = [t.toy_id for t in toys]
     if len(set(ids)) != len(ids):
-        raise ValueError(f"{path}: toy ids must be unique; duplicated: {sorted({i for i in ids if ids.count(i) > 1})}")
+        raise UserError(f"{path}: toy ids must be unique; duplicated: {sorted({i for i in ids if ids.count(i) > 1})}")
     return toys

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.toys.primitives import (
     PRIMITIVE_KINDS,
     SIZE_DECIMALS,
@@ -38,24 +39,24 @@ class Toy:
 
     def __post_init__(self):
         if not isinstance(self.toy_id, str) or not self.toy_id:
-            raise ValueError(f"toy_id must be a non-empty string, got {self.toy_id!r}")
+            raise UserError(f"toy_id must be a non-empty string, got {self.toy_id!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+            raise UserError(f"seed must be a non-negative integer, got {self.seed!r}")
         self.seed = int(self.seed)
         if self.color not in TOY_COLORS:
-            raise ValueError(f"color must be one of {list(TOY_COLORS)}, got {self.color!r}")
+            raise UserError(f"color must be one of {list(TOY_COLORS)}, got {self.color!r}")
         if not isinstance(self.primitives, (list, tuple)):
-            raise ValueError(f"primitives must be a list of 1-5 primitives, got {type(self.primitives).__name__}")
+            raise UserError(f"primitives must be a list of 1-5 primitives, got {type(self.primitives).__name__}")
         if not MIN_PRIMITIVES <= len(self.primitives) <= MAX_PRIMITIVES:
-            raise ValueError(
+            raise UserError(
                 f"primitives must hold {MIN_PRIMITIVES} to {MAX_PRIMITIVES} primitives, got {len(self.primitives)}"
             )
         self.primitives = list(self.primitives)
         for i, p in enumerate(self.primitives):
             if not isinstance(p, Primitive):
-                raise ValueError(f"primitives[{i}] must be a Primitive, got {type(p).__name__}")
+                raise UserError(f"primitives[{i}] must be a Primitive, got {type(p).__name__}")
             if i and not any(q.contains(p.position, CONNECT_TOLERANCE)[0] for q in self.primitives[:i]):
-                raise ValueError(
+                raise UserError(
                     f"primitives[{i}].position {p.position} is not inside any earlier primitive, so the toy "
                     "would fall apart; place each centroid inside primitives[0..i-1]"
                 )
@@ -83,16 +84,16 @@ class Toy:
     @classmethod
     def from_dict(cls, d) -> "Toy":
         if not isinstance(d, dict):
-            raise ValueError(f"a toy must be a dict with toy_id, seed, color, primitives; got {type(d).__name__}")
+            raise UserError(f"a toy must be a dict with toy_id, seed, color, primitives; got {type(d).__name__}")
         missing = [k for k in ("toy_id", "seed", "color", "primitives") if k not in d]
         if missing:
-            raise ValueError(f"toy is missing field(s) {missing}")
+            raise UserError(f"toy is missing field(s) {missing}")
         unknown = sorted(set(d) - {"toy_id", "seed", "color", "primitives"})
         if unknown:
-            raise ValueError(f"toy has unknown field(s) {unknown}; allowed: toy_id, seed, color, primitives")
+            raise UserError(f"toy has unknown field(s) {unknown}; allowed: toy_id, seed, color, primitives")
         raw = d["primitives"]
         if not isinstance(raw, list):
-            raise ValueError(f"primitives must be a list of 1-5 primitive dicts, got {type(raw).__name__}")
+            raise UserError(f"primitives must be a list of 1-5 primitive dicts, got {type(raw).__name__}")
         primitives = [Primitive.from_dict(p, where=f"primitives[{i}]") for i, p in enumerate(raw)]
         return cls(toy_id=d["toy_id"], seed=d["seed"], color=d["color"], primitives=primitives)
 
@@ -115,16 +116,16 @@ def sample_toy(
     centroid, rotation), so fixing `color` keeps the shape and fixing `n_primitives` keeps the colour.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise UserError(f"seed must be a non-negative integer, got {seed!r}")
     kinds = tuple(PRIMITIVE_KINDS if kinds is None else kinds)
     if not kinds or any(k not in PRIMITIVE_KINDS for k in kinds):
-        raise ValueError(f"kinds must be a non-empty subset of {list(PRIMITIVE_KINDS)}, got {list(kinds)}")
+        raise UserError(f"kinds must be a non-empty subset of {list(PRIMITIVE_KINDS)}, got {list(kinds)}")
     if n_primitives is not None and not (
         isinstance(n_primitives, (int, np.integer)) and MIN_PRIMITIVES <= n_primitives <= MAX_PRIMITIVES
     ):
-        raise ValueError(f"n_primitives must be an integer from {MIN_PRIMITIVES} to {MAX_PRIMITIVES}, got {n_primitives!r}")
+        raise UserError(f"n_primitives must be an integer from {MIN_PRIMITIVES} to {MAX_PRIMITIVES}, got {n_primitives!r}")
     if color is not None and color not in TOY_COLORS:
-        raise ValueError(f"color must be one of {list(TOY_COLORS)} or None, got {color!r}")
+        raise UserError(f"color must be one of {list(TOY_COLORS)} or None, got {color!r}")
 
     rng = toy_rng(int(seed))
     drawn_n = int(rng.integers(MIN_PRIMITIVES, MAX_PRIMITIVES + 1))

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 
 def open_dataset(dataset, image_size: int = 128):
     """A DemoDataset (returned as is) or its folder (opened with DemoDataset)."""
@@ -31,7 +33,7 @@ def dataset_root(ds) -> Path:
         value = getattr(ds, name, None)
         if value is not None:
             return Path(value)
-    raise ValueError(f"cannot tell where dataset {type(ds).__name__} lives: give it a `dataset_dir` attribute.")
+    raise UserError(f"cannot tell where dataset {type(ds).__name__} lives: give it a `dataset_dir` attribute.")
 
 
 def episode_ids(ds) -> list:
@@ -43,7 +45,7 @@ def sample_frames(ds, cameras=None, stride: int = 1, max_frames: int | None = No
     at most `max_frames` (so memory stays bounded on a laptop)."""
     ids = episode_ids(ds)
     if not ids:
-        raise ValueError("the dataset has no episodes.")
+        raise UserError("the dataset has no episodes.")
     order = np.random.default_rng(seed).permutation(len(ids))
     frames, total = [], 0
     wanted = tuple(cameras) if cameras else None
@@ -54,7 +56,7 @@ def sample_frames(ds, cameras=None, stride: int = 1, max_frames: int | None = No
         for camera in wanted:
             if camera not in rgb:
                 what = "--cameras names" if cameras else "the dataset's first episode has"
-                raise ValueError(f"episode {ids[i]} has no camera {camera!r} ({what} it; this one has {sorted(rgb)}): "
+                raise UserError(f"episode {ids[i]} has no camera {camera!r} ({what} it; this one has {sorted(rgb)}): "
                                  "render the dataset again (`lego-min render`) or pick the cameras with --cameras")
             chunk = np.asarray(rgb[camera][::stride])
             if max_frames is not None:

@@ -35,9 +35,10 @@ from .data import dataset_root, episode_ids, open_dataset
 from .masks import DEFAULT_PATCH_THRESHOLD, GroundTruthMask, MaskSource, mask_source_from_name
 from .pooling import POOLINGS, VisionEncoder
 from .pretrained import load_encoder, state_dict_digest
+from lego_min.errors import DatasetError, MissingNameError, UserError
+from lego_min.sim.cameras import POLICY_CAMERAS  # numpy only: no ManiSkill start-up
 
 CACHE_VERSION = 1
-from lego_min.sim.cameras import POLICY_CAMERAS  # numpy only: no ManiSkill start-up
 FEATURES_FILE = "features.h5"
 META_FILE = "meta.json"
 
@@ -99,7 +100,7 @@ class FeatureCache:
         try:
             return h5py.File(self.path / FEATURES_FILE, "r")
         except OSError as error:  # builds swap the file in whole, so this is damage, not a build in progress
-            raise OSError(f"cannot read {self.path / FEATURES_FILE}: the file is damaged; rerun `lego-min features` "
+            raise DatasetError(f"cannot read {self.path / FEATURES_FILE}: the file is damaged; rerun `lego-min features` "
                           f"(or build_feature_cache), which reports the damage and rebuilds it. ({error})") from error
 
     def __contains__(self, episode_id) -> bool:
@@ -112,7 +113,7 @@ class FeatureCache:
         with self._open() as f:
             name = _group(episode_id)
             if name not in f or not f[name].attrs.get("complete", False):
-                raise KeyError(f"episode {episode_id!r} is not in the cache {self.path}; run build_feature_cache "
+                raise MissingNameError(f"episode {episode_id!r} is not in the cache {self.path}; run build_feature_cache "
                                "with this dataset (it adds missing episodes).")
             return {key: f[name][key][()] for key in (self.kind, "visible", "state", "action")}
 
@@ -197,7 +198,7 @@ def _merge_parts(folder: Path) -> None:
 def _frame_masks(source: MaskSource, rgb: np.ndarray, gt: np.ndarray | None, episode_id, camera) -> np.ndarray:
     if isinstance(source, GroundTruthMask):
         if gt is None:
-            raise ValueError(f"episode {episode_id} has no mask for camera {camera!r}; pick another mask source.")
+            raise UserError(f"episode {episode_id} has no mask for camera {camera!r}; pick another mask source.")
         return np.asarray(gt, dtype=bool)
     return np.stack([source(rgb[t], gt_mask=None if gt is None else gt[t],
                             frame_key=zlib.crc32(f"{episode_id}/{camera}/{t}".encode())) for t in range(len(rgb))])
@@ -253,7 +254,7 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
     """
     unknown = [p for p in poolings if p not in POOLINGS]
     if unknown or not poolings:
-        raise ValueError(f"unknown pooling(s) {unknown or poolings!r}; choose from {POOLINGS}.")
+        raise UserError(f"unknown pooling(s) {unknown or poolings!r}; choose from {POOLINGS}.")
     source = mask_source_from_name(mask_source) if isinstance(mask_source, str) else mask_source
     ds = open_dataset(dataset, image_size=image_size or 128)
     image_size = image_size or getattr(ds, "image_size", None) or 128
@@ -312,7 +313,7 @@ def _build_passes(ds, passes, folders, cameras, source, batch_size, device, prog
             episode = ds.load_episode(episode_id)
             missing = [c for c in cameras if c not in episode["rgb"]]
             if missing:
-                raise ValueError(f"--cameras: {missing} not in episode {episode_id} of {dataset_root(ds)} (it has "
+                raise UserError(f"--cameras: {missing} not in episode {episode_id} of {dataset_root(ds)} (it has "
                                  f"{sorted(episode['rgb'])}); pick from those, or render the dataset with that camera")
             T = len(episode["state"])
             # all cameras in one stream of frames, so every forward pass gets a full batch

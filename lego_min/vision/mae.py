@@ -21,6 +21,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from lego_min.errors import UserError
 from lego_min.paths import data_dir
 
 from .pretrained import CHECKPOINT_FILE, CONFIG_FILE, load_pretrained, read_state_dict, vit_config_from_state_dict
@@ -164,7 +165,7 @@ def load_training_frames(config: PretrainConfig) -> np.ndarray:
     ds = open_dataset(config.data, image_size=config.image_size)
     frames = sample_frames(ds, config.cameras or None, config.frame_stride, config.max_frames, config.seed)
     if frames.shape[1:3] != (config.image_size, config.image_size):
-        raise ValueError(f"dataset frames are {frames.shape[1:3]}, not {config.image_size}: pass --image-size.")
+        raise UserError(f"dataset frames are {frames.shape[1:3]}, not {config.image_size}: pass --image-size.")
     return frames
 
 
@@ -260,9 +261,9 @@ def pretrain(config: PretrainConfig) -> Path:
     from tqdm.auto import tqdm
 
     if not 0.0 < config.mask_ratio < 1.0:
-        raise ValueError(f"mask_ratio must be in (0, 1), got {config.mask_ratio}.")
+        raise UserError(f"mask_ratio must be in (0, 1), got {config.mask_ratio}.")
     if config.steps < 1 or config.batch_size < 1:
-        raise ValueError("steps and batch_size must be positive.")
+        raise UserError("steps and batch_size must be positive.")
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)

@@ -25,6 +25,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lego_min.errors import UserError
+
 DEFAULT_PATCH_THRESHOLD = 0.1
 
 
@@ -34,10 +36,10 @@ def patch_fractions(masks, patch_size: int) -> torch.Tensor:
     if m.ndim == 2:
         m = m[None]
     if m.ndim != 3:
-        raise ValueError(f"masks must be bool (B,H,W), got shape {tuple(m.shape)}.")
+        raise UserError(f"masks must be bool (B,H,W), got shape {tuple(m.shape)}.")
     H, W = m.shape[-2:]
     if H % patch_size or W % patch_size:
-        raise ValueError(f"mask size {H}x{W} is not a multiple of patch_size {patch_size}.")
+        raise UserError(f"mask size {H}x{W} is not a multiple of patch_size {patch_size}.")
     return F.avg_pool2d(m.float()[:, None], patch_size).flatten(1)
 
 
@@ -47,7 +49,7 @@ def patch_mask_from_pixels(masks, patch_size: int = 16, threshold: float = DEFAU
     threshold=0 means any pixel. No fallback here: see `object_patches` for objects that cover no patch.
     """
     if not 0.0 <= threshold <= 1.0:
-        raise ValueError(f"threshold must be a fraction in [0, 1], got {threshold}.")
+        raise UserError(f"threshold must be a fraction in [0, 1], got {threshold}.")
     counts = patch_fractions(masks, patch_size) * patch_size**2
     needed = max(1, math.ceil(threshold * patch_size**2 - 1e-6))  # count pixels: no float ties at the edge
     return counts >= needed - 1e-3
@@ -111,7 +113,7 @@ def perturb_box_to_iou(box, target_iou: float, rng: np.random.Generator, image_s
     """
     box = np.asarray(box, dtype=np.float64)
     if not 0.0 < target_iou <= 1.0:
-        raise ValueError(f"target_iou must be in (0, 1], got {target_iou}.")
+        raise UserError(f"target_iou must be in (0, 1], got {target_iou}.")
     if target_iou == 1.0:
         return box.copy()
     w, h = box[2] - box[0], box[3] - box[1]
@@ -136,7 +138,7 @@ def perturb_box_to_iou(box, target_iou: float, rng: np.random.Generator, image_s
             mid = (lo + hi) / 2
             lo, hi = (mid, hi) if box_iou(box, moved(mid)) > target_iou else (lo, mid)
         return moved(hi)
-    raise ValueError(f"could not perturb box {box.tolist()} to IoU {target_iou} inside the image {image_size}.")
+    raise UserError(f"could not perturb box {box.tolist()} to IoU {target_iou} inside the image {image_size}.")
 
 
 # ----------------------------------------------------------------------------------------------- sources
@@ -157,7 +159,7 @@ class MaskSource:
         if box is not None:
             return np.asarray(box, dtype=np.float64)
         if gt_mask is None:
-            raise ValueError(f"{type(self).__name__} needs a box prompt or a ground-truth mask to derive one from.")
+            raise UserError(f"{type(self).__name__} needs a box prompt or a ground-truth mask to derive one from.")
         return box_from_mask(gt_mask)
 
 
@@ -168,7 +170,7 @@ class GroundTruthMask(MaskSource):
 
     def __call__(self, rgb, *, gt_mask=None, box=None, frame_key=0):
         if gt_mask is None:
-            raise ValueError("GroundTruthMask needs gt_mask (the simulator's mask); use BoxPromptMask or Sam2Mask.")
+            raise UserError("GroundTruthMask needs gt_mask (the simulator's mask); use BoxPromptMask or Sam2Mask.")
         return np.asarray(gt_mask, dtype=bool)
 
 
@@ -181,7 +183,7 @@ class BoxPromptMask(MaskSource):
 
     def __post_init__(self):
         if self.refine not in ("box", "grabcut"):
-            raise ValueError(f"refine must be 'box' or 'grabcut', got {self.refine!r}.")
+            raise UserError(f"refine must be 'box' or 'grabcut', got {self.refine!r}.")
 
     @property
     def name(self):
@@ -284,12 +286,12 @@ class ColorThresholdMask(MaskSource):
 
         if isinstance(self.color, str):
             if self.color not in TOY_COLORS:
-                raise ValueError(f"unknown toy colour {self.color!r}; choose one of {sorted(TOY_COLORS)} or give an RGB triple")
+                raise UserError(f"unknown toy colour {self.color!r}; choose one of {sorted(TOY_COLORS)} or give an RGB triple")
             rgb = TOY_COLORS[self.color][:3]
         else:
             rgb = tuple(float(v) for v in self.color)
             if len(rgb) != 3 or not all(0 <= v <= 1 for v in rgb):
-                raise ValueError(f"ColorThresholdMask.color: expected a toy colour name or 3 values in 0-1, got {self.color!r}")
+                raise UserError(f"ColorThresholdMask.color: expected a toy colour name or 3 values in 0-1, got {self.color!r}")
         self._hue = _hue_deg(np.asarray(rgb, float)[None])[0]
 
     @property
@@ -325,7 +327,7 @@ def mask_source_from_name(name: str) -> MaskSource:
         seed = 0
         for part in parts[1:]:
             if not part.startswith("seed="):
-                raise ValueError(f"bad mask source {name!r}: expected noisy-box:IOU[:seed=N].")
+                raise UserError(f"bad mask source {name!r}: expected noisy-box:IOU[:seed=N].")
             seed = int(part[5:])
         return NoisyBoxMask(iou=float(parts[0]), seed=seed)
-    raise ValueError(f"unknown mask source {name!r}; use gt, box, grabcut, noisy-box:IOU[:seed=N] or color:<toy colour>.")
+    raise UserError(f"unknown mask source {name!r}; use gt, box, grabcut, noisy-box:IOU[:seed=N] or color:<toy colour>.")

@@ -33,6 +33,8 @@ import torch.nn.functional as F
 from .masks import DEFAULT_PATCH_THRESHOLD, object_patches
 from .vit import ViT, preprocess_images
 
+from lego_min.errors import UserError
+
 POOLINGS = ("detpool", "mean", "cls", "attn")
 
 
@@ -67,7 +69,7 @@ class AttentionPool(nn.Module):
     def __init__(self, dim: int, heads: int = 1):
         super().__init__()
         if dim % heads:
-            raise ValueError(f"dim {dim} is not divisible by heads {heads}.")
+            raise UserError(f"dim {dim} is not divisible by heads {heads}.")
         self.heads = heads
         self.query = nn.Parameter(torch.randn(1, 1, dim) * 0.02)
         self.norm = nn.LayerNorm(dim)
@@ -119,7 +121,7 @@ class VisionEncoder(nn.Module):
                  attention_pool: AttentionPool | None = None):
         super().__init__()
         if pooling not in POOLINGS:
-            raise ValueError(f"unknown pooling {pooling!r}; choose one of {POOLINGS}.")
+            raise UserError(f"unknown pooling {pooling!r}; choose one of {POOLINGS}.")
         self.vit = vit
         self.pooling = pooling
         self.patch_threshold = patch_threshold
@@ -143,12 +145,12 @@ class VisionEncoder(nn.Module):
         if self.pooling != "detpool":
             return EncoderOutput(self.vit(pixels), torch.ones(B, dtype=torch.bool, device=device), None)
         if masks is None:
-            raise ValueError("pooling='detpool' needs the target object's masks (B,H,W) bool.")
+            raise UserError("pooling='detpool' needs the target object's masks (B,H,W) bool.")
         masks = torch.as_tensor(masks, device=device)
         if masks.ndim == 2:
             masks = masks[None]
         if masks.shape != (B, *pixels.shape[-2:]):
-            raise ValueError(f"masks must be (B,H,W)={(B, *pixels.shape[-2:])} to match the images, "
+            raise UserError(f"masks must be (B,H,W)={(B, *pixels.shape[-2:])} to match the images, "
                              f"got {tuple(masks.shape)}.")
         patch_mask, visible = object_patches(masks, self.vit.config.patch_size, self.patch_threshold)
         tokens = self.vit(pixels, detpool_attention_mask(patch_mask))

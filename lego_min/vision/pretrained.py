@@ -22,6 +22,8 @@ import torch.nn.functional as F
 
 from .vit import ViT, ViTConfig, default_heads, grid_of
 
+from lego_min.errors import UserError
+
 # Keys that belong to something other than the encoder: MAE's decoder, classifier heads, distillation tokens.
 IGNORED_PREFIXES = ("decoder_", "mask_token", "head.", "head_dist.", "fc_norm.", "pre_logits.", "dist_token")
 CHECKPOINT_FILE = "model.safetensors"
@@ -61,13 +63,13 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # safetensors' and torch's errors for a cut or foreign file: name the file
-        raise ValueError(f"{path} cannot be read as weights ({type(error).__name__}: {error}); it is truncated or not "
+        raise UserError(f"{path} cannot be read as weights ({type(error).__name__}: {error}); it is truncated or not "
                          "a weights file: copy it again, or pass another checkpoint") from None
     for wrapper in ("model", "state_dict", "module"):  # MAE/MVP save {"model": ...}; Lightning "state_dict"
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise ValueError(f"{path} does not hold a state dict of tensors (found {type(state).__name__}).")
+        raise UserError(f"{path} does not hold a state dict of tensors (found {type(state).__name__}).")
     prefixes = ("module.", "encoder.", "backbone.")
     for prefix in prefixes:
         if any(k.startswith(prefix + "patch_embed") for k in state):
@@ -79,7 +81,7 @@ def vit_config_from_state_dict(state: dict[str, torch.Tensor], image_size: int |
                                heads: int | None = None) -> ViTConfig:
     """Infer the ViT size from the weights (heads from the standard sizes unless given)."""
     if "patch_embed.proj.weight" not in state or "pos_embed" not in state:
-        raise ValueError("state dict has no 'patch_embed.proj.weight' / 'pos_embed': not a timm-named ViT.")
+        raise UserError("state dict has no 'patch_embed.proj.weight' / 'pos_embed': not a timm-named ViT.")
     width, _, patch, _ = state["patch_embed.proj.weight"].shape
     depth = 1 + max(int(k.split(".")[1]) for k in state if k.startswith("blocks."))
     mlp_hidden = state["blocks.0.mlp.fc1.weight"].shape[0]
@@ -138,12 +140,12 @@ def load_pretrained(vit: ViT, path_or_state, strict: bool = True) -> LoadReport:
              for k, v in encoder_state.items() if v.shape != own[k].shape]
     missing = sorted(set(own) - set(encoder_state))
     if strict and unexpected:
-        raise ValueError(f"checkpoint has encoder weights this ViT does not have: {unexpected[:5]}; it is a ViT "
+        raise UserError(f"checkpoint has encoder weights this ViT does not have: {unexpected[:5]}; it is a ViT "
                          "variant lego_min.vision does not implement (pass strict=False to skip them at your risk).")
     report.ignored += unexpected
     if strict and (wrong or missing):
         hint = vit_config_from_state_dict(state) if "patch_embed.proj.weight" in state else None
-        raise ValueError(
+        raise UserError(
             "checkpoint does not fit this ViT"
             + (f"; shape mismatches: {wrong[:3]}" if wrong else "")
             + (f"; missing: {missing[:5]}" if missing else "")
@@ -165,10 +167,10 @@ def load_encoder(path: str | Path, image_size: int | None = None) -> tuple[ViT, 
         try:
             meta = json.loads(config_path.read_text())
         except json.JSONDecodeError as error:
-            raise ValueError(f"{config_path} is not valid JSON ({error}); restore it or pretrain the encoder again") from None
+            raise UserError(f"{config_path} is not valid JSON ({error}); restore it or pretrain the encoder again") from None
         if "vit" not in meta:
             kind = "a policy checkpoint (from `lego-min train`)" if "policy" in meta else "not an encoder's config"
-            raise ValueError(f"{path} is {kind}, not an encoder: pass the folder `lego-min pretrain` wrote "
+            raise UserError(f"{path} is {kind}, not an encoder: pass the folder `lego-min pretrain` wrote "
                              "(its config.json has a \"vit\" entry), or an MAE / MVP / timm weights file")
         config = ViTConfig.from_dict(meta["vit"])
         if image_size is not None and image_size != config.image_size:

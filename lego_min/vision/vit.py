@@ -20,6 +20,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from lego_min.errors import UserError
+
 # MAE and MVP were pretrained on ImageNet-normalised pixels; we keep the same input statistics.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -37,14 +39,14 @@ class ViTConfig:
 
     def __post_init__(self):
         if self.image_size % self.patch_size:
-            raise ValueError(
+            raise UserError(
                 f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}; "
                 f"use e.g. image_size={self.image_size // self.patch_size * self.patch_size}."
             )
         if self.width % self.heads:
-            raise ValueError(f"width {self.width} must split evenly into {self.heads} heads.")
+            raise UserError(f"width {self.width} must split evenly into {self.heads} heads.")
         if self.width % 4:
-            raise ValueError(f"width {self.width} must be a multiple of 4 for the 2-D sin-cos position embedding.")
+            raise UserError(f"width {self.width} must be a multiple of 4 for the 2-D sin-cos position embedding.")
 
     @property
     def grid(self) -> int:
@@ -67,7 +69,7 @@ class ViTConfig:
     def preset(cls, name: str, image_size: int | None = None) -> "ViTConfig":
         """A named size: "tiny-128" (this course's default), "vit-s", "vit-b", "vit-l" (as in MVP)."""
         if name not in VIT_PRESETS:
-            raise ValueError(f"unknown ViT preset {name!r}; choose one of {sorted(VIT_PRESETS)}.")
+            raise UserError(f"unknown ViT preset {name!r}; choose one of {sorted(VIT_PRESETS)}.")
         config = VIT_PRESETS[name]
         return config if image_size is None else replace(config, image_size=image_size)
 
@@ -103,19 +105,19 @@ def preprocess_images(images, image_size: int | None = None) -> torch.Tensor:
     if x.ndim == 3:
         x = x[None]
     if x.ndim != 4:
-        raise ValueError(f"images must be (B,H,W,3) uint8 or (B,3,H,W) float, got shape {tuple(x.shape)}.")
+        raise UserError(f"images must be (B,H,W,3) uint8 or (B,3,H,W) float, got shape {tuple(x.shape)}.")
     if x.dtype == torch.uint8:
         if x.shape[-1] != 3:
-            raise ValueError(f"uint8 images must be (B,H,W,3) RGB, got shape {tuple(x.shape)}.")
+            raise UserError(f"uint8 images must be (B,H,W,3) RGB, got shape {tuple(x.shape)}.")
         x = x.permute(0, 3, 1, 2).float() / 255.0
     elif x.is_floating_point():
         if x.shape[1] != 3:
-            raise ValueError(f"float images must be (B,3,H,W) in [0,1], got shape {tuple(x.shape)}.")
+            raise UserError(f"float images must be (B,3,H,W) in [0,1], got shape {tuple(x.shape)}.")
         x = x.float()
     else:
-        raise ValueError(f"images must be uint8 or float, got {x.dtype}.")
+        raise UserError(f"images must be uint8 or float, got {x.dtype}.")
     if image_size is not None and tuple(x.shape[-2:]) != (image_size, image_size):
-        raise ValueError(
+        raise UserError(
             f"images are {tuple(x.shape[-2:])} but the encoder expects {image_size}x{image_size}: render at that "
             "size, or load the encoder with load_encoder(path, image_size=...) to interpolate its position embedding."
         )
@@ -208,7 +210,7 @@ class ViT(nn.Module):
         """Normalised pixels (B,3,H,W) -> patch tokens with position embedding (B, N, D), no CLS."""
         size = self.config.image_size
         if tuple(pixels.shape[-2:]) != (size, size):
-            raise ValueError(f"ViT expects {size}x{size} images, got {tuple(pixels.shape[-2:])}.")
+            raise UserError(f"ViT expects {size}x{size} images, got {tuple(pixels.shape[-2:])}.")
         return self.patch_embed(pixels) + self.pos_embed[:, 1:]
 
     def cls_with_pos(self, batch: int) -> torch.Tensor:
@@ -237,5 +239,5 @@ def default_heads(width: int) -> int:
 def grid_of(num_tokens: int) -> int:
     grid = int(round(math.sqrt(num_tokens)))
     if grid * grid != num_tokens:
-        raise ValueError(f"{num_tokens} position-embedding rows do not form a square patch grid.")
+        raise UserError(f"{num_tokens} position-embedding rows do not form a square patch grid.")
     return grid

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS
 
 
@@ -39,12 +40,12 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
             if any(t.toy_id == toy_id for t in [*toys, *validation_toy_set()]):
                 ids.append(f"toy:{toy_id}")
             else:
-                raise ValueError(
+                raise UserError(
                     f"unknown object {name!r}: use 'ycb16', 'val-toys', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
                     f"or a toy id from {toys_path or _default_toys_path()}"
                 )
     if not ids:
-        raise ValueError("no objects to evaluate: pass --objects ycb16, toys or object ids")
+        raise UserError("no objects to evaluate: pass --objects ycb16, toys or object ids")
     return list(dict.fromkeys(ids))  # keep order, drop repeats
 
 
@@ -87,6 +88,6 @@ def object_spec(object_id: str, toys_path: Path | None = None):
         toys = validation_toy_set() if toy_id.startswith(VALIDATION_PREFIX + "_") else _load_toys(toys_path)
         toy = next((t for t in toys if t.toy_id == toy_id), None)
         if toy is None:
-            raise ValueError(f"toy {toy_id!r} is not in {toys_path or _default_toys_path()}")
+            raise UserError(f"toy {toy_id!r} is not in {toys_path or _default_toys_path()}")
         return ObjectSpec.toy(toy)
     return ObjectSpec.ycb(object_id)

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lego_min.errors import UserError
+
 GRID_SIZE = 16  # the paper's 4x4 grid
 VALIDATION_OBJECTS = "val-toys"  # lego_min.toys.validation_toy_set(), one staggered grid placement per toy
 
@@ -66,7 +68,7 @@ def chunk_schedule(t: int, execute_steps: int) -> tuple[int, int]:
     A new chunk is taken at t = 0, execute_steps, 2 * execute_steps, ... and run open loop in between.
     """
     if execute_steps < 1:
-        raise ValueError(f"execute_steps must be >= 1, got {execute_steps}")
+        raise UserError(f"execute_steps must be >= 1, got {execute_steps}")
     return t // execute_steps, t % execute_steps
 
 
@@ -84,7 +86,7 @@ def episode_plan(object_ids: list[str], episodes_per_object: int, seed: int, sta
     validation toys' protocol: toy k, trial 0 sits at cell GRID_ORDER[k % 16]).
     """
     if episodes_per_object < 1:
-        raise ValueError(f"episodes_per_object must be >= 1, got {episodes_per_object}")
+        raise UserError(f"episodes_per_object must be >= 1, got {episodes_per_object}")
     plan = []
     for i, object_id in enumerate(object_ids):
         start = i * episodes_per_object if stagger else 0

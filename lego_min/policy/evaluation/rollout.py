@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.policy.evaluation.protocol import chunk_schedule, executed_action
 
 
@@ -60,7 +61,7 @@ def run_episode(
         if action_ix == 0:
             chunk = np.asarray(prediction)
             if execute_steps > len(chunk):
-                raise ValueError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
+                raise UserError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))

@@ -9,6 +9,7 @@ import os
 import time
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.policy.evaluation.artefacts import (
     INFO_FILE,
     TABLE_FILE,
@@ -143,7 +144,7 @@ def evaluate(cfg: EvalConfig) -> dict:
             raise FileNotFoundError(f"{checkpoint} is a training output folder; pass its checkpoint: {checkpoint / 'checkpoints' / 'last'}")
         raise FileNotFoundError(f"{checkpoint} is not a policy checkpoint (no config.json): run `lego-min train` first")
     if cfg.execute_steps < 1 or cfg.max_steps < 1 or cfg.workers < 1:
-        raise ValueError("execute_steps, max_steps and workers must all be >= 1")
+        raise UserError("execute_steps, max_steps and workers must all be >= 1")
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
     toys_path = cfg.toys_path
@@ -161,7 +162,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         stored = {"binarize_gripper": False, **stored}  # evaluations older than the option sent the raw command
         changed = sorted(k for k in stamp if k in stored and stored[k] != stamp[k])  # (older files lack "weights")
         if changed:
-            raise ValueError(
+            raise UserError(
                 f"{out} holds an evaluation with a different {', '.join(changed)}: pass another --out or delete it"
             )
     config_path.write_text(json.dumps({"fingerprint": stamp, "config": config_dict(cfg)}, indent=2))
