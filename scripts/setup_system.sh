@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Makes sure SAPIEN can find a Vulkan device on this machine.
+# Makes sure SAPIEN can find a Vulkan device on this machine, and that headless Chromium is there for the
+# browser tests.
 #
 # A machine with an NVIDIA driver keeps its own. A CPU-only machine needs Mesa's lavapipe >= 24.3:
 # older lavapipe lacks VK_KHR_external_semaphore_fd and SAPIEN then reports
@@ -9,6 +10,18 @@ set -euo pipefail
 
 min_mesa="24.3"
 lvp_icd=/usr/share/vulkan/icd.d/lvp_icd.json
+
+# Headless Chromium opens the meshcat page in the tests (tests/test_browser.py, lego_min/browser.py).
+if ! command -v chromium >/dev/null 2>&1 && [ -z "${LEGO_CHROMIUM:-}" ]; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "[setup] Installing Chromium (headless, for the browser tests) ..."
+    (apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium) \
+      || echo "[setup] WARNING: Chromium could not be installed; tests/test_browser.py will fail." >&2
+  else
+    echo "[setup] No Chromium: the browser tests need it. Run as root: apt-get install -y chromium"
+    echo "[setup] (or set LEGO_CHROMIUM to a Chrome/Chromium executable)."
+  fi
+fi
 
 if command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi >/dev/null 2>&1; then
   echo "[setup] NVIDIA driver found: keeping its Vulkan driver."
