@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	bash scripts/setup_system.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q "$(TORCH)"
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q -e ".[lerobot]"  # the extra: `lego-min export lerobot` and its test
 	touch $(STAMP)
 
 # Chapter 1's printable set (the paper's 250 toys as STL, the gallery, the meshcat page), then the whole
