@@ -10,7 +10,7 @@ TORCH  ?= torch==2.13.0
 
 export VK_ICD_FILENAMES ?= $(if $(wildcard /usr/share/vulkan/icd.d/lvp_icd.json),$(if $(shell command -v nvidia-smi),,/usr/share/vulkan/icd.d/lvp_icd.json),)
 
-.PHONY: install quickstart test test-fast chapters notebooks doctor clean
+.PHONY: install quickstart test test-fast chapters notebooks notebook doctor clean
 
 install: $(STAMP)
 
@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	bash scripts/setup_system.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q "$(TORCH)"
-	$(BIN)/python -m pip install -q -e ".[lerobot]"  # the extra: `lego-min export lerobot` and its test
+	$(BIN)/python -m pip install -q -e ".[lerobot,notebook]"  # extras: `lego-min export lerobot`, Jupyter (and their tests)
 	touch $(STAMP)
 
 # Chapter 1's printable set (the paper's 250 toys as STL, the gallery, the meshcat page), then the whole
@@ -39,6 +39,12 @@ chapters: $(STAMP)
 
 notebooks: $(STAMP)
 	$(BIN)/lego-min course notebook
+
+# Your own copies of the chapters in work/ (scripts and paired notebooks; kept if they exist), opened in JupyterLab.
+# Answers saved in a notebook are graded by `lego-min grade N`.
+notebook: $(STAMP)
+	$(BIN)/lego-min course start
+	$(BIN)/jupyter lab --notebook-dir=work
 
 doctor: $(STAMP)
 	$(BIN)/lego-min doctor

@@ -169,24 +169,13 @@ def sample_point_in_primitive(kind: str, size: dict[str, float], rng: np.random.
 
 # %%
 if __name__ == "__main__":
-    import sys
-
-    import matplotlib.pyplot as plt  # without a display matplotlib falls back to its file-only Agg backend
-
+    from lego_min.course.figures import in_notebook, pyplot, show  # PNG files always; inline too in a notebook
     from lego_min.paths import data_dir, quick_mode
 
+    plt = pyplot()
     OUT = data_dir() / "ch01"
     OUT.mkdir(parents=True, exist_ok=True)
     QUICK = quick_mode()
-
-    def show(fig, name: str, dpi: int = 100) -> None:
-        """Save a figure under OUT; in a notebook also draw it inline."""
-        fig.savefig(OUT / name, dpi=dpi)
-        if "ipykernel" in sys.modules:
-            from IPython.display import display
-
-            display(fig)
-        plt.close(fig)
 
     rng = np.random.default_rng(0)
     ring = {"outer_diameter": 0.06, "wall": 0.018, "height": 0.04}
@@ -211,7 +200,7 @@ if __name__ == "__main__":
     axes[2].set_xlabel("radius (cm)")
     axes[2].legend(fontsize=8)
     fig.tight_layout()
-    show(fig, "ring_sampling.png")
+    show(fig, OUT / "ring_sampling.png", dpi=100)
     inside = np.mean(np.linalg.norm(ours[:, :2], axis=1) < median)
     print(f"fraction below the half-area radius: yours {inside:.3f}, naive {np.mean(naive_r < median):.3f} "
           f"(uniform in area: 0.5) -> {OUT / 'ring_sampling.png'}")
@@ -251,7 +240,7 @@ if __name__ == "__main__":
     ax.set_xlabel("z component of the rotated z axis")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    show(fig, "rotations.png")
+    show(fig, OUT / "rotations.png", dpi=100)
     print(f"rotated z axis: mean {z_axis[:, 2].mean():+.3f}, fraction in [0, 0.5]: "
           f"{np.mean((z_axis[:, 2] >= 0) & (z_axis[:, 2] <= 0.5)):.3f} (uniform: 0.25)")
 
@@ -331,7 +320,7 @@ if __name__ == "__main__":
         draw_toy(ax, toy)
     fig.suptitle("your compose_toy, rows: 1-5 primitives")
     fig.tight_layout()
-    show(fig, "my_toys.png", dpi=90)
+    show(fig, OUT / "my_toys.png", dpi=90)
     print(f"{len(mine)} toys from compose_toy -> {OUT / 'my_toys.png'}")
 
 
@@ -378,7 +367,7 @@ if __name__ == "__main__":
     ax.set_title("the paper's toy histogram, scaled (single primitives by kind, then composites)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    show(fig, "histogram.png")
+    show(fig, OUT / "histogram.png", dpi=100)
     print("n = 100:", scale_counts(PAPER_COUNTS, 100), "->", OUT / "histogram.png")
     # The library's toy_set uses the same rule; smaller sets are nested in bigger ones (same seed).
     print("toy_set(n=100) groups:", count_groups(toy_set(n=100)))
@@ -494,7 +483,7 @@ if __name__ == "__main__":
     print(f"{len(toys)} toys written in {time.perf_counter() - started:.1f} s")
     for name, path in paths.items():
         print(f"  {name:<13} {path}")
-    if "ipykernel" in sys.modules:
+    if in_notebook():
         from IPython.display import Image, display
 
         display(Image(filename=str(paths["gallery"])))

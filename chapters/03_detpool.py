@@ -257,19 +257,11 @@ def overlay_patches(ax, rgb, mask, patches, title):
 # %%
 if __name__ == "__main__":
     import json
-    import sys
     import time
 
-    import matplotlib
+    from lego_min.course.figures import pyplot, show  # PNG files always; inline too in a notebook
 
-    IN_NOTEBOOK = "ipykernel" in sys.modules
-    if not IN_NOTEBOOK:
-        matplotlib.use("Agg")  # a script writes the PNGs only
-    import matplotlib.pyplot as plt
-
-    def show(fig):
-        plt.show() if IN_NOTEBOOK else plt.close(fig)
-
+    plt = pyplot()
     from lego_min import vision
     from lego_min.paths import data_dir, quick_mode
 
@@ -320,8 +312,7 @@ if __name__ == "__main__":
         assert np.array_equal(mine, reference), "patch_mask disagrees with lego_min.vision.patch_mask_from_pixels"
         overlay_patches(ax, rgb0, mask0, mine, f"threshold {threshold}: {mine.sum()} patches")
     fig.tight_layout()
-    fig.savefig(OUT / "patch_grid.png", dpi=110)
-    show(fig)
+    show(fig, OUT / "patch_grid.png")
 
 # %% [markdown]
 # ## The attention mask
@@ -346,8 +337,7 @@ if __name__ == "__main__":
         ax.set_xlabel("key")
         ax.set_ylabel("query")
     fig.tight_layout()
-    fig.savefig(OUT / "attention_mask.png", dpi=110)
-    show(fig)
+    show(fig, OUT / "attention_mask.png")
 
 # %% [markdown]
 # ## An encoder: MAE pretraining on toy frames
@@ -421,8 +411,7 @@ if __name__ == "__main__":
     ax.set_ylabel("max |feature change|")
     ax.set_title("scrambling pixels outside the object's patches")
     fig.tight_layout()
-    fig.savefig(OUT / "invariance.png", dpi=110)
-    show(fig)
+    show(fig, OUT / "invariance.png")
 
 # %% [markdown]
 # ## Mask noise: boxes at IoU 1.0, 0.8, 0.6
@@ -460,8 +449,7 @@ if __name__ == "__main__":
     for ax, (iou, noisy_mask) in zip(axes, example_masks.items()):
         overlay_patches(ax, rgb0, noisy_mask, patch_mask(noisy_mask[None])[0], f"box IoU {iou}")
     fig.tight_layout()
-    fig.savefig(OUT / "mask_noise.png", dpi=110)
-    show(fig)
+    show(fig, OUT / "mask_noise.png")
 
 # %% [markdown]
 # ## Object features in 2-D
@@ -492,8 +480,7 @@ if __name__ == "__main__":
         ax.set_title(f"{pooling} features (PCA); o toys, ^ YCB")
     axes[1].legend(fontsize=7, loc="best")
     fig.tight_layout()
-    fig.savefig(OUT / "feature_pca.png", dpi=110)
-    show(fig)
+    show(fig, OUT / "feature_pca.png")
 
 # %% [markdown]
 # ## Summary

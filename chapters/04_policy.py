@@ -301,19 +301,9 @@ if __name__ == "__main__":
 
 # %%
 if __name__ == "__main__":
-    import sys
+    from lego_min.course.figures import pyplot, show  # PNG files always; inline too in a notebook
 
-    import matplotlib.pyplot as plt  # without a display matplotlib falls back to its file-only Agg backend
-
-    def show(fig, name: str) -> None:
-        """Save a figure under out_dir; in a notebook also draw it inline."""
-        fig.savefig(out_dir / name, dpi=120)
-        if "ipykernel" in sys.modules:
-            from IPython.display import display
-
-            display(fig)
-        plt.close(fig)
-        print("saved", out_dir / name)
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.plot(curve, lw=0.8, label="per step")
@@ -325,7 +315,7 @@ if __name__ == "__main__":
     ax.legend()
     ax.set_title("Chapter policy: training loss")
     fig.tight_layout()
-    show(fig, "loss_curve.png")
+    show(fig, out_dir / "loss_curve.png", dpi=120)
 
 # %% [markdown]
 # ## The library does the same, with checkpoints
@@ -380,7 +370,7 @@ if __name__ == "__main__":
             ax.set_title(f"{name}: {'gripper' if dim == 7 else f'joint {dim + 1}'}", fontsize=9)
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
-    show(fig, "trajectories.png")
+    show(fig, out_dir / "trajectories.png", dpi=120)
 
 # %% [markdown]
 # ## What to take away

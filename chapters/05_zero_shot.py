@@ -263,11 +263,9 @@ if __name__ == "__main__":
 
 # %%
 if __name__ == "__main__":
-    import matplotlib
+    from lego_min.course.figures import pyplot, show  # PNG files always; inline too in a notebook
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.2))
     xs = np.arange(len(poolings))
     ours = [results[p]["aggregated"]["pc_success"] for p in poolings]
@@ -280,7 +278,7 @@ if __name__ == "__main__":
     ax.set_ylabel("YCB success (%)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out_dir / "poolings.png", dpi=120)
+    show(fig, out_dir / "poolings.png", dpi=120)
     print(f"wrote {out_dir / 'sim_table.md'} and {out_dir / 'poolings.png'}")
     videos = [run.eval_dir(p) / results[p]["highlights_video"] for p in poolings if results[p].get("highlights_video")]
     if videos:

@@ -48,11 +48,11 @@ SUCCESS_HEIGHT = 0.3  # metres: the object's centre of mass above the table top 
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid, metres
 
 if __name__ == "__main__":
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import torch
+
+    from lego_min.course.figures import pyplot, show  # PNG files always; inline too in a notebook
+
+    plt = pyplot()
 
     torch.set_num_threads(1)
     from lego_min.paths import data_dir, quick_mode
@@ -208,8 +208,7 @@ if __name__ == "__main__":
     ax.scatter(*com, c="red", s=40, label="centre of mass")
     ax.set_title(f"{toy.toy_id}: 30 best contact pairs (yellow = best)")
     ax.legend()
-    fig.savefig(OUT / "grasp_candidates.png", dpi=110)
-    plt.close(fig)
+    show(fig, OUT / "grasp_candidates.png")
 
 # %% [markdown]
 # **Which of the good grasps should a demo use?** This choice matters more than it looks. A policy trained
@@ -404,8 +403,7 @@ if __name__ == "__main__":
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=7)
-    fig.savefig(OUT / "placements.png", dpi=110)
-    plt.close(fig)
+    show(fig, OUT / "placements.png")
     print("done: outputs in", OUT)
 
 # %% [markdown]

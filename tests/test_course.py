@@ -153,15 +153,52 @@ def test_course_start_gives_the_student_a_folder_of_their_own(tmp_path):
     from lego_min.course.loader import load_chapter
 
     copied, kept = start_work(CHAPTERS_DIR, tmp_path / "work")
-    assert [p.name for p in copied] == [p.name for p in sorted(CHAPTERS_DIR.glob("[0-9][0-9]_*.py"))] and not kept
+    chapters = [p.stem for p in sorted(CHAPTERS_DIR.glob("[0-9][0-9]_*.py"))]
+    assert [p.name for p in copied] == [c + ".py" for c in chapters] + [c + ".ipynb" for c in chapters] and not kept
     first = copied[0].read_text()
-    assert first.startswith("# Your copy of chapter 1: write your answers") and "lego-min grade 1" in first.splitlines()[1]
+    assert first.startswith("# Your copy of chapter 1: write your answers") and "lego-min grade 1" in first.splitlines()[2]
     assert "GENERATED FILE" not in first and "do not edit" not in first
-    assert first.split("\n", 2)[2] == (CHAPTERS_DIR / copied[0].name).read_text()[len(GENERATED_NOTICE.format(name=copied[0].name, number=1)):]
+    assert first.split("\n", 3)[3] == (CHAPTERS_DIR / copied[0].name).read_text()[len(GENERATED_NOTICE.format(name=copied[0].name, number=1)):]
     copied[0].write_text(first + "\nMY_ANSWER = 42\n")  # the student works
     again, kept = start_work(CHAPTERS_DIR, tmp_path / "work")
     assert not again and copied[0] in kept and "MY_ANSWER = 42" in copied[0].read_text()  # never overwritten
     assert load_chapter(1, "work", tmp_path).MY_ANSWER == 42  # and it is what grading loads
+
+
+def test_answers_written_in_the_notebook_are_graded(tmp_path):
+    """Issue 11: work/ pairs each script with a notebook; the one saved last is the one graded."""
+    import os
+
+    import nbformat
+
+    from lego_min.course.build import CHAPTERS_DIR, start_work
+    from lego_min.course.loader import load_chapter
+    from lego_min.course.notebook import PAIRING, sync_notebook
+
+    start_work(CHAPTERS_DIR, tmp_path / "work")
+    script = sorted((tmp_path / "work").glob("01_*.py"))[0]
+    notebook_path = script.with_suffix(".ipynb")
+    notebook = nbformat.read(notebook_path, as_version=4)
+    assert notebook.metadata["jupytext"] == PAIRING
+    assert sync_notebook(script) is None  # written together: nothing to do
+    notebook.cells.append(nbformat.v4.new_code_cell("MY_NOTEBOOK_ANSWER = 7"))  # the student works in Jupyter
+    nbformat.write(notebook, notebook_path)
+    os.utime(notebook_path, (script.stat().st_mtime + 5,) * 2)
+    before = script.read_text()
+    backup = sync_notebook(script)
+    assert backup.read_text() == before  # the script as it was is kept
+    chapter = load_chapter(1, "work", tmp_path)
+    assert chapter.MY_NOTEBOOK_ANSWER == 7 and callable(chapter.sample_point_in_ring)
+    assert sync_notebook(script) is None  # now the script is the newer one
+
+
+def test_notebook_and_script_round_trip():
+    from lego_min.course.notebook import notebook_to_percent, percent_to_notebook
+
+    for path in sorted((REPO_ROOT / "chapters").glob("[0-9][0-9]_*.py")):
+        notebook = percent_to_notebook(path.read_text())
+        again = percent_to_notebook(notebook_to_percent(notebook))
+        assert [(c.cell_type, c.source) for c in again.cells] == [(c.cell_type, c.source) for c in notebook.cells], path.name
 
 
 def test_course_notebook_keeps_existing_notebooks(tmp_path):

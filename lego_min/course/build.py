@@ -37,14 +37,16 @@ GENERATED_NOTICE = (
 
 WORK_DIR = REPO_ROOT / "work"  # the student's copies; git ignores it and no test reads it
 STUDENT_NOTICE = (
-    "# Your copy of chapter {number}: write your answers in this file (it is yours; nothing regenerates it).\n"
-    "# Each exercise raises NotImplementedError until you fill it in. Grade it with `lego-min grade {number}`.\n"
+    "# Your copy of chapter {number}: write your answers in this file or in the notebook of the same name beside it\n"
+    "# (they are yours; nothing regenerates them). Each exercise raises NotImplementedError until you fill it in.\n"
+    "# Grade it with `lego-min grade {number}` (it grades the notebook when you saved that last).\n"
 )
 
 
 def start_work(chapters_dir: Path = CHAPTERS_DIR, work_dir: Path = WORK_DIR) -> tuple[list[Path], list[Path]]:
-    """Copy the student chapters into work_dir with the student's header; (copied, kept). A file already in
-    work_dir holds the student's answers and is never overwritten (new chapters are added beside it)."""
+    """Copy the student chapters into work_dir with the student's header, each with its notebook (paired with
+    the script, see lego_min.course.notebook); (written, kept). A file already in work_dir holds the student's
+    answers and is never overwritten (new chapters are added beside it)."""
     work_dir = Path(work_dir)
     work_dir.mkdir(parents=True, exist_ok=True)
     copied, kept = [], []
@@ -58,7 +60,10 @@ def start_work(chapters_dir: Path = CHAPTERS_DIR, work_dir: Path = WORK_DIR) -> 
         body = text[len(notice):] if text.startswith(notice) else text
         target.write_text(STUDENT_NOTICE.format(number=chapter_number(chapter)) + body, encoding="utf-8")
         copied.append(target)
-    return copied, kept
+    from lego_min.course.notebook import write_notebooks
+
+    notebooks, _ = write_notebooks(work_dir, work_dir)  # each paired with its script; an existing one is kept
+    return copied + notebooks, kept
 
 
 class ChapterFormatError(UserError):

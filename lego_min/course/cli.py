@@ -101,6 +101,14 @@ def run_grade(argv: list[str], prog: str) -> int:
     source = args.source
     if source == "auto":
         source = "work" if list(WORK_DIR.glob(f"{args.chapter:02d}_*.py")) else "chapters"
+    if source == "work":
+        from lego_min.course.notebook import sync_notebook
+
+        script = chapter_path(args.chapter, "work")
+        backup = sync_notebook(script)
+        if backup is not None:
+            print(f"{script.with_suffix('.ipynb').name} is newer than {script.name}: grading the notebook's answers "
+                  f"(written into {script}; the script as it was is in {backup})")
     report = run_graded_tests(args.chapter, source)
     print(f"Chapter {args.chapter}: {chapter_path(args.chapter, source)}\n")
     print(report.table())
