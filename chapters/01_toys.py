@@ -42,6 +42,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 import math
 import time
@@ -109,6 +110,7 @@ def sample_point_in_cuboid(length: float, width: float, height: float, rng: np.r
 
 
 # %%
+@exercise('1.1')
 def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the volume of a ball of this diameter, centred at the origin. Returns (3,)."""
     ## Hint: direction = a 3-D standard normal draw divided by its norm (uniform on the unit sphere);
@@ -124,6 +126,7 @@ def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndar
 
 
 # %%
+@exercise('1.2')
 def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in a solid cylinder along z, centred at the origin. Returns (3,)."""
     ## Hint: r = (diameter / 2) * sqrt(u), angle uniform in [0, 2*pi), z uniform in [-height/2, height/2].
@@ -140,6 +143,7 @@ def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Gene
 
 
 # %%
+@exercise('1.3')
 def sample_point_in_ring(outer_diameter: float, wall: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the wall of a ring (hollow cylinder along z), centred at the origin. Returns (3,)."""
     ## Hint: outer = outer_diameter / 2, inner = outer - wall;
@@ -219,6 +223,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('1.4')
 def random_rotation_quaternion(rng: np.random.Generator) -> np.ndarray:
     """A unit quaternion (w, x, y, z) with w >= 0, uniformly distributed over 3-D rotations. Returns (4,)."""
     ## Hint: q = rng.normal(size=4); divide by its norm; flip the sign of q if q[0] < 0.
@@ -261,6 +266,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('1.5')
 def compose_toy(
     kinds: list[str],
     rng: np.random.Generator,
@@ -338,6 +344,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('1.6')
 def scale_counts(counts: dict, n: int) -> dict:
     """Group counts summing to n, proportional to `counts` (largest remainder; ties go to the earlier key)."""
     total = sum(counts.values())
@@ -386,6 +393,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('1.7')
 def check_primitive_size(kind: str, size: dict, where: str = "primitive") -> dict[str, float]:
     """Return `size` as floats if it is valid for `kind`; else raise ValueError naming f"{where}.size.<field>".
 
@@ -433,6 +441,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('1.8')
 def fit_to_bed(vertices_mm: np.ndarray, bed_mm: float = BED_MM) -> tuple[np.ndarray, float]:
     """Shrink (never enlarge) vertices (N, 3) in mm so the largest extent is <= bed_mm, then move them so the
     lowest point is at z = 0 and the bounding box is centred at x = y = 0. Returns (new vertices, scale)."""

@@ -36,6 +36,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 import math
 import os
@@ -112,6 +113,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('2.1')
 def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
     """True if contacts (p1, n1) and (p2, n2) (outward unit normals) form an antipodal pair under `friction`."""
     ## Hint: let d = (p2 - p1) / |p2 - p1|. Finger 1 pushes along d, finger 2 along -d.
@@ -128,6 +130,7 @@ def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
 
 
 # %%
+@exercise('2.2')
 def top_approach(closing, cone_deg: float = 40.0):
     """The most downward unit approach axis perpendicular to `closing`, or None if it is tilted beyond cone_deg."""
     ## Hint: down = (0, 0, -1). Remove its component along the (normalised) closing axis, then normalise.
@@ -155,6 +158,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('2.3')
 def torque_arm(center_of_mass, grasp_center, closing) -> float:
     """Distance (m) from the centre of mass to the closing line through `grasp_center` along `closing`."""
     ## Hint: take the offset v = com - grasp_center and remove its component along the unit closing axis.
@@ -216,6 +220,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('2.4')
 def pregrasp_pose(grasp_pose, distance: float):
     """The 4x4 pose `distance` metres back along the grasp pose's approach axis (its z column), same rotation."""
     ## Hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
@@ -230,6 +235,7 @@ def pregrasp_pose(grasp_pose, distance: float):
 
 
 # %%
+@exercise('2.5')
 def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 5) -> bool:
     """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
     exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
@@ -275,6 +281,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('2.6')
 def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
     """The records whose demo_index is among the k smallest of their toy_id, in the input order."""
     ## Hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
@@ -333,6 +340,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('2.7')
 def grid_placements(seed: int, offsets=GRID_OFFSETS) -> list[tuple[float, float, float]]:
     """(x, y, yaw) for every (x, y) in offsets x offsets (x-major order), yaws uniform in [0, 2 pi) from `seed`."""
     ## Hint: np.random.default_rng(seed).uniform(0, 2 * pi, size=len(offsets) ** 2) gives the yaws in order.

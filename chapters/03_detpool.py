@@ -26,6 +26,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 import math
 
@@ -49,6 +50,7 @@ GRID = IMAGE_SIZE // PATCH
 
 
 # %%
+@exercise('3.1')
 def patch_mask(masks: np.ndarray, patch_size: int = PATCH, threshold: float = 0.1) -> np.ndarray:
     """bool (B, H, W) pixel masks -> bool (B, N): patches with >= threshold of their pixels on the object.
 
@@ -80,6 +82,7 @@ def patch_mask(masks: np.ndarray, patch_size: int = PATCH, threshold: float = 0.
 
 
 # %%
+@exercise('3.2')
 def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
     """bool (B, N) object patches -> bool (B, 1+N, 1+N): True where query row i may attend to key column j."""
     patch_mask = np.asarray(patch_mask, dtype=bool)
@@ -96,6 +99,7 @@ def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
 
 
 # %%
+@exercise('3.3')
 def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Tensor:
     """tokens (B, N, D), patch_mask bool (B, N) -> (B, D) mean of the selected tokens; zeros where none is."""
     ## Hint: weight the tokens by the mask (as float), sum over N, divide by the count clamped to at least 1.
@@ -114,6 +118,7 @@ def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Te
 
 
 # %%
+@exercise('3.4')
 def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.random.Generator) -> float:
     """Largest absolute change of the encoder's feature when every pixel outside the object's patches is
     replaced by uniform noise (uint8). images (B, H, W, 3) uint8, masks (B, H, W) bool."""
@@ -142,12 +147,14 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 
 
 # %%
+@exercise('3.5')
 def box_iou(a, b) -> float:
     """IoU of two boxes (x0, y0, x1, y1)."""
     ## Hint: the intersection's width is max(0, min(right edges) - max(left edges)); same for the height.
     raise NotImplementedError('Exercise 3.5: the IoU of two boxes')
 
 
+@exercise('3.6')
 def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
     """The box shifted in direction `angle` (radians, scaled by the box size) so that its IoU with `box` is `iou`."""
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -169,6 +176,7 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
 
 
 # %%
+@exercise('3.7')
 def mae_loss(pred: torch.Tensor, patches: torch.Tensor, masked: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     """pred, patches (B, N, P) (P = p*p*3 pixel values per patch), masked bool (B, N) -> scalar loss.
 

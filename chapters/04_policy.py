@@ -32,6 +32,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 import math
 
@@ -60,6 +61,7 @@ MIN_SCALE = 1e-3  # a dimension that never moves in the data keeps this scale in
 
 
 # %%
+@exercise('4.1')
 def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(history frame indices (C,), chunk action indices (K,), chunk valid mask (K,) bool) for step t."""
     if not 0 <= t < length:
@@ -84,6 +86,7 @@ def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.nd
 
 
 # %%
+@exercise('4.2')
 def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,)) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension (offset, scale), float32 (A,), of samples x (N, A)."""
     x = np.asarray(x, dtype=np.float64)
@@ -102,6 +105,7 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
 
 
 # %%
+@exercise('4.3')
 def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
     """actions (..., K, 8), current_state (..., 8) -> delta actions (..., K, 8); gripper unchanged."""
     ## Hint: copy the actions, then subtract current_state[..., None, :7] from the first 7 dimensions.
@@ -118,6 +122,7 @@ def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
 
 
 # %%
+@exercise('4.4')
 def step_tokens(vision: torch.Tensor, state: torch.Tensor, feature_norm: nn.Module, mlp: nn.Module) -> torch.Tensor:
     """vision (B, C, n, D), state (B, C, 8) -> tokens (B, C, width)."""
     ## Hint: feature_norm(vision) keeps the shape; flatten the camera axis: .reshape(B, C, n * D);
@@ -153,6 +158,7 @@ class ChapterPolicy(nn.Module):
         self.norm = nn.LayerNorm(width)
         self.head = nn.Linear(width, chunk * action_dim)
 
+    @exercise('4.5')
     def forward(self, vision: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """vision (B, C, n, D), state (B, C, 8) -> actions (B, K, 8)."""
         ## Hint: x = step_tokens(vision, state, self.feature_norm, self.token_mlp) + self.pos_embed
@@ -168,6 +174,7 @@ class ChapterPolicy(nn.Module):
 
 
 # %%
+@exercise('4.6')
 def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """pred, target (B, K, A); mask (B, K) bool (True = real action) -> scalar mean L1 over valid entries."""
     ## Hint: weights = mask[..., None] as float; sum(|pred - target| * weights) / (weights.sum() * A).
@@ -186,6 +193,7 @@ def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 
 
 # %%
+@exercise('4.7')
 def warmup_cosine(step: int, total_steps: int, warmup_steps: int, min_ratio: float = 0.0) -> float:
     """Learning-rate multiplier at `step` (0-based) of a run of `total_steps`."""
     ## Hint: during warm-up return (step + 1) / warmup_steps; after it the cosine of the formula above

@@ -33,6 +33,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 import itertools
 import math
@@ -62,6 +63,7 @@ Z_95 = 1.959964  # standard normal quantile for a two-sided 95% interval
 
 
 # %%
+@exercise('5.1')
 def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
     """Wilson score interval (low, high) for successes / trials, as fractions in [0, 1]."""
     if trials <= 0 or not 0 <= successes <= trials:
@@ -81,6 +83,7 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
 
 
 # %%
+@exercise('5.2')
 def grid_placements(seed: int) -> list[tuple[float, float, float]]:
     """The 16 (x, y, yaw) placements of the paper's 4x4 evaluation grid."""
     ## Hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
@@ -98,6 +101,7 @@ def grid_placements(seed: int) -> list[tuple[float, float, float]]:
 
 
 # %%
+@exercise('5.3')
 def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarray:
     """The action applied at control step t, given the chunks (K, action_dim) predicted so far."""
     if execute_steps < 1:
@@ -118,6 +122,7 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
 
 
 # %%
+@exercise('5.4')
 def first_success_step(heights: np.ndarray, grasped: np.ndarray, max_steps: int, threshold: float = SUCCESS_HEIGHT,
                        hold_steps: int = 5) -> int | None:
     """Index of the step (< max_steps) that completes `hold_steps` consecutive held steps above the threshold."""
@@ -134,6 +139,7 @@ def first_success_step(heights: np.ndarray, grasped: np.ndarray, max_steps: int,
 
 
 # %%
+@exercise('5.5')
 def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
     """({object_id: success % of that object}, mean of those percentages)."""
     if not episodes:
@@ -151,6 +157,7 @@ def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
 
 
 # %%
+@exercise('5.6')
 def paired_difference(episodes_a: list[dict], episodes_b: list[dict]) -> tuple[float, int, int]:
     """(mean success of A minus B in percentage points over shared trials, #A-only successes, #B-only successes)."""
     ## Hint: key each episode by (object_id, placement); use only keys present in both; raise ValueError if none.

@@ -43,6 +43,7 @@
 
 # %%
 from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
 
 from collections import deque
 
@@ -63,6 +64,7 @@ import numpy as np
 
 
 # %%
+@exercise('7.1')
 def pack_array(obj):
     """numpy arrays and scalars -> openpi's msgpack maps; anything else unchanged."""
     if isinstance(obj, (np.ndarray, np.generic)) and obj.dtype.kind in ("V", "O", "c"):
@@ -72,6 +74,7 @@ def pack_array(obj):
     raise NotImplementedError("Exercise 7.1: encode numpy arrays and scalars as openpi's msgpack maps")
 
 
+@exercise('7.2')
 def unpack_array(obj: dict):
     """openpi's msgpack maps -> numpy arrays and scalars; any other map unchanged."""
     ## Hint: np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=tuple(obj[b"shape"]))
@@ -119,6 +122,7 @@ class History:
     def append(self, item) -> None:
         self.items.append(item)
 
+    @exercise('7.3')
     def window(self) -> list:
         """Exactly `length` items, oldest first."""
         if not self.items:
@@ -145,6 +149,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('7.4')
 def clamp_step(command: np.ndarray, previous: np.ndarray, max_step: float) -> tuple[np.ndarray, list[int]]:
     """(the command with each joint at most max_step from previous, the indices of the joints it changed)."""
     command, previous = np.asarray(command, float), np.asarray(previous, float)
@@ -170,6 +175,7 @@ PANDA_DH = ((0.0, 0.333, 0.0), (0.0, 0.0, -np.pi / 2), (0.0, 0.316, np.pi / 2), 
             (-0.0825, 0.384, -np.pi / 2), (0.0, 0.0, np.pi / 2), (0.088, 0.0, np.pi / 2))  # (a, d, alpha) per joint
 
 
+@exercise('7.5')
 def dh_link(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """The 4x4 transform of one link in the modified (Craig) Denavit-Hartenberg convention."""
     ## Hint: write the matrix above with ca, sa, ct, st = cos(alpha), sin(alpha), cos(theta), sin(theta)
@@ -195,6 +201,7 @@ def tcp_position(joints) -> np.ndarray:
 
 
 # %%
+@exercise('7.6')
 def workspace_violation(joints, low, high) -> str | None:
     """None if the command's TCP lies inside [low, high] (base frame, m); else which axis it leaves, in words."""
     from lego_min.deploy.kinematics import panda_tcp_position
@@ -223,6 +230,7 @@ if __name__ == "__main__":
 
 
 # %%
+@exercise('7.7')
 def watchdog_reason(observation_age_s: float, reply_s: float | None, max_observation_age_s: float,
                     max_reply_s: float) -> str | None:
     """None to execute the policy's command; else why the robot must hold this step. reply_s is None when

@@ -14,6 +14,8 @@ from lego_min.paths import REPO_ROOT
 from lego_min.rendering import configure_vulkan
 
 configure_vulkan()
+# Tests grade the code as written: an unsolved exercise must fail, never borrow the reference answer.
+os.environ.pop("LEGO_REFERENCE", None)
 
 
 def pytest_addoption(parser):

@@ -225,3 +225,38 @@ def test_score_table_shows_the_whole_first_failure_and_how_to_see_more():
     assert long in table and "test_windows_pad_the_start" in table
     assert table.splitlines()[-1] == "details of one exercise: .venv/bin/python -m pytest -m ex4_1 --chapter-source work"
     assert "2/4" in table
+
+
+def test_reference_mode_fills_in_unsolved_exercises_only_when_asked(monkeypatch):
+    """Issue 11: LEGO_REFERENCE=1 lets a stuck student run the rest of a chapter on the reference answers."""
+    import numpy as np
+
+    from lego_min.course.loader import load_chapter
+
+    student = load_chapter(1, "chapters")
+    with pytest.raises(NotImplementedError, match="Exercise 1.3"):
+        student.sample_point_in_ring(0.06, 0.018, 0.04, np.random.default_rng(0))
+    monkeypatch.setenv("LEGO_REFERENCE", "1")
+    helped = load_chapter(1, "chapters")
+    point = helped.sample_point_in_ring(0.06, 0.018, 0.04, np.random.default_rng(0))
+    reference = load_chapter(1, "solutions").sample_point_in_ring(0.06, 0.018, 0.04, np.random.default_rng(0))
+    np.testing.assert_array_equal(point, reference)
+    for number in (2, 3, 4, 5, 7):  # every chapter's student file loads in reference mode
+        assert load_chapter(number, "chapters") is not None
+
+
+@pytest.mark.slow
+def test_a_stuck_student_runs_chapter_1_with_lego_reference(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LEGO_QUICK": "1", "LEGO_DATA": str(tmp_path), "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    stuck = subprocess.run([sys.executable, str(REPO_ROOT / "chapters" / "01_toys.py")], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, timeout=300)
+    assert stuck.returncode != 0 and "NotImplementedError: Exercise 1." in stuck.stderr
+    helped = subprocess.run([sys.executable, str(REPO_ROOT / "chapters" / "01_toys.py")], env={**env, "LEGO_REFERENCE": "1"},
+                            cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert helped.returncode == 0, helped.stderr[-2000:]
+    assert "LEGO_REFERENCE: exercise 1.3 is not solved yet" in helped.stderr
+    assert (tmp_path / "ch01" / "toys" / "gallery.png").exists()

@@ -102,6 +102,7 @@ def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[l
     region: Exercise | None = None
     indent = ""
     hints: list[str] = []
+    stubs: list[tuple[int, str]] = []  # (line index in out, exercise id) of each unsolved exercise's raise
     for lineno, line in enumerate(text.splitlines(keepends=True), start=1):
         begin = _BEGIN.match(line.rstrip("\n"))
         if begin:
@@ -128,6 +129,7 @@ def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[l
                 message = f"Exercise {region.id}: {region.task}"
                 out.extend(hints)
                 out.append(f"{indent}raise NotImplementedError({message!r})\n")
+                stubs.append((len(out) - 1, region.id))
             region = None
             continue
         if region is None or region.id in keep:
@@ -136,7 +138,33 @@ def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[l
             hints.append(line)
     if region is not None:
         raise ChapterFormatError(f"{path}:{region.line}: BEGIN SOLUTION for Exercise {region.id} is never closed")
-    return exercises, out
+    return exercises, _mark_exercise_functions(out, stubs)
+
+
+_DEF = re.compile(r"^(?P<indent>\s*)(async\s+)?def\s+\w+")
+REFERENCE_IMPORT = ("from lego_min.course.reference import exercise  "
+                    "# LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers\n")
+
+
+def _mark_exercise_functions(out: list[str], stubs: list[tuple[int, str]]) -> list[str]:
+    """Put `@exercise("N.M")` above the function that holds each unsolved exercise (see course.reference) and
+    import it once, after `from __future__` (or before the first import)."""
+    out = list(out)
+    marks = []
+    for index, exercise_id in stubs:
+        depth = len(out[index]) - len(out[index].lstrip())
+        for j in range(index - 1, -1, -1):
+            found = _DEF.match(out[j])
+            if found and len(found["indent"]) < depth:
+                marks.append((j, f'{found["indent"]}@exercise({exercise_id!r})\n'))
+                break
+    for j, decorator in sorted(marks, reverse=True):
+        out.insert(j, decorator)
+    if marks:
+        future = [i for i, line in enumerate(out) if line.startswith("from __future__ import")]
+        first_import = next((i for i, line in enumerate(out) if line.startswith(("import ", "from "))), 0)
+        out.insert(future[-1] + 1 if future else first_import, REFERENCE_IMPORT)
+    return out
 
 
 def find_exercises(path: Path) -> list[Exercise]:

@@ -8,6 +8,7 @@ one `points(n)` marker. tests/conftest.py records every test's outcome into a JS
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -105,7 +106,9 @@ def run_graded_tests(chapter: int | None, source: str = "chapters", extra_args: 
             sys.executable, "-m", "pytest", *map(str, files), "-q", "-p", "no:cacheprovider",
             f"--chapter-source={source}", f"--grade-json={report_path}", *extra_args,
         ]
-        completed = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True)
+        # grading scores the student's code: LEGO_REFERENCE must not fill in unsolved exercises
+        env = {k: v for k, v in os.environ.items() if k != "LEGO_REFERENCE"}
+        completed = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, env=env)
         if not report_path.exists():
             raise RuntimeError(
                 f"the graded tests did not run (pytest exit {completed.returncode}):\n"
