@@ -17,10 +17,11 @@
 # **What you implement**
 # 1. the patch mask from a pixel mask (3.1),
 # 2. the DetPool attention mask from a patch mask (3.2),
-# 3. masked mean pooling (3.3),
-# 4. the invariance check: scramble everything outside the object's patches, measure the feature change (3.4),
-# 5. the IoU of two boxes (3.5) and 6. a box shifted to an exact IoU, for the paper's mask-noise study (3.6),
-# 7. MAE's loss: masked patches only, per-patch normalised pixels (3.7).
+# 3. self-attention under that mask, the step inside every ViT block where DetPool happens (3.3),
+# 4. masked mean pooling (3.4),
+# 5. the invariance check: scramble everything outside the object's patches, measure the feature change (3.5),
+# 6. the IoU of two boxes (3.6) and 7. a box shifted to an exact IoU, for the paper's mask-noise study (3.7),
+# 8. MAE's loss: masked patches only, per-patch normalised pixels (3.8).
 #
 # Outputs go to `data/ch03/`. With `LEGO_QUICK=1` the chapter runs in about a minute.
 
@@ -92,22 +93,57 @@ def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
 
 
 # %% [markdown]
-# ## 3.3 Masked mean pooling
+# ## 3.3 Attention under the mask
+#
+# The mask acts inside every ViT block, in self-attention: each query row i scores every key j, q_i·k_j/√d,
+# and a softmax over j weighs the values v_j. DetPool sets the scores of forbidden pairs to -inf before the
+# softmax, so they get weight exactly 0: an object token's output is a mix of object (and CLS) values only,
+# whatever the other tokens hold. Stack six such blocks and no information ever crosses from the background to
+# the object side. `lego_min.vision.ViT` does this with `F.scaled_dot_product_attention(q, k, v, attn_mask=...)`;
+# here you write the same step by hand, for one head.
+
+
+# %%
+@exercise('3.3')
+def masked_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """Single-head attention: q, k, v (B, L, d); allowed bool (B, L, L), True where query i may attend to key j
+    (every row has at least one True). Returns (B, L, d): softmax(q k^T / sqrt(d), masked) v."""
+    ## Hint: scores = q @ k.transpose(-2, -1) / sqrt(d); masked_fill the forbidden pairs with -inf, not a large
+    ## Hint: negative number: -inf gives those keys a weight of exactly 0 after the softmax over the last axis.
+    raise NotImplementedError('Exercise 3.3: self-attention under the DetPool mask')
+
+
+# %%
+if __name__ == "__main__":
+    generator = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(1, 5, 8, generator=generator) for _ in range(3))
+    allowed = torch.from_numpy(detpool_attention(np.array([[True, True, False, False]])))  # CLS + 2 object patches
+    out = masked_attention(q, k, v, allowed)
+    v_changed = v.clone()
+    v_changed[:, 3:] = 100.0  # the background tokens' values, replaced
+    gap = (masked_attention(q, k, v_changed, allowed) - out)[:, :3].abs().max().item()
+    print(f"object-side outputs after changing the background: max change {gap:.1e} (exactly 0: no path from them)")
+    reference = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
+    print(f"against torch's scaled_dot_product_attention: max difference {(out - reference).abs().max().item():.1e}")
+
+
+# %% [markdown]
+# ## 3.4 Masked mean pooling
 #
 # The DetPool feature is the mean of the object's output patch tokens. An object with no patch (out of view,
 # fully occluded) gets the zero vector — never NaN — and the encoder reports it as not `visible`.
 
 
 # %%
-@exercise('3.3')
+@exercise('3.4')
 def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Tensor:
     """tokens (B, N, D), patch_mask bool (B, N) -> (B, D) mean of the selected tokens; zeros where none is."""
     ## Hint: weight the tokens by the mask (as float), sum over N, divide by the count clamped to at least 1.
-    raise NotImplementedError('Exercise 3.3: masked mean pooling of the object tokens')
+    raise NotImplementedError('Exercise 3.4: masked mean pooling of the object tokens')
 
 
 # %% [markdown]
-# ## 3.4 The invariance property
+# ## 3.5 The invariance property
 #
 # If the attention mask does its job, *any* change to pixels outside the object's patches leaves the DetPool
 # feature unchanged (up to float rounding), because every other layer of a ViT acts on one token at a time:
@@ -118,7 +154,7 @@ def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Te
 
 
 # %%
-@exercise('3.4')
+@exercise('3.5')
 def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.random.Generator) -> float:
     """Largest absolute change of the encoder's feature when every pixel outside the object's patches is
     replaced by uniform noise (uint8). images (B, H, W, 3) uint8, masks (B, H, W) bool."""
@@ -129,11 +165,11 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
     ## Hint: blow the (B, g, g) patch grid up to pixels with np.repeat along both axes (PATCH times each).
     ## Hint: copy the images, write rng.integers(0, 256, ...) into the pixels outside, encode both under
     ## Hint: torch.no_grad() and return the max absolute difference as a float.
-    raise NotImplementedError('Exercise 3.4: check the invariance property')
+    raise NotImplementedError('Exercise 3.5: check the invariance property')
 
 
 # %% [markdown]
-# ## 3.5-3.6 Mask noise
+# ## 3.6-3.7 Mask noise
 #
 # On a real robot the mask comes from a detector box fed to SAM 2, and boxes are noisy. The paper (appendix
 # "Mask Noise") perturbs the ground-truth box to an IoU of 0.8 and 0.6 with the original and finds the success
@@ -147,14 +183,14 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 
 
 # %%
-@exercise('3.5')
+@exercise('3.6')
 def box_iou(a, b) -> float:
     """IoU of two boxes (x0, y0, x1, y1)."""
     ## Hint: the intersection's width is max(0, min(right edges) - max(left edges)); same for the height.
-    raise NotImplementedError('Exercise 3.5: the IoU of two boxes')
+    raise NotImplementedError('Exercise 3.6: the IoU of two boxes')
 
 
-@exercise('3.6')
+@exercise('3.7')
 def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
     """The box shifted in direction `angle` (radians, scaled by the box size) so that its IoU with `box` is `iou`."""
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -163,11 +199,11 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
     ## Hint: f = 2 iou / (1 + iou); solve c*s*t^2 - (c + s)*t + (1 - f) = 0 for its smaller root
     ## Hint: (if c*s is ~0 the equation is linear: t = (1 - f) / (c + s)), then move the box by
     ## Hint: (t cos(angle) w, t sin(angle) h) -- with the signs of cos and sin.
-    raise NotImplementedError('Exercise 3.6: shift a box to an exact IoU')
+    raise NotImplementedError('Exercise 3.7: shift a box to an exact IoU')
 
 
 # %% [markdown]
-# ## 3.7 The MAE loss
+# ## 3.8 The MAE loss
 #
 # MAE (and MVP) hide 75% of the patches, encode the visible 25%, and let a small decoder predict the pixels of
 # the hidden ones. Two details matter: the loss counts *only the masked patches* (predicting visible ones is
@@ -176,7 +212,7 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
 
 
 # %%
-@exercise('3.7')
+@exercise('3.8')
 def mae_loss(pred: torch.Tensor, patches: torch.Tensor, masked: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     """pred, patches (B, N, P) (P = p*p*3 pixel values per patch), masked bool (B, N) -> scalar loss.
 
@@ -185,7 +221,7 @@ def mae_loss(pred: torch.Tensor, patches: torch.Tensor, masked: torch.Tensor, ep
     """
     ## Hint: mean and var over the last axis with keepdim=True; the per-patch MSE is a mean over P;
     ## Hint: then sum it over masked patches only and divide by how many there are.
-    raise NotImplementedError("Exercise 3.7: MAE's loss on masked patches with per-patch normalised pixels")
+    raise NotImplementedError("Exercise 3.8: MAE's loss on masked patches with per-patch normalised pixels")
 
 
 # %% [markdown]

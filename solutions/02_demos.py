@@ -23,10 +23,10 @@
 # **Contents.**
 # 1. One toy in the scene ........................................ (worked: cameras and masks)
 # 2. When do two fingers hold? .................................. Exercises 2.1, 2.2
-# 3. Ranking grasps ............................................. Exercise 2.3
-# 4. One grasp, end to end ...................................... Exercises 2.4, 2.5
-# 5. From grasps to a dataset ................................... Exercise 2.6
-# 6. Where the policy will be tested ............................ Exercise 2.7
+# 3. Ranking grasps ............................................. Exercises 2.3, 2.4
+# 4. One grasp, end to end ...................................... Exercises 2.5, 2.6
+# 5. From grasps to a dataset ................................... Exercise 2.7
+# 6. Where the policy will be tested
 #
 # Run it as a script (`python chapters/02_demos.py`; `LEGO_QUICK=1` for a couple of minutes), as a notebook
 # (`lego-min course notebook`), and check your answers with `lego-min grade 2`. Outputs go to
@@ -183,6 +183,53 @@ def torque_arm(center_of_mass, grasp_center, closing) -> float:
     ### END SOLUTION
 
 
+# %% [markdown]
+# Now the loop that turns contact pairs into grasps, the way `lego_min.sim.grasps.sample_grasps` does it
+# (it also scores friction, approach and height; here the torque arm alone ranks). For each pair
+# (p1, n1, p2, n2) from the ray caster: it must be antipodal (2.1), fit the open jaw, have a top approach
+# (2.2), and lie deep enough for the fingertips: the hand closes at the contacts' midpoint, and the
+# fingertips reach `finger_depth` below that point along the approach axis, which must stay above the
+# table (z = 0). What is left is sorted by torque arm (2.3), smallest first.
+
+
+# %%
+def grasp_candidates(pairs, center_of_mass, friction: float = 0.6, max_width: float = PANDA_MAX_OPENING,
+                     finger_depth: float = 0.01, cone_deg: float = 40.0) -> list[dict]:
+    """Grasps two fingers can take from above: one dict per kept pair with `center` (midpoint, (3,)),
+    `closing` (unit p1 -> p2), `approach` (unit, from top_approach), `width` (m) and `torque_arm` (m),
+    sorted by torque arm (ties keep the order of `pairs`)."""
+    ### BEGIN SOLUTION Exercise 2.4: the grasp candidate loop (antipodal test, jaw width, top approach, depth, ranking)
+    ## Hint: reuse is_antipodal, top_approach and torque_arm; a pair is dropped by the first test it fails.
+    ## Hint: the fingertips sit at center + finger_depth * approach (the approach points down, into the object).
+    kept = []
+    for p1, n1, p2, n2 in pairs:
+        p1, p2 = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
+        width = float(np.linalg.norm(p2 - p1))
+        if width > max_width or not is_antipodal(p1, n1, p2, n2, friction):
+            continue
+        closing = (p2 - p1) / width
+        approach = top_approach(closing, cone_deg)
+        if approach is None:
+            continue
+        center = (p1 + p2) / 2
+        if (center + finger_depth * approach)[2] < 0.0:  # the fingertips would go through the table
+            continue
+        kept.append({"center": center, "closing": closing, "approach": approach, "width": width,
+                     "torque_arm": torque_arm(center_of_mass, center, closing)})
+    return sorted(kept, key=lambda g: g["torque_arm"])
+    ### END SOLUTION
+
+
+# %%
+if __name__ == "__main__":
+    # a 4 x 6 x 3 cm box resting on the table: which of its face pairs can a top grasp use?
+    half = np.array([0.02, 0.03, 0.015])
+    middle = np.array([0.0, 0.0, half[2]])
+    faces = [(middle - half[i] * e, -e, middle + half[i] * e, e) for i, e in enumerate(np.eye(3))]
+    for g in grasp_candidates(faces, middle):
+        print(f"  width {g['width'] * 100:.1f} cm, closing {np.round(g['closing'], 2)}, approach {np.round(g['approach'], 2)}")
+    print("(the 3 cm vertical pair has no top approach, so two grasps remain)")
+
 # %%
 if __name__ == "__main__":
     from lego_min.sim.demos import object_world_mesh
@@ -240,7 +287,7 @@ if __name__ == "__main__":
 # %%
 def pregrasp_pose(grasp_pose, distance: float):
     """The 4x4 pose `distance` metres back along the grasp pose's approach axis (its z column), same rotation."""
-    ### BEGIN SOLUTION Exercise 2.4: a pre-grasp pose from a grasp pose
+    ### BEGIN SOLUTION Exercise 2.5: a pre-grasp pose from a grasp pose
     ## Hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
     pose = np.array(grasp_pose, dtype=float, copy=True)
     pose[:3, 3] = pose[:3, 3] - distance * pose[:3, 2]
@@ -259,7 +306,7 @@ def pregrasp_pose(grasp_pose, distance: float):
 def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 5) -> bool:
     """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
     exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
-    ### BEGIN SOLUTION Exercise 2.5: the held-lift success predicate
+    ### BEGIN SOLUTION Exercise 2.6: the held-lift success predicate
     ## Hint: combine the two conditions per step, then count the longest run of consecutive Trues.
     held = (np.asarray(heights, dtype=float).reshape(-1) > success_height) & np.asarray(grasped, dtype=bool).reshape(-1)
     if hold_steps < 1:
@@ -313,7 +360,7 @@ if __name__ == "__main__":
 # %%
 def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
     """The records whose demo_index is among the k smallest of their toy_id, in the input order."""
-    ### BEGIN SOLUTION Exercise 2.6: nested demos-per-toy subsets
+    ### BEGIN SOLUTION Exercise 2.7: nested demos-per-toy subsets
     ## Hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
@@ -377,24 +424,10 @@ if __name__ == "__main__":
 
 
 # %%
-def grid_placements(seed: int, offsets=GRID_OFFSETS) -> list[tuple[float, float, float]]:
-    """(x, y, yaw) for every (x, y) in offsets x offsets (x-major order), yaws uniform in [0, 2 pi) from `seed`."""
-    ### BEGIN SOLUTION Exercise 2.7: the 4x4 evaluation grid
-    ## Hint: np.random.default_rng(seed).uniform(0, 2 * pi, size=len(offsets) ** 2) gives the yaws in order.
-    rng = np.random.default_rng(seed)
-    yaws = rng.uniform(0.0, 2 * math.pi, size=len(offsets) ** 2)
-    points = [(x, y) for x in offsets for y in offsets]
-    return [(float(x), float(y), float(yaw)) for (x, y), yaw in zip(points, yaws)]
-    ### END SOLUTION
-
-
-# %%
 if __name__ == "__main__":
     from lego_min.sim import evaluation_grid
 
-    mine = grid_placements(0)
-    theirs = [(p.x, p.y, p.yaw) for p in evaluation_grid(0)]
-    print("matches lego_min.sim.evaluation_grid:", np.allclose(mine, theirs))
+    mine = [(p.x, p.y, p.yaw) for p in evaluation_grid(0)]  # chapter 5 builds this grid itself (exercise 5.2)
     starts = [r["reset_kwargs"]["options"]["placement"] for r in read_json(dataset_dir / "trajectories.json")["episodes"]]
     fig, ax = plt.subplots(figsize=(4, 4))
     ax.scatter([p[0] for p in mine], [p[1] for p in mine], marker="s", label="evaluation grid")

@@ -15,10 +15,11 @@
 # **What you implement**
 # 1. the patch mask from a pixel mask (3.1),
 # 2. the DetPool attention mask from a patch mask (3.2),
-# 3. masked mean pooling (3.3),
-# 4. the invariance check: scramble everything outside the object's patches, measure the feature change (3.4),
-# 5. the IoU of two boxes (3.5) and 6. a box shifted to an exact IoU, for the paper's mask-noise study (3.6),
-# 7. MAE's loss: masked patches only, per-patch normalised pixels (3.7).
+# 3. self-attention under that mask, the step inside every ViT block where DetPool happens (3.3),
+# 4. masked mean pooling (3.4),
+# 5. the invariance check: scramble everything outside the object's patches, measure the feature change (3.5),
+# 6. the IoU of two boxes (3.6) and 7. a box shifted to an exact IoU, for the paper's mask-noise study (3.7),
+# 8. MAE's loss: masked patches only, per-patch normalised pixels (3.8).
 #
 # Outputs go to `data/ch03/`. With `LEGO_QUICK=1` the chapter runs in about a minute.
 
@@ -95,7 +96,45 @@ def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
 
 
 # %% [markdown]
-# ## 3.3 Masked mean pooling
+# ## 3.3 Attention under the mask
+#
+# The mask acts inside every ViT block, in self-attention: each query row i scores every key j, q_i·k_j/√d,
+# and a softmax over j weighs the values v_j. DetPool sets the scores of forbidden pairs to -inf before the
+# softmax, so they get weight exactly 0: an object token's output is a mix of object (and CLS) values only,
+# whatever the other tokens hold. Stack six such blocks and no information ever crosses from the background to
+# the object side. `lego_min.vision.ViT` does this with `F.scaled_dot_product_attention(q, k, v, attn_mask=...)`;
+# here you write the same step by hand, for one head.
+
+
+# %%
+def masked_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """Single-head attention: q, k, v (B, L, d); allowed bool (B, L, L), True where query i may attend to key j
+    (every row has at least one True). Returns (B, L, d): softmax(q k^T / sqrt(d), masked) v."""
+    ### BEGIN SOLUTION Exercise 3.3: self-attention under the DetPool mask
+    ## Hint: scores = q @ k.transpose(-2, -1) / sqrt(d); masked_fill the forbidden pairs with -inf, not a large
+    ## Hint: negative number: -inf gives those keys a weight of exactly 0 after the softmax over the last axis.
+    scores = q @ k.transpose(-2, -1) / math.sqrt(q.shape[-1])
+    scores = scores.masked_fill(~allowed, float("-inf"))
+    return torch.softmax(scores, dim=-1) @ v
+    ### END SOLUTION
+
+
+# %%
+if __name__ == "__main__":
+    generator = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(1, 5, 8, generator=generator) for _ in range(3))
+    allowed = torch.from_numpy(detpool_attention(np.array([[True, True, False, False]])))  # CLS + 2 object patches
+    out = masked_attention(q, k, v, allowed)
+    v_changed = v.clone()
+    v_changed[:, 3:] = 100.0  # the background tokens' values, replaced
+    gap = (masked_attention(q, k, v_changed, allowed) - out)[:, :3].abs().max().item()
+    print(f"object-side outputs after changing the background: max change {gap:.1e} (exactly 0: no path from them)")
+    reference = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
+    print(f"against torch's scaled_dot_product_attention: max difference {(out - reference).abs().max().item():.1e}")
+
+
+# %% [markdown]
+# ## 3.4 Masked mean pooling
 #
 # The DetPool feature is the mean of the object's output patch tokens. An object with no patch (out of view,
 # fully occluded) gets the zero vector — never NaN — and the encoder reports it as not `visible`.
@@ -104,7 +143,7 @@ def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
 # %%
 def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Tensor:
     """tokens (B, N, D), patch_mask bool (B, N) -> (B, D) mean of the selected tokens; zeros where none is."""
-    ### BEGIN SOLUTION Exercise 3.3: masked mean pooling of the object tokens
+    ### BEGIN SOLUTION Exercise 3.4: masked mean pooling of the object tokens
     ## Hint: weight the tokens by the mask (as float), sum over N, divide by the count clamped to at least 1.
     weights = patch_mask.to(tokens.dtype)[..., None]
     return (tokens * weights).sum(dim=1) / weights.sum(dim=1).clamp(min=1.0)
@@ -112,7 +151,7 @@ def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Te
 
 
 # %% [markdown]
-# ## 3.4 The invariance property
+# ## 3.5 The invariance property
 #
 # If the attention mask does its job, *any* change to pixels outside the object's patches leaves the DetPool
 # feature unchanged (up to float rounding), because every other layer of a ViT acts on one token at a time:
@@ -130,7 +169,7 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 
     patches, _ = object_patches(masks, PATCH, encoder.patch_threshold)
     patches = patches.numpy().reshape(len(images), images.shape[1] // PATCH, images.shape[2] // PATCH)
-    ### BEGIN SOLUTION Exercise 3.4: check the invariance property
+    ### BEGIN SOLUTION Exercise 3.5: check the invariance property
     ## Hint: blow the (B, g, g) patch grid up to pixels with np.repeat along both axes (PATCH times each).
     ## Hint: copy the images, write rng.integers(0, 256, ...) into the pixels outside, encode both under
     ## Hint: torch.no_grad() and return the max absolute difference as a float.
@@ -145,7 +184,7 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 
 
 # %% [markdown]
-# ## 3.5-3.6 Mask noise
+# ## 3.6-3.7 Mask noise
 #
 # On a real robot the mask comes from a detector box fed to SAM 2, and boxes are noisy. The paper (appendix
 # "Mask Noise") perturbs the ground-truth box to an IoU of 0.8 and 0.6 with the original and finds the success
@@ -161,7 +200,7 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 # %%
 def box_iou(a, b) -> float:
     """IoU of two boxes (x0, y0, x1, y1)."""
-    ### BEGIN SOLUTION Exercise 3.5: the IoU of two boxes
+    ### BEGIN SOLUTION Exercise 3.6: the IoU of two boxes
     ## Hint: the intersection's width is max(0, min(right edges) - max(left edges)); same for the height.
     iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
     ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
@@ -176,7 +215,7 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
     x0, y0, x1, y1 = (float(v) for v in box)
     w, h = x1 - x0, y1 - y0
     c, s = abs(math.cos(angle)), abs(math.sin(angle))
-    ### BEGIN SOLUTION Exercise 3.6: shift a box to an exact IoU
+    ### BEGIN SOLUTION Exercise 3.7: shift a box to an exact IoU
     ## Hint: f = 2 iou / (1 + iou); solve c*s*t^2 - (c + s)*t + (1 - f) = 0 for its smaller root
     ## Hint: (if c*s is ~0 the equation is linear: t = (1 - f) / (c + s)), then move the box by
     ## Hint: (t cos(angle) w, t sin(angle) h) -- with the signs of cos and sin.
@@ -191,7 +230,7 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
 
 
 # %% [markdown]
-# ## 3.7 The MAE loss
+# ## 3.8 The MAE loss
 #
 # MAE (and MVP) hide 75% of the patches, encode the visible 25%, and let a small decoder predict the pixels of
 # the hidden ones. Two details matter: the loss counts *only the masked patches* (predicting visible ones is
@@ -206,7 +245,7 @@ def mae_loss(pred: torch.Tensor, patches: torch.Tensor, masked: torch.Tensor, ep
     Target: each patch minus its mean, divided by sqrt(its variance + eps) (torch's unbiased var, over P).
     Loss: mean over the masked patches of the per-patch mean squared error.
     """
-    ### BEGIN SOLUTION Exercise 3.7: MAE's loss on masked patches with per-patch normalised pixels
+    ### BEGIN SOLUTION Exercise 3.8: MAE's loss on masked patches with per-patch normalised pixels
     ## Hint: mean and var over the last axis with keepdim=True; the per-patch MSE is a mean over P;
     ## Hint: then sum it over masked patches only and divide by how many there are.
     mean = patches.mean(dim=-1, keepdim=True)

@@ -21,7 +21,7 @@
 # 1. the Wilson interval of a success rate (5.1),
 # 2. the evaluation grid (5.2),
 # 3. the open-loop chunk schedule (5.3),
-# 4. success detection from the object's height and the grasp (5.4),
+# 4. the closed-loop rollout: history padding, replanning, the time limit (5.4),
 # 5. aggregating per-object results (5.5),
 # 6. the paired difference between two poolings (5.6).
 #
@@ -123,29 +123,49 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
 
 
 # %% [markdown]
-# ## 5.4 When is a trial a success?
+# ## 5.4 The closed loop
 #
-# The simulator tells us, but it is worth writing down, because the rule decides what the table measures. A
-# success is a *held* grasp: the object above the threshold while the gripper holds it, for `hold_steps`
-# consecutive control steps (5 here, as in `lego_min.sim.success`). An object knocked upward, or above the
-# line for one frame, does not count. The trial ends at the step that completes the hold, and only counts if
-# that happens within the time limit.
+# Now the trial itself, with the simulator behind two plain functions so the loop is all that is left:
+# `reset()` gives the first observation, `step(action)` the next one and whether the trial succeeded (the
+# held-grasp rule of chapter 2). The policy reads a **window** of the last C observations, oldest first:
+# at the start of a trial fewer than C exist, and the window is padded at the front with the first one,
+# exactly as training padded the first steps of every demo (exercise 4.1). It is asked for a chunk at the
+# replanning steps of 5.3 only, but its window always holds C *consecutive* steps, every step counted, as
+# in training; a window that skipped the steps between replans would be a history the policy never saw.
+# The trial ends at the step whose observation is a success, or after `max_steps` steps.
 
 
 # %%
-def first_success_step(heights: np.ndarray, grasped: np.ndarray, max_steps: int, threshold: float = SUCCESS_HEIGHT,
-                       hold_steps: int = 5) -> int | None:
-    """Index of the step (< max_steps) that completes `hold_steps` consecutive held steps above the threshold."""
-    ### BEGIN SOLUTION Exercise 5.4: detect a held lift from the height and grasp traces
-    ## Hint: a step counts if height > threshold and grasped; keep a running count that resets to 0 otherwise.
-    held = (np.asarray(heights, dtype=float) > threshold) & np.asarray(grasped, dtype=bool)
-    run = 0
-    for t, ok in enumerate(held[:max_steps]):
-        run = run + 1 if ok else 0
-        if run >= hold_steps:
-            return t
-    return None
+def rollout(policy, reset, step, history: int, execute_steps: int, max_steps: int) -> dict:
+    """One closed-loop trial: {"success": bool, "steps": steps taken, "actions": the actions sent, in order,
+    "windows": the window the policy read at each replanning step}. `policy(window) -> (K, action_dim)`."""
+    ### BEGIN SOLUTION Exercise 5.4: the closed-loop rollout (history padding, replanning, the time limit)
+    ## Hint: keep every observation in a list; the window is the last `history` of them, padded at the front
+    ## Hint: with observations[0] while the list is shorter. Ask the policy when t % execute_steps == 0.
+    observations = [reset()]
+    chunks, actions, windows = [], [], []
+    success, steps = False, 0
+    for t in range(max_steps):
+        if t % execute_steps == 0:
+            recent = observations[-history:]
+            window = [observations[0]] * (history - len(recent)) + recent
+            windows.append(window)
+            chunks.append(np.asarray(policy(window)))
+        action = action_at(t, chunks, execute_steps)
+        observation, success = step(action)
+        observations.append(observation)
+        actions.append(action)
+        steps = t + 1
+        if success:
+            break
+    return {"success": bool(success), "steps": steps, "actions": actions, "windows": windows}
     ### END SOLUTION
+
+
+# %% [markdown]
+# `lego_min.policy.evaluation.run_episode` is this loop with ManiSkill behind `reset` / `step`, the frozen
+# encoder turning each observation's images and target masks into DetPool features, and `PolicyRunner`
+# holding the window (and timing each part).
 
 
 # %% [markdown]
@@ -208,6 +228,19 @@ if __name__ == "__main__":
     print(f"{len(grid)} placements; first three: " + ", ".join(f"({x:+.3f}, {y:+.3f}, {yaw:+.2f})" for x, y, yaw in grid[:3]))
     chunks = [np.arange(16)[:, None] + 100 * i for i in range(3)]
     print("actions applied at t = 0..11 with execute_steps=4:", [int(action_at(t, chunks, 4)[0]) for t in range(12)])
+    # a toy world: the observation is the step count; the trial succeeds when the action reaches 3
+    clock = {"t": 0}
+
+    def toy_reset():
+        clock["t"] = 0
+        return 0
+
+    def toy_step(action):
+        clock["t"] += 1
+        return clock["t"], float(action[0]) >= 3
+
+    trial = rollout(lambda window: np.arange(16.0)[:, None] + window[-1], toy_reset, toy_step, history=4, execute_steps=2, max_steps=20)
+    print("rollout:", {k: trial[k] for k in ("success", "steps")}, "windows:", trial["windows"])
 
 # %% [markdown]
 # ## The experiment: four poolings, one encoder, one dataset
@@ -420,6 +453,16 @@ if __name__ == "__main__":
 #   0.089 to 0.168 (oracle) and from 0.079 to 0.125 (DetPool). Of everything on this ladder, the number of
 #   demos is the one lever that moves success by more than the noise; the paper's own curve gains 11.5
 #   points from 250 to 500 demos and 3 more to 1,000.
+# - *Twice the data* (four demos per toy: 1,000 demos, a new collection with the same pipeline, the same 10
+#   epochs; `lego-min pipeline --profile course --demos-per-toy 4`): DetPool 33.3 % again (16 of 48, CI 22-47),
+#   10 toys gained and 10 lost against two demos per toy. The validation L1 improves (0.079 -> 0.053), the
+#   success does not. Between 250 and 500 demos the data was the lever; beyond 500 demos of the same 250 toys,
+#   more demos per toy buy nothing we can measure (the paper's curve: +3 points from 500 to 1,000). The course
+#   profile stays at two demos per toy: four cost twice the collection time for no gain.
+# - *Replanning more or less often*, the four-demo policy unchanged: every 4 steps 16.7 % (3 gained, 11 lost
+#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Replanning
+#   every 4 steps hurts most: successive chunks disagree about where to go, and the hand dithers above the
+#   object instead of descending.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -448,10 +491,13 @@ if __name__ == "__main__":
 #
 # So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
 # or two. It fails the last centimetre: a demo's grasp needs about 5 mm to 1 cm, the policy reaches about
-# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. The
-# data rung says what would close that gap: halving the demos halves the success, so the next measurement is
-# doubling them (`lego-min pipeline --profile course --demos-per-toy 4`), then recovery data for the descent
-# as well as the reach, higher resolution, and far longer training (the paper: 900 epochs).
+# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. Halving
+# the demos halves the success, but doubling them (four per toy) leaves it where it was: at this model and
+# image size, 500 demos are enough data and the last centimetre is lost elsewhere. What this ladder has not
+# tried, and the paper has: a 14 x 14 token grid (224 px images; ours are 128 px, 8 x 8 patches, each about
+# 5 cm wide at the workspace centre, 0.6 m from a camera with a 38 degree field of view, so the position
+# inside a patch must survive mean pooling), a ViT pretrained on real images (MVP), an
+# 86M-parameter policy, and 900 epochs on a GPU. Those are the next rungs, and none fits a CPU session.
 
 # %% [markdown]
 # ## What to take away

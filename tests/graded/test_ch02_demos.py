@@ -1,4 +1,4 @@
-"""Graded tests for chapter 2: antipodal test, approach axis, torque arm, pre-grasp, lift success, subsets, grid."""
+"""Graded tests for chapter 2: antipodal test, approach axis, torque arm, pre-grasp, lift success, subsets, grasp candidates."""
 
 import math
 
@@ -71,10 +71,50 @@ def test_torque_arm_is_the_distance_to_the_closing_line(ch):
     assert ch.torque_arm([1.0, 0.0, 0.0], [0, 0, 0], [1, 1, 0]) == pytest.approx(math.sqrt(0.5))
 
 
-# --- 2.4 pre-grasp ----------------------------------------------------------------------------------------
+# --- 2.4 grasp candidates -------------------------------------------------------------------------------
+
+
+def _box_pairs(size=(0.04, 0.06, 0.03), z0=0.0):
+    half = np.asarray(size) / 2
+    middle = np.array([0.0, 0.0, z0 + half[2]])
+    return middle, [(middle - half[i] * e, -e, middle + half[i] * e, e) for i, e in enumerate(np.eye(3))]
 
 
 @pytest.mark.ex2_4
+@pytest.mark.points(2)
+def test_grasp_candidates_keep_the_pairs_a_top_grasp_can_use(ch):
+    middle, pairs = _box_pairs()
+    grasps = ch.grasp_candidates(pairs, middle)
+    assert [round(g["width"], 4) for g in grasps] == [0.04, 0.06]  # the vertical pair has no top approach
+    for g in grasps:
+        assert np.allclose(g["center"], middle) and np.isclose(np.linalg.norm(g["closing"]), 1.0)
+        assert np.allclose(g["approach"], [0, 0, -1]) and abs(np.dot(g["approach"], g["closing"])) < 1e-9
+        assert g["torque_arm"] == pytest.approx(0.0, abs=1e-12)
+    assert ch.grasp_candidates(pairs, middle, max_width=0.05)[0]["width"] == pytest.approx(0.04)
+    assert len(ch.grasp_candidates(pairs, middle, max_width=0.05)) == 1  # 6 cm does not fit a 5 cm jaw
+    tilted = (pairs[0][0], [-math.cos(0.6), math.sin(0.6), 0.0], pairs[0][2], pairs[0][3])
+    assert [g["width"] for g in ch.grasp_candidates([tilted], middle, friction=0.5)] == []  # outside the cone
+    assert len(ch.grasp_candidates([tilted], middle, friction=0.8)) == 1
+
+
+@pytest.mark.ex2_4
+@pytest.mark.points(2)
+def test_grasp_candidates_respect_the_table_and_rank_by_torque_arm(ch):
+    # a 1 cm thin plate: its midpoint is 5 mm up, the fingertips would reach 5 mm below the table
+    middle, pairs = _box_pairs(size=(0.04, 0.06, 0.01))
+    assert ch.grasp_candidates(pairs, middle, finger_depth=0.01) == []
+    assert len(ch.grasp_candidates(pairs, middle, finger_depth=0.004)) == 2
+    # three parallel pairs across a bar at different heights: the one through the centre of mass comes first
+    pairs = [([-0.02, 0.0, z], [-1, 0, 0], [0.02, 0.0, z], [1, 0, 0]) for z in (0.05, 0.03, 0.04)]
+    grasps = ch.grasp_candidates(pairs, center_of_mass=[0.0, 0.0, 0.031])
+    assert [round(g["center"][2], 3) for g in grasps] == [0.03, 0.04, 0.05]
+    assert [g["torque_arm"] for g in grasps] == pytest.approx([0.001, 0.009, 0.019])
+
+
+# --- 2.5 pre-grasp ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.ex2_5
 @pytest.mark.points(1)
 def test_pregrasp_backs_off_along_the_approach_axis(ch):
     from scipy.spatial.transform import Rotation
@@ -89,10 +129,10 @@ def test_pregrasp_backs_off_along_the_approach_axis(ch):
     assert np.allclose(pre[:3, 3], pose[:3, 3] - 0.08 * pose[:3, 2])
 
 
-# --- 2.5 lift success -------------------------------------------------------------------------------------
+# --- 2.6 lift success -------------------------------------------------------------------------------------
 
 
-@pytest.mark.ex2_5
+@pytest.mark.ex2_6
 @pytest.mark.points(1)
 def test_lift_success_needs_a_held_lift_for_consecutive_steps(ch):
     heights = [0.02, 0.1, 0.25, 0.31, 0.33, 0.34, 0.35, 0.36]
@@ -108,10 +148,10 @@ def test_lift_success_needs_a_held_lift_for_consecutive_steps(ch):
     assert not ch.lift_success([0.4], [True], 0.3, hold_steps=2)
 
 
-# --- 2.6 subsets ------------------------------------------------------------------------------------------
+# --- 2.7 subsets ------------------------------------------------------------------------------------------
 
 
-@pytest.mark.ex2_6
+@pytest.mark.ex2_7
 @pytest.mark.points(2)
 def test_first_k_per_toy_is_nested_and_keeps_order(ch):
     rng = np.random.default_rng(1)
@@ -127,20 +167,3 @@ def test_first_k_per_toy_is_nested_and_keeps_order(ch):
         smallest = sorted(r["demo_index"] for r in records if r["toy_id"] == toy)[:2]
         assert sorted(r["demo_index"] for r in two if r["toy_id"] == toy) == smallest
     assert len(ch.first_k_per_toy(records, 100)) == 40
-
-
-# --- 2.7 grid ---------------------------------------------------------------------------------------------
-
-
-@pytest.mark.ex2_7
-@pytest.mark.points(1)
-def test_grid_placements_match_the_paper_grid(ch):
-    grid = ch.grid_placements(3)
-    assert len(grid) == 16
-    xy = [(x, y) for x, y, _ in grid]
-    offsets = (-0.075, -0.025, 0.025, 0.075)
-    assert xy == [(x, y) for x in offsets for y in offsets]
-    yaws = np.array([yaw for _, _, yaw in grid])
-    assert np.all((0 <= yaws) & (yaws < 2 * math.pi)) and len(set(yaws.round(6))) == 16
-    assert np.allclose(yaws, np.random.default_rng(3).uniform(0, 2 * math.pi, 16))
-    assert ch.grid_placements(3) == grid and ch.grid_placements(4) != grid

@@ -1,4 +1,4 @@
-"""Graded tests for chapter 3: patch masks, the DetPool attention mask, pooling, invariance, boxes, MAE loss."""
+"""Graded tests for chapter 3: patch masks, the DetPool attention mask, masked attention, pooling, invariance, boxes, MAE loss."""
 
 import math
 
@@ -74,6 +74,38 @@ def test_attention_mask_rule_and_no_empty_rows(ch):
 # ---------------------------------------------------------------------------------------------- 3.3
 @pytest.mark.ex3_3
 @pytest.mark.points(2)
+def test_masked_attention_matches_torch_and_never_mixes_the_two_sides(ch):
+    generator = torch.Generator().manual_seed(1)
+    q, k, v = (torch.randn(2, 6, 4, generator=generator) for _ in range(3))
+    allowed = detpool_attention_mask(torch.tensor([[True, False, True, False, False], [False] * 5]))[:, 0]
+    out = ch.masked_attention(q, k, v, allowed)
+    assert out.shape == (2, 6, 4) and torch.isfinite(out).all()
+    expected = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
+    torch.testing.assert_close(out, expected, atol=1e-5, rtol=1e-5)
+    # the invariance property, one layer deep: changing background keys and values moves no object output
+    side = torch.tensor([True, True, False, True, False, False])  # CLS, patches 0 and 2 (first image)
+    k2, v2 = k.clone(), v.clone()
+    k2[0, ~side], v2[0, ~side] = 50.0, -50.0
+    changed = ch.masked_attention(q, k2, v2, allowed)
+    assert torch.equal(changed[0, side], out[0, side])
+    assert not torch.allclose(changed[0, ~side], out[0, ~side])
+
+
+@pytest.mark.ex3_3
+@pytest.mark.points(1)
+def test_masked_attention_gives_forbidden_keys_no_weight_at_all(ch):
+    q = torch.zeros(1, 3, 2)  # equal scores everywhere: the mask alone decides the weights
+    k = torch.zeros(1, 3, 2)
+    v = torch.tensor([[[1.0, 0.0], [0.0, 1.0], [1e9, 1e9]]])
+    allowed = torch.tensor([[[True, True, False], [True, True, False], [False, False, True]]])
+    out = ch.masked_attention(q, k, v, allowed)
+    torch.testing.assert_close(out[0, :2], torch.tensor([[0.5, 0.5], [0.5, 0.5]]))  # the 1e9 key gets no weight
+    torch.testing.assert_close(out[0, 2], torch.tensor([1e9, 1e9]))
+
+
+# ---------------------------------------------------------------------------------------------- 3.4
+@pytest.mark.ex3_4
+@pytest.mark.points(2)
 def test_masked_mean_pool(ch):
     tokens = torch.arange(24, dtype=torch.float32).reshape(2, 4, 3)
     mask = torch.tensor([[True, False, True, False], [False] * 4])
@@ -83,8 +115,8 @@ def test_masked_mean_pool(ch):
     assert torch.equal(pooled[1], torch.zeros(3)), "no object patch -> the zero vector, not NaN"
 
 
-# ---------------------------------------------------------------------------------------------- 3.4
-@pytest.mark.ex3_4
+# ---------------------------------------------------------------------------------------------- 3.5
+@pytest.mark.ex3_5
 @pytest.mark.points(2)
 def test_invariance_gap_separates_detpool_from_mean(ch, vit):
     images, masks = _scene()
@@ -95,7 +127,7 @@ def test_invariance_gap_separates_detpool_from_mean(ch, vit):
     assert mean > 1e-2, "the scrambling must actually change the pixels outside the object's patches"
 
 
-@pytest.mark.ex3_4
+@pytest.mark.ex3_5
 @pytest.mark.points(1)
 def test_invariance_gap_keeps_the_object_patches(ch, vit):
     """Scrambling the object's own patches too would make even DetPool move: the gap must stay ~0 for a
@@ -106,8 +138,8 @@ def test_invariance_gap_keeps_the_object_patches(ch, vit):
     assert ch.invariance_gap(VisionEncoder(vit, "detpool"), images, masks, np.random.default_rng(2)) < 1e-5
 
 
-# ---------------------------------------------------------------------------------------------- 3.5
-@pytest.mark.ex3_5
+# ---------------------------------------------------------------------------------------------- 3.6
+@pytest.mark.ex3_6
 @pytest.mark.points(1)
 def test_box_iou(ch):
     assert ch.box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == pytest.approx(1.0)
@@ -116,8 +148,8 @@ def test_box_iou(ch):
     assert ch.box_iou((0, 0, 4, 4), (1, 1, 3, 3)) == pytest.approx(4 / 16)
 
 
-# ---------------------------------------------------------------------------------------------- 3.6
-@pytest.mark.ex3_6
+# ---------------------------------------------------------------------------------------------- 3.7
+@pytest.mark.ex3_7
 @pytest.mark.points(2)
 def test_shift_box_to_exact_iou(ch):
     from lego_min.vision import box_iou
@@ -132,8 +164,8 @@ def test_shift_box_to_exact_iou(ch):
             assert np.dot(centre_move, [math.cos(angle), math.sin(angle)]) > 0, "moved the wrong way"
 
 
-# ---------------------------------------------------------------------------------------------- 3.7
-@pytest.mark.ex3_7
+# ---------------------------------------------------------------------------------------------- 3.8
+@pytest.mark.ex3_8
 @pytest.mark.points(2)
 def test_mae_loss_masked_patches_normalised_pixels(ch):
     torch.manual_seed(0)

@@ -64,17 +64,55 @@ def test_action_schedule_replans_every_execute_steps(ch):
         ch.action_at(0, chunks, 17)
 
 
+class _Counter:
+    """A world whose observation is the number of steps taken; success once `goal` steps are done."""
+
+    def __init__(self, goal=None):
+        self.goal, self.t, self.sent = goal, 0, []
+
+    def reset(self):
+        self.t, self.sent = 0, []
+        return 0
+
+    def step(self, action):
+        self.sent.append(np.array(action))
+        self.t += 1
+        return self.t, self.goal is not None and self.t >= self.goal
+
+
+def _echo_policy(window):
+    """Chunk whose action k is (newest observation in the window, k): the test can see what ran when."""
+    return np.array([[window[-1], k] for k in range(8)], dtype=float)
+
+
+@pytest.mark.ex5_4
+@pytest.mark.points(2)
+def test_rollout_pads_the_history_and_replans_on_schedule(ch):
+    world = _Counter()
+    trial = ch.rollout(_echo_policy, world.reset, world.step, history=4, execute_steps=3, max_steps=10)
+    assert trial["success"] is False and trial["steps"] == 10 and len(trial["actions"]) == 10
+    assert [list(w) for w in trial["windows"]] == [[0, 0, 0, 0], [0, 1, 2, 3], [3, 4, 5, 6], [6, 7, 8, 9]]
+    sent = np.array([a for a in world.sent])
+    # step t runs action t % 3 of the chunk asked for at step 3 * (t // 3)
+    assert sent.tolist() == [[3 * (t // 3), t % 3] for t in range(10)]
+    assert np.array_equal(np.array(trial["actions"]), sent)
+    short = ch.rollout(_echo_policy, world.reset, world.step, history=16, execute_steps=8, max_steps=9)
+    # at step 8 nine observations exist (0..8): seven copies of the first pad the front
+    assert [list(w) for w in short["windows"]] == [[0] * 16, [0] * 7 + list(range(9))]
+
+
 @pytest.mark.ex5_4
 @pytest.mark.points(1)
-def test_first_success_step(ch):
-    heights = np.array([0.02, 0.02, 0.1, 0.25, 0.31, 0.35, 0.36, 0.37, 0.38, 0.2])
-    held = np.array([False, False, True, True, True, True, True, True, True, True])
-    assert ch.first_success_step(heights, held, max_steps=12) == 8  # above and held at steps 4..8
-    assert ch.first_success_step(heights, held, max_steps=8) is None  # the hold completes too late
-    assert ch.first_success_step(heights, held, max_steps=12, hold_steps=2) == 5
-    assert ch.first_success_step(heights, np.zeros(10, bool), max_steps=12) is None  # never held: knocked up
-    assert ch.first_success_step(heights, held, max_steps=12, threshold=0.4) is None
-    assert ch.first_success_step(np.full(8, 0.3), np.ones(8, bool), max_steps=8) is None  # strictly above
+def test_rollout_stops_at_success_and_the_time_limit(ch):
+    world = _Counter(goal=5)
+    trial = ch.rollout(_echo_policy, world.reset, world.step, history=2, execute_steps=4, max_steps=50)
+    assert trial["success"] is True and trial["steps"] == 5 and len(world.sent) == 5
+    assert len(trial["windows"]) == 2  # asked at steps 0 and 4, not again after the success
+    late = ch.rollout(_echo_policy, world.reset, world.step, history=2, execute_steps=4, max_steps=4)
+    assert late["success"] is False and late["steps"] == 4
+    calls, world = [], _Counter()
+    ch.rollout(lambda w: calls.append(list(w)) or _echo_policy(w), world.reset, world.step, 3, 1, 3)
+    assert calls == [[0, 0, 0], [0, 0, 1], [0, 1, 2]]  # execute_steps 1: a new chunk every step
 
 
 @pytest.mark.ex5_5
