@@ -55,20 +55,33 @@ def open_page(url_or_path: str | Path, width: int = 800, height: int = 600, sett
     url = str(url_or_path)
     if "://" not in url:
         url = Path(url).resolve().as_uri()
-    with tempfile.TemporaryDirectory(prefix="lego-chromium-") as profile:
+    # ignore_cleanup_errors: a renderer that outlives the kill by a moment may still write into the profile
+    with tempfile.TemporaryDirectory(prefix="lego-chromium-", ignore_cleanup_errors=True) as profile:
         process = subprocess.Popen(
             [browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
              "--use-angle=swiftshader", "--no-first-run", "--remote-debugging-port=0", f"--user-data-dir={profile}",
              f"--window-size={width},{height}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            start_new_session=True,  # its own process group: the renderer and GPU processes go down with it
         )
         try:
             endpoint = _devtools_endpoint(process, timeout_s)
             with connect(_page_target(endpoint, timeout_s), max_size=None, open_timeout=timeout_s) as ws:
                 return _load_and_capture(ws, url, width, height, settle_s, timeout_s)
         finally:
-            process.kill()
-            process.wait()
+            _stop(process)
+
+
+def _stop(process: subprocess.Popen) -> None:
+    """Kill Chromium's whole process group and wait for the browser process."""
+    import signal
+
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    process.wait()
+    time.sleep(0.2)  # the children's exits are not waited for (they are not ours); give them a moment
 
 
 def _devtools_endpoint(process: subprocess.Popen, timeout_s: float) -> str:

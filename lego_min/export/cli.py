@@ -14,7 +14,9 @@ def run(argv: list[str], prog: str) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(f"usage: {prog} {{{','.join(FORMATS)}}} [options]\n\n  lerobot  a LeRobot v3.0 dataset "
               f"(meta/info.json, parquet data, mp4 videos, stats); `{prog} lerobot --help` for its options")
-        return 0
+        if not argv:
+            return 2  # a format is required
+        raise SystemExit(0)  # like every other command's --help
     if argv[0] not in FORMATS:
         raise UserError(f"unknown export format {argv[0]!r}; choose one of {FORMATS} (e.g. `{prog} lerobot --demos DIR --out DIR`)")
     config = tyro.cli(LeRobotExportConfig, args=argv[1:], prog=f"{prog} lerobot")
