@@ -113,8 +113,8 @@ def sample_point_in_cuboid(length: float, width: float, height: float, rng: np.r
 @exercise('1.1')
 def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the volume of a ball of this diameter, centred at the origin. Returns (3,)."""
-    ## Hint: direction = a 3-D standard normal draw divided by its norm (uniform on the unit sphere);
-    ## Hint: radius = (diameter / 2) * u ** (1 / 3) with u uniform in [0, 1).
+    ## Hint: uniform in volume means a shell at radius r must be picked in proportion to its area, r^2: invert the
+    ## Hint: CDF of r.
     raise NotImplementedError('Exercise 1.1: sample a point uniformly inside a sphere')
 
 
@@ -129,7 +129,7 @@ def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndar
 @exercise('1.2')
 def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in a solid cylinder along z, centred at the origin. Returns (3,)."""
-    ## Hint: r = (diameter / 2) * sqrt(u), angle uniform in [0, 2*pi), z uniform in [-height/2, height/2].
+    ## Hint: a disc's area grows with r^2, so the radius follows sqrt(u); height and angle are uniform on their own.
     raise NotImplementedError('Exercise 1.2: sample a point uniformly inside a cylinder')
 
 
@@ -146,8 +146,7 @@ def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Gene
 @exercise('1.3')
 def sample_point_in_ring(outer_diameter: float, wall: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the wall of a ring (hollow cylinder along z), centred at the origin. Returns (3,)."""
-    ## Hint: outer = outer_diameter / 2, inner = outer - wall;
-    ## Hint: r = sqrt(u * (outer**2 - inner**2) + inner**2); angle and z as for the cylinder.
+    ## Hint: a ring's wall is the disc between two radii: invert the CDF of r^2 between inner^2 and outer^2.
     raise NotImplementedError("Exercise 1.3: sample a point uniformly inside a ring's wall")
 
 
@@ -226,7 +225,7 @@ if __name__ == "__main__":
 @exercise('1.4')
 def random_rotation_quaternion(rng: np.random.Generator) -> np.ndarray:
     """A unit quaternion (w, x, y, z) with w >= 0, uniformly distributed over 3-D rotations. Returns (4,)."""
-    ## Hint: q = rng.normal(size=4); divide by its norm; flip the sign of q if q[0] < 0.
+    ## Hint: a unit quaternion drawn from an isotropic 4-D Gaussian is uniform on SO(3); q and -q are one rotation.
     raise NotImplementedError('Exercise 1.4: draw a rotation uniformly from SO(3)')
 
 
@@ -286,9 +285,8 @@ def compose_toy(
     parents: list[int | None] = []
     for i, kind in enumerate(kinds):
         size = sample_size(kind, rng)
-        ## Hint: i == 0: position (0, 0, 0), parent None. Otherwise parent = int(rng.integers(i)) and
-        ## Hint: position = quaternion_to_matrix(parent["quaternion"]) @ sample_point(parent["kind"], parent["size"], rng)
-        ## Hint:            + parent["position"].  Then quaternion = random_rotation(rng).
+        ## Hint: each new primitive's centroid is a uniform point inside a randomly chosen earlier primitive, in
+        ## Hint: world coordinates.
         raise NotImplementedError('Exercise 1.5: compose a toy: each centroid inside an earlier primitive, random rotations')
         primitives.append({"kind": kind, "size": size, "position": position, "quaternion": quaternion})
         parents.append(parent)
@@ -350,8 +348,7 @@ def scale_counts(counts: dict, n: int) -> dict:
     total = sum(counts.values())
     if total <= 0 or n < 0:
         raise ValueError(f"need positive counts and n >= 0, got total {total} and n {n}")
-    ## Hint: exact[k] = n * counts[k] / total; start from floor(exact[k]);
-    ## Hint: sort the keys by (-(exact - floor), position in counts) and add 1 to the first n - sum(floors).
+    ## Hint: scale every count, keep the integer parts, then hand the missing units to the largest fractional parts.
     raise NotImplementedError("Exercise 1.6: scale the paper's toy histogram to n toys (largest remainder)")
 
 
@@ -401,9 +398,8 @@ def check_primitive_size(kind: str, size: dict, where: str = "primitive") -> dic
     number (not bool, not str), finite, inside its (lo, hi) range in metres. Messages name the field and the
     allowed range or fields.
     """
-    ## Hint: unknown kind -> f"{where}.kind must be one of [...]"; then compare set(size) with the kind's fields;
-    ## Hint: for each field: isinstance(v, bool) or not isinstance(v, (int, float)) -> error; math.isfinite;
-    ## Hint: lo <= v <= hi, else f"{where}.size.{name} = {v} m is out of range; allowed [{lo}, {hi}] m".
+    ## Hint: check the kind first, then that the size has exactly the kind's fields, then each value: a real finite
+    ## Hint: number in range.
     raise NotImplementedError("Exercise 1.7: validate a primitive's size with errors that name the field")
 
 
@@ -447,8 +443,8 @@ def fit_to_bed(vertices_mm: np.ndarray, bed_mm: float = BED_MM) -> tuple[np.ndar
     lowest point is at z = 0 and the bounding box is centred at x = y = 0. Returns (new vertices, scale)."""
     if not bed_mm > 0:
         raise ValueError(f"bed_mm must be positive, got {bed_mm}")
-    ## Hint: extent = vertices.max(0) - vertices.min(0); scale = min(1, bed_mm / extent.max());
-    ## Hint: scale about the origin, then subtract (centre_x, centre_y, min_z) of the scaled box.
+    ## Hint: shrink (never enlarge) uniformly until the longest side fits the bed, then move the box to rest centred
+    ## Hint: on z = 0.
     raise NotImplementedError('Exercise 1.8: scale a toy mesh to fit the print bed and rest it at z = 0')
 
 
@@ -507,3 +503,26 @@ if __name__ == "__main__":
 # **Going further.** (a) Sample the *parent* proportionally to volume instead of uniformly: how do the toys
 # change? (b) The paper reports that ablating spheres hurts most (appendix table "Primitive removed"):
 # `toy_set(exclude_kind="sphere")` builds that training set. (c) Print one: `lego-min toys --set 5`.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why does drawing the radius uniformly (r = R * u) not give points uniform in a sphere's volume, and what
+# does it do instead?
+#
+# *Your answer:*
+#
+#
+# **Q2.** What would change if each new primitive's centroid were placed on an earlier primitive's surface instead
+# of inside it?
+#
+# *Your answer:*
+#
+#
+# **Q3.** Why does the paper fix the histogram of primitive counts instead of drawing each toy's count uniformly
+# from 1 to 5?
+#
+# *Your answer:*
+#

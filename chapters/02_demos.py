@@ -116,8 +116,7 @@ if __name__ == "__main__":
 @exercise('2.1')
 def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
     """True if contacts (p1, n1) and (p2, n2) (outward unit normals) form an antipodal pair under `friction`."""
-    ## Hint: let d = (p2 - p1) / |p2 - p1|. Finger 1 pushes along d, finger 2 along -d.
-    ## Hint: each push must be within atan(friction) of the inward normal: compare cosines with cos(atan(mu)).
+    ## Hint: the squeeze line between the two contacts must lie inside both friction cones (half-angle atan(mu)).
     raise NotImplementedError('Exercise 2.1: the antipodal (friction cone) test for two contacts')
 
 
@@ -133,8 +132,8 @@ def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
 @exercise('2.2')
 def top_approach(closing, cone_deg: float = 40.0):
     """The most downward unit approach axis perpendicular to `closing`, or None if it is tilted beyond cone_deg."""
-    ## Hint: down = (0, 0, -1). Remove its component along the (normalised) closing axis, then normalise.
-    ## Hint: a closing axis (almost) parallel to down leaves nothing: return None. Then check the tilt.
+    ## Hint: the most vertical direction perpendicular to the closing axis is 'straight down' with its closing
+    ## Hint: component removed.
     raise NotImplementedError('Exercise 2.2: the most vertical approach direction for a closing axis')
 
 
@@ -161,7 +160,7 @@ if __name__ == "__main__":
 @exercise('2.3')
 def torque_arm(center_of_mass, grasp_center, closing) -> float:
     """Distance (m) from the centre of mass to the closing line through `grasp_center` along `closing`."""
-    ## Hint: take the offset v = com - grasp_center and remove its component along the unit closing axis.
+    ## Hint: the torque arm is the distance from a point to a line: remove the offset's component along the line.
     raise NotImplementedError("Exercise 2.3: distance from the centre of mass to the grasp's closing line")
 
 
@@ -181,8 +180,8 @@ def grasp_candidates(pairs, center_of_mass, friction: float = 0.6, max_width: fl
     """Grasps two fingers can take from above: one dict per kept pair with `center` (midpoint, (3,)),
     `closing` (unit p1 -> p2), `approach` (unit, from top_approach), `width` (m) and `torque_arm` (m),
     sorted by torque arm (ties keep the order of `pairs`)."""
-    ## Hint: reuse is_antipodal, top_approach and torque_arm; a pair is dropped by the first test it fails.
-    ## Hint: the fingertips sit at center + finger_depth * approach (the approach points down, into the object).
+    ## Hint: filter the pairs with the tests you wrote (friction, jaw width, top approach, table), then rank what
+    ## Hint: survives.
     raise NotImplementedError('Exercise 2.4: the grasp candidate loop (antipodal test, jaw width, top approach, depth, ranking)')
 
 
@@ -254,7 +253,7 @@ if __name__ == "__main__":
 @exercise('2.5')
 def pregrasp_pose(grasp_pose, distance: float):
     """The 4x4 pose `distance` metres back along the grasp pose's approach axis (its z column), same rotation."""
-    ## Hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
+    ## Hint: back off along the approach axis (the pose's z column) and keep the orientation.
     raise NotImplementedError('Exercise 2.5: a pre-grasp pose from a grasp pose')
 
 
@@ -270,7 +269,7 @@ def pregrasp_pose(grasp_pose, distance: float):
 def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_steps: int = 5) -> bool:
     """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
     exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
-    ## Hint: combine the two conditions per step, then count the longest run of consecutive Trues.
+    ## Hint: a success needs both conditions at once, for several consecutive steps: a running count that resets.
     raise NotImplementedError('Exercise 2.6: the held-lift success predicate')
 
 
@@ -315,7 +314,8 @@ if __name__ == "__main__":
 @exercise('2.7')
 def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
     """The records whose demo_index is among the k smallest of their toy_id, in the input order."""
-    ## Hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
+    ## Hint: keep, per toy, the demos with the k smallest demo indices, and keep the records in their original
+    ## Hint: order.
     raise NotImplementedError('Exercise 2.7: nested demos-per-toy subsets')
 
 
@@ -390,3 +390,30 @@ if __name__ == "__main__":
 # **Next.** Chapter 3 trains the vision encoder on frames of these demos and builds DetPool features from the
 # target masks recorded here. For the full dataset: `lego-min collect --toys paper --demos-per-toy 4
 # --workers 2 --render --out data/demos` (resumable; `--shard i/n` splits it over a job array).
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why must the squeeze line lie inside *both* friction cones, and what happens to the test as the friction
+# coefficient goes to 0?
+#
+# *Your answer:*
+#
+#
+# **Q2.** DART executes the plan plus a smooth joint offset but records the plan's actions. What would the policy
+# learn if the executed, perturbed actions were recorded instead?
+#
+# *Your answer:*
+#
+#
+# **Q3.** Why is a demo kept only when the held-lift rule succeeds, not whenever the object ends up above the
+# success height?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Collect with `--grasp-choice diverse` and with `best` and compare the demos' closing offsets
+# (`python -m lego_min.sim.demo_offsets DIR`); add DART noise (`--reach-noise 0.05`) and watch a perturbed demo
+# recover in its video; set `GraspConfig(friction=0.3)` and count how many toys still give demos.

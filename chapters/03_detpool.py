@@ -14,6 +14,13 @@
 # the same parameter names as MAE/MVP/timm, so the paper's MVP ViT-L loads into the same code. We pretrain it
 # MAE-style on toy frames (the paper uses MVP, which is MAE pretraining on real videos) and then freeze it.
 #
+# **Objectives.** By the end you can turn a segmentation mask into the set of object patches, restrict a ViT's
+# attention with it, show that the pooled feature ignores everything outside the object, produce masks of
+# controlled error for the paper's mask-noise study, and pretrain the encoder MAE-style.
+#
+# **Prerequisites.** Chapter 2's demos (or the synthetic frames quick mode makes), PyTorch tensors, what
+# self-attention computes (softmax(q k^T / sqrt(d)) v).
+#
 # **What you implement**
 # 1. the patch mask from a pixel mask (3.1),
 # 2. the DetPool attention mask from a patch mask (3.2),
@@ -23,7 +30,8 @@
 # 6. the IoU of two boxes (3.6) and 7. a box shifted to an exact IoU, for the paper's mask-noise study (3.7),
 # 8. MAE's loss: masked patches only, per-patch normalised pixels (3.8).
 #
-# Outputs go to `data/ch03/`. With `LEGO_QUICK=1` the chapter runs in about a minute.
+# Outputs go to `data/ch03/`. With `LEGO_QUICK=1` the chapter runs in about 5 minutes on a 2-core laptop
+# (most of it the short MAE pretraining).
 
 # %%
 from __future__ import annotations
@@ -53,14 +61,13 @@ GRID = IMAGE_SIZE // PATCH
 # %%
 @exercise('3.1')
 def patch_mask(masks: np.ndarray, patch_size: int = PATCH, threshold: float = 0.1) -> np.ndarray:
-    """bool (B, H, W) pixel masks -> bool (B, N): patches with >= threshold of their pixels on the object.
-
-    threshold = 0 means "any pixel". Count pixels (at least ceil(threshold * p * p), and at least 1).
+    """bool (B, H, W) pixel masks -> bool (B, N), patches in row-major order: True for a patch holding at least
+    max(1, ceil(threshold * p * p)) of the object's pixels (p = patch_size). So threshold = 0 means "any pixel
+    at all", 0.1 means "a tenth of the patch", and a patch exactly at the threshold counts.
     """
     masks = np.asarray(masks, dtype=bool)
     B, H, W = masks.shape
-    ## Hint: reshape to (B, H/p, p, W/p, p) and sum over the two p axes to count object pixels per patch;
-    ## Hint: flatten the grid row by row to (B, N) and compare with the pixel count the threshold asks for.
+    ## Hint: count the object pixels inside each patch and compare the count with what the threshold asks for.
     raise NotImplementedError('Exercise 3.1: the patch mask from a pixel mask')
 
 
@@ -87,8 +94,7 @@ def patch_mask(masks: np.ndarray, patch_size: int = PATCH, threshold: float = 0.
 def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
     """bool (B, N) object patches -> bool (B, 1+N, 1+N): True where query row i may attend to key column j."""
     patch_mask = np.asarray(patch_mask, dtype=bool)
-    ## Hint: prepend a True column for CLS (it is on the object side): side = (B, 1+N).
-    ## Hint: i may attend to j exactly when side[i] == side[j]; broadcast (B, 1+N, 1) against (B, 1, 1+N).
+    ## Hint: put CLS on the object side; a token may attend to another exactly when both are on the same side.
     raise NotImplementedError('Exercise 3.2: the DetPool attention mask from a patch mask')
 
 
@@ -108,8 +114,7 @@ def detpool_attention(patch_mask: np.ndarray) -> np.ndarray:
 def masked_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
     """Single-head attention: q, k, v (B, L, d); allowed bool (B, L, L), True where query i may attend to key j
     (every row has at least one True). Returns (B, L, d): softmax(q k^T / sqrt(d), masked) v."""
-    ## Hint: scores = q @ k.transpose(-2, -1) / sqrt(d); masked_fill the forbidden pairs with -inf, not a large
-    ## Hint: negative number: -inf gives those keys a weight of exactly 0 after the softmax over the last axis.
+    ## Hint: forbidden pairs must get weight exactly zero after the softmax, whatever their scores.
     raise NotImplementedError('Exercise 3.3: self-attention under the DetPool mask')
 
 
@@ -138,7 +143,7 @@ if __name__ == "__main__":
 @exercise('3.4')
 def masked_mean_pool(tokens: torch.Tensor, patch_mask: torch.Tensor) -> torch.Tensor:
     """tokens (B, N, D), patch_mask bool (B, N) -> (B, D) mean of the selected tokens; zeros where none is."""
-    ## Hint: weight the tokens by the mask (as float), sum over N, divide by the count clamped to at least 1.
+    ## Hint: an average over the selected tokens only, and a defined answer (zeros) when none is selected.
     raise NotImplementedError('Exercise 3.4: masked mean pooling of the object tokens')
 
 
@@ -162,9 +167,7 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 
     patches, _ = object_patches(masks, PATCH, encoder.patch_threshold)
     patches = patches.numpy().reshape(len(images), images.shape[1] // PATCH, images.shape[2] // PATCH)
-    ## Hint: blow the (B, g, g) patch grid up to pixels with np.repeat along both axes (PATCH times each).
-    ## Hint: copy the images, write rng.integers(0, 256, ...) into the pixels outside, encode both under
-    ## Hint: torch.no_grad() and return the max absolute difference as a float.
+    ## Hint: scramble only the pixels of patches that are not the object's and compare the two features.
     raise NotImplementedError('Exercise 3.5: check the invariance property')
 
 
@@ -186,7 +189,7 @@ def invariance_gap(encoder, images: np.ndarray, masks: np.ndarray, rng: np.rando
 @exercise('3.6')
 def box_iou(a, b) -> float:
     """IoU of two boxes (x0, y0, x1, y1)."""
-    ## Hint: the intersection's width is max(0, min(right edges) - max(left edges)); same for the height.
+    ## Hint: the intersection is a box too, possibly empty; IoU is its area over the area of the union.
     raise NotImplementedError('Exercise 3.6: the IoU of two boxes')
 
 
@@ -196,9 +199,7 @@ def shift_box_to_iou(box, iou: float, angle: float) -> np.ndarray:
     x0, y0, x1, y1 = (float(v) for v in box)
     w, h = x1 - x0, y1 - y0
     c, s = abs(math.cos(angle)), abs(math.sin(angle))
-    ## Hint: f = 2 iou / (1 + iou); solve c*s*t^2 - (c + s)*t + (1 - f) = 0 for its smaller root
-    ## Hint: (if c*s is ~0 the equation is linear: t = (1 - f) / (c + s)), then move the box by
-    ## Hint: (t cos(angle) w, t sin(angle) h) -- with the signs of cos and sin.
+    ## Hint: a shift keeps a known fraction of the area; from IoU = f / (2 - f) solve for the shift length.
     raise NotImplementedError('Exercise 3.7: shift a box to an exact IoU')
 
 
@@ -219,8 +220,7 @@ def mae_loss(pred: torch.Tensor, patches: torch.Tensor, masked: torch.Tensor, ep
     Target: each patch minus its mean, divided by sqrt(its variance + eps) (torch's unbiased var, over P).
     Loss: mean over the masked patches of the per-patch mean squared error.
     """
-    ## Hint: mean and var over the last axis with keepdim=True; the per-patch MSE is a mean over P;
-    ## Hint: then sum it over masked patches only and divide by how many there are.
+    ## Hint: the loss counts only the patches the encoder did not see, each normalised by its own mean and variance.
     raise NotImplementedError("Exercise 3.8: MAE's loss on masked patches with per-patch normalised pixels")
 
 
@@ -542,3 +542,29 @@ if __name__ == "__main__":
                "encoder": str(encoder_dir), "seconds": round(time.perf_counter() - started, 1)}
     (OUT / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Both DetPool and mean pooling average output tokens. Why does DetPool ignore a distractor next to the
+# target while mean pooling does not?
+#
+# *Your answer:*
+#
+#
+# **Q2.** What would change if CLS were put on the non-object side of the mask?
+#
+# *Your answer:*
+#
+#
+# **Q3.** The paper perturbs the target's box down to an IoU of 0.6 and sees the success rate barely drop. Why can
+# a mask that wrong give nearly the same feature?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Pool with a threshold of 0 and of 0.5 and repeat the invariance check on toys beside a
+# distractor; put CLS on the non-object side and measure the CLS feature's invariance; pretrain the MAE ten times
+# longer and compare the linear probe of the object's position (`benchmarks/ladder_probe.py`).

@@ -18,6 +18,12 @@
 # We keep every choice except the size: our default transformer (width 256, depth 4) trains on a laptop CPU,
 # and `preset="vit-b"` gives the paper's.
 #
+# **Objectives.** By the end you can cut demos into training windows, normalise states and actions, build the
+# policy's per-step tokens and its forward pass, write its loss and its learning-rate schedule, and train it.
+#
+# **Prerequisites.** Chapter 3's feature cache (or the synthetic one the library makes), PyTorch modules and
+# optimisers, what a transformer encoder does.
+#
 # **What you implement**
 # 1. the training windows: history with start padding, chunk with end repetition and a mask (4.1),
 # 2. normalisation statistics for states and actions (4.2),
@@ -66,8 +72,8 @@ def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.nd
     """(history frame indices (C,), chunk action indices (K,), chunk valid mask (K,) bool) for step t."""
     if not 0 <= t < length:
         raise IndexError(f"step t={t} outside an episode of length {length}.")
-    ## Hint: history: the steps t-C+1 .. t, clipped below at 0 (np.arange, np.clip).
-    ## Hint: chunk: the steps t .. t+K-1; valid where the step is < length; clip the indices at length-1.
+    ## Hint: each window looks back C steps and ahead K steps; indices before the start or after the end are
+    ## Hint: clamped, and the mask says which actions are real.
     raise NotImplementedError('Exercise 4.1: training windows with start padding and end repetition + mask')
 
 
@@ -90,7 +96,8 @@ def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.nd
 def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,)) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension (offset, scale), float32 (A,), of samples x (N, A)."""
     x = np.asarray(x, dtype=np.float64)
-    ## Hint: start from x.mean(0) and x.std(0); overwrite the min/max dimensions; np.maximum(scale, MIN_SCALE).
+    ## Hint: mean/std for the joints, a min/max range for the gripper (it only takes two values), and never a scale
+    ## Hint: of zero.
     raise NotImplementedError('Exercise 4.2: normalisation statistics (mean/std, min/max on the gripper, a floor)')
 
 
@@ -107,8 +114,10 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
 # %%
 @exercise('4.3')
 def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
-    """actions (..., K, 8), current_state (..., 8) -> delta actions (..., K, 8); gripper unchanged."""
-    ## Hint: copy the actions, then subtract current_state[..., None, :7] from the first 7 dimensions.
+    """actions (..., K, 8), current_state (..., 8) -> delta actions (..., K, 8) as float32 (the dtype of the
+    policy's tensors; the checks compare values, so float64 passes too); the gripper column is unchanged."""
+    ## Hint: joint targets become offsets from the joint positions at the chunk's first step; the gripper stays
+    ## Hint: absolute.
     raise NotImplementedError('Exercise 4.3: delta actions (joints minus the current joint position, gripper absolute)')
 
 
@@ -125,8 +134,7 @@ def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
 @exercise('4.4')
 def step_tokens(vision: torch.Tensor, state: torch.Tensor, feature_norm: nn.Module, mlp: nn.Module) -> torch.Tensor:
     """vision (B, C, n, D), state (B, C, 8) -> tokens (B, C, width)."""
-    ## Hint: feature_norm(vision) keeps the shape; flatten the camera axis: .reshape(B, C, n * D);
-    ## Hint: torch.cat([..., state], dim=-1), then the mlp.
+    ## Hint: one vector per step: every camera's normalised feature and the state, side by side, through the MLP.
     raise NotImplementedError('Exercise 4.4: concatenate camera features and state, project with the MLP')
 
 
@@ -161,8 +169,8 @@ class ChapterPolicy(nn.Module):
     @exercise('4.5')
     def forward(self, vision: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """vision (B, C, n, D), state (B, C, 8) -> actions (B, K, 8)."""
-        ## Hint: x = step_tokens(vision, state, self.feature_norm, self.token_mlp) + self.pos_embed
-        ## Hint: x = self.transformer(x); take x[:, -1], apply self.norm and self.head; reshape to (B, K, 8).
+        ## Hint: embed each step, add its position, run the transformer, and read the chunk from the last step's
+        ## Hint: token.
         raise NotImplementedError('Exercise 4.5: the forward pass (tokens + positions -> transformer -> last token -> chunk)')
 
 
@@ -177,7 +185,7 @@ class ChapterPolicy(nn.Module):
 @exercise('4.6')
 def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """pred, target (B, K, A); mask (B, K) bool (True = real action) -> scalar mean L1 over valid entries."""
-    ## Hint: weights = mask[..., None] as float; sum(|pred - target| * weights) / (weights.sum() * A).
+    ## Hint: an L1 that ignores the padded steps of the chunk: average only over the valid ones.
     raise NotImplementedError('Exercise 4.6: the chunked L1 loss with its padding mask')
 
 
@@ -195,9 +203,10 @@ def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 # %%
 @exercise('4.7')
 def warmup_cosine(step: int, total_steps: int, warmup_steps: int, min_ratio: float = 0.0) -> float:
-    """Learning-rate multiplier at `step` (0-based) of a run of `total_steps`."""
-    ## Hint: during warm-up return (step + 1) / warmup_steps; after it the cosine of the formula above
-    ## Hint: (guard the division with max(1, total_steps - warmup_steps)).
+    """Learning-rate multiplier at optimiser step `step` (0-based) of a run of `total_steps`: (step + 1) / W for
+    the first W = `warmup_steps` steps (so step W - 1 reaches 1), then the cosine from 1 at step W down to
+    `min_ratio` at step `total_steps` (and `min_ratio` after it)."""
+    ## Hint: a linear ramp to 1 during warm-up, then half a cosine period down to min_ratio.
     raise NotImplementedError('Exercise 4.7: the warm-up + cosine learning-rate schedule')
 
 
@@ -391,3 +400,29 @@ if __name__ == "__main__":
 # * Windows, normalisation and masking are where behaviour cloning code usually goes wrong; the runner must
 #   pad its history exactly like the training windows, and denormalise with the training statistics.
 # * Next, chapter 5 runs such policies in closed loop on YCB objects they have never seen.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** The current image seems to say where the object is. Why does the policy read 16 steps of history, and
+# what did the paper measure with fewer?
+#
+# *Your answer:*
+#
+#
+# **Q2.** Why are the padded steps at the end of an episode masked out of the L1 loss instead of trained on as
+# repeated final actions?
+#
+# *Your answer:*
+#
+#
+# **Q3.** Why predict absolute joint targets rather than deltas from the current position?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Train with C = 2, 8 and 16 on the same cache and compare validation L1 and closed-loop
+# success; train with `--action-mode delta`; double the width (`--preset small`) and see whether 500 demos can use
+# it.

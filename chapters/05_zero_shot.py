@@ -19,6 +19,13 @@
 # how many; we use 8). A trial succeeds if the gripper holds the object above 0.3 m (its centre of mass) for
 # 5 consecutive control steps before the time limit.
 #
+# **Objectives.** By the end you can run the paper's evaluation protocol, write its closed loop, put an honest
+# interval on a success rate, compare two policies trial by trial, and read a results table for what it can and
+# cannot say.
+#
+# **Prerequisites.** Chapters 3 and 4 (a feature cache and a trained policy; the pipeline makes both), a little
+# statistics (a binomial proportion).
+#
 # **What you implement** — the statistics and bookkeeping that turn trials into a claim:
 # 1. the Wilson interval of a success rate (5.1),
 # 2. the evaluation grid (5.2),
@@ -68,8 +75,8 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     """Wilson score interval (low, high) for successes / trials, as fractions in [0, 1]."""
     if trials <= 0 or not 0 <= successes <= trials:
         raise ValueError(f"need 0 <= successes <= trials and trials > 0, got {successes}/{trials}")
-    ## Hint: p = successes / trials; compute the centre and the half-width from the formula above,
-    ## Hint: then clip to [0, 1] (rounding can push an end a hair outside).
+    ## Hint: the Wilson interval inverts the normal test for a proportion, so it never leaves [0, 1] and is not
+    ## Hint: zero-width at 0 or n.
     raise NotImplementedError('Exercise 5.1: the Wilson score interval of a success rate')
 
 
@@ -86,8 +93,7 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
 @exercise('5.2')
 def grid_placements(seed: int) -> list[tuple[float, float, float]]:
     """The 16 (x, y, yaw) placements of the paper's 4x4 evaluation grid."""
-    ## Hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
-    ## Hint: draw all 16 yaws at once with rng.uniform(0.0, 2 * np.pi, size=16).
+    ## Hint: the same 16 (x, y) points for every object, with yaws drawn once, in order, from the seed.
     raise NotImplementedError('Exercise 5.2: the 4x4 evaluation grid with seeded yaws')
 
 
@@ -106,8 +112,7 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
     """The action applied at control step t, given the chunks (K, action_dim) predicted so far."""
     if execute_steps < 1:
         raise ValueError(f"execute_steps must be >= 1, got {execute_steps}")
-    ## Hint: the chunk index is t // execute_steps, the index inside it t % execute_steps.
-    ## Hint: raise IndexError if that chunk has not been predicted, ValueError if execute_steps > K.
+    ## Hint: a new chunk starts every execute_steps steps; inside it, the offset since that start picks the action.
     raise NotImplementedError('Exercise 5.3: which action of which chunk runs at step t')
 
 
@@ -129,8 +134,8 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
 def rollout(policy, reset, step, history: int, execute_steps: int, max_steps: int) -> dict:
     """One closed-loop trial: {"success": bool, "steps": steps taken, "actions": the actions sent, in order,
     "windows": the window the policy read at each replanning step}. `policy(window) -> (K, action_dim)`."""
-    ## Hint: keep every observation in a list; the window is the last `history` of them, padded at the front
-    ## Hint: with observations[0] while the list is shorter. Ask the policy when t % execute_steps == 0.
+    ## Hint: the policy always reads the last C steps (padded at the start), but asks for a new chunk only when one
+    ## Hint: ends.
     raise NotImplementedError('Exercise 5.4: the closed-loop rollout (history padding, replanning, the time limit)')
 
 
@@ -154,7 +159,7 @@ def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
     """({object_id: success % of that object}, mean of those percentages)."""
     if not episodes:
         raise ValueError("no episodes to aggregate")
-    ## Hint: group the successes by object_id (a defaultdict(list)), average each group, then average the groups.
+    ## Hint: average within each object first, then over objects, so every object weighs the same.
     raise NotImplementedError('Exercise 5.5: per-object success and the mean over objects')
 
 
@@ -170,7 +175,7 @@ def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
 @exercise('5.6')
 def paired_difference(episodes_a: list[dict], episodes_b: list[dict]) -> tuple[float, int, int]:
     """(mean success of A minus B in percentage points over shared trials, #A-only successes, #B-only successes)."""
-    ## Hint: key each episode by (object_id, placement); use only keys present in both; raise ValueError if none.
+    ## Hint: compare the two policies trial by trial, on the trials both ran, not their overall rates.
     raise NotImplementedError('Exercise 5.6: the paired difference between two policies on the same trials')
 
 
@@ -469,3 +474,29 @@ if __name__ == "__main__":
 #   the noise. The paper's 65 objects shrink that to ~5.
 # - Try: change `execute_steps` (1, 4, 8, 16) with `lego-min eval --execute-steps N`; evaluate on the training
 #   toys (`--objects toys`) to see the in-distribution rate the zero-shot number should be compared with.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why tune on the validation toys and measure ycb16 only once, for the final choice?
+#
+# *Your answer:*
+#
+#
+# **Q2.** Two poolings have overlapping Wilson intervals. Does that mean they are not different? Why is the paired
+# difference tighter?
+#
+# *Your answer:*
+#
+#
+# **Q3.** Why does replanning every 4 steps do worse than every 8 here (16.7 % against 33.3 % on the validation
+# toys), when reacting more often sounds better?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Evaluate the course policy on its training toys (`--objects toys`) for the in-distribution
+# rate; run the validation toys with `--execute-steps 1, 4, 8, 16`; collect a second set of demos of new toys and
+# ask whether more toys or more demos per toy moves the validation rate (chapter 6).

@@ -30,6 +30,13 @@
 # | the gripper opening in metres | DROID reports 0 (open) to 1 (closed) | `droid_observation`, `droid_command` |
 # | a wrong command costs a reset | a wrong command can hit the table | joint limits, velocity clamp, workspace box |
 #
+# **Objectives.** By the end you can serve a checkpoint over a websocket in openpi's format, drive a robot (the
+# simulator here, a DROID Franka in the same code) from it, and keep every command inside joint, velocity and
+# workspace limits, holding the arm when an answer is late.
+#
+# **Prerequisites.** Chapter 5's checkpoint (or the smoke one the chapter trains), rigid transforms (chapter
+# 2), a little networking (a socket, a request and its reply).
+#
 # **What you implement**
 # 1. the wire format's numpy arrays, out (7.1) and back (7.2),
 # 2. the server's history buffer, padded at the start like training windows (7.3),
@@ -69,16 +76,15 @@ def pack_array(obj):
     """numpy arrays and scalars -> openpi's msgpack maps; anything else unchanged."""
     if isinstance(obj, (np.ndarray, np.generic)) and obj.dtype.kind in ("V", "O", "c"):
         raise ValueError(f"arrays of dtype {obj.dtype} cannot be sent")
-    ## Hint: arrays: {b"__ndarray__": True, b"data": obj.tobytes(), b"dtype": obj.dtype.str, b"shape": obj.shape}
-    ## Hint: scalars (np.generic): {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
+    ## Hint: an array travels as its raw bytes plus what rebuilds it: dtype and shape; a numpy scalar as its value
+    ## Hint: and dtype.
     raise NotImplementedError("Exercise 7.1: encode numpy arrays and scalars as openpi's msgpack maps")
 
 
 @exercise('7.2')
 def unpack_array(obj: dict):
     """openpi's msgpack maps -> numpy arrays and scalars; any other map unchanged."""
-    ## Hint: np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=tuple(obj[b"shape"]))
-    ## Hint: a scalar: np.dtype(obj[b"dtype"]).type(obj[b"data"])
+    ## Hint: the inverse of 7.1: rebuild the array from bytes, dtype and shape; leave other values alone.
     raise NotImplementedError("Exercise 7.2: decode openpi's msgpack maps back to numpy")
 
 
@@ -127,7 +133,7 @@ class History:
         """Exactly `length` items, oldest first."""
         if not self.items:
             raise ValueError("the history is empty: append the episode's first observation before asking for a window")
-        ## Hint: while fewer than `length` items have come, repeat self.items[0] in front of them
+        ## Hint: the policy was trained on C consecutive steps; before C steps exist, repeat the first one in front.
         raise NotImplementedError('Exercise 7.3: the history window, padded at the start with the first item')
 
 
@@ -153,7 +159,7 @@ if __name__ == "__main__":
 def clamp_step(command: np.ndarray, previous: np.ndarray, max_step: float) -> tuple[np.ndarray, list[int]]:
     """(the command with each joint at most max_step from previous, the indices of the joints it changed)."""
     command, previous = np.asarray(command, float), np.asarray(previous, float)
-    ## Hint: np.clip(command, previous - max_step, previous + max_step); compare with the command to find the moved ones
+    ## Hint: no joint may move more than max_step from where it is now; clip, and say which joints were clipped.
     raise NotImplementedError('Exercise 7.4: clip each joint to previous +- max_step; report the joints that moved')
 
 
@@ -178,7 +184,7 @@ PANDA_DH = ((0.0, 0.333, 0.0), (0.0, 0.0, -np.pi / 2), (0.0, 0.316, np.pi / 2), 
 @exercise('7.5')
 def dh_link(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """The 4x4 transform of one link in the modified (Craig) Denavit-Hartenberg convention."""
-    ## Hint: write the matrix above with ca, sa, ct, st = cos(alpha), sin(alpha), cos(theta), sin(theta)
+    ## Hint: one modified-DH link is a rotation and a translation about x (alpha, a), then about z (theta, d).
     raise NotImplementedError("Exercise 7.5: one link's modified DH transform")
 
 
@@ -206,8 +212,7 @@ def workspace_violation(joints, low, high) -> str | None:
     """None if the command's TCP lies inside [low, high] (base frame, m); else which axis it leaves, in words."""
     from lego_min.deploy.kinematics import panda_tcp_position
 
-    ## Hint: tcp = panda_tcp_position(joints); for each axis i in "xyz" compare tcp[i] with low[i] and high[i]
-    ## Hint: say e.g. "z 0.031 m is below 0.05 m" for the first axis that fails
+    ## Hint: forward kinematics gives where the command would put the hand; refuse it if any axis leaves the box.
     raise NotImplementedError('Exercise 7.6: the TCP of the command, checked against the box, axis by axis')
 
 
@@ -235,7 +240,7 @@ def watchdog_reason(observation_age_s: float, reply_s: float | None, max_observa
                     max_reply_s: float) -> str | None:
     """None to execute the policy's command; else why the robot must hold this step. reply_s is None when
     no answer has come at all."""
-    ## Hint: check the observation first (a stale observation is not even sent), then the reply
+    ## Hint: a stale observation is not even sent; a late or missing answer means holding still.
     raise NotImplementedError('Exercise 7.7: hold when the observation is stale or the answer late or missing')
 
 
@@ -407,3 +412,27 @@ if __name__ == "__main__":
 # * The numbers a real robot would change: latency (a GPU server across a network instead of localhost),
 #   masks (a detector instead of the simulator), and the camera images themselves (real ZEDs, calibrated by
 #   hand). The paper's 66.67 % on a real Franka came with all three.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why does the server keep the history window, and what must the robot do so that it stays correct?
+#
+# *Your answer:*
+#
+#
+# **Q2.** The policy was trained on smooth demos. Why clamp its commands' velocity on the robot side anyway?
+#
+# *Your answer:*
+#
+#
+# **Q3.** A reply arrives 300 ms late. Why hold still rather than execute it?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Serve a policy on one machine and run `lego-min deploy --robot sim` on another; tighten the
+# velocity clamp (`SafetyLimits.max_step_rad`) until it changes outcomes; replace the colour segmenter by a
+# detector and SAM 2 (the paper's set-up) behind the same `--segmenter` interface.

@@ -57,6 +57,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pipeline": ("lego_min.pipeline:run", "run the whole course pipeline at a profile's scale (quick, course, paper)"),
     "course": ("lego_min.course.cli:run_course", "build student chapters from solutions/, write notebooks"),
     "grade": ("lego_min.course.cli:run_grade", "grade a chapter's exercises and print the score table"),
+    "hint": ("lego_min.course.cli:run_hint", "reveal the next code hint of an exercise, one at a time (`lego-min hint 3.2`)"),
 }
 
 

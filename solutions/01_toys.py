@@ -110,8 +110,10 @@ def sample_point_in_cuboid(length: float, width: float, height: float, rng: np.r
 def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the volume of a ball of this diameter, centred at the origin. Returns (3,)."""
     ### BEGIN SOLUTION Exercise 1.1: sample a point uniformly inside a sphere
-    ## Hint: direction = a 3-D standard normal draw divided by its norm (uniform on the unit sphere);
-    ## Hint: radius = (diameter / 2) * u ** (1 / 3) with u uniform in [0, 1).
+    ## Hint: uniform in volume means a shell at radius r must be picked in proportion to its area, r^2: invert the
+    ## Hint: CDF of r.
+    ## Code hint: direction = a 3-D standard normal draw divided by its norm (uniform on the unit sphere);
+    ## Code hint: radius = (diameter / 2) * u ** (1 / 3) with u uniform in [0, 1).
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     radius = diameter / 2.0 * rng.uniform() ** (1.0 / 3.0)
@@ -130,7 +132,8 @@ def sample_point_in_sphere(diameter: float, rng: np.random.Generator) -> np.ndar
 def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in a solid cylinder along z, centred at the origin. Returns (3,)."""
     ### BEGIN SOLUTION Exercise 1.2: sample a point uniformly inside a cylinder
-    ## Hint: r = (diameter / 2) * sqrt(u), angle uniform in [0, 2*pi), z uniform in [-height/2, height/2].
+    ## Hint: a disc's area grows with r^2, so the radius follows sqrt(u); height and angle are uniform on their own.
+    ## Code hint: r = (diameter / 2) * sqrt(u), angle uniform in [0, 2*pi), z uniform in [-height/2, height/2].
     radius = diameter / 2.0 * math.sqrt(rng.uniform())
     angle = rng.uniform(0.0, 2.0 * math.pi)
     z = rng.uniform(-height / 2.0, height / 2.0)
@@ -151,8 +154,9 @@ def sample_point_in_cylinder(diameter: float, height: float, rng: np.random.Gene
 def sample_point_in_ring(outer_diameter: float, wall: float, height: float, rng: np.random.Generator) -> np.ndarray:
     """A point uniform in the wall of a ring (hollow cylinder along z), centred at the origin. Returns (3,)."""
     ### BEGIN SOLUTION Exercise 1.3: sample a point uniformly inside a ring's wall
-    ## Hint: outer = outer_diameter / 2, inner = outer - wall;
-    ## Hint: r = sqrt(u * (outer**2 - inner**2) + inner**2); angle and z as for the cylinder.
+    ## Hint: a ring's wall is the disc between two radii: invert the CDF of r^2 between inner^2 and outer^2.
+    ## Code hint: outer = outer_diameter / 2, inner = outer - wall;
+    ## Code hint: r = sqrt(u * (outer**2 - inner**2) + inner**2); angle and z as for the cylinder.
     outer = outer_diameter / 2.0
     inner = outer - wall
     radius = math.sqrt(rng.uniform() * (outer**2 - inner**2) + inner**2)
@@ -237,7 +241,8 @@ if __name__ == "__main__":
 def random_rotation_quaternion(rng: np.random.Generator) -> np.ndarray:
     """A unit quaternion (w, x, y, z) with w >= 0, uniformly distributed over 3-D rotations. Returns (4,)."""
     ### BEGIN SOLUTION Exercise 1.4: draw a rotation uniformly from SO(3)
-    ## Hint: q = rng.normal(size=4); divide by its norm; flip the sign of q if q[0] < 0.
+    ## Hint: a unit quaternion drawn from an isotropic 4-D Gaussian is uniform on SO(3); q and -q are one rotation.
+    ## Code hint: q = rng.normal(size=4); divide by its norm; flip the sign of q if q[0] < 0.
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
     return -q if q[0] < 0 else q
@@ -300,9 +305,11 @@ def compose_toy(
     for i, kind in enumerate(kinds):
         size = sample_size(kind, rng)
         ### BEGIN SOLUTION Exercise 1.5: compose a toy: each centroid inside an earlier primitive, random rotations
-        ## Hint: i == 0: position (0, 0, 0), parent None. Otherwise parent = int(rng.integers(i)) and
-        ## Hint: position = quaternion_to_matrix(parent["quaternion"]) @ sample_point(parent["kind"], parent["size"], rng)
-        ## Hint:            + parent["position"].  Then quaternion = random_rotation(rng).
+        ## Hint: each new primitive's centroid is a uniform point inside a randomly chosen earlier primitive, in
+        ## Hint: world coordinates.
+        ## Code hint: i == 0: position (0, 0, 0), parent None. Otherwise parent = int(rng.integers(i)) (an index),
+        ## Code hint: p = primitives[parent], and position = quaternion_to_matrix(p["quaternion"])
+        ## Code hint: @ sample_point(p["kind"], p["size"], rng) + p["position"]. Then quaternion = random_rotation(rng).
         if i == 0:
             parent, position = None, np.zeros(3)
         else:
@@ -372,8 +379,9 @@ def scale_counts(counts: dict, n: int) -> dict:
     if total <= 0 or n < 0:
         raise ValueError(f"need positive counts and n >= 0, got total {total} and n {n}")
     ### BEGIN SOLUTION Exercise 1.6: scale the paper's toy histogram to n toys (largest remainder)
-    ## Hint: exact[k] = n * counts[k] / total; start from floor(exact[k]);
-    ## Hint: sort the keys by (-(exact - floor), position in counts) and add 1 to the first n - sum(floors).
+    ## Hint: scale every count, keep the integer parts, then hand the missing units to the largest fractional parts.
+    ## Code hint: exact[k] = n * counts[k] / total; start from floor(exact[k]);
+    ## Code hint: sort the keys by (-(exact - floor), position in counts) and add 1 to the first n - sum(floors).
     keys = list(counts)
     exact = {k: n * counts[k] / total for k in keys}
     out = {k: math.floor(exact[k]) for k in keys}
@@ -430,9 +438,11 @@ def check_primitive_size(kind: str, size: dict, where: str = "primitive") -> dic
     allowed range or fields.
     """
     ### BEGIN SOLUTION Exercise 1.7: validate a primitive's size with errors that name the field
-    ## Hint: unknown kind -> f"{where}.kind must be one of [...]"; then compare set(size) with the kind's fields;
-    ## Hint: for each field: isinstance(v, bool) or not isinstance(v, (int, float)) -> error; math.isfinite;
-    ## Hint: lo <= v <= hi, else f"{where}.size.{name} = {v} m is out of range; allowed [{lo}, {hi}] m".
+    ## Hint: check the kind first, then that the size has exactly the kind's fields, then each value: a real finite
+    ## Hint: number in range.
+    ## Code hint: unknown kind -> f"{where}.kind must be one of [...]"; then compare set(size) with the kind's fields;
+    ## Code hint: for each field: isinstance(v, bool) or not isinstance(v, (int, float)) -> error; math.isfinite;
+    ## Code hint: lo <= v <= hi, else f"{where}.size.{name} = {v} m is out of range; allowed [{lo}, {hi}] m".
     if kind not in PRIMITIVE_RANGES:
         raise ValueError(f"{where}.kind must be one of {list(PRIMITIVE_RANGES)}, got {kind!r}")
     ranges = PRIMITIVE_RANGES[kind]
@@ -497,8 +507,10 @@ def fit_to_bed(vertices_mm: np.ndarray, bed_mm: float = BED_MM) -> tuple[np.ndar
     if not bed_mm > 0:
         raise ValueError(f"bed_mm must be positive, got {bed_mm}")
     ### BEGIN SOLUTION Exercise 1.8: scale a toy mesh to fit the print bed and rest it at z = 0
-    ## Hint: extent = vertices.max(0) - vertices.min(0); scale = min(1, bed_mm / extent.max());
-    ## Hint: scale about the origin, then subtract (centre_x, centre_y, min_z) of the scaled box.
+    ## Hint: shrink (never enlarge) uniformly until the longest side fits the bed, then move the box to rest centred
+    ## Hint: on z = 0.
+    ## Code hint: extent = vertices.max(0) - vertices.min(0); scale = min(1, bed_mm / extent.max());
+    ## Code hint: scale about the origin, then subtract (centre_x, centre_y, min_z) of the scaled box.
     v = np.asarray(vertices_mm, dtype=float)
     extent = v.max(axis=0) - v.min(axis=0)
     scale = min(1.0, bed_mm / float(extent.max()))
@@ -564,3 +576,37 @@ if __name__ == "__main__":
 # **Going further.** (a) Sample the *parent* proportionally to volume instead of uniformly: how do the toys
 # change? (b) The paper reports that ablating spheres hurts most (appendix table "Primitive removed"):
 # `toy_set(exclude_kind="sphere")` builds that training set. (c) Print one: `lego-min toys --set 5`.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why does drawing the radius uniformly (r = R * u) not give points uniform in a sphere's volume, and what
+# does it do instead?
+#
+# ### BEGIN ANSWER
+# The volume of a thin shell at radius r grows like r^2 dr, so a uniform point must land at large radii far more
+# often than at small ones. With r = R * u half the points fall inside R/2, a ball that holds only 1/8 of the
+# volume: the samples crowd the centre. Inverting the CDF r^3 / R^3 gives r = R * u^(1/3).
+# ### END ANSWER
+#
+# **Q2.** What would change if each new primitive's centroid were placed on an earlier primitive's surface instead
+# of inside it?
+#
+# ### BEGIN ANSWER
+# Two primitives could then meet at a single point or a thin edge: the toy would be a set of parts that only
+# touch, not one solid. Its union would not be connected in any useful sense, the printed toy would snap at the
+# joint, and in simulation the grasp could hold one part while the rest hangs by an edge that is not physical.
+# Inside the earlier primitive, the overlap is a volume, so the toy is one connected solid.
+# ### END ANSWER
+#
+# **Q3.** Why does the paper fix the histogram of primitive counts instead of drawing each toy's count uniformly
+# from 1 to 5?
+#
+# ### BEGIN ANSWER
+# The set is a design choice the experiments depend on: how many single primitives (which teach the basic shapes)
+# and how many composites (which teach handles, rims and boxes) the policy sees. Fixing the counts makes sets of
+# different sizes comparable (exercise 1.6 keeps the proportions), and the paper's complexity ablation shows the
+# mix matters for the zero-shot rate.
+# ### END ANSWER

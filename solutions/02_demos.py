@@ -113,8 +113,9 @@ if __name__ == "__main__":
 def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
     """True if contacts (p1, n1) and (p2, n2) (outward unit normals) form an antipodal pair under `friction`."""
     ### BEGIN SOLUTION Exercise 2.1: the antipodal (friction cone) test for two contacts
-    ## Hint: let d = (p2 - p1) / |p2 - p1|. Finger 1 pushes along d, finger 2 along -d.
-    ## Hint: each push must be within atan(friction) of the inward normal: compare cosines with cos(atan(mu)).
+    ## Hint: the squeeze line between the two contacts must lie inside both friction cones (half-angle atan(mu)).
+    ## Code hint: let d = (p2 - p1) / |p2 - p1|. Finger 1 pushes along d, finger 2 along -d.
+    ## Code hint: each push must be within atan(friction) of the inward normal: compare cosines with cos(atan(mu)).
     p1, n1, p2, n2 = (np.asarray(v, dtype=float) for v in (p1, n1, p2, n2))
     line = p2 - p1
     length = np.linalg.norm(line)
@@ -138,8 +139,10 @@ def is_antipodal(p1, n1, p2, n2, friction: float) -> bool:
 def top_approach(closing, cone_deg: float = 40.0):
     """The most downward unit approach axis perpendicular to `closing`, or None if it is tilted beyond cone_deg."""
     ### BEGIN SOLUTION Exercise 2.2: the most vertical approach direction for a closing axis
-    ## Hint: down = (0, 0, -1). Remove its component along the (normalised) closing axis, then normalise.
-    ## Hint: a closing axis (almost) parallel to down leaves nothing: return None. Then check the tilt.
+    ## Hint: the most vertical direction perpendicular to the closing axis is 'straight down' with its closing
+    ## Hint: component removed.
+    ## Code hint: down = (0, 0, -1). Remove its component along the (normalised) closing axis, then normalise.
+    ## Code hint: a closing axis (almost) parallel to down leaves nothing: return None. Then check the tilt.
     c = np.asarray(closing, dtype=float)
     c = c / np.linalg.norm(c)
     down = np.array([0.0, 0.0, -1.0])
@@ -175,7 +178,8 @@ if __name__ == "__main__":
 def torque_arm(center_of_mass, grasp_center, closing) -> float:
     """Distance (m) from the centre of mass to the closing line through `grasp_center` along `closing`."""
     ### BEGIN SOLUTION Exercise 2.3: distance from the centre of mass to the grasp's closing line
-    ## Hint: take the offset v = com - grasp_center and remove its component along the unit closing axis.
+    ## Hint: the torque arm is the distance from a point to a line: remove the offset's component along the line.
+    ## Code hint: take the offset v = com - grasp_center and remove its component along the unit closing axis.
     c = np.asarray(closing, dtype=float)
     c = c / np.linalg.norm(c)
     v = np.asarray(center_of_mass, dtype=float) - np.asarray(grasp_center, dtype=float)
@@ -199,8 +203,10 @@ def grasp_candidates(pairs, center_of_mass, friction: float = 0.6, max_width: fl
     `closing` (unit p1 -> p2), `approach` (unit, from top_approach), `width` (m) and `torque_arm` (m),
     sorted by torque arm (ties keep the order of `pairs`)."""
     ### BEGIN SOLUTION Exercise 2.4: the grasp candidate loop (antipodal test, jaw width, top approach, depth, ranking)
-    ## Hint: reuse is_antipodal, top_approach and torque_arm; a pair is dropped by the first test it fails.
-    ## Hint: the fingertips sit at center + finger_depth * approach (the approach points down, into the object).
+    ## Hint: filter the pairs with the tests you wrote (friction, jaw width, top approach, table), then rank what
+    ## Hint: survives.
+    ## Code hint: reuse is_antipodal, top_approach and torque_arm; a pair is dropped by the first test it fails.
+    ## Code hint: the fingertips sit at center + finger_depth * approach (the approach points down, into the object).
     kept = []
     for p1, n1, p2, n2 in pairs:
         p1, p2 = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
@@ -288,7 +294,8 @@ if __name__ == "__main__":
 def pregrasp_pose(grasp_pose, distance: float):
     """The 4x4 pose `distance` metres back along the grasp pose's approach axis (its z column), same rotation."""
     ### BEGIN SOLUTION Exercise 2.5: a pre-grasp pose from a grasp pose
-    ## Hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
+    ## Hint: back off along the approach axis (the pose's z column) and keep the orientation.
+    ## Code hint: the approach axis is grasp_pose[:3, 2]; moving *back* means subtracting distance times it.
     pose = np.array(grasp_pose, dtype=float, copy=True)
     pose[:3, 3] = pose[:3, 3] - distance * pose[:3, 2]
     return pose
@@ -307,7 +314,8 @@ def lift_success(heights, grasped, success_height: float = SUCCESS_HEIGHT, hold_
     """True if for `hold_steps` consecutive steps the object's height (centre of mass above the table, m)
     exceeded success_height *and* the gripper held it (`grasped`, one bool per step)."""
     ### BEGIN SOLUTION Exercise 2.6: the held-lift success predicate
-    ## Hint: combine the two conditions per step, then count the longest run of consecutive Trues.
+    ## Hint: a success needs both conditions at once, for several consecutive steps: a running count that resets.
+    ## Code hint: combine the two conditions per step, then count the longest run of consecutive Trues.
     held = (np.asarray(heights, dtype=float).reshape(-1) > success_height) & np.asarray(grasped, dtype=bool).reshape(-1)
     if hold_steps < 1:
         return False
@@ -361,7 +369,9 @@ if __name__ == "__main__":
 def first_k_per_toy(records: list[dict], k: int) -> list[dict]:
     """The records whose demo_index is among the k smallest of their toy_id, in the input order."""
     ### BEGIN SOLUTION Exercise 2.7: nested demos-per-toy subsets
-    ## Hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
+    ## Hint: keep, per toy, the demos with the k smallest demo indices, and keep the records in their original
+    ## Hint: order.
+    ## Code hint: collect each toy's demo indices, sort them, keep a record if its index is in its toy's first k.
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     by_toy: dict[str, list[int]] = {}
@@ -443,3 +453,40 @@ if __name__ == "__main__":
 # **Next.** Chapter 3 trains the vision encoder on frames of these demos and builds DetPool features from the
 # target masks recorded here. For the full dataset: `lego-min collect --toys paper --demos-per-toy 4
 # --workers 2 --render --out data/demos` (resumable; `--shard i/n` splits it over a job array).
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why must the squeeze line lie inside *both* friction cones, and what happens to the test as the friction
+# coefficient goes to 0?
+#
+# ### BEGIN ANSWER
+# Each finger can only push within its own cone (a force outside it slips), and the two finger forces must be
+# equal and opposite along the line between the contacts to hold the object still. So the line must be inside both
+# cones. As mu goes to 0 the cones shrink to the normals themselves: only pairs whose normals are exactly opposite
+# and aligned with the line pass, and randomly sampled contact pairs essentially never do.
+# ### END ANSWER
+#
+# **Q2.** DART executes the plan plus a smooth joint offset but records the plan's actions. What would the policy
+# learn if the executed, perturbed actions were recorded instead?
+#
+# ### BEGIN ANSWER
+# It would learn to reproduce the noise: the labels would say 'move off the plan' in states that are already off
+# it. Recording the plan's action in a perturbed state is what makes the demo a recovery lesson: from here, this
+# is the way back.
+# ### END ANSWER
+#
+# **Q3.** Why is a demo kept only when the held-lift rule succeeds, not whenever the object ends up above the
+# success height?
+#
+# ### BEGIN ANSWER
+# An object can rise without being held: knocked, flipped or flung by a finger. Demos of those would teach the
+# policy to hit objects. Keeping only held lifts, with the same rule the evaluation uses, means the policy
+# imitates exactly what will be counted as success.
+# ### END ANSWER
+#
+# **Going further.** Collect with `--grasp-choice diverse` and with `best` and compare the demos' closing offsets
+# (`python -m lego_min.sim.demo_offsets DIR`); add DART noise (`--reach-noise 0.05`) and watch a perturbed demo
+# recover in its video; set `GraspConfig(friction=0.3)` and count how many toys still give demos.

@@ -16,6 +16,12 @@
 # We keep every choice except the size: our default transformer (width 256, depth 4) trains on a laptop CPU,
 # and `preset="vit-b"` gives the paper's.
 #
+# **Objectives.** By the end you can cut demos into training windows, normalise states and actions, build the
+# policy's per-step tokens and its forward pass, write its loss and its learning-rate schedule, and train it.
+#
+# **Prerequisites.** Chapter 3's feature cache (or the synthetic one the library makes), PyTorch modules and
+# optimisers, what a transformer encoder does.
+#
 # **What you implement**
 # 1. the training windows: history with start padding, chunk with end repetition and a mask (4.1),
 # 2. normalisation statistics for states and actions (4.2),
@@ -63,8 +69,10 @@ def window_indices(length: int, t: int, history: int, chunk: int) -> tuple[np.nd
     if not 0 <= t < length:
         raise IndexError(f"step t={t} outside an episode of length {length}.")
     ### BEGIN SOLUTION Exercise 4.1: training windows with start padding and end repetition + mask
-    ## Hint: history: the steps t-C+1 .. t, clipped below at 0 (np.arange, np.clip).
-    ## Hint: chunk: the steps t .. t+K-1; valid where the step is < length; clip the indices at length-1.
+    ## Hint: each window looks back C steps and ahead K steps; indices before the start or after the end are
+    ## Hint: clamped, and the mask says which actions are real.
+    ## Code hint: history: the steps t-C+1 .. t, clipped below at 0 (np.arange, np.clip).
+    ## Code hint: chunk: the steps t .. t+K-1; valid where the step is < length; clip the indices at length-1.
     history_idx = np.clip(np.arange(t - history + 1, t + 1), 0, None)
     steps = np.arange(t, t + chunk)
     return history_idx, np.clip(steps, None, length - 1), steps < length
@@ -90,7 +98,9 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
     """Per-dimension (offset, scale), float32 (A,), of samples x (N, A)."""
     x = np.asarray(x, dtype=np.float64)
     ### BEGIN SOLUTION Exercise 4.2: normalisation statistics (mean/std, min/max on the gripper, a floor)
-    ## Hint: start from x.mean(0) and x.std(0); overwrite the min/max dimensions; np.maximum(scale, MIN_SCALE).
+    ## Hint: mean/std for the joints, a min/max range for the gripper (it only takes two values), and never a scale
+    ## Hint: of zero.
+    ## Code hint: start from x.mean(0) and x.std(0); overwrite the min/max dimensions; np.maximum(scale, MIN_SCALE).
     offset, scale = x.mean(axis=0), x.std(axis=0)
     for d in minmax_dims:
         lo, hi = x[:, d].min(), x[:, d].max()
@@ -111,9 +121,12 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
 
 # %%
 def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
-    """actions (..., K, 8), current_state (..., 8) -> delta actions (..., K, 8); gripper unchanged."""
+    """actions (..., K, 8), current_state (..., 8) -> delta actions (..., K, 8) as float32 (the dtype of the
+    policy's tensors; the checks compare values, so float64 passes too); the gripper column is unchanged."""
     ### BEGIN SOLUTION Exercise 4.3: delta actions (joints minus the current joint position, gripper absolute)
-    ## Hint: copy the actions, then subtract current_state[..., None, :7] from the first 7 dimensions.
+    ## Hint: joint targets become offsets from the joint positions at the chunk's first step; the gripper stays
+    ## Hint: absolute.
+    ## Code hint: copy the actions, then subtract current_state[..., None, :7] from the first 7 dimensions.
     delta = np.array(actions, dtype=np.float32, copy=True)
     delta[..., :GRIPPER_DIM] -= np.asarray(current_state)[..., None, :GRIPPER_DIM]
     return delta
@@ -133,8 +146,9 @@ def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
 def step_tokens(vision: torch.Tensor, state: torch.Tensor, feature_norm: nn.Module, mlp: nn.Module) -> torch.Tensor:
     """vision (B, C, n, D), state (B, C, 8) -> tokens (B, C, width)."""
     ### BEGIN SOLUTION Exercise 4.4: concatenate camera features and state, project with the MLP
-    ## Hint: feature_norm(vision) keeps the shape; flatten the camera axis: .reshape(B, C, n * D);
-    ## Hint: torch.cat([..., state], dim=-1), then the mlp.
+    ## Hint: one vector per step: every camera's normalised feature and the state, side by side, through the MLP.
+    ## Code hint: feature_norm(vision) keeps the shape; flatten the camera axis: .reshape(B, C, n * D);
+    ## Code hint: torch.cat([..., state], dim=-1), then the mlp.
     B, C = vision.shape[:2]
     return mlp(torch.cat([feature_norm(vision).reshape(B, C, -1), state], dim=-1))
     ### END SOLUTION
@@ -171,8 +185,10 @@ class ChapterPolicy(nn.Module):
     def forward(self, vision: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """vision (B, C, n, D), state (B, C, 8) -> actions (B, K, 8)."""
         ### BEGIN SOLUTION Exercise 4.5: the forward pass (tokens + positions -> transformer -> last token -> chunk)
-        ## Hint: x = step_tokens(vision, state, self.feature_norm, self.token_mlp) + self.pos_embed
-        ## Hint: x = self.transformer(x); take x[:, -1], apply self.norm and self.head; reshape to (B, K, 8).
+        ## Hint: embed each step, add its position, run the transformer, and read the chunk from the last step's
+        ## Hint: token.
+        ## Code hint: x = step_tokens(vision, state, self.feature_norm, self.token_mlp) + self.pos_embed
+        ## Code hint: x = self.transformer(x); take x[:, -1], apply self.norm and self.head; reshape to (B, K, 8).
         x = step_tokens(vision, state, self.feature_norm, self.token_mlp) + self.pos_embed
         x = self.transformer(x)
         return self.head(self.norm(x[:, -1])).view(-1, self.chunk, self.action_dim)
@@ -190,7 +206,8 @@ class ChapterPolicy(nn.Module):
 def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """pred, target (B, K, A); mask (B, K) bool (True = real action) -> scalar mean L1 over valid entries."""
     ### BEGIN SOLUTION Exercise 4.6: the chunked L1 loss with its padding mask
-    ## Hint: weights = mask[..., None] as float; sum(|pred - target| * weights) / (weights.sum() * A).
+    ## Hint: an L1 that ignores the padded steps of the chunk: average only over the valid ones.
+    ## Code hint: weights = mask[..., None] as float; sum(|pred - target| * weights) / (weights.sum() * A).
     weights = mask.to(pred.dtype).unsqueeze(-1)
     return ((pred - target).abs() * weights).sum() / (weights.sum() * pred.shape[-1]).clamp_min(1.0)
     ### END SOLUTION
@@ -209,10 +226,13 @@ def chunked_l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 
 # %%
 def warmup_cosine(step: int, total_steps: int, warmup_steps: int, min_ratio: float = 0.0) -> float:
-    """Learning-rate multiplier at `step` (0-based) of a run of `total_steps`."""
+    """Learning-rate multiplier at optimiser step `step` (0-based) of a run of `total_steps`: (step + 1) / W for
+    the first W = `warmup_steps` steps (so step W - 1 reaches 1), then the cosine from 1 at step W down to
+    `min_ratio` at step `total_steps` (and `min_ratio` after it)."""
     ### BEGIN SOLUTION Exercise 4.7: the warm-up + cosine learning-rate schedule
-    ## Hint: during warm-up return (step + 1) / warmup_steps; after it the cosine of the formula above
-    ## Hint: (guard the division with max(1, total_steps - warmup_steps)).
+    ## Hint: a linear ramp to 1 during warm-up, then half a cosine period down to min_ratio.
+    ## Code hint: during warm-up return (step + 1) / warmup_steps; after it the cosine of the formula above
+    ## Code hint: (guard the division with max(1, total_steps - warmup_steps)).
     if step < warmup_steps:
         return (step + 1) / warmup_steps
     progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
@@ -410,3 +430,38 @@ if __name__ == "__main__":
 # * Windows, normalisation and masking are where behaviour cloning code usually goes wrong; the runner must
 #   pad its history exactly like the training windows, and denormalise with the training statistics.
 # * Next, chapter 5 runs such policies in closed loop on YCB objects they have never seen.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** The current image seems to say where the object is. Why does the policy read 16 steps of history, and
+# what did the paper measure with fewer?
+#
+# ### BEGIN ANSWER
+# A single frame does not say which phase the motion is in (descending, closing or lifting), how fast the arm
+# moves, or where the object was before the hand covered it. The paper's appendix table: with C = 4 the zero-shot
+# rate at 250 demos falls to 22 % from 57 % with C = 16, and C = 8 gives 39 %.
+# ### END ANSWER
+#
+# **Q2.** Why are the padded steps at the end of an episode masked out of the L1 loss instead of trained on as
+# repeated final actions?
+#
+# ### BEGIN ANSWER
+# They were never demonstrated: the episode ended. Training on them would teach the policy that near the end of a
+# grasp the arm stands still, pulling every late prediction towards a frozen pose. The mask keeps only real
+# actions in the mean, so short and long episodes teach the same thing per step.
+# ### END ANSWER
+#
+# **Q3.** Why predict absolute joint targets rather than deltas from the current position?
+#
+# ### BEGIN ANSWER
+# A delta chunk is relative to the state at its first step, so an error in one action shifts every later one:
+# errors compound along the chunk. Absolute targets are a fixed goal per step. The paper's appendix measures it:
+# 56.6 % against 29.7 % at 250 demos, 80.0 % against 37.0 % at 2,500.
+# ### END ANSWER
+#
+# **Going further.** Train with C = 2, 8 and 16 on the same cache and compare validation L1 and closed-loop
+# success; train with `--action-mode delta`; double the width (`--preset small`) and see whether 500 demos can use
+# it.

@@ -17,6 +17,13 @@
 # how many; we use 8). A trial succeeds if the gripper holds the object above 0.3 m (its centre of mass) for
 # 5 consecutive control steps before the time limit.
 #
+# **Objectives.** By the end you can run the paper's evaluation protocol, write its closed loop, put an honest
+# interval on a success rate, compare two policies trial by trial, and read a results table for what it can and
+# cannot say.
+#
+# **Prerequisites.** Chapters 3 and 4 (a feature cache and a trained policy; the pipeline makes both), a little
+# statistics (a binomial proportion).
+#
 # **What you implement** — the statistics and bookkeeping that turn trials into a claim:
 # 1. the Wilson interval of a success rate (5.1),
 # 2. the evaluation grid (5.2),
@@ -65,8 +72,10 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     if trials <= 0 or not 0 <= successes <= trials:
         raise ValueError(f"need 0 <= successes <= trials and trials > 0, got {successes}/{trials}")
     ### BEGIN SOLUTION Exercise 5.1: the Wilson score interval of a success rate
-    ## Hint: p = successes / trials; compute the centre and the half-width from the formula above,
-    ## Hint: then clip to [0, 1] (rounding can push an end a hair outside).
+    ## Hint: the Wilson interval inverts the normal test for a proportion, so it never leaves [0, 1] and is not
+    ## Hint: zero-width at 0 or n.
+    ## Code hint: p = successes / trials; compute the centre and the half-width from the formula above,
+    ## Code hint: then clip to [0, 1] (rounding can push an end a hair outside).
     p = successes / trials
     denom = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denom
@@ -88,8 +97,9 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
 def grid_placements(seed: int) -> list[tuple[float, float, float]]:
     """The 16 (x, y, yaw) placements of the paper's 4x4 evaluation grid."""
     ### BEGIN SOLUTION Exercise 5.2: the 4x4 evaluation grid with seeded yaws
-    ## Hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
-    ## Hint: draw all 16 yaws at once with rng.uniform(0.0, 2 * np.pi, size=16).
+    ## Hint: the same 16 (x, y) points for every object, with yaws drawn once, in order, from the seed.
+    ## Code hint: itertools.product(GRID_OFFSETS, GRID_OFFSETS) gives (x, y) with x in the outer loop;
+    ## Code hint: draw all 16 yaws at once with rng.uniform(0.0, 2 * np.pi, size=16).
     rng = np.random.default_rng(seed)
     yaws = rng.uniform(0.0, 2 * np.pi, size=len(GRID_OFFSETS) ** 2)
     return [(x, y, float(yaw)) for (x, y), yaw in zip(itertools.product(GRID_OFFSETS, GRID_OFFSETS), yaws)]
@@ -111,8 +121,9 @@ def action_at(t: int, chunks: list[np.ndarray], execute_steps: int) -> np.ndarra
     if execute_steps < 1:
         raise ValueError(f"execute_steps must be >= 1, got {execute_steps}")
     ### BEGIN SOLUTION Exercise 5.3: which action of which chunk runs at step t
-    ## Hint: the chunk index is t // execute_steps, the index inside it t % execute_steps.
-    ## Hint: raise IndexError if that chunk has not been predicted, ValueError if execute_steps > K.
+    ## Hint: a new chunk starts every execute_steps steps; inside it, the offset since that start picks the action.
+    ## Code hint: the chunk index is t // execute_steps, the index inside it t % execute_steps.
+    ## Code hint: raise IndexError if that chunk has not been predicted, ValueError if execute_steps > K.
     i, j = divmod(t, execute_steps)
     if i >= len(chunks):
         raise IndexError(f"step {t} needs chunk {i}, but only {len(chunks)} chunks were predicted")
@@ -140,8 +151,10 @@ def rollout(policy, reset, step, history: int, execute_steps: int, max_steps: in
     """One closed-loop trial: {"success": bool, "steps": steps taken, "actions": the actions sent, in order,
     "windows": the window the policy read at each replanning step}. `policy(window) -> (K, action_dim)`."""
     ### BEGIN SOLUTION Exercise 5.4: the closed-loop rollout (history padding, replanning, the time limit)
-    ## Hint: keep every observation in a list; the window is the last `history` of them, padded at the front
-    ## Hint: with observations[0] while the list is shorter. Ask the policy when t % execute_steps == 0.
+    ## Hint: the policy always reads the last C steps (padded at the start), but asks for a new chunk only when one
+    ## Hint: ends.
+    ## Code hint: keep every observation in a list; the window is the last `history` of them, padded at the front
+    ## Code hint: with observations[0] while the list is shorter. Ask the policy when t % execute_steps == 0.
     observations = [reset()]
     chunks, actions, windows = [], [], []
     success, steps = False, 0
@@ -182,7 +195,8 @@ def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
     if not episodes:
         raise ValueError("no episodes to aggregate")
     ### BEGIN SOLUTION Exercise 5.5: per-object success and the mean over objects
-    ## Hint: group the successes by object_id (a defaultdict(list)), average each group, then average the groups.
+    ## Hint: average within each object first, then over objects, so every object weighs the same.
+    ## Code hint: group the successes by object_id (a defaultdict(list)), average each group, then average the groups.
     groups: dict[str, list[bool]] = defaultdict(list)
     for episode in episodes:
         groups[episode["object_id"]].append(bool(episode["success"]))
@@ -203,7 +217,8 @@ def aggregate_results(episodes: list[dict]) -> tuple[dict[str, float], float]:
 def paired_difference(episodes_a: list[dict], episodes_b: list[dict]) -> tuple[float, int, int]:
     """(mean success of A minus B in percentage points over shared trials, #A-only successes, #B-only successes)."""
     ### BEGIN SOLUTION Exercise 5.6: the paired difference between two policies on the same trials
-    ## Hint: key each episode by (object_id, placement); use only keys present in both; raise ValueError if none.
+    ## Hint: compare the two policies trial by trial, on the trials both ran, not their overall rates.
+    ## Code hint: key each episode by (object_id, placement); use only keys present in both; raise ValueError if none.
     a = {(e["object_id"], e["placement"]): bool(e["success"]) for e in episodes_a}
     b = {(e["object_id"], e["placement"]): bool(e["success"]) for e in episodes_b}
     shared = sorted(a.keys() & b.keys())
@@ -509,3 +524,43 @@ if __name__ == "__main__":
 #   the noise. The paper's 65 objects shrink that to ~5.
 # - Try: change `execute_steps` (1, 4, 8, 16) with `lego-min eval --execute-steps N`; evaluate on the training
 #   toys (`--objects toys`) to see the in-distribution rate the zero-shot number should be compared with.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why tune on the validation toys and measure ycb16 only once, for the final choice?
+#
+# ### BEGIN ANSWER
+# With 256 trials, a success rate carries a 95 % interval of about +-6 points. Choosing among many variants by
+# their ycb16 numbers picks the one that was luckiest on those trials: the reported number would be biased upward
+# and would not hold on a fresh evaluation. The validation toys are never trained on and never reported as the
+# result, so they can absorb that selection.
+# ### END ANSWER
+#
+# **Q2.** Two poolings have overlapping Wilson intervals. Does that mean they are not different? Why is the paired
+# difference tighter?
+#
+# ### BEGIN ANSWER
+# No: overlapping intervals are a weak test. Both policies run the same objects at the same placements, and some
+# trials are hard for every policy (an object far from the arm, a flat one). The paired difference compares them
+# trial by trial, so that shared difficulty cancels and the interval of the difference is narrower than the two
+# intervals side by side suggest.
+# ### END ANSWER
+#
+# **Q3.** Why does replanning every 4 steps do worse than every 8 here (16.7 % against 33.3 % on the validation
+# toys), when reacting more often sounds better?
+#
+# ### BEGIN ANSWER
+# Each replan is a fresh prediction from a slightly different window. If a small policy's successive predictions
+# disagree by a centimetre or two (its closed-loop grasp error is 3-4 cm on new toys, chapter 5's ladder),
+# replanning often switches between them before the hand gets anywhere, and the hand hovers above the object;
+# executing more of each chunk commits to one plan. That is our reading of the measurement, not a measurement of
+# the chunks themselves: compare successive chunks of one trial to test it. Every 16 steps (27.1 %) commits too
+# long to correct anything; 8 is the balance here.
+# ### END ANSWER
+#
+# **Going further.** Evaluate the course policy on its training toys (`--objects toys`) for the in-distribution
+# rate; run the validation toys with `--execute-steps 1, 4, 8, 16`; collect a second set of demos of new toys and
+# ask whether more toys or more demos per toy moves the validation rate (chapter 6).

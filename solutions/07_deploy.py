@@ -28,6 +28,13 @@
 # | the gripper opening in metres | DROID reports 0 (open) to 1 (closed) | `droid_observation`, `droid_command` |
 # | a wrong command costs a reset | a wrong command can hit the table | joint limits, velocity clamp, workspace box |
 #
+# **Objectives.** By the end you can serve a checkpoint over a websocket in openpi's format, drive a robot (the
+# simulator here, a DROID Franka in the same code) from it, and keep every command inside joint, velocity and
+# workspace limits, holding the arm when an answer is late.
+#
+# **Prerequisites.** Chapter 5's checkpoint (or the smoke one the chapter trains), rigid transforms (chapter
+# 2), a little networking (a socket, a request and its reply).
+#
 # **What you implement**
 # 1. the wire format's numpy arrays, out (7.1) and back (7.2),
 # 2. the server's history buffer, padded at the start like training windows (7.3),
@@ -66,8 +73,10 @@ def pack_array(obj):
     if isinstance(obj, (np.ndarray, np.generic)) and obj.dtype.kind in ("V", "O", "c"):
         raise ValueError(f"arrays of dtype {obj.dtype} cannot be sent")
     ### BEGIN SOLUTION Exercise 7.1: encode numpy arrays and scalars as openpi's msgpack maps
-    ## Hint: arrays: {b"__ndarray__": True, b"data": obj.tobytes(), b"dtype": obj.dtype.str, b"shape": obj.shape}
-    ## Hint: scalars (np.generic): {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
+    ## Hint: an array travels as its raw bytes plus what rebuilds it: dtype and shape; a numpy scalar as its value
+    ## Hint: and dtype.
+    ## Code hint: arrays: {b"__ndarray__": True, b"data": obj.tobytes(), b"dtype": obj.dtype.str, b"shape": obj.shape}
+    ## Code hint: scalars (np.generic): {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
     if isinstance(obj, np.ndarray):
         return {b"__ndarray__": True, b"data": np.ascontiguousarray(obj).tobytes(), b"dtype": obj.dtype.str,
                 b"shape": list(obj.shape)}
@@ -80,8 +89,9 @@ def pack_array(obj):
 def unpack_array(obj: dict):
     """openpi's msgpack maps -> numpy arrays and scalars; any other map unchanged."""
     ### BEGIN SOLUTION Exercise 7.2: decode openpi's msgpack maps back to numpy
-    ## Hint: np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=tuple(obj[b"shape"]))
-    ## Hint: a scalar: np.dtype(obj[b"dtype"]).type(obj[b"data"])
+    ## Hint: the inverse of 7.1: rebuild the array from bytes, dtype and shape; leave other values alone.
+    ## Code hint: np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=tuple(obj[b"shape"]))
+    ## Code hint: a scalar: np.dtype(obj[b"dtype"]).type(obj[b"data"])
     if b"__ndarray__" in obj:
         return np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=tuple(obj[b"shape"]))
     if b"__npgeneric__" in obj:
@@ -135,7 +145,8 @@ class History:
         if not self.items:
             raise ValueError("the history is empty: append the episode's first observation before asking for a window")
         ### BEGIN SOLUTION Exercise 7.3: the history window, padded at the start with the first item
-        ## Hint: while fewer than `length` items have come, repeat self.items[0] in front of them
+        ## Hint: the policy was trained on C consecutive steps; before C steps exist, repeat the first one in front.
+        ## Code hint: while fewer than `length` items have come, repeat self.items[0] in front of them
         pad = self.length - len(self.items)
         return [self.items[0]] * pad + list(self.items)
         ### END SOLUTION
@@ -163,7 +174,8 @@ def clamp_step(command: np.ndarray, previous: np.ndarray, max_step: float) -> tu
     """(the command with each joint at most max_step from previous, the indices of the joints it changed)."""
     command, previous = np.asarray(command, float), np.asarray(previous, float)
     ### BEGIN SOLUTION Exercise 7.4: clip each joint to previous +- max_step; report the joints that moved
-    ## Hint: np.clip(command, previous - max_step, previous + max_step); compare with the command to find the moved ones
+    ## Hint: no joint may move more than max_step from where it is now; clip, and say which joints were clipped.
+    ## Code hint: np.clip(command, previous - max_step, previous + max_step); compare with the command to find the moved ones
     clamped = np.clip(command, previous - max_step, previous + max_step)
     return clamped, [int(j) for j in np.flatnonzero(np.abs(clamped - command) > 1e-12)]
     ### END SOLUTION
@@ -190,7 +202,8 @@ PANDA_DH = ((0.0, 0.333, 0.0), (0.0, 0.0, -np.pi / 2), (0.0, 0.316, np.pi / 2), 
 def dh_link(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """The 4x4 transform of one link in the modified (Craig) Denavit-Hartenberg convention."""
     ### BEGIN SOLUTION Exercise 7.5: one link's modified DH transform
-    ## Hint: write the matrix above with ca, sa, ct, st = cos(alpha), sin(alpha), cos(theta), sin(theta)
+    ## Hint: one modified-DH link is a rotation and a translation about x (alpha, a), then about z (theta, d).
+    ## Code hint: write the matrix above with ca, sa, ct, st = cos(alpha), sin(alpha), cos(theta), sin(theta)
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
     return np.array([[ct, -st, 0.0, a], [st * ca, ct * ca, -sa, -d * sa], [st * sa, ct * sa, ca, d * ca], [0.0, 0.0, 0.0, 1.0]])
     ### END SOLUTION
@@ -220,8 +233,9 @@ def workspace_violation(joints, low, high) -> str | None:
     from lego_min.deploy.kinematics import panda_tcp_position
 
     ### BEGIN SOLUTION Exercise 7.6: the TCP of the command, checked against the box, axis by axis
-    ## Hint: tcp = panda_tcp_position(joints); for each axis i in "xyz" compare tcp[i] with low[i] and high[i]
-    ## Hint: say e.g. "z 0.031 m is below 0.05 m" for the first axis that fails
+    ## Hint: forward kinematics gives where the command would put the hand; refuse it if any axis leaves the box.
+    ## Code hint: tcp = panda_tcp_position(joints); for each axis i in "xyz" compare tcp[i] with low[i] and high[i]
+    ## Code hint: say e.g. "z 0.031 m is below 0.05 m" for the first axis that fails
     tcp = panda_tcp_position(joints)
     for i, axis in enumerate("xyz"):
         if tcp[i] < low[i]:
@@ -256,7 +270,8 @@ def watchdog_reason(observation_age_s: float, reply_s: float | None, max_observa
     """None to execute the policy's command; else why the robot must hold this step. reply_s is None when
     no answer has come at all."""
     ### BEGIN SOLUTION Exercise 7.7: hold when the observation is stale or the answer late or missing
-    ## Hint: check the observation first (a stale observation is not even sent), then the reply
+    ## Hint: a stale observation is not even sent; a late or missing answer means holding still.
+    ## Code hint: check the observation first (a stale observation is not even sent), then the reply
     if observation_age_s > max_observation_age_s:
         return f"observation {observation_age_s:.3f} s old (limit {max_observation_age_s} s)"
     if reply_s is None:
@@ -435,3 +450,37 @@ if __name__ == "__main__":
 # * The numbers a real robot would change: latency (a GPU server across a network instead of localhost),
 #   masks (a detector instead of the simulator), and the camera images themselves (real ZEDs, calibrated by
 #   hand). The paper's 66.67 % on a real Franka came with all three.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+#
+# **Q1.** Why does the server keep the history window, and what must the robot do so that it stays correct?
+#
+# ### BEGIN ANSWER
+# The C-step history is part of the model's input contract, like its normalisation: it belongs with the model, and
+# the robot client stays tiny (openpi's design). It is only correct if it holds consecutive control steps, so the
+# robot must send an observation every control step, also when it still executes the previous chunk, and reset the
+# episode at its start.
+# ### END ANSWER
+#
+# **Q2.** The policy was trained on smooth demos. Why clamp its commands' velocity on the robot side anyway?
+#
+# ### BEGIN ANSWER
+# Trained behaviour says nothing about inputs the policy never saw: a new object, a reflection, a missing mask can
+# produce any output, and a fresh chunk can jump away from the previous one. The clamp, the joint limits and the
+# workspace box hold whatever the model answers, and they are simple enough to check by hand.
+# ### END ANSWER
+#
+# **Q3.** A reply arrives 300 ms late. Why hold still rather than execute it?
+#
+# ### BEGIN ANSWER
+# It was computed for the observation the robot had when it asked, and the world and the arm have moved since.
+# Executing a stale plan is acting on wrong information; holding for a step costs a little time and nothing else.
+# The watchdog (7.7) does exactly that.
+# ### END ANSWER
+#
+# **Going further.** Serve a policy on one machine and run `lego-min deploy --robot sim` on another; tighten the
+# velocity clamp (`SafetyLimits.max_step_rad`) until it changes outcomes; replace the colour segmenter by a
+# detector and SAM 2 (the paper's set-up) behind the same `--segmenter` interface.

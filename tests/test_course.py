@@ -260,3 +260,20 @@ def test_a_stuck_student_runs_chapter_1_with_lego_reference(tmp_path):
     assert helped.returncode == 0, helped.stderr[-2000:]
     assert "LEGO_REFERENCE: exercise 1.3 is not solved yet" in helped.stderr
     assert (tmp_path / "ch01" / "toys" / "gallery.png").exists()
+
+
+@pytest.mark.parametrize("solution", sorted(p.name for p in (REPO_ROOT / "solutions").glob("[0-9][0-9]_*.py")))
+def test_every_chapter_follows_the_template(solution):
+    """Issue 11: one template: objectives, prerequisites, the exercises, 2-4 written questions with answers in the
+    solutions (never in the student's chapter), and where to go further."""
+    from lego_min.course.build import ANSWER_PLACEHOLDER, build_chapter
+
+    text = (REPO_ROOT / "solutions" / solution).read_text()
+    for part in ("**Objectives.**", "**Prerequisites.**", "## Questions", "**Going further.**"):
+        assert part in text, f"{solution} has no {part}"
+    questions = text.split("## Questions", 1)[1]
+    n = questions.count("# ### BEGIN ANSWER")
+    assert 2 <= n <= 4 and n == questions.count("**Q")
+    student = build_chapter(REPO_ROOT / "solutions" / solution)
+    assert "BEGIN ANSWER" not in student and student.count(ANSWER_PLACEHOLDER) == n
+    assert "## Code hint:" not in student and "## Hint:" in student

@@ -3,12 +3,16 @@
 In `solutions/NN_slug.py` an exercise is a region inside a function:
 
     ### BEGIN SOLUTION Exercise 1.2: sample a point uniformly inside a ring's wall
-    ## Hint: lines starting with a double hash are kept for the student.
+    ## Hint: the idea, kept in the student's chapter.
+    ## Code hint: how to write it; not in the chapter, revealed one line at a time by `lego-min hint 1.2`.
     ...the reference answer...
     ### END SOLUTION
 
-The student version keeps the hint lines and replaces the rest of the region with
+The student version keeps the `## Hint:` lines and replaces the rest of the region with
 `raise NotImplementedError("Exercise 1.2: sample a point uniformly inside a ring's wall")`.
+
+Written questions live in markdown cells; their answers, between `# ### BEGIN ANSWER` and `# ### END ANSWER`,
+stay in the solutions and become a line to write on in the student's chapter.
 """
 
 from __future__ import annotations
@@ -26,7 +30,11 @@ CHAPTERS_DIR = REPO_ROOT / "chapters"
 _BEGIN = re.compile(r"^(?P<indent>\s*)### BEGIN SOLUTION(?P<rest>.*)$")
 _END = re.compile(r"^\s*### END SOLUTION\s*$")
 _EXERCISE = re.compile(r"^\s*Exercise (?P<id>\d+\.\d+):\s*(?P<task>\S.*?)\s*$")
-_HINT = re.compile(r"^\s*## ")
+_HINT = re.compile(r"^\s*## Hint:")
+_CODE_HINT = re.compile(r"^\s*## Code hint:\s?(?P<text>.*)$")
+_ANSWER_BEGIN = re.compile(r"^#\s*### BEGIN ANSWER\s*$")
+_ANSWER_END = re.compile(r"^#\s*### END ANSWER\s*$")
+ANSWER_PLACEHOLDER = "# *Your answer:*\n#\n"
 _CHAPTER_FILE = re.compile(r"^(?P<number>\d{2})_[a-z0-9_]+\.py$")
 
 GENERATED_NOTICE = (
@@ -103,7 +111,21 @@ def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[l
     indent = ""
     hints: list[str] = []
     stubs: list[tuple[int, str]] = []  # (line index in out, exercise id) of each unsolved exercise's raise
+    answer_line = None
     for lineno, line in enumerate(text.splitlines(keepends=True), start=1):
+        if _ANSWER_BEGIN.match(line.rstrip("\n")):
+            if answer_line is not None:
+                raise ChapterFormatError(f"{path}:{lineno}: BEGIN ANSWER inside the answer opened at line {answer_line}")
+            answer_line = lineno
+            out.append(ANSWER_PLACEHOLDER)
+            continue
+        if _ANSWER_END.match(line.rstrip("\n")):
+            if answer_line is None:
+                raise ChapterFormatError(f"{path}:{lineno}: END ANSWER without a BEGIN ANSWER")
+            answer_line = None
+            continue
+        if answer_line is not None:
+            continue  # the written answer stays in the solutions
         begin = _BEGIN.match(line.rstrip("\n"))
         if begin:
             if region is not None:
@@ -138,7 +160,26 @@ def _parse(text: str, path: Path, keep: frozenset[str] = frozenset()) -> tuple[l
             hints.append(line)
     if region is not None:
         raise ChapterFormatError(f"{path}:{region.line}: BEGIN SOLUTION for Exercise {region.id} is never closed")
+    if answer_line is not None:
+        raise ChapterFormatError(f"{path}:{answer_line}: BEGIN ANSWER is never closed (# ### END ANSWER)")
     return exercises, _mark_exercise_functions(out, stubs)
+
+
+def code_hints(path: Path) -> dict[str, list[str]]:
+    """{exercise id: its `## Code hint:` lines, in order} of a solution file (what `lego-min hint` reveals)."""
+    hints: dict[str, list[str]] = {}
+    current = None
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        begin = _BEGIN.match(line)
+        if begin:
+            header = _EXERCISE.match(begin["rest"])
+            current = header["id"] if header else None
+            hints.setdefault(current, []) if current else None
+        elif _END.match(line):
+            current = None
+        elif current and _CODE_HINT.match(line):
+            hints[current].append(_CODE_HINT.match(line)["text"])
+    return hints
 
 
 _DEF = re.compile(r"^(?P<indent>\s*)(async\s+)?def\s+\w+")

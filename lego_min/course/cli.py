@@ -117,3 +117,41 @@ def run_grade(argv: list[str], prog: str) -> int:
         args.gradescope.write_text(json.dumps(report.gradescope(), indent=2))
         print(f"\nwrote {args.gradescope}")
     return 0
+
+
+@dataclass
+class Hint:
+    """Reveal the next code-level hint of an exercise; the chapter itself keeps only the idea (`## Hint:`)."""
+
+    exercise: tyro.conf.Positional[str]
+    """the exercise id, e.g. 3.2"""
+    all: bool = False
+    """show every code hint of the exercise at once"""
+
+
+HINTS_SEEN = WORK_DIR / ".hints.json"  # how many code hints of each exercise were shown (git ignores work/)
+
+
+def run_hint(argv: list[str], prog: str) -> int:
+    from lego_min.course.build import code_hints
+    from lego_min.errors import UserError
+
+    args = tyro.cli(Hint, args=argv, prog=prog)
+    number = args.exercise.split(".")[0]
+    files = [f for f in solution_files() if f.name.startswith(f"{int(number):02d}_")] if number.isdigit() else []
+    hints = code_hints(files[0]).get(args.exercise) if files else None
+    if hints is None:
+        raise UserError(f"no exercise {args.exercise!r}: give its id as in the chapter, e.g. `{prog} 3.2`")
+    seen = json.loads(HINTS_SEEN.read_text()) if HINTS_SEEN.exists() else {}
+    shown = len(hints) if args.all else min(len(hints), seen.get(args.exercise, 0) + 1)
+    if not hints:
+        print(f"Exercise {args.exercise} has no code hint: the hint in the chapter is all there is.")
+        return 0
+    for i, text in enumerate(hints[:shown], start=1):
+        print(f"Exercise {args.exercise}, code hint {i} of {len(hints)}: {text}")
+    if shown < len(hints):
+        print(f"(`{prog} {args.exercise}` again for the next one)")
+    seen[args.exercise] = max(shown, seen.get(args.exercise, 0))
+    HINTS_SEEN.parent.mkdir(parents=True, exist_ok=True)
+    HINTS_SEEN.write_text(json.dumps(seen, indent=1))
+    return 0

@@ -250,25 +250,29 @@ def test_valid_sizes_pass_and_come_back_as_floats(ch):
     assert ch.check_primitive_size("cuboid", {"length": 0.28, "width": 0.02, "height": 0.01})  # bounds inclusive
 
 
+BAD_SIZES = [  # (kind, size, what the error must name)
+    ("ring", {"outer_diameter": 0.1, "wall": 0.03, "height": 0.03}, r"primitives\[2\]\.size\.wall.*0\.006.*0\.018"),
+    ("ring", {"outer_diameter": 0.1, "wall": float("nan"), "height": 0.03}, r"primitives\[2\]\.size\.wall"),
+    ("ring", {"outer_diameter": 0.1, "height": 0.03}, r"primitives\[2\]\.size\.wall"),
+    ("sphere", {"diameter": 0.05, "radius": 0.02}, r"primitives\[2\]\.size.*radius"),
+    ("sphere", {"diameter": "5cm"}, r"primitives\[2\]\.size\.diameter"),
+    ("sphere", {"diameter": True}, r"primitives\[2\]\.size\.diameter"),
+    ("cylinder", {"diameter": 0.05, "height": float("inf")}, r"primitives\[2\]\.size\.height"),
+    ("cuboid", {"length": 12.0, "width": 0.03, "height": 0.02}, r"primitives\[2\]\.size\.length.*0\.02.*0\.28"),
+    ("cone", {"diameter": 0.05}, r"primitives\[2\]\.kind.*cuboid.*sphere.*cylinder.*ring"),
+]
+
+
 @pytest.mark.ex1_7
-@pytest.mark.points(2)
-@pytest.mark.parametrize(
-    "kind, size, pattern",
-    [
-        ("ring", {"outer_diameter": 0.1, "wall": 0.03, "height": 0.03}, r"primitives\[2\]\.size\.wall.*0\.006.*0\.018"),
-        ("ring", {"outer_diameter": 0.1, "wall": float("nan"), "height": 0.03}, r"primitives\[2\]\.size\.wall"),
-        ("ring", {"outer_diameter": 0.1, "height": 0.03}, r"primitives\[2\]\.size\.wall"),
-        ("sphere", {"diameter": 0.05, "radius": 0.02}, r"primitives\[2\]\.size.*radius"),
-        ("sphere", {"diameter": "5cm"}, r"primitives\[2\]\.size\.diameter"),
-        ("sphere", {"diameter": True}, r"primitives\[2\]\.size\.diameter"),
-        ("cylinder", {"diameter": 0.05, "height": float("inf")}, r"primitives\[2\]\.size\.height"),
-        ("cuboid", {"length": 12.0, "width": 0.03, "height": 0.02}, r"primitives\[2\]\.size\.length.*0\.02.*0\.28"),
-        ("cone", {"diameter": 0.05}, r"primitives\[2\]\.kind.*cuboid.*sphere.*cylinder.*ring"),
-    ],
-)
-def test_bad_sizes_raise_errors_naming_the_field(ch, kind, size, pattern):
-    with pytest.raises(ValueError, match=pattern):
-        ch.check_primitive_size(kind, size, where="primitives[2]")
+@pytest.mark.points(3)
+def test_bad_sizes_raise_errors_naming_the_field(ch):
+    """Nine bad inputs, one test (3 points): the first case that is not refused as asked is the one reported."""
+    for kind, size, pattern in BAD_SIZES:
+        try:
+            with pytest.raises(ValueError, match=pattern):
+                ch.check_primitive_size(kind, size, where="primitives[2]")
+        except (AssertionError, pytest.fail.Exception) as error:
+            pytest.fail(f"check_primitive_size({kind!r}, {size!r}, where='primitives[2]'): {error}")
 
 
 # --- 1.8 fit to bed -------------------------------------------------------------------------------------

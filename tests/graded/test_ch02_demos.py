@@ -74,6 +74,30 @@ def test_torque_arm_is_the_distance_to_the_closing_line(ch):
 # --- 2.4 grasp candidates -------------------------------------------------------------------------------
 
 
+@pytest.fixture
+def ch_with_reference_tests(ch, monkeypatch):
+    """Chapter 2 with exercises 2.1-2.3 answered by reference code, so 2.4 is graded on its own."""
+    from lego_min.sim.grasps import is_antipodal
+
+    def top_approach(closing, cone_deg=40.0):
+        c = np.asarray(closing, float) / np.linalg.norm(closing)
+        a = np.array([0.0, 0.0, -1.0]) + c[2] * c
+        if np.linalg.norm(a) < 1e-6:
+            return None
+        a /= np.linalg.norm(a)
+        return a if math.degrees(math.acos(np.clip(-a[2], -1, 1))) <= cone_deg else None
+
+    def torque_arm(center_of_mass, grasp_center, closing):
+        c = np.asarray(closing, float) / np.linalg.norm(closing)
+        v = np.asarray(center_of_mass, float) - np.asarray(grasp_center, float)
+        return float(np.linalg.norm(v - np.dot(v, c) * c))
+
+    monkeypatch.setattr(ch, "is_antipodal", is_antipodal)
+    monkeypatch.setattr(ch, "top_approach", top_approach)
+    monkeypatch.setattr(ch, "torque_arm", torque_arm)
+    return ch
+
+
 def _box_pairs(size=(0.04, 0.06, 0.03), z0=0.0):
     half = np.asarray(size) / 2
     middle = np.array([0.0, 0.0, z0 + half[2]])
@@ -82,7 +106,8 @@ def _box_pairs(size=(0.04, 0.06, 0.03), z0=0.0):
 
 @pytest.mark.ex2_4
 @pytest.mark.points(2)
-def test_grasp_candidates_keep_the_pairs_a_top_grasp_can_use(ch):
+def test_grasp_candidates_keep_the_pairs_a_top_grasp_can_use(ch_with_reference_tests):
+    ch = ch_with_reference_tests
     middle, pairs = _box_pairs()
     grasps = ch.grasp_candidates(pairs, middle)
     assert [round(g["width"], 4) for g in grasps] == [0.04, 0.06]  # the vertical pair has no top approach
@@ -99,7 +124,8 @@ def test_grasp_candidates_keep_the_pairs_a_top_grasp_can_use(ch):
 
 @pytest.mark.ex2_4
 @pytest.mark.points(2)
-def test_grasp_candidates_respect_the_table_and_rank_by_torque_arm(ch):
+def test_grasp_candidates_respect_the_table_and_rank_by_torque_arm(ch_with_reference_tests):
+    ch = ch_with_reference_tests
     # a 1 cm thin plate: its midpoint is 5 mm up, the fingertips would reach 5 mm below the table
     middle, pairs = _box_pairs(size=(0.04, 0.06, 0.01))
     assert ch.grasp_candidates(pairs, middle, finger_depth=0.01) == []

@@ -80,6 +80,13 @@ class _Counter:
         return self.t, self.goal is not None and self.t >= self.goal
 
 
+@pytest.fixture
+def ch_with_reference_schedule(ch, monkeypatch):
+    """Chapter 5 with exercise 5.3 answered by reference code, so 5.4 is graded on its own."""
+    monkeypatch.setattr(ch, "action_at", lambda t, chunks, execute_steps: chunks[t // execute_steps][t % execute_steps])
+    return ch
+
+
 def _echo_policy(window):
     """Chunk whose action k is (newest observation in the window, k): the test can see what ran when."""
     return np.array([[window[-1], k] for k in range(8)], dtype=float)
@@ -87,7 +94,8 @@ def _echo_policy(window):
 
 @pytest.mark.ex5_4
 @pytest.mark.points(2)
-def test_rollout_pads_the_history_and_replans_on_schedule(ch):
+def test_rollout_pads_the_history_and_replans_on_schedule(ch_with_reference_schedule):
+    ch = ch_with_reference_schedule
     world = _Counter()
     trial = ch.rollout(_echo_policy, world.reset, world.step, history=4, execute_steps=3, max_steps=10)
     assert trial["success"] is False and trial["steps"] == 10 and len(trial["actions"]) == 10
@@ -103,7 +111,8 @@ def test_rollout_pads_the_history_and_replans_on_schedule(ch):
 
 @pytest.mark.ex5_4
 @pytest.mark.points(1)
-def test_rollout_stops_at_success_and_the_time_limit(ch):
+def test_rollout_stops_at_success_and_the_time_limit(ch_with_reference_schedule):
+    ch = ch_with_reference_schedule
     world = _Counter(goal=5)
     trial = ch.rollout(_echo_policy, world.reset, world.step, history=2, execute_steps=4, max_steps=50)
     assert trial["success"] is True and trial["steps"] == 5 and len(world.sent) == 5
