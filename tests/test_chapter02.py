@@ -13,7 +13,7 @@ from _chapter_run import run_chapter_script
 @pytest.mark.slow
 def test_chapter02_quick_run_writes_a_readable_dataset(tmp_path):
     result = run_chapter_script("02_demos.py", tmp_path, timeout=300)
-    assert "matches lego_min.sim.evaluation_grid: True" in result.stdout
+    assert "width 4.0 cm" in result.stdout and "width 6.0 cm" in result.stdout  # exercise 2.4 on a box
     out = tmp_path / "ch02"
     from lego_min.sim.dataset import DemoDataset
 
