@@ -204,3 +204,17 @@ def test_a_bug_keeps_its_traceback(monkeypatch, capsys):
     monkeypatch.setattr(lego_min.toys.cli, "run", broken)
     with pytest.raises(KeyError):
         main(["toys"])
+
+
+def test_a_truncated_training_state_is_named_with_the_way_out(tmp_path):
+    from test_policy import tiny_train_config
+
+    from lego_min.errors import UserError
+    from lego_min.policy import synthetic_features, train
+
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    last = train(tiny_train_config(tmp_path, steps=4), source=source)
+    state = last / "training_state.pt"
+    state.write_bytes(state.read_bytes()[:100])  # a copy cut short
+    with pytest.raises(UserError, match="training_state.pt cannot be read.*--resume-from"):
+        train(tiny_train_config(tmp_path, resume=True, steps=8), source=source)
