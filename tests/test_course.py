@@ -277,3 +277,15 @@ def test_every_chapter_follows_the_template(solution):
     student = build_chapter(REPO_ROOT / "solutions" / solution)
     assert "BEGIN ANSWER" not in student and student.count(ANSWER_PLACEHOLDER) == n
     assert "## Code hint:" not in student and "## Hint:" in student
+
+
+def test_every_exercise_is_worth_three_points():
+    """Issue 11: one point scale, so chapter totals compare: each exercise's graded tests add up to 3 points."""
+    import collections
+    import re
+
+    for path in sorted((REPO_ROOT / "tests" / "graded").glob("test_ch*.py")):
+        points = collections.Counter()
+        for exercise, value in re.findall(r"@pytest.mark.(ex\d+_\d+)\s*\n@pytest.mark.points\((\d+)\)", path.read_text()):
+            points[exercise] += int(value)
+        assert points and set(points.values()) == {3}, f"{path.name}: {dict(points)}"

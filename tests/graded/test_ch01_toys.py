@@ -43,7 +43,7 @@ def test_sphere_points_stay_inside(ch):
 
 
 @pytest.mark.ex1_1
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_sphere_points_uniform_in_volume(ch):
     pts = _draw(ch.sample_point_in_sphere, 0.08, seed=1)
     r = np.linalg.norm(pts, axis=1)
@@ -68,7 +68,7 @@ def test_sphere_sampler_uses_the_rng(ch):
 
 
 @pytest.mark.ex1_2
-@pytest.mark.points(1)
+@pytest.mark.points(2)
 def test_cylinder_points_stay_inside(ch):
     pts = _draw(ch.sample_point_in_cylinder, 0.07, 0.12)
     assert np.all(np.linalg.norm(pts[:, :2], axis=1) <= 0.035 + 1e-12), "a point is outside the radius"
@@ -76,7 +76,7 @@ def test_cylinder_points_stay_inside(ch):
 
 
 @pytest.mark.ex1_2
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_cylinder_points_uniform_in_volume(ch):
     pts = _draw(ch.sample_point_in_cylinder, 0.07, 0.12, seed=2)
     r = np.linalg.norm(pts[:, :2], axis=1)
@@ -91,7 +91,7 @@ def test_cylinder_points_uniform_in_volume(ch):
 
 
 @pytest.mark.ex1_3
-@pytest.mark.points(1)
+@pytest.mark.points(2)
 def test_ring_points_stay_inside_the_wall(ch):
     pts = _draw(ch.sample_point_in_ring, 0.2, 0.006, 0.06)
     r = np.linalg.norm(pts[:, :2], axis=1)
@@ -101,7 +101,7 @@ def test_ring_points_stay_inside_the_wall(ch):
 
 
 @pytest.mark.ex1_3
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_ring_points_uniform_in_the_wall(ch):
     # A thick ring (outer radius 3 cm, wall 1.8 cm) makes a wrong radius law obvious: drawing r uniformly
     # in [inner, outer] leaves 60% of the points below the half-area radius instead of 50%.
@@ -121,7 +121,7 @@ def test_ring_points_uniform_in_the_wall(ch):
 
 
 @pytest.mark.ex1_4
-@pytest.mark.points(1)
+@pytest.mark.points(2)
 def test_rotation_is_a_canonical_unit_quaternion(ch):
     rng = np.random.default_rng(4)
     qs = np.array([np.asarray(ch.random_rotation_quaternion(rng), dtype=float) for _ in range(500)])
@@ -131,7 +131,7 @@ def test_rotation_is_a_canonical_unit_quaternion(ch):
 
 
 @pytest.mark.ex1_4
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_rotations_are_uniform_over_so3(ch):
     rng = np.random.default_rng(5)
     mats = np.array([quaternion_to_matrix(ch.random_rotation_quaternion(rng)) for _ in range(N)])
@@ -154,7 +154,7 @@ def _as_primitives(parts):
 
 
 @pytest.mark.ex1_5
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_compose_first_at_origin_each_centroid_inside_its_parent(ch):
     rng = np.random.default_rng(6)
     kinds_cycle = [["cuboid"] * 5, ["ring", "cuboid", "sphere", "ring", "cylinder"], ["sphere", "ring", "ring"]]
@@ -177,7 +177,7 @@ def test_compose_first_at_origin_each_centroid_inside_its_parent(ch):
 
 
 @pytest.mark.ex1_5
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_compose_parents_uniform_and_rotations_random(ch):
     rng = np.random.default_rng(7)
     last_parent, quats = [], []
@@ -214,7 +214,7 @@ def test_compose_uses_the_given_samplers(ch):
 
 
 @pytest.mark.ex1_6
-@pytest.mark.points(1)
+@pytest.mark.points(2)
 def test_scale_counts_keeps_the_paper_set(ch):
     assert ch.scale_counts(PAPER_COUNTS, 250) == PAPER_COUNTS
     doubled = ch.scale_counts(PAPER_COUNTS, 500)
@@ -222,7 +222,7 @@ def test_scale_counts_keeps_the_paper_set(ch):
 
 
 @pytest.mark.ex1_6
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_scale_counts_largest_remainder(ch):
     # n = 100: exact shares 18.4, 7.2, 8.0, 7.6, 10.8, 14.0, 15.2, 18.8 -> floors sum to 97; the three
     # largest remainders (.8 for 2 and 5, .6 for ring) get one more each.
@@ -241,7 +241,7 @@ def test_scale_counts_largest_remainder(ch):
 
 
 @pytest.mark.ex1_7
-@pytest.mark.points(1)
+@pytest.mark.points(2)
 def test_valid_sizes_pass_and_come_back_as_floats(ch):
     out = ch.check_primitive_size("ring", {"outer_diameter": 0.1, "wall": 0.01, "height": 0.03})
     assert out == {"outer_diameter": 0.1, "wall": 0.01, "height": 0.03}
@@ -264,9 +264,9 @@ BAD_SIZES = [  # (kind, size, what the error must name)
 
 
 @pytest.mark.ex1_7
-@pytest.mark.points(3)
+@pytest.mark.points(1)
 def test_bad_sizes_raise_errors_naming_the_field(ch):
-    """Nine bad inputs, one test (3 points): the first case that is not refused as asked is the one reported."""
+    """Nine bad inputs, one test: the first case that is not refused as asked is the one reported."""
     for kind, size, pattern in BAD_SIZES:
         try:
             with pytest.raises(ValueError, match=pattern):

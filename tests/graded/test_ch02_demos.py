@@ -47,7 +47,7 @@ def test_antipodal_agrees_with_the_library_on_random_pairs(ch):
 
 
 @pytest.mark.ex2_2
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_top_approach_is_perpendicular_downward_and_limited_by_the_cone(ch):
     a = ch.top_approach([1.0, 0.0, 0.0])
     assert np.allclose(a, [0, 0, -1])
@@ -63,7 +63,7 @@ def test_top_approach_is_perpendicular_downward_and_limited_by_the_cone(ch):
 
 
 @pytest.mark.ex2_3
-@pytest.mark.points(1)
+@pytest.mark.points(3)
 def test_torque_arm_is_the_distance_to_the_closing_line(ch):
     assert ch.torque_arm([0.0, 0.5, 0.0], [0, 0, 0], [0, 2.0, 0]) == pytest.approx(0.0, abs=1e-12)
     assert ch.torque_arm([0.03, 0.01, 0.04], [0, 0, 0], [0, 1, 0]) == pytest.approx(0.05)
@@ -123,7 +123,7 @@ def test_grasp_candidates_keep_the_pairs_a_top_grasp_can_use(ch_with_reference_t
 
 
 @pytest.mark.ex2_4
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_grasp_candidates_respect_the_table_and_rank_by_torque_arm(ch_with_reference_tests):
     ch = ch_with_reference_tests
     # a 1 cm thin plate: its midpoint is 5 mm up, the fingertips would reach 5 mm below the table
@@ -141,7 +141,7 @@ def test_grasp_candidates_respect_the_table_and_rank_by_torque_arm(ch_with_refer
 
 
 @pytest.mark.ex2_5
-@pytest.mark.points(1)
+@pytest.mark.points(3)
 def test_pregrasp_backs_off_along_the_approach_axis(ch):
     from scipy.spatial.transform import Rotation
 
@@ -159,7 +159,7 @@ def test_pregrasp_backs_off_along_the_approach_axis(ch):
 
 
 @pytest.mark.ex2_6
-@pytest.mark.points(1)
+@pytest.mark.points(3)
 def test_lift_success_needs_a_held_lift_for_consecutive_steps(ch):
     heights = [0.02, 0.1, 0.25, 0.31, 0.33, 0.34, 0.35, 0.36]
     held = [False, True, True, True, True, True, True, True]
@@ -178,7 +178,7 @@ def test_lift_success_needs_a_held_lift_for_consecutive_steps(ch):
 
 
 @pytest.mark.ex2_7
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_first_k_per_toy_is_nested_and_keeps_order(ch):
     rng = np.random.default_rng(1)
     # 4 toys x 10 demos, interleaved, each toy's demo indices in a shuffled order

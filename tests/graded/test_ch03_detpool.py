@@ -60,7 +60,7 @@ def test_patch_mask_matches_library_row_major(ch):
 
 # ---------------------------------------------------------------------------------------------- 3.2
 @pytest.mark.ex3_2
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_attention_mask_rule_and_no_empty_rows(ch):
     patch_mask = np.array([[True, False, False, True], [False] * 4, [True] * 4])
     allowed = np.asarray(ch.detpool_attention(patch_mask))
@@ -105,7 +105,7 @@ def test_masked_attention_gives_forbidden_keys_no_weight_at_all(ch):
 
 # ---------------------------------------------------------------------------------------------- 3.4
 @pytest.mark.ex3_4
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_masked_mean_pool(ch):
     tokens = torch.arange(24, dtype=torch.float32).reshape(2, 4, 3)
     mask = torch.tensor([[True, False, True, False], [False] * 4])
@@ -140,7 +140,7 @@ def test_invariance_gap_keeps_the_object_patches(ch, vit):
 
 # ---------------------------------------------------------------------------------------------- 3.6
 @pytest.mark.ex3_6
-@pytest.mark.points(1)
+@pytest.mark.points(3)
 def test_box_iou(ch):
     assert ch.box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == pytest.approx(1.0)
     assert ch.box_iou((0, 0, 10, 10), (5, 0, 15, 10)) == pytest.approx(50 / 150)
@@ -150,7 +150,7 @@ def test_box_iou(ch):
 
 # ---------------------------------------------------------------------------------------------- 3.7
 @pytest.mark.ex3_7
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_shift_box_to_exact_iou(ch):
     from lego_min.vision import box_iou
 
@@ -166,7 +166,7 @@ def test_shift_box_to_exact_iou(ch):
 
 # ---------------------------------------------------------------------------------------------- 3.8
 @pytest.mark.ex3_8
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_mae_loss_masked_patches_normalised_pixels(ch):
     torch.manual_seed(0)
     pred, patches = torch.randn(2, 6, 12), torch.rand(2, 6, 12) * 3 + 1

@@ -23,7 +23,7 @@ def test_windows_pad_the_start(ch):
 
 
 @pytest.mark.ex4_1
-@pytest.mark.points(2)
+@pytest.mark.points(1)
 def test_windows_repeat_and_mask_the_end(ch):
     history, chunk, valid = ch.window_indices(5, 4, 4, 3)
     assert np.asarray(history).tolist() == [1, 2, 3, 4]
@@ -56,7 +56,7 @@ def test_normalisation_defaults_to_the_gripper_dimension(ch):
 
 
 @pytest.mark.ex4_3
-@pytest.mark.points(1)
+@pytest.mark.points(3)
 def test_delta_actions(ch):
     actions = np.arange(24, dtype=np.float32).reshape(3, 8)
     state = np.linspace(1, 8, 8).astype(np.float32)
@@ -69,7 +69,7 @@ def test_delta_actions(ch):
 
 
 @pytest.mark.ex4_4
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_step_tokens_concatenate_cameras_and_state(ch):
     torch.manual_seed(0)
     vision, state = torch.randn(2, 5, 2, 6), torch.randn(2, 5, 8)
@@ -87,7 +87,7 @@ def reference_step_tokens(vision, state, feature_norm, mlp):
 
 
 @pytest.mark.ex4_5
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_forward_predicts_a_chunk_from_the_last_token(ch, monkeypatch):
     # graded on its own: the forward pass runs on the reference step tokens, not the student's Exercise 4.4
     monkeypatch.setattr(ch, "step_tokens", reference_step_tokens)
@@ -128,7 +128,7 @@ def test_chunked_l1_loss_ignores_masked_steps_and_has_gradients(ch):
 
 
 @pytest.mark.ex4_7
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_warmup_cosine_schedule(ch):
     assert ch.warmup_cosine(0, 100, 10) == pytest.approx(0.1)
     assert ch.warmup_cosine(4, 100, 10) == pytest.approx(0.5)

@@ -37,7 +37,7 @@ def test_wilson_interval_shrinks_with_trials_and_grows_with_z(ch):
 
 
 @pytest.mark.ex5_2
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_grid_is_the_papers_4x4_with_seeded_yaws(ch):
     grid = ch.grid_placements(seed=3)
     assert len(grid) == 16
@@ -51,7 +51,7 @@ def test_grid_is_the_papers_4x4_with_seeded_yaws(ch):
 
 
 @pytest.mark.ex5_3
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_action_schedule_replans_every_execute_steps(ch):
     chunks = [np.arange(16)[:, None] + 100 * i + np.zeros((16, 8)) for i in range(3)]
     applied = [int(ch.action_at(t, chunks, 4)[0]) for t in range(12)]
@@ -125,7 +125,7 @@ def test_rollout_stops_at_success_and_the_time_limit(ch_with_reference_schedule)
 
 
 @pytest.mark.ex5_5
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_aggregate_is_mean_over_objects(ch):
     episodes = _episodes({"a": [1, 1, 1, 1], "b": [0, 0, 0, 0, 1, 1, 1, 1], "c": [0, 0]})
     per_object, mean = ch.aggregate_results(episodes)
@@ -136,7 +136,7 @@ def test_aggregate_is_mean_over_objects(ch):
 
 
 @pytest.mark.ex5_6
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_paired_difference(ch):
     a = _episodes({"x": [1, 1, 0, 1], "y": [1, 0]})
     b = _episodes({"x": [1, 0, 0, 0], "y": [0, 1], "z": [1]})  # z has no partner: ignored

@@ -34,7 +34,7 @@ def test_pack_array_leaves_other_values_and_refuses_objects(ch):
 
 
 @pytest.mark.ex7_2
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_unpack_array_reads_openpi(ch):
     from openpi_client import msgpack_numpy
 
@@ -46,7 +46,7 @@ def test_unpack_array_reads_openpi(ch):
 
 
 @pytest.mark.ex7_3
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_history_pads_the_start_with_the_first_step(ch):
     h = ch.History(4)
     h.append("a")
@@ -62,7 +62,7 @@ def test_history_pads_the_start_with_the_first_step(ch):
 
 
 @pytest.mark.ex7_4
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_clamp_step(ch):
     previous = np.zeros(7)
     command = np.array([0.1, -0.3, 0.0, 0.2, -0.05, 0.15, 1.0])
@@ -74,7 +74,7 @@ def test_clamp_step(ch):
 
 
 @pytest.mark.ex7_5
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_dh_link_and_forward_kinematics(ch):
     from lego_min.deploy.kinematics import panda_tcp_position
 
@@ -87,7 +87,7 @@ def test_dh_link_and_forward_kinematics(ch):
 
 
 @pytest.mark.ex7_6
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_workspace_violation_names_the_axis(ch):
     low, high = (0.15, -0.45, 0.0), (0.85, 0.45, 0.75)
     assert ch.workspace_violation(REST, low, high) is None
@@ -98,7 +98,7 @@ def test_workspace_violation_names_the_axis(ch):
 
 
 @pytest.mark.ex7_7
-@pytest.mark.points(2)
+@pytest.mark.points(3)
 def test_watchdog(ch):
     assert ch.watchdog_reason(0.01, 0.03, 0.2, 0.25) is None
     assert "observation" in ch.watchdog_reason(0.5, 0.03, 0.2, 0.25)
