@@ -507,7 +507,8 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## Questions
 #
-# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
 #
 # **Q1.** Why does drawing the radius uniformly (r = R * u) not give points uniform in a sphere's volume, and what
 # does it do instead?

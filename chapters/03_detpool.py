@@ -546,7 +546,8 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## Questions
 #
-# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
 #
 # **Q1.** Both DetPool and mean pooling average output tokens. Why does DetPool ignore a distractor next to the
 # target while mean pooling does not?

@@ -404,7 +404,8 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## Questions
 #
-# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
 #
 # **Q1.** The current image seems to say where the object is. Why does the policy read 16 steps of history, and
 # what did the paper measure with fewer?

@@ -416,7 +416,8 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## Questions
 #
-# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
 #
 # **Q1.** Why does the server keep the history window, and what must the robot do so that it stays correct?
 #

@@ -528,7 +528,8 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## Questions
 #
-# Answer each in a few sentences, in the cell below it. The reference answers are in `solutions/`.
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
 #
 # **Q1.** Why tune on the validation toys and measure ycb16 only once, for the final choice?
 #
