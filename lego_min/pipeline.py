@@ -434,6 +434,16 @@ def _same_sizes(recorded: dict, current: dict, step: str) -> bool:
     return bool(recorded) and all(recorded.get(k, LEGACY_VALUES.get(k, current[k])) == current[k] for k in STEP_FIELDS[step])
 
 
+def _only_poolings_added(recorded: dict, current: dict, step: str) -> bool:
+    """This step's settings differ from its record only by poolings added: the existing poolings' caches,
+    policies and evaluations stay valid, and the step only has to make the new ones."""
+    if "poolings" not in STEP_FIELDS[step] or not recorded.get("poolings"):
+        return False
+    others = [k for k in STEP_FIELDS[step] if k != "poolings"]
+    same = all(recorded.get(k, LEGACY_VALUES.get(k, current[k])) == current[k] for k in others)
+    return same and set(recorded["poolings"]) < set(current["poolings"])
+
+
 def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     """Run (or resume) every step of `profile` up to config.until; returns the Run."""
     config = config or PipelineConfig(profile=profile.name)
@@ -458,18 +468,21 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
     (run.root / "steps").mkdir(parents=True, exist_ok=True)
     (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))
     profile_json = json.loads(json.dumps(dataclasses.asdict(profile)))
-    redo, upstream_ran = set(config.redo), False
+    redo, upstream_ran, upstream_fresh = set(config.redo), False, False
     for step in STEPS:
         record = run.record(step)
         changed = record is not None and not _same_sizes(record.get("profile", {}), profile_json, step)
+        grown = changed and _only_poolings_added(record.get("profile", {}), profile_json, step)
         done = record is not None and not changed and _outputs_exist(record)
         if done and step not in redo and not upstream_ran:
             print(f"[{profile.name}] {step}: done ({record['seconds']:.0f} s), skipping")
         else:
-            # fresh: redo from scratch (asked for, its settings changed, or an earlier step changed its inputs);
-            # otherwise an interrupted step resumes from what it left
-            fresh = step in redo or upstream_ran or changed  # changed: this step's own settings differ from its record
+            # fresh: redo from scratch (asked for, its settings changed, or an earlier step was redone from
+            # scratch); otherwise the step resumes from what it left: an interrupted step, or one that only has
+            # poolings to add (`--poolings detpool mean cls attn` after `detpool mean` keeps the first two)
+            fresh = step in redo or upstream_fresh or (changed and not grown)
             upstream_ran = True  # everything after a step that ran depends on it, so runs again too
+            upstream_fresh = upstream_fresh or fresh
             print(f"[{profile.name}] {step} ...", flush=True)
             t0 = time.perf_counter()
             outputs = STEP_FUNCTIONS[step](profile, run, config, fresh)

@@ -188,6 +188,18 @@ def test_a_step_reruns_only_when_a_size_it_depends_on_changes():
     assert not pipeline._same_sizes(course, {**course, "mae_steps": 1}, "pretrain")
 
 
+def test_adding_poolings_keeps_the_ones_already_made():
+    """`--poolings detpool mean cls attn` after a `detpool mean` run trains and evaluates only cls and attn:
+    the existing policies and their (test set) evaluations are resumed, not redone."""
+    two = {**json.loads(json.dumps(pipeline.dataclasses.asdict(pipeline.PROFILES["course"]))), "poolings": ["detpool", "mean"]}
+    four = {**two, "poolings": ["detpool", "mean", "cls", "attn"]}
+    for step in ("features", "train", "eval"):
+        assert not pipeline._same_sizes(two, four, step) and pipeline._only_poolings_added(two, four, step)
+    assert not pipeline._only_poolings_added(four, two, "train")  # removing one is a change
+    assert not pipeline._only_poolings_added(two, {**four, "history": 8}, "train")  # and so is anything else
+    assert not pipeline._only_poolings_added(two, four, "demos")
+
+
 @pytest.mark.sim
 @pytest.mark.slow
 def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp_path_factory, tmp_path):
