@@ -486,7 +486,11 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
             print(f"[{profile.name}] {step} ...", flush=True)
             t0 = time.perf_counter()
             outputs = STEP_FUNCTIONS[step](profile, run, config, fresh)
-            record = {"step": step, "seconds": time.perf_counter() - t0, "outputs": outputs,
+            seconds = time.perf_counter() - t0
+            # a step that only added poolings kept the earlier run's work: its time counts too, so the report
+            # says what the step costs from scratch
+            earlier = record["seconds"] if grown and not fresh else 0.0
+            record = {"step": step, "seconds": earlier + seconds, "seconds_this_run": seconds, "outputs": outputs,
                       "profile": profile_json, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S")}
             run.step_file(step).write_text(json.dumps(record, indent=2))
             print(f"[{profile.name}] {step}: {record['seconds']:.0f} s", flush=True)
