@@ -425,9 +425,13 @@ if __name__ == "__main__":
 #   more demos per toy buy nothing we can measure (the paper's curve: +3 points from 500 to 1,000). The course
 #   profile stays at two demos per toy: four cost twice the collection time for no gain.
 # - *Replanning more or less often*, the four-demo policy unchanged: every 4 steps 16.7 % (3 gained, 11 lost
-#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Replanning
-#   every 4 steps hurts most: successive chunks disagree about where to go, and the hand dithers above the
-#   object instead of descending.
+#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Do
+#   successive chunks disagree? `benchmarks/chunk_consistency.py` compares, at each replanning step, the new
+#   chunk with the part of the previous one that covers the same future steps (TCP positions by forward
+#   kinematics): before the gripper closes they differ by a median 1.0 cm in successful trials and 0.8 cm in
+#   failed ones (90th percentile 2.0 and 2.4 cm; about 2 cm at the first replan, then 0.5-1 cm). The policy
+#   does change its mind by about a centimetre each time, but as much when it succeeds as when it fails, so
+#   this alone does not explain why replanning every 4 steps costs so much: an open question.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -492,8 +496,7 @@ if __name__ == "__main__":
 # *Your answer:*
 #
 #
-# **Q3.** Why does replanning every 4 steps do worse than every 8 here (16.7 % against 33.3 % on the validation
-# toys), when reacting more often sounds better?
+# **Q3.** The validation set is 48 toys with one trial each, not 3 toys with 16 trials each. Why?
 #
 # *Your answer:*
 #

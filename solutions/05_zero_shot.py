@@ -475,9 +475,13 @@ if __name__ == "__main__":
 #   more demos per toy buy nothing we can measure (the paper's curve: +3 points from 500 to 1,000). The course
 #   profile stays at two demos per toy: four cost twice the collection time for no gain.
 # - *Replanning more or less often*, the four-demo policy unchanged: every 4 steps 16.7 % (3 gained, 11 lost
-#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Replanning
-#   every 4 steps hurts most: successive chunks disagree about where to go, and the hand dithers above the
-#   object instead of descending.
+#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Do
+#   successive chunks disagree? `benchmarks/chunk_consistency.py` compares, at each replanning step, the new
+#   chunk with the part of the previous one that covers the same future steps (TCP positions by forward
+#   kinematics): before the gripper closes they differ by a median 1.0 cm in successful trials and 0.8 cm in
+#   failed ones (90th percentile 2.0 and 2.4 cm; about 2 cm at the first replan, then 0.5-1 cm). The policy
+#   does change its mind by about a centimetre each time, but as much when it succeeds as when it fails, so
+#   this alone does not explain why replanning every 4 steps costs so much: an open question.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -550,16 +554,14 @@ if __name__ == "__main__":
 # intervals side by side suggest.
 # ### END ANSWER
 #
-# **Q3.** Why does replanning every 4 steps do worse than every 8 here (16.7 % against 33.3 % on the validation
-# toys), when reacting more often sounds better?
+# **Q3.** The validation set is 48 toys with one trial each, not 3 toys with 16 trials each. Why?
 #
 # ### BEGIN ANSWER
-# Each replan is a fresh prediction from a slightly different window. If a small policy's successive predictions
-# disagree by a centimetre or two (its closed-loop grasp error is 3-4 cm on new toys, chapter 5's ladder),
-# replanning often switches between them before the hand gets anywhere, and the hand hovers above the object;
-# executing more of each chunk commits to one plan. That is our reading of the measurement, not a measurement of
-# the chunks themselves: compare successive chunks of one trial to test it. Every 16 steps (27.1 %) commits too
-# long to correct anything; 8 is the balance here.
+# The claim being tuned is about new *objects*, and objects differ far more from each other than placements of one
+# object do: 3 toys would measure those 3 shapes, and a change that happens to suit them would look like progress.
+# 48 toys for the same 48 trials spread the measurement over shapes, and the staggered placements still visit
+# every cell of the grid three times. The price is that per-object rates are meaningless (one trial each); only
+# the mean and the paired differences are read.
 # ### END ANSWER
 #
 # **Going further.** Evaluate the course policy on its training toys (`--objects toys`) for the in-distribution
