@@ -82,12 +82,14 @@ def main(argv: list[str] | None = None) -> int:
     checkpoint = folder / "policy" / "checkpoints" / "last"
     finished = (checkpoint / "config.json").exists() and json.loads((checkpoint / "config.json").read_text()).get("step") == steps
     if not finished:
+        # resume from the newest saved step; a run killed before its first save starts over
+        saved = any((p / "model.safetensors").exists() for p in (folder / "policy" / "checkpoints").glob("[0-9]*"))
         checkpoint = train(
             TrainConfig(
                 features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
                 policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
                 batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
-                eval_every=max(1, steps // 20), save_every=2000, resume=(folder / "policy" / "checkpoints").exists(),
+                eval_every=max(1, steps // 20), save_every=2000, resume=saved, overwrite=not saved,
                 progress=False,
             )
         )
