@@ -24,35 +24,22 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def trial(env, runner, placement, seed: int, execute_steps: int, max_steps: int) -> dict:
-    """One closed-loop trial (as lego_min.policy.evaluation.run_episode) that keeps every chunk it asks for."""
+    """One closed-loop trial of the evaluation (run_episode, binarised gripper), keeping every chunk it takes."""
     from lego_min.deploy.kinematics import panda_tcp_position
-    from lego_min.policy.evaluation import executed_action
-    from lego_min.policy.evaluation.rollout import to_bool
-    from lego_min.sim.observe import observe
+    from lego_min.policy.evaluation import run_episode
 
-    obs, _ = env.reset(seed=seed, options={"placement": placement})
-    runner.reset()
-    chunks, success, closed_at = [], False, None
-    for t in range(max_steps):
-        observation = observe(env, obs)
-        features = runner.encode({c: observation.rgb[c] for c in runner.cameras}, {c: observation.mask[c] for c in runner.cameras})
-        prediction = np.asarray(runner.act_features(features, observation.state))
-        if t % execute_steps == 0:
-            chunks.append(prediction)
-        action = executed_action(chunks[-1][t % execute_steps], True)
-        if closed_at is None and action[-1] < 0:
-            closed_at = t
-        obs, _, _, truncated, info = env.step(action.astype(np.float32))
-        success = to_bool(info["success"])
-        if success or to_bool(truncated):
-            break
+    chunks = []
+    result = run_episode(env, runner, placement, seed, execute_steps, max_steps, binarize_gripper=True,
+                         on_chunk=lambda t, chunk: chunks.append(chunk))
+    close_step = result.get("close_step")  # 1-based: the step whose action first commanded the gripper closed
+    closed_at = None if close_step is None else close_step - 1
     overlap = len(chunks[0]) - execute_steps
     shifts = []  # (replanning step, median TCP distance over the overlap, cm)
     for i in range(1, len(chunks)):
         before, after = chunks[i - 1][execute_steps:], chunks[i][:overlap]
         gaps = [np.linalg.norm(panda_tcp_position(a[:7]) - panda_tcp_position(b[:7])) for a, b in zip(before, after)]
         shifts.append((i * execute_steps, 100 * float(np.median(gaps))))
-    return {"success": bool(success), "closed_at": closed_at, "shifts": shifts}
+    return {"success": bool(result["success"]), "closed_at": closed_at, "shifts": shifts}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -428,10 +428,15 @@ STEP_FIELDS = {
 LEGACY_VALUES = {"binarize_gripper": False}
 
 
+def _same_field(recorded: dict, current: dict, key: str) -> bool:
+    """The recorded profile has this field's current value (a field it does not know yet counts as equal, unless
+    LEGACY_VALUES says what it was)."""
+    return recorded.get(key, LEGACY_VALUES.get(key, current[key])) == current[key]
+
+
 def _same_sizes(recorded: dict, current: dict, step: str) -> bool:
-    """The recorded profile matches on every field this step depends on (one it does not know yet counts as equal,
-    unless LEGACY_VALUES says what it was)."""
-    return bool(recorded) and all(recorded.get(k, LEGACY_VALUES.get(k, current[k])) == current[k] for k in STEP_FIELDS[step])
+    """The recorded profile matches on every field this step depends on."""
+    return bool(recorded) and all(_same_field(recorded, current, k) for k in STEP_FIELDS[step])
 
 
 def _only_poolings_added(recorded: dict, current: dict, step: str) -> bool:
@@ -439,8 +444,7 @@ def _only_poolings_added(recorded: dict, current: dict, step: str) -> bool:
     policies and evaluations stay valid, and the step only has to make the new ones."""
     if "poolings" not in STEP_FIELDS[step] or not recorded.get("poolings"):
         return False
-    others = [k for k in STEP_FIELDS[step] if k != "poolings"]
-    same = all(recorded.get(k, LEGACY_VALUES.get(k, current[k])) == current[k] for k in others)
+    same = all(_same_field(recorded, current, k) for k in STEP_FIELDS[step] if k != "poolings")
     return same and set(recorded["poolings"]) < set(current["poolings"])
 
 

@@ -174,7 +174,8 @@ def code_hints(path: Path) -> dict[str, list[str]]:
         if begin:
             header = _EXERCISE.match(begin["rest"])
             current = header["id"] if header else None
-            hints.setdefault(current, []) if current else None
+            if current:
+                hints.setdefault(current, [])
         elif _END.match(line):
             current = None
         elif current and _CODE_HINT.match(line):

@@ -136,10 +136,14 @@ def run_hint(argv: list[str], prog: str) -> int:
     from lego_min.course.build import code_hints
     from lego_min.errors import UserError
 
+    from lego_min.course.loader import chapter_path
+
     args = tyro.cli(Hint, args=argv, prog=prog)
     number = args.exercise.split(".")[0]
-    files = [f for f in solution_files() if f.name.startswith(f"{int(number):02d}_")] if number.isdigit() else []
-    hints = code_hints(files[0]).get(args.exercise) if files else None
+    try:
+        hints = code_hints(chapter_path(int(number), "solutions")).get(args.exercise) if number.isdigit() else None
+    except FileNotFoundError:  # no such chapter
+        hints = None
     if hints is None:
         raise UserError(f"no exercise {args.exercise!r}: give its id as in the chapter, e.g. `{prog} 3.2`")
     seen = json.loads(HINTS_SEEN.read_text()) if HINTS_SEEN.exists() else {}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 FORMATS = ("lerobot",)
 
 
@@ -21,9 +23,6 @@ def run(argv: list[str], prog: str) -> int:
         raise UserError(f"unknown export format {argv[0]!r}; choose one of {FORMATS} (e.g. `{prog} lerobot --demos DIR --out DIR`)")
     config = tyro.cli(LeRobotExportConfig, args=argv[1:], prog=f"{prog} lerobot")
     out = export_lerobot(config)
-    info = (out / "meta" / "info.json").read_text()
-    import json
-
-    totals = json.loads(info)
+    totals = json.loads((out / "meta" / "info.json").read_text())
     print(f"wrote {out}: {totals['total_episodes']} episodes, {totals['total_frames']} frames (LeRobot {totals['codebase_version']})")
     return 0

@@ -31,12 +31,13 @@ def placement_dict(placement) -> dict:
 
 def run_episode(
     env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
-    binarize_gripper: bool = False,
+    binarize_gripper: bool = False, on_chunk=None,
 ) -> dict:
     """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
     The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
-    returns is used only at the replanning steps of `chunk_schedule`.
+    returns is used only at the replanning steps of `chunk_schedule`. `on_chunk(t, chunk)`, if given, is
+    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones).
     """
     from lego_min.sim.observe import observe  # the package attribute `observe` can be the submodule
 
@@ -62,6 +63,8 @@ def run_episode(
             chunk = np.asarray(prediction)
             if execute_steps > len(chunk):
                 raise UserError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
+            if on_chunk is not None:
+                on_chunk(t, chunk)
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
