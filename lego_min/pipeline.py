@@ -54,6 +54,7 @@ class Profile:
     grasp_choice: str = "diverse"  # demos: "diverse" (each demo draws among the best grasps) or "best" (lego_min.sim.demos)
     binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
+    approach_cone_deg: float = 40.0  # demos: largest tilt of a grasp's approach from straight down (5: top-down only)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
@@ -151,10 +152,13 @@ class PipelineConfig:
     'oracle' adds the policy that reads the object's true state instead of the cameras (the ladder's first rung)"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
-    grasp_choice: Literal["diverse", "best"] | None = None
-    """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state)"""
+    grasp_choice: Literal["diverse", "best", "canonical"] | None = None
+    """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state;
+    canonical: best, with the closing axis fixed by the object's footprint)"""
     reach_noise: float | None = None
     """override the profile's DART noise (rad) on the training demos' reach; the validation demos stay clean"""
+    approach_cone_deg: float | None = None
+    """override the profile's largest approach tilt from straight down for the demos' grasps (5: top-down only)"""
     demos_per_toy: int | None = None
     """override the profile's demos per toy (the paper's scaling axis); a profile that tops up to a number of
     demos (course: 500) tops up to n_toys x this instead"""
@@ -255,7 +259,7 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
         folder = collect_demos(
             CollectConfig(
                 out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, grasp_choice=profile.grasp_choice,
-                reach_noise=reach_noise,
+                reach_noise=reach_noise, approach_cone_deg=profile.approach_cone_deg,
                 workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
             )
         )
@@ -414,7 +418,8 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "val_demos_per_toy", "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "approach_cone_deg", "val_demos_per_toy",
+              "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
@@ -517,6 +522,10 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         if config.reach_noise < 0:
             raise SystemExit(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
         profile = dataclasses.replace(profile, reach_noise=config.reach_noise)
+    if config.approach_cone_deg is not None:
+        if not 0 < config.approach_cone_deg <= 90:
+            raise SystemExit(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
+        profile = dataclasses.replace(profile, approach_cone_deg=config.approach_cone_deg)
     if config.demos_per_toy is not None:
         if config.demos_per_toy < 1:
             raise SystemExit(f"--demos-per-toy must be >= 1, got {config.demos_per_toy}")

@@ -17,6 +17,7 @@ import trimesh
 
 from lego_min.sim.grasps import (
     GraspConfig,
+    canonical_order,
     first_hits,
     is_antipodal,
     offset_pose,
@@ -63,6 +64,30 @@ def test_box_grasps_fit_the_gripper_and_come_from_above():
     assert best.width == pytest.approx(0.03, abs=2e-3)  # across the thin side
     # fingertips (1 cm past the TCP) stay above the table
     assert all(g.center[2] - 0.010 * abs(g.approach[2]) >= config.table_clearance - 1e-6 for g in grasps)
+
+
+def _horizontal_yaw_deg(vector) -> float:
+    return float(np.degrees(np.arctan2(vector[1], vector[0])) % 180)
+
+
+def test_canonical_order_closes_round_objects_without_turning_the_wrist_and_long_ones_across():
+    # a sphere can be closed along any horizontal axis: the canonical choice is the rest pose's (world y)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.025)
+    ball.apply_translation([0.0, 0.0, 0.025])
+    config = GraspConfig(n_surface_samples=200)
+    yaws = []
+    for seed in range(3):  # the sampler's own best pick depends on the seed; the canonical one does not
+        grasps = sample_grasps(ball, [0, 0, 0.025], config=config, rng=np.random.default_rng(seed))
+        yaws.append(_horizontal_yaw_deg(canonical_order(grasps, ball.vertices, config)[0].closing))
+    assert all(abs(y - 90) < 15 for y in yaws), yaws
+    # a bar turned 30 degrees in the table plane: closed across its short axis whatever the rest pose says
+    bar = trimesh.creation.box((0.12, 0.03, 0.03))
+    bar.apply_transform(trimesh.transformations.rotation_matrix(np.radians(30), [0, 0, 1]))
+    bar.apply_translation([0.0, 0.0, 0.015])
+    grasps = sample_grasps(bar, [0, 0, 0.015], config=config, rng=np.random.default_rng(0))
+    ordered = canonical_order(grasps, bar.vertices, config)
+    assert abs(_horizontal_yaw_deg(ordered[0].closing) - 120) < 10
+    assert sorted(id(g) for g in ordered) == sorted(id(g) for g in grasps)  # a new order, the same candidates
 
 
 def test_too_wide_object_has_no_grasp():
@@ -299,6 +324,16 @@ def test_shards_and_resume_settings_are_checked(tmp_path):
     _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2), toys)  # same settings: resume
     with pytest.raises(ValueError, match="other settings"):
         _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=3), toys)
+    with pytest.raises(ValueError, match="other settings"):  # top-down grasps make other demos
+        _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2, approach_cone_deg=5.0), toys)
+
+
+def test_a_bad_approach_cone_is_refused_before_anything_is_written(tmp_path):
+    from lego_min.sim.collect import CollectConfig, collect_demos
+
+    with pytest.raises(ValueError, match="approach-cone-deg"):
+        collect_demos(CollectConfig(out=tmp_path / "demos", toys="1", approach_cone_deg=0.0))
+    assert not (tmp_path / "demos").exists() or not any((tmp_path / "demos" / "stats").iterdir())
 
 
 def test_extra_demo_jobs_skip_ungraspable_toys_and_have_fixed_ids():

@@ -39,8 +39,12 @@ class CollectConfig:
     seed: int = 0
     max_attempts_per_demo: int = 6
     min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
-    grasp_choice: str = "diverse"  # "diverse" (the paper's varied grasps) or "best" (one grasp per object state)
+    # "diverse" (the paper's varied grasps), "best" (one grasp per object state) or "canonical" (the best after
+    # fixing the closing axis by the object's footprint, lego_min.sim.grasps.canonical_order)
+    grasp_choice: str = "diverse"
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during the reach; labels stay the plan's
+    # largest angle between a grasp's approach and straight down (degrees); 5: top-down grasps only
+    approach_cone_deg: float = GraspConfig.approach_cone_deg
     progress: bool = True
 
 
@@ -158,8 +162,12 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
         raise UserError(f"--grasp-choice {config.grasp_choice!r}: choose one of {GRASP_CHOICES}")
     if config.reach_noise < 0:
         raise UserError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
-    if demo_config is None and (config.grasp_choice, config.reach_noise) != (DemoConfig.grasp_choice, DemoConfig.reach_noise):
-        demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise)
+    if not 0 < config.approach_cone_deg <= 90:
+        raise UserError(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
+    chosen = (config.grasp_choice, config.reach_noise, config.approach_cone_deg)
+    if demo_config is None and chosen != (DemoConfig.grasp_choice, DemoConfig.reach_noise, GraspConfig.approach_cone_deg):
+        demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise,
+                                 grasp=GraspConfig(approach_cone_deg=config.approach_cone_deg))
     toys = resolve_toys(config.toys)
     from lego_min.locks import FolderLock
 
@@ -218,6 +226,8 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
         current["grasp_choice"] = config.grasp_choice
     if config.reach_noise:
         current["reach_noise"] = config.reach_noise
+    if config.approach_cone_deg != GraspConfig.approach_cone_deg:
+        current["approach_cone_deg"] = config.approach_cone_deg
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:

@@ -16,11 +16,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from lego_min.sim.grasps import GraspConfig, Grasp, diverse_order, offset_pose, outside_jaw, sample_grasps
+from lego_min.sim.grasps import GraspConfig, Grasp, canonical_order, diverse_order, offset_pose, outside_jaw, sample_grasps
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
 
-GRASP_CHOICES = ("diverse", "best")
+GRASP_CHOICES = ("diverse", "best", "canonical")
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
 
 
@@ -39,7 +39,9 @@ class DemoConfig:
     max_executions: int = 2  # candidates executed in physics per reset (each one costs a fresh reset)
     # "diverse": each demo of a toy draws among the best candidates, preferring grasp points earlier demos
     # did not use (the paper's diverse grasps); "best": always the best-scoring feasible candidate, so one
-    # object state has one grasp to imitate (a deterministic function a small policy can learn)
+    # object state has one grasp to imitate (a deterministic function a small policy can learn); "canonical":
+    # the best candidate after a bonus for closing along the footprint's short axis (round objects: the rest
+    # pose's closing axis), so that the wrist angle, too, follows from how the object looks (canonical_order)
     grasp_choice: str = "diverse"
     # DART (Laskey et al. 2017): during the reach, execute the plan plus a smooth random joint offset of this
     # size (rad, std) that fades to zero before the pre-grasp, while the recorded actions stay the plan's. The
@@ -294,7 +296,12 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             mesh, com = object_world_mesh(env)
             grasps = sample_grasps(mesh, com, table_z=0.0, config=config.grasp, rng=rng)
             world_from_object = object_pose_matrix(env)
-            ordered = diverse_order(grasps, used_local, world_from_object, rng) if config.grasp_choice == "diverse" else grasps
+            if config.grasp_choice == "diverse":
+                ordered = diverse_order(grasps, used_local, world_from_object, rng)
+            elif config.grasp_choice == "canonical":
+                ordered = canonical_order(grasps, mesh.vertices, config.grasp)
+            else:
+                ordered = grasps
             grasp_seconds = time.perf_counter() - t0
             result = plan_and_execute(env, planner, ordered, config, rng) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
             result.plan_seconds += grasp_seconds

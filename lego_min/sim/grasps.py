@@ -260,7 +260,6 @@ def sample_grasps(
     for i in np.flatnonzero(keep):
         p1, n1 = points[i], normals[i]
         p2 = p1 - width[i] * n1
-        n2 = surface.face_normals[hit_face[i]]
         closing = (p2 - p1) / np.linalg.norm(p2 - p1)
         mid = 0.5 * (p1 + p2)
         # 2) what the fingers really touch: the outermost surface within the open jaw on each side
@@ -289,6 +288,35 @@ def sample_grasps(
             grasps.append(grasp)
     grasps.sort(key=lambda g: -g.score)
     return grasps
+
+
+def footprint_axes(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The horizontal short axis (unit, 3-D) of a point set's footprint, and how elongated it is (0 round .. 1 a line)."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    eigenvalues, eigenvectors = np.linalg.eigh(xy.T @ xy)  # ascending: column 0 is the short axis
+    anisotropy = 1.0 - np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[1], 1e-12))
+    return np.append(eigenvectors[:, 0], 0.0), float(anisotropy)
+
+
+def canonical_order(grasps: list[Grasp], object_points: np.ndarray, config: GraspConfig = GraspConfig(),
+                    weight: float = 1.0) -> list[Grasp]:
+    """Rank candidates by score plus a bonus for closing along the axis a policy can predict from the object's look.
+
+    Among equally good grasps the sampler's pick is arbitrary: a sphere or a square block can be closed along
+    any of several horizontal directions, and the demos then turn the wrist at random between them (measured by
+    benchmarks/grasp_predictability.py: for round footprints the closing axis lies 40 degrees from the
+    footprint's short axis on median, 45 being random). The preferred axis is the footprint's short axis for an
+    elongated object and the rest pose's closing axis (no wrist turn) for a round one, blended by elongation,
+    so one object state has one closing direction to imitate.
+    """
+    short_axis, anisotropy = footprint_axes(object_points)
+    reference = np.asarray(config.closing_reference if config.closing_reference is not None else (0.0, -1.0, 0.0), float)
+    for grasp in grasps:
+        horizontal = grasp.closing * np.array([1.0, 1.0, 0.0])
+        horizontal /= max(np.linalg.norm(horizontal), 1e-9)
+        yaw = anisotropy * np.dot(horizontal, short_axis) ** 2 + (1 - anisotropy) * np.dot(horizontal, reference) ** 2
+        grasp.terms["canonical_yaw"] = float(yaw)
+    return sorted(grasps, key=lambda g: -(g.score + weight * g.terms["canonical_yaw"]))
 
 
 def diverse_order(grasps: list[Grasp], used_local: list[np.ndarray], world_from_object: np.ndarray,

@@ -1,0 +1,126 @@
+"""How predictable is a demo's grasp from what a policy can see? (issue 9, a ladder rung)
+
+The oracle rung gives the policy the object's true centre of mass, extents and footprint axis, yet it grasps
+only a quarter of the validation toys and its wrist ends up 0.6-0.8 rad off the demos'. If the demos' grasp
+(where the hand closes, how the wrist is turned) is not a function of that state, no policy can imitate it
+and an L1 regressor lands between the answers. This script measures, per demo (first frame, object at rest):
+
+- the grasp centre's horizontal offset from the centre of mass (cm);
+- the closing axis' angle to the footprint's short axis, modulo pi (degrees), with the footprint's anisotropy
+  (1 - minor / major spread): a grasp across an elongated footprint is predictable from its axis;
+- for round footprints, the closing axis' angle to the rest pose's closing axis (world y), the choice that turns
+  the wrist least;
+- a nearest-neighbour predictor (training demos -> validation demos, in the oracle's state space) of the
+  closing yaw: its median error says how much of the wrist angle the state decides.
+
+    python benchmarks/grasp_predictability.py --demos data/runs/course-best/demos --val data/runs/course-best/val-demos \
+        --out results/ladder/grasp-predictability-course-best.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.policy.oracle import _pose_matrix, object_state_vector, object_vertices_and_com
+from lego_min.sim.recording import read_json, read_trajectory
+
+
+REST_CLOSING_YAW = float(np.pi / 2)  # the closing axis at the rest pose, world -y, modulo pi
+
+
+def yaw_mod_pi(vector) -> float:
+    """Horizontal direction of a (closing) axis as an angle in [0, pi): the jaw is symmetric."""
+    return float(np.arctan2(vector[1], vector[0]) % np.pi)
+
+
+def angle_between_mod_pi(a, b) -> np.ndarray:
+    """|a - b| for angles defined modulo pi, in [0, pi/2]."""
+    d = np.abs(np.asarray(a) - np.asarray(b)) % np.pi
+    return np.minimum(d, np.pi - d)
+
+
+def demo_rows(dataset_dir: Path) -> list[dict]:
+    """One row per successful demo: the object's state at rest and the grasp the demo executed."""
+    rows = []
+    for record in read_json(dataset_dir / "trajectories.json")["episodes"]:
+        grasp = record.get("info", {}).get("grasp")
+        if not record.get("success") or grasp is None:
+            continue
+        obj = record["env_kwargs"]["obj"]
+        vertices, com_local = object_vertices_and_com(json.dumps(obj, sort_keys=True))
+        trajectory = read_trajectory(dataset_dir, int(record["episode_id"]))
+        pose = _pose_matrix(np.asarray(trajectory["env_states"]["actors"]["target"])[0, :7])
+        state = object_state_vector(pose, vertices, com_local)
+        points = vertices @ pose[:3, :3].T + pose[:3, 3]
+        xy = points[:, :2] - points[:, :2].mean(axis=0)
+        eigenvalues, eigenvectors = np.linalg.eigh(xy.T @ xy)  # ascending: column 0 is the short axis
+        anisotropy = 1.0 - np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[1], 1e-12))
+        center_world = pose[:3, :3] @ np.asarray(grasp["center_object"]) + pose[:3, 3]
+        rows.append({
+            "episode_id": int(record["episode_id"]), "toy_id": record["toy_id"], "state": state,
+            "grasp_offset_cm": float(np.linalg.norm(center_world[:2] - state[:2]) * 100),
+            "closing_yaw": yaw_mod_pi(grasp["closing"]), "short_axis_yaw": yaw_mod_pi(eigenvectors[:, 0]),
+            "anisotropy": float(anisotropy), "rest_axis_yaw": REST_CLOSING_YAW,
+        })
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    off_axis = np.degrees(angle_between_mod_pi([r["closing_yaw"] for r in rows], [r["short_axis_yaw"] for r in rows]))
+    off_rest = np.degrees(angle_between_mod_pi([r["closing_yaw"] for r in rows], [r["rest_axis_yaw"] for r in rows]))
+    elongated = np.array([r["anisotropy"] > 0.3 for r in rows])
+    return {
+        "n": len(rows),
+        "grasp_offset_cm_median": round(float(np.median([r["grasp_offset_cm"] for r in rows])), 2),
+        "closing_vs_short_axis_deg_median": round(float(np.median(off_axis)), 1),
+        "closing_vs_short_axis_deg_median_elongated": round(float(np.median(off_axis[elongated])), 1) if elongated.any() else None,
+        "closing_vs_short_axis_deg_median_roundish": round(float(np.median(off_axis[~elongated])), 1) if (~elongated).any() else None,
+        "closing_vs_rest_axis_deg_median_roundish": round(float(np.median(off_rest[~elongated])), 1) if (~elongated).any() else None,
+        "n_elongated": int(elongated.sum()),
+        "share_within_15deg_of_short_axis": round(float(np.mean(off_axis < 15)), 3),
+    }
+
+
+def nearest_neighbour_yaw_error(train: list[dict], val: list[dict], k: int = 5) -> dict:
+    """Predict each validation demo's closing yaw from its k nearest training demos (state space, metres)."""
+    features = lambda rows: np.stack([np.concatenate([r["state"][:6], 0.05 * r["state"][6:]]) for r in rows])  # noqa: E731
+    train_x, val_x = features(train), features(val)
+    train_yaw = np.array([r["closing_yaw"] for r in train])
+    errors = []
+    for x, row in zip(val_x, val):
+        nearest = np.argsort(np.linalg.norm(train_x - x, axis=1))[:k]
+        doubled = 2 * train_yaw[nearest]  # average axes (mod pi) on the doubled-angle circle
+        predicted = (np.arctan2(np.sin(doubled).mean(), np.cos(doubled).mean()) / 2) % np.pi
+        errors.append(float(angle_between_mod_pi(predicted, row["closing_yaw"])))
+    errors = np.degrees(errors)
+    chance = np.degrees(np.pi / 4)  # the median error of a uniformly random axis
+    return {"k": k, "median_error_deg": round(float(np.median(errors)), 1), "share_within_15deg": round(float(np.mean(errors < 15)), 3),
+            "uniform_guess_median_deg": round(float(chance), 1)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--demos", type=Path, required=True, help="the training demo folder")
+    parser.add_argument("--val", type=Path, required=True, help="the validation toys' demo folder")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    train, val = demo_rows(args.demos), demo_rows(args.val)
+    result = {
+        "command": "python benchmarks/grasp_predictability.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+        "train": summarise(train), "val": summarise(val),
+        "nearest_neighbour_closing_yaw_val": nearest_neighbour_yaw_error(train, val),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
