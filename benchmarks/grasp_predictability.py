@@ -11,7 +11,11 @@ and an L1 regressor lands between the answers. This script measures, per demo (f
 - for round footprints, the closing axis' angle to the rest pose's closing axis (world y), the choice that turns
   the wrist least;
 - a nearest-neighbour predictor (training demos -> validation demos, in the oracle's state space) of the
-  closing yaw: its median error says how much of the wrist angle the state decides.
+  closing yaw: its median error says how much of the wrist angle the state decides;
+- the approach's tilt from straight down, and how well a small MLP fitted on the training demos predicts the
+  arm's joint targets at the grasp (the first closing command) of the validation demos from the object's
+  state, as the TCP distance (cm, forward kinematics) between predicted and demonstrated joints, for all
+  demos and for the top-down ones (tilt < 10 degrees): the part of the oracle's error that is the data's.
 
     python benchmarks/grasp_predictability.py --demos data/runs/course-best/demos --val data/runs/course-best/val-demos \
         --out results/ladder/grasp-predictability-course-best.json
@@ -26,6 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+import torch
+
+from lego_min.deploy.kinematics import panda_tcp_position
 from lego_min.policy.oracle import _pose_matrix, object_state_vector, object_vertices_and_com
 from lego_min.sim.recording import read_json, read_trajectory
 
@@ -61,11 +68,15 @@ def demo_rows(dataset_dir: Path) -> list[dict]:
         eigenvalues, eigenvectors = np.linalg.eigh(xy.T @ xy)  # ascending: column 0 is the short axis
         anisotropy = 1.0 - np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[1], 1e-12))
         center_world = pose[:3, :3] @ np.asarray(grasp["center_object"]) + pose[:3, 3]
+        actions = np.asarray(trajectory["actions"])
+        closing_step = int(np.argmax(actions[:, 7] < 0))  # the first closing command: the arm is at the grasp
         rows.append({
             "episode_id": int(record["episode_id"]), "toy_id": record["toy_id"], "state": state,
             "grasp_offset_cm": float(np.linalg.norm(center_world[:2] - state[:2]) * 100),
             "closing_yaw": yaw_mod_pi(grasp["closing"]), "short_axis_yaw": yaw_mod_pi(eigenvectors[:, 0]),
             "anisotropy": float(anisotropy), "rest_axis_yaw": REST_CLOSING_YAW,
+            "grasp_joints": actions[closing_step, :7].astype(np.float32),
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(-grasp["approach"][2], -1.0, 1.0)))),
         })
     return rows
 
@@ -103,6 +114,48 @@ def nearest_neighbour_yaw_error(train: list[dict], val: list[dict], k: int = 5) 
             "uniform_guess_median_deg": round(float(chance), 1)}
 
 
+def fit_mlp(x: np.ndarray, y: np.ndarray, steps: int = 3000, seed: int = 0):
+    """A 2-layer MLP (256 wide, L1 loss, AdamW) on standardised inputs and targets; returns predict(x)."""
+    torch.manual_seed(seed)
+    x_mean, x_std, y_mean, y_std = x.mean(0), x.std(0) + 1e-6, y.mean(0), y.std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 256), torch.nn.GELU(), torch.nn.Linear(256, 256), torch.nn.GELU(),
+                              torch.nn.Linear(256, y.shape[1]))
+    optimizer = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    inputs, targets = torch.tensor((x - x_mean) / x_std), torch.tensor((y - y_mean) / y_std)
+    for _ in range(steps):
+        batch = torch.randint(0, len(inputs), (64,))
+        loss = (net(inputs[batch]) - targets[batch]).abs().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return lambda q: net(torch.tensor((q - x_mean) / x_std)).detach().numpy() * y_std + y_mean
+
+
+def grasp_joint_regression(train: list[dict], val: list[dict]) -> dict:
+    """TCP error (cm) of the grasp's joint targets predicted from the object's state by an MLP (train -> val)."""
+    state = lambda rows: np.stack([r["state"] for r in rows]).astype(np.float32)  # noqa: E731
+    joints = lambda rows: np.stack([r["grasp_joints"] for r in rows])  # noqa: E731
+    tcp = lambda q: np.stack([panda_tcp_position(row) for row in q])  # noqa: E731
+
+    def tcp_error(predict, rows) -> float:
+        return round(float(np.median(np.linalg.norm(tcp(predict(state(rows))) - tcp(joints(rows)), axis=1)) * 100), 2)
+
+    predict = fit_mlp(state(train), joints(train))
+    top_down_val = [r for r in val if r["tilt_deg"] < 10]
+    mean_joints = joints(train).mean(0)
+    out = {
+        "tilt_deg_median_train": round(float(np.median([r["tilt_deg"] for r in train])), 1),
+        "share_tilted_over_10deg_train": round(float(np.mean([r["tilt_deg"] > 10 for r in train])), 3),
+        "mlp_tcp_error_cm_val": tcp_error(predict, val),
+        "mlp_tcp_error_cm_train": tcp_error(predict, train),
+        "mean_joints_tcp_error_cm_val": tcp_error(lambda x: np.repeat(mean_joints[None], len(x), 0), val),
+        "n_top_down_val": len(top_down_val),
+    }
+    if top_down_val:
+        out["mlp_tcp_error_cm_top_down_val"] = tcp_error(predict, top_down_val)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--demos", type=Path, required=True, help="the training demo folder")
@@ -115,6 +168,7 @@ def main() -> None:
         "command": "python benchmarks/grasp_predictability.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
         "train": summarise(train), "val": summarise(val),
         "nearest_neighbour_closing_yaw_val": nearest_neighbour_yaw_error(train, val),
+        "grasp_joint_regression": grasp_joint_regression(train, val),
         "seconds": round(time.perf_counter() - t0, 1),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
