@@ -432,6 +432,27 @@ if __name__ == "__main__":
 #   failed ones (90th percentile 2.0 and 2.4 cm; about 2 cm at the first replan, then 0.5-1 cm). The policy
 #   does change its mind by about a centimetre each time, but as much when it succeeds as when it fails, so
 #   this alone does not explain why replanning every 4 steps costs so much: an open question.
+- *One closing axis per look of the object* (`--grasp-choice canonical`, `benchmarks/grasp_predictability.py`).
+  A sphere or a square block can be closed along many horizontal axes that score alike, so the best-grasp
+  demos turned the wrist at random between them: for round footprints the closing axis lay a median 48
+  degrees from the rest pose's (45 is random), and predicting it from the five nearest training demos in the
+  oracle's state space missed by 24 degrees. The canonical choice adds a bonus for closing along the
+  footprint's short axis (round objects: the rest pose's axis): 10 degrees from it, a 12-degree
+  nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %), DetPool from 16 to 13 (27.1 %;
+  paired -6.2 points, 95 % CI -18.8 to +6.2). A more predictable wrist alone is not the lever.
+- *Can 500 demos pin the grasp down at all?* The same script fits a small MLP from the object's true state
+  (the oracle's 8 numbers) to the arm's joint targets at the grasp and scores it on the validation demos
+  by forward kinematics: 4.6 cm from the demonstrated TCP on best-grasp demos (1.4 cm on the training
+  demos), 4.5 cm with 1,000 demos, against 9.5 cm for always the mean joints. Its error is larger on
+  the 37 % of demos whose approach tilts more than 10 degrees from vertical (the top-down validation demos:
+  2.5-3.8 cm). A centimetre-precise grasp from a regression of absolute joint angles needs more than 500
+  examples of a 7-joint inverse kinematics: that is the oracle's ceiling, before any vision.
+- *Top-down grasps only* (`--grasp-choice canonical --approach-cone-deg 5`: the approach within 5 degrees of
+  vertical, the paper's teleoperation protocol of "above the grasp, then down"). The MLP's error on the
+  validation demos falls to 3.5 cm (0.9 cm on the training demos); 460 of the 500 demos come from the main
+  pass (the rest are top-ups of toys that can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4
+  points over the best-grasp demos (95 % CI -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing
+  2.9 cm from the centre of mass instead of 4.0.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
