@@ -15,7 +15,8 @@ and an L1 regressor lands between the answers. This script measures, per demo (f
 - the approach's tilt from straight down, and how well a small MLP fitted on the training demos predicts the
   arm's joint targets at the grasp (the first closing command) of the validation demos from the object's
   state, as the TCP distance (cm, forward kinematics) between predicted and demonstrated joints, for all
-  demos and for the top-down ones (tilt < 10 degrees): the part of the oracle's error that is the data's.
+  demos and for the top-down ones (tilt < 10 degrees): the part of the oracle's error that is the data's;
+  horizontally, beside the same MLP asked for the TCP position and the centre of mass plus a constant offset.
 
     python benchmarks/grasp_predictability.py --demos data/runs/course-best/demos --val data/runs/course-best/val-demos \
         --out results/ladder/grasp-predictability-course-best.json
@@ -143,12 +144,24 @@ def grasp_joint_regression(train: list[dict], val: list[dict]) -> dict:
     predict = fit_mlp(state(train), joints(train))
     top_down_val = [r for r in val if r["tilt_deg"] < 10]
     mean_joints = joints(train).mean(0)
+    # the same MLP asked for the grasp's TCP position instead of joint angles, and the rule "the centre of mass
+    # plus the training demos' mean offset": how much of the error the joint space itself adds
+    val_tcp, train_tcp = tcp(joints(val)), tcp(joints(train))
+    predict_tcp = fit_mlp(state(train), train_tcp.astype(np.float32))
+    mean_offset = (train_tcp - state(train)[:, :3]).mean(0)
+
+    def horizontal_cm(predicted: np.ndarray) -> float:
+        return round(float(np.median(np.linalg.norm(predicted[:, :2] - val_tcp[:, :2], axis=1)) * 100), 2)
+
     out = {
         "tilt_deg_median_train": round(float(np.median([r["tilt_deg"] for r in train])), 1),
         "share_tilted_over_10deg_train": round(float(np.mean([r["tilt_deg"] > 10 for r in train])), 3),
         "mlp_tcp_error_cm_val": tcp_error(predict, val),
         "mlp_tcp_error_cm_train": tcp_error(predict, train),
         "mean_joints_tcp_error_cm_val": tcp_error(lambda x: np.repeat(mean_joints[None], len(x), 0), val),
+        "horizontal_cm_val": {"mlp_joints": horizontal_cm(tcp(predict(state(val)))),
+                              "mlp_tcp_position": horizontal_cm(predict_tcp(state(val))),
+                              "center_of_mass_plus_mean_offset": horizontal_cm(state(val)[:, :3] + mean_offset)},
         "n_top_down_val": len(top_down_val),
     }
     if top_down_val:

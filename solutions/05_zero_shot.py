@@ -495,14 +495,24 @@ if __name__ == "__main__":
   by forward kinematics: 4.6 cm from the demonstrated TCP on best-grasp demos (1.4 cm on the training
   demos), 4.5 cm with 1,000 demos, against 9.5 cm for always the mean joints. Its error is larger on
   the 37 % of demos whose approach tilts more than 10 degrees from vertical (the top-down validation demos:
-  2.5-3.8 cm). A centimetre-precise grasp from a regression of absolute joint angles needs more than 500
-  examples of a 7-joint inverse kinematics: that is the oracle's ceiling, before any vision.
+  2.5-3.8 cm). Horizontally, where a finger lands: the MLP's joints put the hand 4.3 cm from the demo's
+  grasp, the same MLP asked for the TCP *position* 3.0 cm, and the plain rule "centre of mass plus the
+  training demos' mean offset" 1.5 cm. The object's state decides the grasp to about 1.5 cm; learning the
+  arm's 7-joint inverse kinematics from 500 examples costs the other 2-3 cm. That is the oracle's ceiling,
+  before any vision, and the same 3-4 cm the closed loop misses by.
 - *Top-down grasps only* (`--grasp-choice canonical --approach-cone-deg 5`: the approach within 5 degrees of
   vertical, the paper's teleoperation protocol of "above the grasp, then down"). The MLP's error on the
-  validation demos falls to 3.5 cm (0.9 cm on the training demos); 460 of the 500 demos come from the main
-  pass (the rest are top-ups of toys that can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4
-  points over the best-grasp demos (95 % CI -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing
-  2.9 cm from the centre of mass instead of 4.0.
+  validation demos falls to 3.5 cm (0.9 cm on the training demos; horizontally 2.9 cm, against 1.4 cm for
+  the centre-of-mass rule); 460 of the 500 demos come from the main pass (the rest are top-ups of toys that
+  can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4 points over the best-grasp demos (95 % CI
+  -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing 2.9 cm from the centre of mass instead of
+  4.0. But the camera policies trained on these demos (the course pipeline's own training,
+  `lego-min pipeline --profile course --root data/runs/course-topdown --grasp-choice canonical
+  --approach-cone-deg 5 --poolings detpool mean`) reach DetPool 13 of 48 (27.1 %; -6.2 points against the
+  best-grasp course run, 95 % CI -20.8 to +8.3) and mean pooling 16 of 48 (33.3 %; +16.7 against its
+  best-grasp run, CI 0.0 to +33.3). We had decided beforehand to adopt these demos only if DetPool did no
+  worse on the validation toys than with the best-grasp demos; it did worse, so the course profile keeps
+  `grasp_choice="best"` and ycb16 was not run for them.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -532,12 +542,17 @@ if __name__ == "__main__":
 # So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
 # or two. It fails the last centimetre: a demo's grasp needs about 5 mm to 1 cm, the policy reaches about
 # 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. Halving
-# the demos halves the success, but doubling them (four per toy) leaves it where it was: at this model and
-# image size, 500 demos are enough data and the last centimetre is lost elsewhere. What this ladder has not
-# tried, and the paper has: a 14 x 14 token grid (224 px images; ours are 128 px, 8 x 8 patches, each about
-# 5 cm wide at the workspace centre, 0.6 m from a camera with a 38 degree field of view, so the position
-# inside a patch must survive mean pooling), a ViT pretrained on real images (MVP), an
-# 86M-parameter policy, and 900 epochs on a GPU. Those are the next rungs, and none fits a CPU session.
+# the demos halves the success, but doubling them (four per toy) leaves it where it was. Where the last
+# centimetres go, the grasp regression above says: the object's state fixes the grasp to about 1.5 cm, and
+# mapping it onto seven absolute joint angles from a few hundred examples adds 2-3 cm on a new object, with
+# the true state as input, before any camera. Making the grasps themselves more predictable (one closing axis
+# per look, top-down only) shrank that error without a closed-loop gain we can tell from noise. What this
+# ladder has not tried: actions in the hand's own space (a TCP pose, with the inverse kinematics in the
+# controller instead of in the network; the paper chose absolute joint angles and measured them against
+# delta joints only), and what the paper has and a CPU session does not: a 14 x 14 token grid (224 px
+# images; ours are 128 px, 8 x 8 patches, each about 5 cm wide at the workspace centre, 0.6 m from a camera
+# with a 38 degree field of view), a ViT pretrained on real images (MVP), an 86M-parameter policy, 900
+# epochs on a GPU and, from 500 demos on, more toys rather than more demos of the same ones.
 
 # %% [markdown]
 # ## What to take away
