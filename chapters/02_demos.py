@@ -237,6 +237,10 @@ if __name__ == "__main__":
 # and a ViT-B policy. Measured on the validation toys, (2) did **not** help: DetPool reached 27 % (13/48) on
 # diverse demos and 25 % (12/48) on best-grasp demos, a difference well inside the noise. The course profile
 # keeps "best" because its committed ycb16 table was measured with it; the lever lies elsewhere (chapter 5).
+# Two stricter rules are there to try: `grasp_choice="canonical"` also fixes the closing axis by the object's
+# footprint (across a long object, along the rest pose's axis for a round one), and `--approach-cone-deg 5`
+# keeps only top-down grasps. Both make the grasp more predictable from the object's state (chapter 5 measures
+# by how much), and neither raised DetPool's success on the validation toys.
 
 # %% [markdown]
 # ## 4. One grasp, end to end
