@@ -30,7 +30,8 @@ def test_demo_choices_invalidate_the_demos_step_and_speed_settings_do_not():
 
     course = pipeline.PROFILES["course"]
     recorded = json.loads(json.dumps(dataclasses.asdict(course)))
-    for change in (dict(reach_noise=0.05), dict(grasp_choice="diverse" if course.grasp_choice == "best" else "best")):
+    for change in (dict(reach_noise=0.05), dict(grasp_choice="diverse" if course.grasp_choice == "best" else "best"),
+                   dict(grasp_choice="canonical"), dict(approach_cone_deg=5.0)):
         current = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, **change))))
         assert not pipeline._same_sizes(recorded, current, "demos"), change
     faster = json.loads(json.dumps(dataclasses.asdict(dataclasses.replace(course, collect_workers=8, threads=8))))
@@ -48,6 +49,16 @@ def test_command_line_overrides_of_a_profile():
     assert pipeline.with_overrides(pipeline.PROFILES["quick"], pipeline.PipelineConfig(demos_per_toy=3)).min_demos == 0
     with pytest.raises(SystemExit, match="--demos-per-toy"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=0))
+    top_down = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_choice="canonical", approach_cone_deg=5))
+    assert (top_down.grasp_choice, top_down.approach_cone_deg) == ("canonical", 5)
+    with pytest.raises(SystemExit, match="--approach-cone-deg"):
+        pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", approach_cone_deg=0))
+
+
+def test_the_profiles_default_approach_cone_is_the_grasp_samplers():
+    from lego_min.sim.grasps import GraspConfig
+
+    assert pipeline.Profile.approach_cone_deg == GraspConfig.approach_cone_deg
 
 
 def test_a_root_holding_another_profiles_run_is_refused_before_anything_is_written(tmp_path):
