@@ -35,6 +35,7 @@ import torch
 
 from lego_min.deploy.kinematics import panda_tcp_position
 from lego_min.policy.oracle import _pose_matrix, object_state_vector, object_vertices_and_com
+from lego_min.sim.grasps import footprint_axes
 from lego_min.sim.recording import read_json, read_trajectory
 
 
@@ -64,17 +65,14 @@ def demo_rows(dataset_dir: Path) -> list[dict]:
         trajectory = read_trajectory(dataset_dir, int(record["episode_id"]))
         pose = _pose_matrix(np.asarray(trajectory["env_states"]["actors"]["target"])[0, :7])
         state = object_state_vector(pose, vertices, com_local)
-        points = vertices @ pose[:3, :3].T + pose[:3, 3]
-        xy = points[:, :2] - points[:, :2].mean(axis=0)
-        eigenvalues, eigenvectors = np.linalg.eigh(xy.T @ xy)  # ascending: column 0 is the short axis
-        anisotropy = 1.0 - np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[1], 1e-12))
+        short_axis, anisotropy = footprint_axes(vertices @ pose[:3, :3].T + pose[:3, 3])
         center_world = pose[:3, :3] @ np.asarray(grasp["center_object"]) + pose[:3, 3]
         actions = np.asarray(trajectory["actions"])
         closing_step = int(np.argmax(actions[:, 7] < 0))  # the first closing command: the arm is at the grasp
         rows.append({
             "episode_id": int(record["episode_id"]), "toy_id": record["toy_id"], "state": state,
             "grasp_offset_cm": float(np.linalg.norm(center_world[:2] - state[:2]) * 100),
-            "closing_yaw": yaw_mod_pi(grasp["closing"]), "short_axis_yaw": yaw_mod_pi(eigenvectors[:, 0]),
+            "closing_yaw": yaw_mod_pi(grasp["closing"]), "short_axis_yaw": yaw_mod_pi(short_axis),
             "anisotropy": float(anisotropy), "rest_axis_yaw": REST_CLOSING_YAW,
             "grasp_joints": actions[closing_step, :7].astype(np.float32),
             "tilt_deg": float(np.degrees(np.arccos(np.clip(-grasp["approach"][2], -1.0, 1.0)))),
