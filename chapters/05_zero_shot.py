@@ -438,7 +438,7 @@ if __name__ == "__main__":
   degrees from the rest pose's (45 is random), and predicting it from the five nearest training demos in the
   oracle's state space missed by 24 degrees. The canonical choice adds a bonus for closing along the
   footprint's short axis (round objects: the rest pose's axis): 10 degrees from it, a 12-degree
-  nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %), DetPool from 16 to 13 (27.1 %;
+  nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %; +8.3 points, CI -4.2 to +20.8), DetPool from 16 to 13 (27.1 %;
   paired -6.2 points, 95 % CI -18.8 to +6.2). A more predictable wrist alone is not the lever.
 - *Can 500 demos pin the grasp down at all?* The same script fits a small MLP from the object's true state
   (the oracle's 8 numbers) to the arm's joint targets at the grasp and scores it on the validation demos
