@@ -432,37 +432,38 @@ if __name__ == "__main__":
 #   failed ones (90th percentile 2.0 and 2.4 cm; about 2 cm at the first replan, then 0.5-1 cm). The policy
 #   does change its mind by about a centimetre each time, but as much when it succeeds as when it fails, so
 #   this alone does not explain why replanning every 4 steps costs so much: an open question.
-- *One closing axis per look of the object* (`--grasp-choice canonical`, `benchmarks/grasp_predictability.py`).
-  A sphere or a square block can be closed along many horizontal axes that score alike, so the best-grasp
-  demos turned the wrist at random between them: for round footprints the closing axis lay a median 48
-  degrees from the rest pose's (45 is random), and predicting it from the five nearest training demos in the
-  oracle's state space missed by 24 degrees. The canonical choice adds a bonus for closing along the
-  footprint's short axis (round objects: the rest pose's axis): 10 degrees from it, a 12-degree
-  nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %; +8.3 points, CI -4.2 to +20.8), DetPool from 16 to 13 (27.1 %;
-  paired -6.2 points, 95 % CI -18.8 to +6.2). A more predictable wrist alone is not the lever.
-- *Can 500 demos pin the grasp down at all?* The same script fits a small MLP from the object's true state
-  (the oracle's 8 numbers) to the arm's joint targets at the grasp and scores it on the validation demos
-  by forward kinematics: 4.6 cm from the demonstrated TCP on best-grasp demos (1.4 cm on the training
-  demos), 4.5 cm with 1,000 demos, against 9.5 cm for always the mean joints. Its error is larger on
-  the 37 % of demos whose approach tilts more than 10 degrees from vertical (the top-down validation demos:
-  2.5-3.8 cm). Horizontally, where a finger lands: the MLP's joints put the hand 4.3 cm from the demo's
-  grasp, the same MLP asked for the TCP *position* 3.0 cm, and the plain rule "centre of mass plus the
-  training demos' mean offset" 1.5 cm. The object's state decides the grasp to about 1.5 cm; learning the
-  arm's 7-joint inverse kinematics from 500 examples costs the other 2-3 cm. That is the oracle's ceiling,
-  before any vision, and the same 3-4 cm the closed loop misses by.
-- *Top-down grasps only* (`--grasp-choice canonical --approach-cone-deg 5`: the approach within 5 degrees of
-  vertical, the paper's teleoperation protocol of "above the grasp, then down"). The MLP's error on the
-  validation demos falls to 3.5 cm (0.9 cm on the training demos; horizontally 2.9 cm, against 1.4 cm for
-  the centre-of-mass rule); 460 of the 500 demos come from the main pass (the rest are top-ups of toys that
-  can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4 points over the best-grasp demos (95 % CI
-  -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing 2.9 cm from the centre of mass instead of
-  4.0. But the camera policies trained on these demos (the course pipeline's own training,
-  `lego-min pipeline --profile course --root data/runs/course-topdown --grasp-choice canonical
-  --approach-cone-deg 5 --poolings detpool mean`) reach DetPool 13 of 48 (27.1 %; -6.2 points against the
-  best-grasp course run, 95 % CI -20.8 to +8.3) and mean pooling 16 of 48 (33.3 %; +16.7 against its
-  best-grasp run, CI 0.0 to +33.3). We had decided beforehand to adopt these demos only if DetPool did no
-  worse on the validation toys than with the best-grasp demos; it did worse, so the course profile keeps
-  `grasp_choice="best"` and ycb16 was not run for them.
+# - *One closing axis per look of the object* (`--grasp-choice canonical`, `benchmarks/grasp_predictability.py`).
+#   A sphere or a square block can be closed along many horizontal axes that score alike, so the best-grasp
+#   demos turned the wrist at random between them: for round footprints the closing axis lay a median 48
+#   degrees from the rest pose's (45 is random), and predicting it from the five nearest training demos in the
+#   oracle's state space missed by 24 degrees. The canonical choice adds a bonus for closing along the
+#   footprint's short axis (round objects: the rest pose's axis): 10 degrees from it, a 12-degree
+#   nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %; +8.3 points, CI -4.2 to +20.8),
+#   DetPool from 16 to 13 (27.1 %; -6.2 points, CI -18.8 to +6.2). A more predictable wrist alone is not
+#   the lever.
+# - *Can 500 demos pin the grasp down at all?* The same script fits a small MLP from the object's true state
+#   (the oracle's 8 numbers) to the arm's joint targets at the grasp and scores it on the validation demos
+#   by forward kinematics: 4.6 cm from the demonstrated TCP on best-grasp demos (1.4 cm on the training
+#   demos), 4.5 cm with 1,000 demos, against 9.5 cm for always the mean joints. Its error is larger on
+#   the 37 % of demos whose approach tilts more than 10 degrees from vertical (the top-down validation demos:
+#   2.5-3.8 cm). Horizontally, where a finger lands: the MLP's joints put the hand 4.3 cm from the demo's
+#   grasp, the same MLP asked for the TCP *position* 3.0 cm, and the plain rule "centre of mass plus the
+#   training demos' mean offset" 1.5 cm. The object's state decides the grasp to about 1.5 cm; learning the
+#   arm's 7-joint inverse kinematics from 500 examples costs the other 2-3 cm. That is the oracle's ceiling,
+#   before any vision, and the same 3-4 cm the closed loop misses by.
+# - *Top-down grasps only* (`--grasp-choice canonical --approach-cone-deg 5`: the approach within 5 degrees of
+#   vertical, the paper's teleoperation protocol of "above the grasp, then down"). The MLP's error on the
+#   validation demos falls to 3.5 cm (0.9 cm on the training demos; horizontally 2.9 cm, against 1.4 cm for
+#   the centre-of-mass rule); 460 of the 500 demos come from the main pass (the rest are top-ups of toys that
+#   can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4 points over the best-grasp demos (95 % CI
+#   -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing 2.9 cm from the centre of mass instead of
+#   4.0. But the camera policies trained on these demos (the course pipeline's own training,
+#   `lego-min pipeline --profile course --root data/runs/course-topdown --grasp-choice canonical
+#   --approach-cone-deg 5 --poolings detpool mean`) reach DetPool 13 of 48 (27.1 %; -6.2 points against the
+#   best-grasp course run, 95 % CI -20.8 to +8.3) and mean pooling 16 of 48 (33.3 %; +16.7 against its
+#   best-grasp run, CI 0.0 to +33.3). We had decided beforehand to adopt these demos only if DetPool did no
+#   worse on the validation toys than with the best-grasp demos; it did worse, so the course profile keeps
+#   `grasp_choice="best"` and ycb16 was not run for them.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
