@@ -51,7 +51,7 @@ class Profile:
     n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
-    grasp_choice: str = "diverse"  # demos: "diverse" (each demo draws among the best grasps) or "best" (lego_min.sim.demos)
+    grasp_choice: str = "diverse"  # demos: "diverse" (draws among the best grasps), "best" or "canonical" (lego_min.sim.demos)
     binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
     approach_cone_deg: float = 40.0  # demos: largest tilt of a grasp's approach from straight down (5: top-down only)

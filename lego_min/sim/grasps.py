@@ -304,8 +304,8 @@ def canonical_order(grasps: list[Grasp], object_points: np.ndarray, config: Gras
 
     Among equally good grasps the sampler's pick is arbitrary: a sphere or a square block can be closed along
     any of several horizontal directions, and the demos then turn the wrist at random between them (measured by
-    benchmarks/grasp_predictability.py: for round footprints the closing axis lies 40 degrees from the
-    footprint's short axis on median, 45 being random). The preferred axis is the footprint's short axis for an
+    benchmarks/grasp_predictability.py on the best-grasp course demos: for round footprints the closing axis lies
+    a median 48 degrees from the rest pose's, 45 being random). The preferred axis is the footprint's short axis for an
     elongated object and the rest pose's closing axis (no wrist turn) for a round one, blended by elongation,
     so one object state has one closing direction to imitate.
     """
