@@ -514,6 +514,10 @@ if __name__ == "__main__":
 #   best-grasp run, CI 0.0 to +33.3). We had decided beforehand to adopt these demos only if DetPool did no
 #   worse on the validation toys than with the best-grasp demos; it did worse, so the course profile keeps
 #   `grasp_choice="best"` and ycb16 was not run for them.
+# - *Regularisation* (dropout 0.2 in the policy transformer, best-grasp demos; a smaller or more regularised MLP
+#   does regress the grasp better): DetPool 14 of 48 (29.2 %; -4.2 points against the course run, CI -18.8 to
+#   +10.4), the oracle 8 of 48 (16.7 %; -6.2, CI -20.8 to +8.3), and both validation L1s get worse (DetPool
+#   0.079 -> 0.094, the oracle 0.089 -> 0.128). Not the lever either.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
