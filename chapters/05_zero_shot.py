@@ -469,9 +469,10 @@ if __name__ == "__main__":
 #   +10.4), the oracle 8 of 48 (16.7 %; -6.2, CI -20.8 to +8.3), and both validation L1s get worse (DetPool
 #   0.079 -> 0.094, the oracle 0.089 -> 0.128). Not the lever either.
 # - *Less capacity* (the oracle with preset `tiny`: 64 wide, 2 layers, trained in 95 s): 12 of 48 (25.0 %)
-#   against 11 with `mini` and 13 with the four times wider `small`. The two agree on only 3 of the toys they
-#   grasp (9 only one, 8 only the other): at this precision which toy a retrained policy grasps is close to
-#   a coin flip, and neither width changes the rate.
+#   against 11 with `mini` on the same demos (on the diverse demos: 12 with `mini`, 13 with the four times
+#   wider `small`). `tiny` and `mini` agree on only 3 of the toys they grasp (9 only one, 8 only the other):
+#   at this precision which toy a retrained policy grasps is close to a coin flip, and the width does not
+#   change the rate.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
