@@ -73,7 +73,7 @@ def demo_rows(dataset_dir: Path) -> list[dict]:
             "episode_id": int(record["episode_id"]), "toy_id": record["toy_id"], "state": state,
             "grasp_offset_cm": float(np.linalg.norm(center_world[:2] - state[:2]) * 100),
             "closing_yaw": yaw_mod_pi(grasp["closing"]), "short_axis_yaw": yaw_mod_pi(short_axis),
-            "anisotropy": float(anisotropy), "rest_axis_yaw": REST_CLOSING_YAW,
+            "anisotropy": float(anisotropy),
             "grasp_joints": actions[closing_step, :7].astype(np.float32),
             "tilt_deg": float(np.degrees(np.arccos(np.clip(-grasp["approach"][2], -1.0, 1.0)))),
         })
@@ -82,7 +82,7 @@ def demo_rows(dataset_dir: Path) -> list[dict]:
 
 def summarise(rows: list[dict]) -> dict:
     off_axis = np.degrees(angle_between_mod_pi([r["closing_yaw"] for r in rows], [r["short_axis_yaw"] for r in rows]))
-    off_rest = np.degrees(angle_between_mod_pi([r["closing_yaw"] for r in rows], [r["rest_axis_yaw"] for r in rows]))
+    off_rest = np.degrees(angle_between_mod_pi([r["closing_yaw"] for r in rows], REST_CLOSING_YAW))
     elongated = np.array([r["anisotropy"] > 0.3 for r in rows])
     return {
         "n": len(rows),
@@ -136,34 +136,31 @@ def grasp_joint_regression(train: list[dict], val: list[dict]) -> dict:
     joints = lambda rows: np.stack([r["grasp_joints"] for r in rows])  # noqa: E731
     tcp = lambda q: np.stack([panda_tcp_position(row) for row in q])  # noqa: E731
 
-    def tcp_error(predict, rows) -> float:
-        return round(float(np.median(np.linalg.norm(tcp(predict(state(rows))) - tcp(joints(rows)), axis=1)) * 100), 2)
+    def median_cm(predicted: np.ndarray, demonstrated: np.ndarray, dims: slice = slice(None)) -> float:
+        return round(float(np.median(np.linalg.norm(predicted[:, dims] - demonstrated[:, dims], axis=1)) * 100), 2)
 
     predict = fit_mlp(state(train), joints(train))
-    top_down_val = [r for r in val if r["tilt_deg"] < 10]
-    mean_joints = joints(train).mean(0)
     # the same MLP asked for the grasp's TCP position instead of joint angles, and the rule "the centre of mass
     # plus the training demos' mean offset": how much of the error the joint space itself adds
     val_tcp, train_tcp = tcp(joints(val)), tcp(joints(train))
     predict_tcp = fit_mlp(state(train), train_tcp.astype(np.float32))
     mean_offset = (train_tcp - state(train)[:, :3]).mean(0)
-
-    def horizontal_cm(predicted: np.ndarray) -> float:
-        return round(float(np.median(np.linalg.norm(predicted[:, :2] - val_tcp[:, :2], axis=1)) * 100), 2)
-
+    predicted_val_tcp = tcp(predict(state(val)))
+    top_down = np.array([r["tilt_deg"] < 10 for r in val])
+    horizontal = slice(0, 2)
     out = {
         "tilt_deg_median_train": round(float(np.median([r["tilt_deg"] for r in train])), 1),
         "share_tilted_over_10deg_train": round(float(np.mean([r["tilt_deg"] > 10 for r in train])), 3),
-        "mlp_tcp_error_cm_val": tcp_error(predict, val),
-        "mlp_tcp_error_cm_train": tcp_error(predict, train),
-        "mean_joints_tcp_error_cm_val": tcp_error(lambda x: np.repeat(mean_joints[None], len(x), 0), val),
-        "horizontal_cm_val": {"mlp_joints": horizontal_cm(tcp(predict(state(val)))),
-                              "mlp_tcp_position": horizontal_cm(predict_tcp(state(val))),
-                              "center_of_mass_plus_mean_offset": horizontal_cm(state(val)[:, :3] + mean_offset)},
-        "n_top_down_val": len(top_down_val),
+        "mlp_tcp_error_cm_val": median_cm(predicted_val_tcp, val_tcp),
+        "mlp_tcp_error_cm_train": median_cm(tcp(predict(state(train))), train_tcp),
+        "mean_joints_tcp_error_cm_val": median_cm(tcp(joints(train).mean(0, keepdims=True)), val_tcp),
+        "horizontal_cm_val": {"mlp_joints": median_cm(predicted_val_tcp, val_tcp, horizontal),
+                              "mlp_tcp_position": median_cm(predict_tcp(state(val)), val_tcp, horizontal),
+                              "center_of_mass_plus_mean_offset": median_cm(state(val)[:, :3] + mean_offset, val_tcp, horizontal)},
+        "n_top_down_val": int(top_down.sum()),
     }
-    if top_down_val:
-        out["mlp_tcp_error_cm_top_down_val"] = tcp_error(predict, top_down_val)
+    if top_down.any():
+        out["mlp_tcp_error_cm_top_down_val"] = median_cm(predicted_val_tcp[top_down], val_tcp[top_down])
     return out
 
 

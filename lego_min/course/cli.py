@@ -134,9 +134,8 @@ HINTS_SEEN = WORK_DIR / ".hints.json"  # how many code hints of each exercise we
 
 def run_hint(argv: list[str], prog: str) -> int:
     from lego_min.course.build import code_hints
-    from lego_min.errors import UserError
-
     from lego_min.course.loader import chapter_path
+    from lego_min.errors import UserError
 
     args = tyro.cli(Hint, args=argv, prog=prog)
     number = args.exercise.split(".")[0]

@@ -310,7 +310,7 @@ def canonical_order(grasps: list[Grasp], object_points: np.ndarray, config: Gras
     so one object state has one closing direction to imitate.
     """
     short_axis, anisotropy = footprint_axes(object_points)
-    reference = np.asarray(config.closing_reference if config.closing_reference is not None else (0.0, -1.0, 0.0), float)
+    reference = np.asarray(config.closing_reference or GraspConfig.closing_reference, float)  # None: the default axis
     for grasp in grasps:
         horizontal = grasp.closing * np.array([1.0, 1.0, 0.0])
         horizontal /= max(np.linalg.norm(horizontal), 1e-9)
