@@ -54,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes-every", type=int, default=1,
                         help="train on every n-th demo (2: one demo per toy, half the data; the epochs stay the same)")
     parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
+    parser.add_argument("--action-mode", default="absolute",
+                        help="absolute joint targets (paper), delta, or tcp: hand poses + inverse kinematics (lego_min.policy.tcp_actions)")
+    parser.add_argument("--seed", type=int, default=0, help="initialisation and batch order (TrainConfig.seed)")
     parser.add_argument("--execute-steps", type=int, default=8)
     parser.add_argument("--raw-gripper", action="store_true",
                         help="send the regressed gripper command as it is (the rungs measured before binarising was the default)")
@@ -88,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             TrainConfig(
                 features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
                 policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
+                action_mode=args.action_mode, seed=args.seed,
                 batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=saved, overwrite=not saved,
                 progress=False,
@@ -111,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                      "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
                      "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
-                     "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every},
+                     "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every,
+                     "action_mode": args.action_mode, "seed": args.seed},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),
         "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),

@@ -162,6 +162,10 @@ class PipelineConfig:
     demos_per_toy: int | None = None
     """override the profile's demos per toy (the paper's scaling axis); a profile that tops up to a number of
     demos (course: 500) tops up to n_toys x this instead"""
+    n_toys: int | None = None
+    """override the profile's number of toys (the other scaling axis: more toys instead of more demos of each;
+    toys beyond the paper's 250 come from the same generator and mix); a profile that tops up tops up to
+    n_toys x demos_per_toy"""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -526,11 +530,16 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         if not 0 < config.approach_cone_deg <= 90:
             raise SystemExit(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
         profile = dataclasses.replace(profile, approach_cone_deg=config.approach_cone_deg)
+    if config.n_toys is not None:
+        if config.n_toys < 1:
+            raise SystemExit(f"--n-toys must be >= 1, got {config.n_toys}")
+        profile = dataclasses.replace(profile, n_toys=config.n_toys)
     if config.demos_per_toy is not None:
         if config.demos_per_toy < 1:
             raise SystemExit(f"--demos-per-toy must be >= 1, got {config.demos_per_toy}")
-        profile = dataclasses.replace(profile, demos_per_toy=config.demos_per_toy,
-                                      min_demos=profile.n_toys * config.demos_per_toy if profile.min_demos else 0)
+        profile = dataclasses.replace(profile, demos_per_toy=config.demos_per_toy)
+    if config.n_toys is not None or config.demos_per_toy is not None:
+        profile = dataclasses.replace(profile, min_demos=profile.n_toys * profile.demos_per_toy if profile.min_demos else 0)
     return profile
 
 

@@ -49,6 +49,10 @@ def test_command_line_overrides_of_a_profile():
     assert pipeline.with_overrides(pipeline.PROFILES["quick"], pipeline.PipelineConfig(demos_per_toy=3)).min_demos == 0
     with pytest.raises(SystemExit, match="--demos-per-toy"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=0))
+    wider = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", n_toys=500, demos_per_toy=1))
+    assert (wider.n_toys, wider.demos_per_toy, wider.min_demos) == (500, 1, 500)
+    with pytest.raises(SystemExit, match="--n-toys"):
+        pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", n_toys=0))
     top_down = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_choice="canonical", approach_cone_deg=5))
     assert (top_down.grasp_choice, top_down.approach_cone_deg) == ("canonical", 5)
     with pytest.raises(SystemExit, match="--approach-cone-deg"):

@@ -348,7 +348,7 @@ def test_two_feature_builds_into_one_dataset_are_refused(tmp_path, encoder_dir):
 
     ds = TinyDemos(tmp_path)
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from lego_min.locks import FolderLock\n"
-                               f"with FolderLock(sys.argv[1], 'feature build'):\n print('held', flush=True); time.sleep(30)",
+                               "with FolderLock(sys.argv[1], 'feature build'):\n print('held', flush=True); time.sleep(30)",
                                str(tmp_path)], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"

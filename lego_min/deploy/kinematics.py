@@ -1,7 +1,8 @@
-"""Forward kinematics of the Franka Panda in plain numpy: joint angles -> the TCP in the robot's base frame.
+"""Kinematics of the Franka Panda in plain numpy: joint angles <-> the TCP in the robot's base frame.
 
 The safety layer checks every command's TCP against a workspace box *before* it is sent, on a robot
-computer that has neither the simulator nor a planner. The parameters are Franka's published modified
+computer that has neither the simulator nor a planner; a policy that predicts TCP poses instead of joint
+angles (`lego_min.policy.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters are Franka's published modified
 Denavit-Hartenberg table (Craig's convention: each link is RotX(alpha) TransX(a) RotZ(theta) TransZ(d)),
 then the flange, the hand (turned -45 deg about z) and the TCP between the fingertips, 10.34 cm past the
 flange (ManiSkill's `panda_hand_tcp`).
@@ -53,3 +54,85 @@ def panda_tcp_pose(joints) -> np.ndarray:
 def panda_tcp_position(joints) -> np.ndarray:
     """(3,) TCP position in the base frame, metres."""
     return panda_tcp_pose(joints)[:3, 3]
+
+
+PANDA_JOINT_MIN = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)  # rad (Franka's datasheet)
+PANDA_JOINT_MAX = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+
+
+def panda_tcp_poses(joints) -> np.ndarray:
+    """(N, 4, 4) TCP poses for (N, 7) joint angles: panda_tcp_pose for a whole batch at once."""
+    joints = np.asarray(joints, dtype=float)
+    if joints.ndim != 2 or joints.shape[1] != 7:
+        raise UserError(f"expected (N, 7) joint angles, got {joints.shape}")
+    pose = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
+    for (a, d, alpha), theta in zip(PANDA_DH, joints.T):
+        pose = pose @ _links(a, d, alpha, theta)
+    return pose @ _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
+
+
+def _links(a: float, d: float, alpha: float, theta: np.ndarray) -> np.ndarray:
+    """_link for a vector of joint angles: (N, 4, 4)."""
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    out = np.zeros((len(theta), 4, 4))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 3] = ct, -st, a
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = st * ca, ct * ca, -sa, -d * sa
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2], out[:, 2, 3] = st * sa, ct * sa, ca, d * ca
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _pose_and_jacobian(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """TCP pose (4, 4) and the geometric Jacobian (6, 7): rows 0-2 linear, 3-5 angular velocity."""
+    frames, pose = [], np.eye(4)
+    for (a, d, alpha), theta in zip(PANDA_DH, joints):
+        pose = pose @ _link(a, d, alpha, theta)
+        frames.append(pose)  # in Craig's convention joint i turns about the z axis of frame i
+    tcp = pose @ _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
+    jacobian = np.zeros((6, 7))
+    for i, frame in enumerate(frames):
+        axis = frame[:3, 2]
+        jacobian[:3, i] = np.cross(axis, tcp[:3, 3] - frame[:3, 3])
+        jacobian[3:, i] = axis
+    return tcp, jacobian
+
+
+def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector that turns rotation matrix `current` into `target` (world frame)."""
+    relative = target @ current.T
+    cos = np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]])
+    if angle < 1e-6:
+        return axis / 2  # small angles: the skew part is the rotation vector
+    return axis * angle / (2 * np.sin(angle)) if angle < np.pi - 1e-6 else _half_turn_axis(relative) * angle
+
+
+def _half_turn_axis(relative: np.ndarray) -> np.ndarray:
+    """Axis of a rotation by pi, from R = 2 a a^T - I."""
+    column = np.argmax(np.diag(relative))
+    axis = (relative[:, column] + np.eye(3)[column]) / 2
+    return axis / np.linalg.norm(axis)
+
+
+def panda_ik(target: np.ndarray, seed, iterations: int = 50, damping: float = 0.02,
+             tolerance: tuple[float, float] = (2e-4, 2e-3)) -> tuple[np.ndarray, float, float]:
+    """Joint angles (7,) whose TCP reaches the 4x4 `target`, by damped least squares from `seed` (7,).
+
+    Starting from the robot's current joints, the solution is the nearest one in joint space (the arm's
+    seventh, redundant degree of freedom stays where it was), inside the joint limits. Returns the joints and
+    the remaining position (m) and rotation (rad) errors, which are large when the target is out of reach.
+    """
+    lower, upper = np.asarray(PANDA_JOINT_MIN), np.asarray(PANDA_JOINT_MAX)
+    q = np.clip(np.asarray(seed, dtype=float).reshape(7), lower, upper)
+    target = np.asarray(target, dtype=float)
+    for _ in range(iterations):
+        pose, jacobian = _pose_and_jacobian(q)
+        error = np.concatenate([target[:3, 3] - pose[:3, 3], rotation_error(target[:3, :3], pose[:3, :3])])
+        position_error, angle_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
+        if position_error < tolerance[0] and angle_error < tolerance[1]:
+            break
+        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(6), error)
+        q = np.clip(q + step, lower, upper)
+    pose = panda_tcp_pose(q)
+    return q, float(np.linalg.norm(target[:3, 3] - pose[:3, 3])), float(np.linalg.norm(rotation_error(target[:3, :3], pose[:3, :3])))

@@ -22,11 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lego_min.errors import UserError
-from lego_min.deploy.kinematics import panda_tcp_position
+from lego_min.deploy.kinematics import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_tcp_position
 
-# Franka Panda joint limits (rad), from Franka's robot specification.
-PANDA_JOINT_MIN = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
-PANDA_JOINT_MAX = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
 GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, -1.0
 
 

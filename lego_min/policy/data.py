@@ -20,7 +20,7 @@ import torch
 from lego_min.errors import UserError
 from lego_min.policy.normalize import Normalizer, to_delta
 
-ACTION_MODES = ("absolute", "delta")
+ACTION_MODES = ("absolute", "delta", "tcp")  # tcp: lego_min.policy.tcp_actions
 
 
 class FeatureSource(Protocol):
@@ -147,6 +147,10 @@ class WindowDataset:
         self.vision = np.concatenate(vision)
         self.states = np.concatenate(states)
         self.actions = np.concatenate(actions)
+        if action_mode == "tcp":  # the joint targets' hand poses, computed once (forward kinematics)
+            from lego_min.policy.tcp_actions import joints_to_tcp
+
+            self.actions = joints_to_tcp(self.actions)
         self.history_rows = np.stack(hist_rows)  # (N, C) rows into the flat arrays
         self.chunk_rows = np.stack(chunk_rows)  # (N, K)
         self.valid = np.stack(valid)  # (N, K) bool
@@ -173,7 +177,7 @@ class WindowDataset:
 
     def fit_normalizer(self) -> Normalizer:
         """Statistics of all states and of all target actions; stored on the dataset and returned."""
-        if self.action_mode == "absolute":
+        if self.action_mode != "delta":
             targets = self.actions  # every action of the data, once
         else:  # delta targets depend on the window: gather them in slices to bound memory
             slices = np.array_split(np.arange(len(self)), max(1, len(self) // 4096))

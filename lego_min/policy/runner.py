@@ -21,6 +21,7 @@ import torch
 from lego_min.errors import MissingNameError, UserError
 from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
 from lego_min.policy.normalize import from_delta
+from lego_min.policy.tcp_actions import tcp_to_joints
 
 from lego_min.sim.cameras import POLICY_CAMERAS as DEFAULT_CAMERAS  # the one definition
 
@@ -158,6 +159,8 @@ class PolicyRunner:
         actions = self.normalizer.denormalize_action(normalized)
         if self.normalizer.action_mode == "delta":
             actions = from_delta(actions, state)
+        elif self.normalizer.action_mode == "tcp":  # hand poses -> joint targets, from the measured joints
+            actions = tcp_to_joints(actions, state[:7])
         return actions.astype(np.float32)
 
     def _check_state(self, state) -> np.ndarray:
@@ -168,11 +171,15 @@ class PolicyRunner:
 
 
 def load_policy_runner(checkpoint_dir: str | Path, encoder_checkpoint: str | Path | None = None, device: str = "cpu"):
-    """PolicyRunner with the encoder recorded in the checkpoint, or the one at `encoder_checkpoint` instead."""
+    """PolicyRunner (EnsembleRunner for an ensemble folder) with the encoder recorded in the checkpoint, or the
+    one at `encoder_checkpoint` instead."""
+    from lego_min.policy.ensemble import EnsembleRunner, is_ensemble
+
     encoder = None
     if encoder_checkpoint is not None:
         from lego_min.policy.checkpoint import read_config
 
         meta = {**read_config(checkpoint_dir).get("features", {}), "encoder_checkpoint": str(encoder_checkpoint)}
         encoder = load_frozen_encoder(meta)
-    return PolicyRunner(checkpoint_dir, encoder=encoder, device=device)
+    runner_class = EnsembleRunner if is_ensemble(checkpoint_dir) else PolicyRunner
+    return runner_class(checkpoint_dir, encoder=encoder, device=device)

@@ -9,7 +9,7 @@ import importlib
 
 # Imported now (numpy only): the module lego_min.sim.observe has the name of its function, and a later
 # `import lego_min.sim.observe` would otherwise leave the package attribute `observe` pointing at the module.
-from lego_min.sim.observe import Observation, observe, render_camera_grid  # noqa: E402
+from lego_min.sim.observe import Observation, observe, render_camera_grid  # noqa: E402, F401
 
 _EXPORTS = {
     # scene (env.py, objects.py, cameras.py, observe.py)

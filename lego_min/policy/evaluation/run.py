@@ -102,12 +102,22 @@ def _file_digest(path: Path) -> str | None:
     return digest.hexdigest()
 
 
+def _weights_digest(checkpoint: Path) -> str | None:
+    """The policy's weights digest; for an ensemble, one digest over its members' (lego_min.policy.ensemble)."""
+    from lego_min.policy.ensemble import ENSEMBLE_KEY, is_ensemble
+
+    if not is_ensemble(checkpoint):
+        return _file_digest(checkpoint / "model.safetensors")
+    members = json.loads((checkpoint / "config.json").read_text())[ENSEMBLE_KEY]["members"]
+    return "+".join(str(_file_digest(Path(m) / "model.safetensors"))[:16] for m in members)
+
+
 def fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
     """What the stored episodes depend on: a resumed run must match it."""
     return {
         "checkpoint": str(Path(cfg.checkpoint).resolve()),
         # the path alone would let a retrained policy in the same folder resume the old one's episodes
-        "weights": _file_digest(Path(cfg.checkpoint) / "model.safetensors"),
+        "weights": _weights_digest(Path(cfg.checkpoint)),
         "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
         "objects": object_ids,
         "execute_steps": cfg.execute_steps,

@@ -1,0 +1,109 @@
+"""A policy ensemble: policies trained alike from different seeds, their action chunks averaged.
+
+Chapter 5's ladder found that at course scale *which* validation toys a policy grasps changes from one
+training to the next far more than *how many*: two policies trained on the same demos share about as many
+successes as two independent coin flips would. Much of the error is then the training's own noise, and an
+average of several trainings' predictions cancels part of it (a bagging-free deep ensemble; Lakshminarayanan
+et al. 2017). Every member reads the same observation history through the same frozen encoder, so the
+encoder runs once per step and only the small policy heads multiply.
+
+An ensemble is a checkpoint folder whose config.json is its first member's with an "ensemble" entry listing
+the member checkpoints (their action modes may differ: each member's runner returns joint targets);
+`load_policy_runner` returns an EnsembleRunner for it, so `lego-min eval`, `serve`
+and `deploy` take it like any other checkpoint. The gripper command is averaged too and, as for a single
+policy, the evaluation and the safety layer send its sign.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.errors import UserError
+from lego_min.policy.checkpoint import read_config
+
+ENSEMBLE_KEY = "ensemble"
+# what every member must share: the same inputs, read the same way, and the same outputs
+SHARED_FEATURES = ("encoder_digest", "pooling", "cameras", "image_size", "oracle_octaves")
+SHARED_POLICY = ("history", "chunk", "state_dim", "action_dim", "n_cams", "feature_dim", "input_kind")
+
+
+def is_ensemble(checkpoint_dir: str | Path) -> bool:
+    path = Path(checkpoint_dir) / "config.json"
+    return path.exists() and ENSEMBLE_KEY in json.loads(path.read_text())
+
+
+def write_ensemble(members: list[str | Path], out: str | Path) -> Path:
+    """Write an ensemble checkpoint folder `out` over the given policy checkpoints; returns `out`."""
+    members = [Path(m).resolve() for m in members]
+    if len(members) < 2:
+        raise UserError(f"an ensemble needs at least two member checkpoints, got {len(members)}.")
+    configs = [read_config(m) for m in members]
+    for member, config in zip(members[1:], configs[1:]):
+        for section, keys in (("features", SHARED_FEATURES), ("policy", SHARED_POLICY)):
+            for key in keys:
+                theirs, ours = (_setting(c, section, key) for c in (config, configs[0]))
+                if theirs != ours:
+                    raise UserError(
+                        f"{member} differs from {members[0]} in {section}.{key} ({theirs!r} vs {ours!r}): "
+                        "ensemble members must read the same features and predict the same chunks."
+                    )
+    out = Path(out)
+    if (out / "model.safetensors").exists():
+        raise FileExistsError(f"{out} holds a single policy checkpoint; write the ensemble into another folder.")
+    out.mkdir(parents=True, exist_ok=True)
+    config = {**configs[0], ENSEMBLE_KEY: {"members": [str(m) for m in members]}}
+    (out / "config.json").write_text(json.dumps(config, indent=2))
+    return out
+
+
+def _setting(config: dict, section: str, key: str):
+    """A checkpoint's setting; the oracle's octaves default as the runner defaults them (older checkpoints lack it)."""
+    from lego_min.policy.oracle import OCTAVES
+
+    default = OCTAVES if key == "oracle_octaves" and config.get("features", {}).get("pooling") == "oracle" else None
+    return config.get(section, {}).get(key, default)
+
+
+class EnsembleRunner:
+    """PolicyRunner's interface over several members: one encoder call per step, the members' chunks averaged."""
+
+    def __init__(self, checkpoint_dir: str | Path, encoder=None, device: str = "cpu"):
+        from lego_min.policy.runner import PolicyRunner
+
+        self.config = read_config(checkpoint_dir)
+        paths = self.config[ENSEMBLE_KEY]["members"]
+        missing = [p for p in paths if not (Path(p) / "config.json").exists()]
+        if missing:
+            raise FileNotFoundError(f"ensemble {checkpoint_dir} lists member checkpoints that do not exist: {missing}")
+        first = PolicyRunner(paths[0], encoder=encoder, device=device)
+        self.members = [first] + [PolicyRunner(p, encoder=first.encoder, device=device) for p in paths[1:]]
+        self.encoder, self.cameras, self.policy_config = first.encoder, first.cameras, first.policy_config
+        self.model = first.model
+
+    @property
+    def history(self) -> int:
+        return self.policy_config.history
+
+    def reset(self) -> None:
+        for member in self.members:
+            member.reset()
+
+    def encode(self, rgb: dict, mask: dict):
+        return self.members[0].encode(rgb, mask)
+
+    def observe_features(self, vision, state) -> None:
+        for member in self.members:
+            member.observe_features(vision, state)
+
+    def observe(self, rgb: dict, mask: dict, state) -> None:
+        self.observe_features(self.encode(rgb, mask), state)
+
+    def act_features(self, vision, state) -> np.ndarray:
+        """The members' (K, 8) absolute joint chunks, averaged step by step."""
+        return np.mean([member.act_features(vision, state) for member in self.members], axis=0).astype(np.float32)
+
+    def act(self, rgb: dict, mask: dict, state) -> np.ndarray:
+        return self.act_features(self.encode(rgb, mask), state)

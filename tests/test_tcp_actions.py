@@ -1,0 +1,81 @@
+"""TCP actions: the Panda's inverse kinematics in numpy and the hand-pose action mode built on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lego_min.deploy.kinematics import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_ik, panda_tcp_pose, panda_tcp_poses
+from lego_min.errors import UserError
+from lego_min.policy import PolicyRunner, WindowDataset, synthetic_features, train
+from lego_min.policy.checkpoint import load_policy
+from lego_min.policy.tcp_actions import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
+from test_policy import tiny_train_config
+
+REST = np.asarray(REST_JOINTS)
+
+
+def test_batched_forward_kinematics_is_the_single_one():
+    joints = REST + np.random.default_rng(0).normal(0, 0.4, (6, 7))
+    np.testing.assert_allclose(panda_tcp_poses(joints), np.stack([panda_tcp_pose(q) for q in joints]), atol=1e-12)
+    with pytest.raises(UserError, match=r"\(N, 7\)"):
+        panda_tcp_poses(np.zeros(7))
+
+
+def test_ik_reaches_a_pose_from_a_nearby_seed():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        goal = np.clip(REST + rng.normal(0, 0.4, 7), PANDA_JOINT_MIN, PANDA_JOINT_MAX)
+        joints, position_error, angle_error = panda_ik(panda_tcp_pose(goal), goal + rng.normal(0, 0.1, 7))
+        assert position_error < 5e-4 and angle_error < 5e-3
+        np.testing.assert_allclose(panda_tcp_pose(joints)[:3, 3], panda_tcp_pose(goal)[:3, 3], atol=5e-4)
+        assert np.all(joints >= PANDA_JOINT_MIN) and np.all(joints <= PANDA_JOINT_MAX)
+
+
+def test_ik_reports_a_target_out_of_reach():
+    far = panda_tcp_pose(REST)
+    far[:3, 3] = (2.0, 0.0, 0.5)  # two metres out: the arm reaches about 0.85 m
+    _, position_error, _ = panda_ik(far, REST)
+    assert position_error > 0.5
+
+
+def test_tcp_actions_round_trip_a_joint_path():
+    """A smooth joint path -> hand poses -> joints again, IK seeded from the path's start like the runner."""
+    steps = np.linspace(0, 1, 16)[:, None]
+    goal = REST + np.array([0.3, 0.4, -0.2, 0.5, 0.1, -0.3, 0.6])
+    path = np.concatenate([REST + (goal - REST) * steps, np.where(steps > 0.5, -1.0, 1.0)], axis=1).astype(np.float32)
+    tcp = joints_to_tcp(path)
+    assert tcp.shape == (16, 8)
+    np.testing.assert_allclose(np.linalg.norm(tcp[:, 3:7], axis=1), 1.0, atol=1e-5)
+    assert np.all(tcp[:, 3:7] @ REST_QUATERNION > 0)  # one sign: the rest pose's side
+    np.testing.assert_allclose(tcp[:, :3], panda_tcp_poses(path[:, :7])[:, :3, 3], atol=1e-6)
+    back = tcp_to_joints(tcp, REST)
+    np.testing.assert_allclose(back[:, 7], path[:, 7])
+    np.testing.assert_allclose(panda_tcp_poses(back[:, :7]), panda_tcp_poses(path[:, :7]), atol=2e-3)  # the same hand
+    # the joints may differ along the arm's redundant direction (this path turns joints at will; the demos'
+    # screw-motion paths come back within 0.006 rad), but they move as smoothly as the path's own joints
+    assert np.abs(np.diff(back[:, :7], axis=0)).max() < 2 * np.abs(np.diff(path[:, :7], axis=0)).max()
+    assert joints_to_tcp(path[None]).shape == (1, 16, 8)
+    with pytest.raises(UserError, match="8 numbers"):
+        joints_to_tcp(np.zeros((3, 7)))
+    with pytest.raises(UserError, match=r"\(K, 8\)"):
+        tcp_to_joints(np.zeros(8), REST)
+
+
+def test_tcp_policy_trains_on_hand_poses_and_the_runner_returns_joint_targets(tmp_path):
+    source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
+    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp")
+    joints = WindowDataset(source, history=4, chunk=3)
+    np.testing.assert_allclose(dataset.targets([5]), joints_to_tcp(joints.targets([5])), atol=1e-6)
+    checkpoint = train(tiny_train_config(tmp_path, action_mode="tcp"), source=source)
+    model, _, normalizer = load_policy(checkpoint)
+    assert normalizer.action_mode == "tcp"
+    dataset.normalizer = normalizer
+    runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())
+    episode = source.load_episode(source.episode_ids[0])
+    got = runner.act_features(episode["features"][0], episode["state"][0])
+    with torch.no_grad():
+        predicted = normalizer.denormalize_action(model(*(dataset.batch([0])[k] for k in ("vision", "state")))[0].numpy())
+    assert got.shape == (3, 8)
+    np.testing.assert_allclose(got, tcp_to_joints(predicted, episode["state"][0][:7]), atol=1e-5)
