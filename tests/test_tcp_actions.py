@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -79,3 +81,67 @@ def test_tcp_policy_trains_on_hand_poses_and_the_runner_returns_joint_targets(tm
         predicted = normalizer.denormalize_action(model(*(dataset.batch([0])[k] for k in ("vision", "state")))[0].numpy())
     assert got.shape == (3, 8)
     np.testing.assert_allclose(got, tcp_to_joints(predicted, episode["state"][0][:7]), atol=1e-5)
+
+
+# ---- object-anchored hand poses (lego_min.policy.anchor) ------------------------------------------------
+
+
+def test_anchor_probe_recovers_a_linear_position_code():
+    from lego_min.policy.anchor import AnchorProbe, cross_fitted
+
+    rng = np.random.default_rng(0)
+    positions = rng.uniform(-0.2, 0.2, (80, 3))
+    features = positions @ rng.normal(size=(3, 12)) + 0.001 * rng.normal(size=(80, 12))
+    probe = AnchorProbe.fit(features, positions, ridge=1e-3)
+    np.testing.assert_allclose(probe.predict(features[:5]), positions[:5], atol=0.005)
+    again = AnchorProbe.from_dict(json.loads(json.dumps(probe.to_dict())))
+    np.testing.assert_allclose(again.predict(features[0]), probe.predict(features[0]))
+    held_out = cross_fitted(features, positions)
+    assert np.abs(held_out - positions).max() < 0.02  # each fold predicted by a probe that never saw it
+    with pytest.raises(UserError, match="matching"):
+        AnchorProbe.fit(features[:3], positions[:2])
+
+
+def test_anchored_dataset_is_relative_to_the_object():
+    from lego_min.policy.anchor import anchored_states
+
+    source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
+    anchors = {e: np.array([0.5, 0.0, 0.1]) for e in source.episode_ids}
+    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored", anchors=anchors)
+    plain = WindowDataset(source, history=4, chunk=3, action_mode="tcp")
+    np.testing.assert_allclose(dataset.targets([5])[..., :3] + anchors[source.episode_ids[0]], plain.targets([5])[..., :3], atol=1e-5)
+    np.testing.assert_allclose(dataset.targets([5])[..., 3:], plain.targets([5])[..., 3:])
+    assert dataset.states.shape[1] == 11
+    state = source.load_episode(source.episode_ids[0])["state"][:1]
+    np.testing.assert_allclose(anchored_states(state, anchors[source.episode_ids[0]])[0, 8:],
+                               panda_tcp_poses(state[:, :7])[0, :3, 3] - anchors[source.episode_ids[0]], atol=1e-6)
+    with pytest.raises(UserError, match="anchors"):
+        WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored")
+    with pytest.raises(UserError, match="anchors"):
+        WindowDataset(source, history=4, chunk=3, action_mode="tcp", anchors=anchors)
+
+
+def test_anchored_policy_estimates_the_anchor_once_per_episode(tmp_path):
+    from lego_min.policy.anchor import AnchorProbe, shift_positions
+
+    source = synthetic_features(n_episodes=6, length=12, feature_dim=16)
+    checkpoint = train(tiny_train_config(tmp_path, action_mode="tcp-anchored", val_episodes=1), source=source)
+    model, config, normalizer = load_policy(checkpoint)
+    assert normalizer.action_mode == "tcp-anchored" and model.config.state_dim == 11 and "anchor_probe" in config
+    probe = AnchorProbe.from_dict(config["anchor_probe"])
+    runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())
+    assert runner.state_dim == 8
+    episode = source.load_episode(source.episode_ids[0])
+    got = runner.act_features(episode["features"][0], episode["state"][0])
+    anchor = probe.predict(episode["features"][0].reshape(-1))
+    np.testing.assert_allclose(runner.anchor, anchor)
+    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored", anchors={source.episode_ids[0]: anchor},
+                            episode_ids=source.episode_ids[:1])
+    dataset.normalizer = normalizer
+    with torch.no_grad():
+        predicted = normalizer.denormalize_action(model(*(dataset.batch([0])[k] for k in ("vision", "state")))[0].numpy())
+    np.testing.assert_allclose(got, tcp_to_joints(shift_positions(predicted, anchor), episode["state"][0][:7]), atol=1e-4)
+    runner.act_features(episode["features"][3], episode["state"][3])
+    np.testing.assert_allclose(runner.anchor, anchor)  # the first frame's estimate holds for the episode
+    runner.reset()
+    assert runner.anchor is None

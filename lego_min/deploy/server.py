@@ -192,7 +192,7 @@ def warm_up(runner) -> None:
     size = _image_size(runner)
     rgb = {c: np.zeros((size, size, 3), np.uint8) for c in runner.cameras}
     mask = {c: np.ones((size, size), bool) for c in runner.cameras}
-    runner.act_features(runner.encode(rgb, mask), np.zeros(runner.policy_config.state_dim, np.float32))
+    runner.act_features(runner.encode(rgb, mask), np.zeros(runner.state_dim, np.float32))
     runner.reset()
 
 

@@ -20,7 +20,7 @@ import torch
 from lego_min.errors import UserError
 from lego_min.policy.normalize import Normalizer, to_delta
 
-ACTION_MODES = ("absolute", "delta", "tcp")  # tcp: lego_min.policy.tcp_actions
+ACTION_MODES = ("absolute", "delta", "tcp", "tcp-anchored")  # tcp: policy.tcp_actions; tcp-anchored: policy.anchor
 
 
 class FeatureSource(Protocol):
@@ -86,7 +86,10 @@ def synthetic_features(
         goal_code = np.concatenate([goal - home, [0.0]]).astype(np.float32)
         features = np.einsum("a,nad->nd", goal_code, projection)[None].repeat(T, axis=0)
         features += 0.05 * rng.normal(size=features.shape).astype(np.float32)
-        episode = {"state": state, "action": action}
+        # where the goal puts the hand (the tcp-anchored action mode's "object position"; lego_min.policy.anchor)
+        from lego_min.deploy.kinematics import panda_tcp_position
+
+        episode = {"state": state, "action": action, "object_position": panda_tcp_position(goal)}
         if n_tokens is None:
             episode["features"] = features.astype(np.float32)
         else:
@@ -116,9 +119,13 @@ class WindowDataset:
     which makes a batch a handful of fancy-indexing calls instead of thousands of small copies.
     """
 
-    def __init__(self, source: FeatureSource, history: int, chunk: int, action_mode: str = "absolute", episode_ids=None):
+    def __init__(self, source: FeatureSource, history: int, chunk: int, action_mode: str = "absolute", episode_ids=None,
+                 anchors: dict | None = None):
+        """anchors: {episode_id: (3,) object position estimate}, needed by (only by) the tcp-anchored mode."""
         if action_mode not in ACTION_MODES:
             raise UserError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
+        if (action_mode == "tcp-anchored") != (anchors is not None):
+            raise UserError("the tcp-anchored action mode needs anchors (one object position per episode), and only it.")
         self.history, self.chunk, self.action_mode = history, chunk, action_mode
         self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)
         if not self.episode_ids:
@@ -134,8 +141,14 @@ class WindowDataset:
             if len(ep[key]) != T or len(ep["action"]) != T:
                 raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
             vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
-            states.append(np.asarray(ep["state"], dtype=np.float32))
-            actions.append(np.asarray(ep["action"], dtype=np.float32))
+            state, action = np.asarray(ep["state"], dtype=np.float32), np.asarray(ep["action"], dtype=np.float32)
+            if anchors is not None:  # hand poses and hand positions relative to the object's estimate
+                from lego_min.policy.anchor import anchored_states, shift_positions
+                from lego_min.policy.tcp_actions import joints_to_tcp
+
+                state, action = anchored_states(state, anchors[eid]), shift_positions(joints_to_tcp(action), -anchors[eid])
+            states.append(state)
+            actions.append(action)
             for t in range(T):
                 h, c, v = window_indices(T, t, history, chunk)
                 hist_rows.append(h + offset)

@@ -81,7 +81,7 @@ class EnsembleRunner:
         first = PolicyRunner(paths[0], encoder=encoder, device=device)
         self.members = [first] + [PolicyRunner(p, encoder=first.encoder, device=device) for p in paths[1:]]
         self.encoder, self.cameras, self.policy_config = first.encoder, first.cameras, first.policy_config
-        self.model = first.model
+        self.model, self.state_dim = first.model, first.state_dim
 
     @property
     def history(self) -> int:

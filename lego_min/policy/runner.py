@@ -20,6 +20,7 @@ import torch
 
 from lego_min.errors import MissingNameError, UserError
 from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
+from lego_min.policy.anchor import ANCHORED_MODE, ROBOT_STATE_DIM, AnchorProbe, anchored_states, probe_input, shift_positions
 from lego_min.policy.normalize import from_delta
 from lego_min.policy.tcp_actions import tcp_to_joints
 
@@ -105,6 +106,10 @@ class PolicyRunner:
             )
         check_encoder_digest(self.encoder, features_meta)
         check_encoder_pooling(self.encoder, features_meta, self.policy_config.input_kind)
+        if self.normalizer.action_mode == ANCHORED_MODE:
+            if "anchor_probe" not in self.config:
+                raise CheckpointMismatchError(f"{checkpoint_dir} predicts tcp-anchored actions but its config.json has no anchor_probe.")
+            self._anchor_probe = AnchorProbe.from_dict(self.config["anchor_probe"])
         if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()
         self.reset()
@@ -113,10 +118,16 @@ class PolicyRunner:
     def history(self) -> int:
         return self.policy_config.history
 
+    @property
+    def state_dim(self) -> int:
+        """Numbers in the robot state `act` takes (the anchored mode adds its own three inside)."""
+        return ROBOT_STATE_DIM if self.normalizer.action_mode == ANCHORED_MODE else self.policy_config.state_dim
+
     def reset(self) -> None:
         """Forget the history: call at the start of every episode."""
         self._vision: deque[torch.Tensor] = deque(maxlen=self.history)
         self._states: deque[torch.Tensor] = deque(maxlen=self.history)
+        self.anchor = None  # tcp-anchored: the object's position estimated from the episode's first frame
 
     @torch.no_grad()
     def encode(self, rgb: dict, mask: dict) -> torch.Tensor:
@@ -144,6 +155,10 @@ class PolicyRunner:
     def observe_features(self, vision, state) -> None:
         """observe() from already encoded features (n_cams, D) (or tokens) of the current step."""
         state = self._check_state(state)
+        if self.normalizer.action_mode == ANCHORED_MODE:
+            if self.anchor is None:
+                self.anchor = self._anchor_probe.predict(probe_input(torch.as_tensor(vision).cpu().numpy()))
+            state = anchored_states(state, self.anchor)[0]
         self._vision.append(torch.as_tensor(vision, dtype=torch.float32, device=self.device))
         self._states.append(torch.from_numpy(self.normalizer.normalize_state(state).astype(np.float32)))
 
@@ -161,12 +176,14 @@ class PolicyRunner:
             actions = from_delta(actions, state)
         elif self.normalizer.action_mode == "tcp":  # hand poses -> joint targets, from the measured joints
             actions = tcp_to_joints(actions, state[:7])
+        elif self.normalizer.action_mode == ANCHORED_MODE:  # relative to the object's estimate -> joint targets
+            actions = tcp_to_joints(shift_positions(actions, self.anchor), state[:7])
         return actions.astype(np.float32)
 
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=np.float32)
-        if state.shape != (self.policy_config.state_dim,):
-            raise UserError(f"state must be ({self.policy_config.state_dim},) joints + gripper, got {state.shape}.")
+        if state.shape != (self.state_dim,):
+            raise UserError(f"state must be ({self.state_dim},) joints + gripper, got {state.shape}.")
         return state
 
 

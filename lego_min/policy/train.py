@@ -43,6 +43,7 @@ from lego_min.policy.checkpoint import (
     read_config,
     save_checkpoint,
 )
+from lego_min.policy.anchor import ANCHORED_MODE, AnchorProbe, cross_fitted, first_frame_features, object_positions
 from lego_min.policy.data import ACTION_MODES, FeatureSource, WindowDataset, open_feature_cache
 from lego_min.policy.model import LegoPolicy, PolicyConfig, chunked_l1_loss, with_preset
 from lego_min.policy.normalize import Normalizer
@@ -164,8 +165,29 @@ def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
         policy = with_preset(policy, config.preset)
     # What the model reads is decided by the data, not by flags.
     return dataclasses.replace(
-        policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind
+        policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind,
+        state_dim=dataset.states.shape[1],
     )
+
+
+def _fit_anchors(source, train_ids: list, val_source, val_ids: list):
+    """The anchor probe (fitted on every training episode's first frame), the training episodes' cross-fitted
+    anchors and the validation episodes' anchors from the probe (None without validation episodes;
+    lego_min.policy.anchor)."""
+    features = first_frame_features(source, train_ids)
+    positions = object_positions(source, train_ids)
+    targets = np.stack([positions[e] for e in train_ids])
+    probe = AnchorProbe.fit(features, targets)
+    estimates = cross_fitted(features, targets)
+    error = np.linalg.norm((estimates - targets)[:, :2], axis=1)
+    print(f"anchor probe: the object's x, y within {100 * np.median(error):.2f} cm (median, cross-fitted over the training demos)")
+    val_anchors = None
+    if val_ids:
+        val_anchors = dict(zip(val_ids, probe.predict(first_frame_features(val_source, val_ids))))
+        truth = object_positions(val_source, val_ids)
+        error = np.linalg.norm(np.stack([val_anchors[e] - truth[e] for e in val_ids])[:, :2], axis=1)
+        print(f"anchor probe: {100 * np.median(error):.2f} cm on the validation demos")
+    return probe, dict(zip(train_ids, estimates)), val_anchors
 
 
 def _features_meta(config: TrainConfig, source) -> dict:
@@ -361,8 +383,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
     if config.episodes_every > 1:
         train_ids = every_nth_episode(train_ids, config.episodes_every)
-    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids)
-    val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids) if val_ids else None
+    val_source = None
     if config.val_features is not None:
         if val_ids:
             raise UserError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
@@ -371,7 +392,16 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
             from lego_min.policy.oracle import OracleFeatures
 
             val_source = OracleFeatures(val_source, octaves=config.oracle_octaves)
-        val_set = WindowDataset(val_source, policy.history, policy.chunk, config.action_mode)
+    probe, anchors, val_anchors = None, None, None
+    if config.action_mode == ANCHORED_MODE:
+        held_out = (source, val_ids) if val_ids else (val_source, list(val_source.episode_ids)) if val_source else (None, [])
+        probe, anchors, val_anchors = _fit_anchors(source, train_ids, *held_out)
+    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids, anchors=anchors)
+    val_set = None
+    if val_ids:
+        val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids, anchors=val_anchors)
+    elif val_source is not None:
+        val_set = WindowDataset(val_source, policy.history, policy.chunk, config.action_mode, anchors=val_anchors)
     policy_config = _policy_config(config, dataset)
     if dist_info.world_size > 1:
         device = _start_distributed(dist_info, config.device)
@@ -419,6 +449,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     run_config = {
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
         "features": _features_meta(config, source),
+        **({"anchor_probe": probe.to_dict()} if probe is not None else {}),
     }
     # DDP averages the gradients of the ranks; `model` stays the plain module for saving and validation
     trained = model

@@ -1,0 +1,141 @@
+"""Object-anchored hand-pose actions (beyond the paper): the hand's targets relative to where the object was seen.
+
+Chapter 5's ladder found the course-scale policy losing its last centimetres *after* vision: the object's
+true state fixes a demo's grasp to about 1.5 cm ("centre of mass plus the mean offset"), yet a network fed
+that very state and asked for the grasp in absolute coordinates, joint angles or hand poses alike, misses it
+by 3-4 cm on new toys. From 500 examples it learns where the training toys were, not that the hand goes to
+the object. This action mode builds that in:
+
+  - the *anchor* is the object's position in the robot's base frame, estimated once per episode from the
+    first frame's pooled features by a linear (ridge) probe fitted on the training demos (chapter 5's probe,
+    1.5 cm with DetPool); for the oracle the same probe reads the true state's encoding;
+  - the policy's targets are hand poses (`tcp_actions`) whose position is taken relative to the anchor, and
+    its state gets the hand's position relative to the anchor (forward kinematics of the joints) as three
+    more numbers, so "go to the object" is the zero of the problem instead of a map to learn;
+  - the runner adds the anchor back and solves the inverse kinematics: joint targets leave it, as always.
+
+The training episodes' anchors are the probe's *cross-fitted* estimates (each fold predicted by a probe
+that did not see it), so the policy learns to trust the anchor as much as it deserves on new objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.errors import UserError
+
+ANCHORED_MODE = "tcp-anchored"
+ROBOT_STATE_DIM = 8  # what a robot reports: 7 joints + the gripper opening
+ANCHORED_STATE_DIM = ROBOT_STATE_DIM + 3  # + the hand's position relative to the anchor
+PROBE_RIDGE = 1.0  # ridge penalty on standardised features (chapter 5's probe)
+PROBE_FOLDS = 5
+
+
+def probe_input(vision) -> np.ndarray:
+    """One frame's vision input as a flat vector: pooled features (n_cams, D), or tokens (n_cams, L, D) averaged."""
+    vision = np.asarray(vision, dtype=np.float64)
+    if vision.ndim == 3:
+        vision = vision.mean(axis=1)
+    return vision.reshape(-1)
+
+
+@dataclass
+class AnchorProbe:
+    """Ridge regression from a frame's flat features to the object's position (m, robot base frame)."""
+
+    mean: np.ndarray  # (F,) feature standardisation
+    scale: np.ndarray  # (F,)
+    weights: np.ndarray  # (F, 3)
+    bias: np.ndarray  # (3,)
+
+    @classmethod
+    def fit(cls, features: np.ndarray, positions: np.ndarray, ridge: float = PROBE_RIDGE) -> "AnchorProbe":
+        features, positions = np.asarray(features, np.float64), np.asarray(positions, np.float64)
+        if len(features) != len(positions) or len(features) < 2:
+            raise UserError(f"the anchor probe needs matching features and positions for 2+ episodes, got "
+                            f"{len(features)} and {len(positions)}.")
+        mean, scale = features.mean(axis=0), np.maximum(features.std(axis=0), 1e-6)
+        x = (features - mean) / scale
+        bias = positions.mean(axis=0)
+        weights = np.linalg.solve(x.T @ x + ridge * np.eye(x.shape[1]), x.T @ (positions - bias))
+        return cls(mean, scale, weights, bias)
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        """(F,) -> (3,) or (N, F) -> (N, 3)."""
+        return ((np.asarray(features, np.float64) - self.mean) / self.scale) @ self.weights + self.bias
+
+    def to_dict(self) -> dict:
+        return {k: np.asarray(getattr(self, k)).tolist() for k in ("mean", "scale", "weights", "bias")}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "AnchorProbe":
+        return cls(*(np.asarray(d[k], np.float64) for k in ("mean", "scale", "weights", "bias")))
+
+
+def cross_fitted(features: np.ndarray, positions: np.ndarray, folds: int = PROBE_FOLDS) -> np.ndarray:
+    """Each episode's probe estimate from a probe fitted on the other folds (contiguous blocks: a toy's demos,
+    collected one after the other, stay in one fold)."""
+    features, positions = np.asarray(features), np.asarray(positions)
+    estimates = np.zeros_like(positions, dtype=np.float64)
+    blocks = np.array_split(np.arange(len(features)), min(folds, len(features)))
+    for held in blocks:
+        rest = np.setdiff1d(np.arange(len(features)), held)
+        estimates[held] = AnchorProbe.fit(features[rest], positions[rest]).predict(features[held])
+    return estimates
+
+
+def anchored_states(states, anchor) -> np.ndarray:
+    """(T, 8) robot states -> (T, 11): the states plus the hand's position (FK of the joints) minus the anchor."""
+    from lego_min.deploy.kinematics import panda_tcp_poses
+
+    states = np.asarray(states, np.float32).reshape(-1, ROBOT_STATE_DIM)
+    hand = panda_tcp_poses(states[:, :7])[:, :3, 3] - np.asarray(anchor, np.float64)
+    return np.concatenate([states, hand], axis=1).astype(np.float32)
+
+
+def shift_positions(tcp_actions, offset) -> np.ndarray:
+    """TCP actions (..., 8) with `offset` (3,) added to their positions (subtract the anchor: pass -anchor)."""
+    shifted = np.array(tcp_actions, dtype=np.float32, copy=True)
+    shifted[..., :3] += np.asarray(offset, np.float32)
+    return shifted
+
+
+def object_positions(source, episode_ids) -> dict:
+    """{episode_id: the target object's centre of mass at the first frame, robot base frame (3,)}.
+
+    Read from an episode's own "object_position" when the source gives one (in-memory data), else from the
+    demo dataset's recorded env states (the dataset a feature cache was built from, as the oracle reads it).
+    """
+    episode_ids = list(episode_ids)
+    first = source.load_episode(episode_ids[0])
+    if "object_position" in first:
+        return {e: np.asarray(source.load_episode(e)["object_position"], np.float64) for e in episode_ids}
+    import json
+
+    from lego_min.policy.oracle import _pose_matrix, object_vertices_and_com
+    from lego_min.sim.env import ROBOT_BASE_XYZ
+    from lego_min.sim.recording import read_json, read_trajectory
+
+    dataset = getattr(source, "dataset_dir", None) or (Path(source.path).parent.parent if getattr(source, "path", None) else None)
+    if dataset is None or not (Path(dataset) / "trajectories.json").exists():
+        raise UserError("tcp-anchored actions need the objects' positions: train from a feature cache built from a "
+                        "demo dataset (its trajectories.json), or give each episode an 'object_position'.")
+    objects = {str(r["episode_id"]): r["env_kwargs"]["obj"] for r in read_json(Path(dataset) / "trajectories.json")["episodes"]}
+    positions = {}
+    for e in episode_ids:
+        pose = _pose_matrix(np.asarray(read_trajectory(Path(dataset), int(str(e)))["env_states"]["actors"]["target"])[0, :7])
+        _, com_local = object_vertices_and_com(json.dumps(objects[str(e)], sort_keys=True))
+        positions[e] = pose[:3, :3] @ com_local + pose[:3, 3] - np.asarray(ROBOT_BASE_XYZ)
+    return positions
+
+
+def first_frame_features(source, episode_ids) -> np.ndarray:
+    """(N, F) the probe's input at each episode's first frame."""
+    rows = []
+    for e in episode_ids:
+        episode = source.load_episode(e)
+        rows.append(probe_input(episode["tokens" if "tokens" in episode else "features"][0]))
+    return np.stack(rows)
