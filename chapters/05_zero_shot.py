@@ -473,6 +473,36 @@ if __name__ == "__main__":
 #   wider `small`). `tiny` and `mini` agree on only 3 of the toys they grasp (9 only one, 8 only the other):
 #   at this precision which toy a retrained policy grasps is close to a coin flip, and the width does not
 #   change the rate.
+# - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.policy.tcp_actions`; beyond the paper). The
+#   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
+#   kinematics (`lego_min.deploy.kinematics.panda_ik`, damped least squares from the measured joints; the demos'
+#   joint targets come back from their own hand poses within 0.006 rad). The oracle: 12 of 48 (25.0 %; +2.1
+#   points over joint angles, 95 % CI -8.3 to +12.5), the hand closing 4.3 cm from the centre of mass as before.
+#   The 2-3 cm the grasp regression charged to the joint space do not show in the closed loop.
+# - *Actions anchored to the object* (`--action-mode tcp-anchored`, `lego_min.policy.anchor`; beyond the paper).
+#   Hand poses relative to where the object is, estimated once per episode from the first frame by a ridge
+#   probe fitted on the training demos (0.08 cm from the truth on the validation demos for the oracle's input,
+#   1.3 cm for DetPool's), and the hand's position relative to it added to the state, so that "go to the
+#   object" is the zero of the problem. The oracle: 15 of 48 (31.2 %; +8.3, CI -8.3 to +25.0), closing 2.7 cm
+#   from the centre of mass instead of 4.0. DetPool: 14 of 48 (29.2 %; -4.2 against the course run, CI -20.8 to
+#   +12.5). How the anchored oracle's trials end says how sharp the edge is: closing within 1 cm of the centre
+#   of mass it lifts 12 times in 13, between 1 and 2 cm once in 6, further away 2 times in 29.
+# - *What the oracle cannot know* (`benchmarks/grasp_offset_split.py`). 20 of the 46 validation demos close more
+#   than 3 cm from the toy's centre of mass (15 more than 5 cm): long or branched composites, held by one of
+#   their parts. The oracle's eight numbers (centre of mass, box, footprint axis) do not say which part. Split
+#   by it, the anchored oracle grasps 11 of the 26 compact toys and 3 of the 20 others; DetPool 5 and 9; mean
+#   pooling 2 and 6. The camera policies see the shape and do better where it decides the grasp; the oracle
+#   knows the position exactly and does better where precision decides it. Neither is a 90 % policy, and an
+#   oracle of position and size cannot be one on these toys: for 43 % of them its input does not fix the grasp.
+# - *An ensemble* (`lego_min.policy.ensemble`: four oracle policies on the same demos, their chunks averaged
+#   step by step): 9 of 48 (18.8 %), below three of its four members (11, 12, 12 and 8). The members grasp 26
+#   different toys between them, yet their average grasps fewer: they disagree about *where* the grasp is, not
+#   by noise around one place, and the mean of two grasps is no grasp.
+# - *More toys instead of more demos of each* (`lego-min pipeline --profile course --n-toys 500
+#   --demos-per-toy 1`: the same 500 demos, from 483 toys instead of 243). The oracle: 15 of 48 (31.2 %; +8.3,
+#   CI -10.4 to +27.1). DetPool: 13 of 48 (27.1 %; -6.2 against the course run, CI -23.0 to +12.5), its
+#   validation L1 a little lower (0.079 -> 0.074). At 500 demos, twice the toys buy no more than twice the
+#   demos of each toy did.
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -506,13 +536,18 @@ if __name__ == "__main__":
 # centimetres go, the grasp regression above says: the object's state fixes the grasp to about 1.5 cm, and
 # mapping it onto seven absolute joint angles from a few hundred examples adds 2-3 cm on a new object, with
 # the true state as input, before any camera. Making the grasps themselves more predictable (one closing axis
-# per look, top-down only) shrank that error without a closed-loop gain we can tell from noise. What this
-# ladder has not tried: actions in the hand's own space (a TCP pose, with the inverse kinematics in the
-# controller instead of in the network; the paper chose absolute joint angles and measured them against
-# delta joints only), and what the paper has and a CPU session does not: a 14 x 14 token grid (224 px
-# images; ours are 128 px, 8 x 8 patches, each about 5 cm wide at the workspace centre, 0.6 m from a camera
-# with a 38 degree field of view), a ViT pretrained on real images (MVP), an 86M-parameter policy, 900
-# epochs on a GPU and, from 500 demos on, more toys rather than more demos of the same ones.
+# per look, top-down only) shrank that error without a closed-loop gain we can tell from noise, and so did
+# predicting hand poses, anchored to the object or not. What the last rungs add is where the ceiling is: the
+# grasps of compact toys need the object's position to about a centimetre, which no course-scale policy
+# reaches (the anchored oracle, which has it, closes within 1 cm in 13 of 48 trials and then almost always
+# lifts), and the grasps of branched toys need their shape, which only the cameras give. Every change that
+# helped one kind of toy (the anchor, DART, top-down grasps, more toys) gained 8 to 10 points we cannot tell
+# from noise with 48 trials, and none is adopted. What this ladder has not tried is what the paper has and a
+# CPU session does not: a 14 x 14 token grid (224 px images; ours are 128 px, 8 x 8 patches, each about 5 cm
+# wide at the workspace centre, 0.6 m from a camera with a 38 degree field of view), a ViT pretrained on real
+# images (MVP), an 86M-parameter policy and 900 epochs on a GPU. Nor a wrist camera, which would see the
+# fingers and the object together in the last centimetres; the paper's LEGO policy reads only the two table
+# cameras (its appendix on the simulated set-up), so that rung would be ours, not the paper's.
 
 # %% [markdown]
 # ## What to take away

@@ -54,3 +54,13 @@ def test_ensemble_refuses_members_that_read_other_inputs(tmp_path):
     (folder / "config.json").write_text(json.dumps(config))
     with pytest.raises(FileNotFoundError, match="nowhere"):
         EnsembleRunner(folder, encoder=torch.nn.Identity())
+
+
+def test_ensemble_command_writes_the_folder(tmp_path, capsys):
+    from lego_min.cli import main
+
+    _, members = _members(tmp_path, n=2)
+    assert main(["ensemble", "--members", *map(str, members), "--out", str(tmp_path / "both")]) == 0
+    assert "an ensemble of 2 policies" in capsys.readouterr().out and is_ensemble(tmp_path / "both")
+    assert main(["ensemble", "--members", str(members[0]), "--out", str(tmp_path / "one")]) == 2
+    assert "at least two" in capsys.readouterr().err

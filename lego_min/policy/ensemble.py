@@ -17,6 +17,7 @@ policy, the evaluation and the safety layer send its sign.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -107,3 +108,22 @@ class EnsembleRunner:
 
     def act(self, rgb: dict, mask: dict, state) -> np.ndarray:
         return self.act_features(self.encode(rgb, mask), state)
+
+
+@dataclass
+class EnsembleConfig:
+    """`lego-min ensemble --members CKPT CKPT ... --out DIR`."""
+
+    members: tuple[Path, ...]
+    """policy checkpoints trained alike on the same features (e.g. `lego-min train --seed 0`, `--seed 1`, ...)"""
+    out: Path
+    """folder for the ensemble (its config.json); evaluate it with `lego-min eval --checkpoint DIR`"""
+
+
+def run(argv: list[str], prog: str) -> int:
+    import tyro
+
+    config = tyro.cli(EnsembleConfig, args=argv, prog=prog)
+    out = write_ensemble(list(config.members), config.out)
+    print(f"wrote {out / 'config.json'}: an ensemble of {len(config.members)} policies")
+    return 0
