@@ -16,10 +16,14 @@ the object. This action mode builds that in:
 
 The training episodes' anchors are the probe's *cross-fitted* estimates (each fold predicted by a probe
 that did not see it), so the policy learns to trust the anchor as much as it deserves on new objects.
+
+Measured on chapter 5's ladder (validation toys): the oracle 31.2 % (joint angles: 22.9 %), DetPool 29.2 %
+(33.3 %); no gain beyond the noise of 48 trials, so no profile uses it.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,8 +117,6 @@ def object_positions(source, episode_ids) -> dict:
     first = source.load_episode(episode_ids[0])
     if "object_position" in first:
         return {e: np.asarray(source.load_episode(e)["object_position"], np.float64) for e in episode_ids}
-    import json
-
     from lego_min.policy.oracle import _pose_matrix, object_vertices_and_com
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.recording import read_json, read_trajectory

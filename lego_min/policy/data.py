@@ -18,9 +18,10 @@ import numpy as np
 import torch
 
 from lego_min.errors import UserError
+from lego_min.policy.anchor import ANCHORED_MODE
 from lego_min.policy.normalize import Normalizer, to_delta
 
-ACTION_MODES = ("absolute", "delta", "tcp", "tcp-anchored")  # tcp: policy.tcp_actions; tcp-anchored: policy.anchor
+ACTION_MODES = ("absolute", "delta", "tcp", ANCHORED_MODE)  # tcp: policy.tcp_actions; tcp-anchored: policy.anchor
 
 
 class FeatureSource(Protocol):
@@ -66,6 +67,8 @@ def synthetic_features(
     gripper (command +1 open / -1 closed, as in LegoPick-v1). A policy can only predict the chunk by reading the goal from the features.
     With n_tokens, returns tokens (T, n, 1+n_tokens, D) whose mean over tokens carries the same signal.
     """
+    from lego_min.deploy.kinematics import panda_tcp_position
+
     rng = np.random.default_rng(seed)
     home = np.array([0.0, 0.2, 0.0, -2.0, 0.0, 2.2, 0.8], dtype=np.float32)
     projection = rng.normal(size=(n_cams, 8, feature_dim)).astype(np.float32)
@@ -86,9 +89,7 @@ def synthetic_features(
         goal_code = np.concatenate([goal - home, [0.0]]).astype(np.float32)
         features = np.einsum("a,nad->nd", goal_code, projection)[None].repeat(T, axis=0)
         features += 0.05 * rng.normal(size=features.shape).astype(np.float32)
-        # where the goal puts the hand (the tcp-anchored action mode's "object position"; lego_min.policy.anchor)
-        from lego_min.deploy.kinematics import panda_tcp_position
-
+        # where the goal puts the hand: the tcp-anchored action mode's "object position" (lego_min.policy.anchor)
         episode = {"state": state, "action": action, "object_position": panda_tcp_position(goal)}
         if n_tokens is None:
             episode["features"] = features.astype(np.float32)
@@ -124,7 +125,7 @@ class WindowDataset:
         """anchors: {episode_id: (3,) object position estimate}, needed by (only by) the tcp-anchored mode."""
         if action_mode not in ACTION_MODES:
             raise UserError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
-        if (action_mode == "tcp-anchored") != (anchors is not None):
+        if (action_mode == ANCHORED_MODE) != (anchors is not None):
             raise UserError("the tcp-anchored action mode needs anchors (one object position per episode), and only it.")
         self.history, self.chunk, self.action_mode = history, chunk, action_mode
         self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)

@@ -2,16 +2,20 @@
 
 Chapter 5's ladder found that at course scale *which* validation toys a policy grasps changes from one
 training to the next far more than *how many*: two policies trained on the same demos share about as many
-successes as two independent coin flips would. Much of the error is then the training's own noise, and an
-average of several trainings' predictions cancels part of it (a bagging-free deep ensemble; Lakshminarayanan
-et al. 2017). Every member reads the same observation history through the same frozen encoder, so the
+successes as two independent coin flips would. If much of the error were the training's own noise, an
+average of several trainings' predictions would cancel part of it (a deep ensemble; Lakshminarayanan et al.
+2017). Every member reads the same observation history through the same frozen encoder, so the
 encoder runs once per step and only the small policy heads multiply.
 
 An ensemble is a checkpoint folder whose config.json is its first member's with an "ensemble" entry listing
 the member checkpoints (their action modes may differ: each member's runner returns joint targets);
-`load_policy_runner` returns an EnsembleRunner for it, so `lego-min eval`, `serve`
-and `deploy` take it like any other checkpoint. The gripper command is averaged too and, as for a single
+`load_policy_runner` returns an EnsembleRunner for it, so `lego-min eval`, `serve` and `deploy` take it
+like any other checkpoint. The gripper command is averaged too and, as for a single
 policy, the evaluation and the safety layer send its sign.
+
+Measured on chapter 5's ladder: four oracle policies averaged grasp 9 of the 48 validation toys, fewer than
+three of their members (11, 12, 12, 8). Retrained policies disagree about where the grasp is, and the mean of
+two grasps is no grasp; an ensemble helps where members scatter around one answer, not here.
 """
 
 from __future__ import annotations
@@ -32,8 +36,8 @@ SHARED_POLICY = ("history", "chunk", "state_dim", "action_dim", "n_cams", "featu
 
 
 def is_ensemble(checkpoint_dir: str | Path) -> bool:
-    path = Path(checkpoint_dir) / "config.json"
-    return path.exists() and ENSEMBLE_KEY in json.loads(path.read_text())
+    """The folder holds an ensemble's config.json (a damaged one raises read_config's message)."""
+    return (Path(checkpoint_dir) / "config.json").exists() and ENSEMBLE_KEY in read_config(checkpoint_dir)
 
 
 def write_ensemble(members: list[str | Path], out: str | Path) -> Path:

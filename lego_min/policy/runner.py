@@ -108,7 +108,9 @@ class PolicyRunner:
         check_encoder_pooling(self.encoder, features_meta, self.policy_config.input_kind)
         if self.normalizer.action_mode == ANCHORED_MODE:
             if "anchor_probe" not in self.config:
-                raise CheckpointMismatchError(f"{checkpoint_dir} predicts tcp-anchored actions but its config.json has no anchor_probe.")
+                raise CheckpointMismatchError(
+                    f"{checkpoint_dir} predicts tcp-anchored actions but its config.json has no anchor_probe."
+                )
             self._anchor_probe = AnchorProbe.from_dict(self.config["anchor_probe"])
         if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()

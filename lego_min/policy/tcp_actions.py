@@ -7,7 +7,8 @@ A grasp is "the object's centre of mass plus an offset" in the hand's space and 
 function of it in joint space. With `action_mode="tcp"` the policy learns the former and the runner turns
 each predicted pose into joint targets with `lego_min.deploy.kinematics.panda_ik`, so what leaves the runner
 is still a chunk of absolute joint targets (the env, the safety layer and the wire format do not change).
-This goes beyond the paper, which compared absolute with delta joint angles only.
+This goes beyond the paper, which compared absolute with delta joint angles only. Measured on chapter 5's
+ladder: the oracle 25.0 % on the validation toys against 22.9 % with joint angles, so no profile uses it.
 
 An action is 8 numbers, laid out like a joint action so the gripper stays last (normalize.GRIPPER_DIM):
 the TCP position in the robot's base frame (m, 3), its orientation as a unit quaternion w, x, y, z (4) and

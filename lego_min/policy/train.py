@@ -59,8 +59,9 @@ class TrainConfig:
     out: Path | None = None  # output folder; default <data_dir>/policy
     preset: str | None = None  # transformer size by name: tiny, mini, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    # "absolute" joint targets (paper), "delta" joint targets (the paper's ablation) or "tcp": hand poses turned
-    # into joint targets by inverse kinematics (lego_min.policy.tcp_actions; beyond the paper)
+    # "absolute" joint targets (paper), "delta" joint targets (the paper's ablation), "tcp": hand poses turned
+    # into joint targets by inverse kinematics (lego_min.policy.tcp_actions), or "tcp-anchored": hand poses
+    # relative to the object's position read from the first frame (lego_min.policy.anchor); both beyond the paper
     action_mode: str = "absolute"
     steps: int = 2000  # optimiser steps (the paper trains 900 epochs)
     batch_size: int = 64  # windows per step (paper: 512 over 8 GPUs)
