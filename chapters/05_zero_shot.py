@@ -473,6 +473,10 @@ if __name__ == "__main__":
 #   wider `small`). `tiny` and `mini` agree on only 3 of the toys they grasp (9 only one, 8 only the other):
 #   at this precision which toy a retrained policy grasps is close to a coin flip, and the width does not
 #   change the rate.
+# - *Retraining alone* (the course run's DetPool policy trained again with another seed: initialisation and
+#   batch order): 13 of 48 (27.1 %) against 16 (33.3 %; -6.2 points, CI -20.8 to +8.3). 8 toys are grasped by
+#   both, 8 only by the first, 5 only by the second. That is the noise floor of every rung here: a change has
+#   to beat a retraining's 6 points and 13 changed toys before it means anything.
 # - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.policy.tcp_actions`; beyond the paper). The
 #   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
 #   kinematics (`lego_min.deploy.kinematics.panda_ik`, damped least squares from the measured joints; the demos'
@@ -490,10 +494,12 @@ if __name__ == "__main__":
 # - *What the oracle cannot know* (`benchmarks/grasp_offset_split.py`). 20 of the 46 validation demos close more
 #   than 3 cm from the toy's centre of mass (15 more than 5 cm): long or branched composites, held by one of
 #   their parts. The oracle's eight numbers (centre of mass, box, footprint axis) do not say which part. Split
-#   by it, the anchored oracle grasps 11 of the 26 compact toys and 3 of the 20 others; DetPool 5 and 9; mean
-#   pooling 2 and 6. The camera policies see the shape and do better where it decides the grasp; the oracle
-#   knows the position exactly and does better where precision decides it. Neither is a 90 % policy, and an
-#   oracle of position and size cannot be one on these toys: for 43 % of them its input does not fix the grasp.
+#   by it (`results/ladder/split-by-grasp-offset.json`), the five oracle rungs there grasp 5-11 of the 26
+#   compact toys and 3-7 of the 20 others (the anchored oracle 11 and 3); the four DetPool policies (the course
+#   run, its retraining, anchored, 500 toys) 5-7 and 6-9; mean pooling 2 and 6. The cameras see the shape and
+#   do a little better where it decides the grasp, the oracle where the position does. Neither is a 90 %
+#   policy, and an oracle of position and size cannot be one on these toys: for 43 % of them its input does
+#   not fix the grasp.
 # - *An ensemble* (`lego_min.policy.ensemble`: four oracle policies on the same demos, their chunks averaged
 #   step by step): 9 of 48 (18.8 %), below three of its four members (11, 12, 12 and 8). The members grasp 26
 #   different toys between them, yet their average grasps fewer: they disagree about *where* the grasp is, not

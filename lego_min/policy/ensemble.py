@@ -1,8 +1,8 @@
 """A policy ensemble: policies trained alike from different seeds, their action chunks averaged.
 
 Chapter 5's ladder found that at course scale *which* validation toys a policy grasps changes from one
-training to the next far more than *how many*: two policies trained on the same demos share about as many
-successes as two independent coin flips would. If much of the error were the training's own noise, an
+training to the next far more than *how many*: two oracle policies of different widths share 3 of their 11
+and 12 successes, the course DetPool policy and its retraining with another seed 8 of 16 and 13. If much of the error were the training's own noise, an
 average of several trainings' predictions would cancel part of it (a deep ensemble; Lakshminarayanan et al.
 2017). Every member reads the same observation history through the same frozen encoder, so the
 encoder runs once per step and only the small policy heads multiply.
