@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from lego_min.deploy.kinematics import panda_tcp_position
-from lego_min.policy.oracle import _pose_matrix, object_state_vector, object_vertices_and_com
+from lego_min.policy.oracle import raw_pose_matrix, object_state_vector, object_vertices_and_com
 from lego_min.sim.grasps import footprint_axes
 from lego_min.sim.recording import read_json, read_trajectory
 
@@ -63,7 +63,7 @@ def demo_rows(dataset_dir: Path) -> list[dict]:
         obj = record["env_kwargs"]["obj"]
         vertices, com_local = object_vertices_and_com(json.dumps(obj, sort_keys=True))
         trajectory = read_trajectory(dataset_dir, int(record["episode_id"]))
-        pose = _pose_matrix(np.asarray(trajectory["env_states"]["actors"]["target"])[0, :7])
+        pose = raw_pose_matrix(np.asarray(trajectory["env_states"]["actors"]["target"])[0, :7])
         state = object_state_vector(pose, vertices, com_local)
         short_axis, anisotropy = footprint_axes(vertices @ pose[:3, :3].T + pose[:3, 3])
         center_world = pose[:3, :3] @ np.asarray(grasp["center_object"]) + pose[:3, 3]

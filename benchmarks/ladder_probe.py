@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def object_xy(dataset_dir: Path, episode_id, frame: int, geometry_cache: dict, objects: dict) -> np.ndarray:
-    from lego_min.policy.oracle import _pose_matrix
+    from lego_min.policy.oracle import raw_pose_matrix
     from lego_min.sim.objects import ObjectSpec, object_geometry
     from lego_min.sim.recording import read_trajectory
 
@@ -32,7 +32,7 @@ def object_xy(dataset_dir: Path, episode_id, frame: int, geometry_cache: dict, o
     key = json.dumps(objects[int(episode_id)], sort_keys=True)
     if key not in geometry_cache:
         geometry_cache[key] = np.asarray(object_geometry(ObjectSpec.from_dict(objects[int(episode_id)])).center_mass)
-    matrix = _pose_matrix(pose)
+    matrix = raw_pose_matrix(pose)
     return (matrix[:3, :3] @ geometry_cache[key] + matrix[:3, 3])[:2]
 
 

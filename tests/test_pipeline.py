@@ -224,8 +224,10 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
     from lego_min.policy import PolicyConfig, TrainConfig, train
     from lego_min.policy.evaluation import EvalConfig, evaluate
     from lego_min.policy.runner import load_policy_runner
+    from lego_min.policy.anchor import object_positions
     from lego_min.policy.oracle import ORACLE_DIM, OracleFeatures
-    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.env import ROBOT_BASE_XYZ, SceneConfig, make_env
+    from lego_min.sim.observe import _numpy
     from lego_min.sim.objects import ObjectSpec
     from lego_min.vision import FeatureCache
 
@@ -248,9 +250,13 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
         env.reset(**demo["reset_kwargs"])
         runner.encoder.bind(env)
         live = runner.encode({"left": np.zeros((64, 64, 3), np.uint8)}, {"left": np.zeros((64, 64), bool)})
+        live_com = _numpy(env.unwrapped._object_com()).astype(float)
     finally:
         env.close()
     np.testing.assert_allclose(live.numpy()[0], trained_on[0, 0], atol=1e-4)
+    # the tcp-anchored mode reads the same object from the dataset, in the robot's base frame
+    recorded = object_positions(FeatureCache(cache), [str(demo["episode_id"])])[str(demo["episode_id"])]
+    np.testing.assert_allclose(recorded + np.asarray(ROBOT_BASE_XYZ), live_com, atol=1e-3)
 
     info = evaluate(EvalConfig(checkpoint=checkpoint, objects=("toy:val_003",), episodes_per_object=1, max_steps=4,
                                out=tmp_path / "eval", record_per_object=0))

@@ -100,6 +100,8 @@ def test_anchor_probe_recovers_a_linear_position_code():
     assert np.abs(held_out - positions).max() < 0.02  # each fold predicted by a probe that never saw it
     with pytest.raises(UserError, match="matching"):
         AnchorProbe.fit(features[:3], positions[:2])
+    with pytest.raises(UserError, match="at least 3 training demos"):
+        cross_fitted(features[:2], positions[:2])
 
 
 def test_anchored_dataset_is_relative_to_the_object():

@@ -83,6 +83,8 @@ def cross_fitted(features: np.ndarray, positions: np.ndarray, folds: int = PROBE
     """Each episode's probe estimate from a probe fitted on the other folds (contiguous blocks: a toy's demos,
     collected one after the other, stay in one fold)."""
     features, positions = np.asarray(features), np.asarray(positions)
+    if len(features) < 3:
+        raise UserError(f"tcp-anchored actions need at least 3 training demos to cross-fit the anchor probe, got {len(features)}.")
     estimates = np.zeros_like(positions, dtype=np.float64)
     blocks = np.array_split(np.arange(len(features)), min(folds, len(features)))
     for held in blocks:
@@ -117,7 +119,7 @@ def object_positions(source, episode_ids) -> dict:
     first = source.load_episode(episode_ids[0])
     if "object_position" in first:
         return {e: np.asarray(source.load_episode(e)["object_position"], np.float64) for e in episode_ids}
-    from lego_min.policy.oracle import _pose_matrix, object_vertices_and_com
+    from lego_min.policy.oracle import raw_pose_matrix, object_vertices_and_com
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.recording import read_json, read_trajectory
 
@@ -128,7 +130,7 @@ def object_positions(source, episode_ids) -> dict:
     objects = {str(r["episode_id"]): r["env_kwargs"]["obj"] for r in read_json(Path(dataset) / "trajectories.json")["episodes"]}
     positions = {}
     for e in episode_ids:
-        pose = _pose_matrix(np.asarray(read_trajectory(Path(dataset), int(str(e)))["env_states"]["actors"]["target"])[0, :7])
+        pose = raw_pose_matrix(np.asarray(read_trajectory(Path(dataset), int(str(e)))["env_states"]["actors"]["target"])[0, :7])
         _, com_local = object_vertices_and_com(json.dumps(objects[str(e)], sort_keys=True))
         positions[e] = pose[:3, :3] @ com_local + pose[:3, 3] - np.asarray(ROBOT_BASE_XYZ)
     return positions

@@ -73,7 +73,7 @@ def object_vertices_and_com(spec_json: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(geometry.mesh.vertices), np.asarray(geometry.center_mass)
 
 
-def _pose_matrix(raw_pose: np.ndarray) -> np.ndarray:
+def raw_pose_matrix(raw_pose: np.ndarray) -> np.ndarray:
     """ManiSkill's raw pose (x, y, z, qw, qx, qy, qz, ...) -> 4x4."""
     from transforms3d.quaternions import quat2mat
 
@@ -115,7 +115,7 @@ class OracleFeatures:
         trajectory = read_trajectory(self.dataset_dir, int(str(episode_id)))
         poses = np.asarray(trajectory["env_states"]["actors"]["target"])[:T, :7]
         vertices, com_local = object_vertices_and_com(json.dumps(self._objects[str(episode_id)], sort_keys=True))
-        values = np.stack([object_state_vector(_pose_matrix(p), vertices, com_local) for p in poses])
+        values = np.stack([object_state_vector(raw_pose_matrix(p), vertices, com_local) for p in poses])
         episode["features"] = encode_state_vector(values, self.octaves)[:, None, :]
         return episode
 
