@@ -544,12 +544,12 @@ if __name__ == "__main__":
 # - *What the oracle cannot know* (`benchmarks/grasp_offset_split.py`). 20 of the 46 validation demos close more
 #   than 3 cm from the toy's centre of mass (15 more than 5 cm): long or branched composites, held by one of
 #   their parts. The oracle's eight numbers (centre of mass, box, footprint axis) do not say which part. Split
-#   by it (`results/ladder/split-by-grasp-offset.json`), the five oracle rungs there grasp 5-11 of the 26
-#   compact toys and 3-7 of the 20 others (the anchored oracle 11 and 3); the four DetPool policies (the course
-#   run, its retraining, anchored, 500 toys) 5-7 and 6-9; mean pooling 2 and 6. The cameras see the shape and
-#   do a little better where it decides the grasp, the oracle where the position does. Neither is a 90 %
-#   policy, and an oracle of position and size cannot be one on these toys: for 43 % of them its input does
-#   not fix the grasp.
+#   by it (`results/ladder/split-by-grasp-offset.json`), the six oracle rungs there grasp 5-11 of the 26
+#   compact toys (7.8 on average) and 3-7 of the 20 others (4.7); the five DetPool policies (the course run,
+#   its retraining, anchored, 500 toys, both) 4-7 (5.6) and 4-9 (6.4); mean pooling 2 and 6. The cameras see
+#   the shape and do a little better where it decides the grasp, the oracle where the position does. Neither
+#   is a 90 % policy, and an oracle of position and size cannot be one on these toys: for 43 % of them its
+#   input does not fix the grasp.
 # - *An ensemble* (`lego_min.policy.ensemble`: four oracle policies on the same demos, their chunks averaged
 #   step by step): 9 of 48 (18.8 %), below three of its four members (11, 12, 12 and 8). The members grasp 26
 #   different toys between them, yet their average grasps fewer: they disagree about *where* the grasp is, not
@@ -558,7 +558,9 @@ if __name__ == "__main__":
 #   --demos-per-toy 1`: the same 500 demos, from 483 toys instead of 243). The oracle: 15 of 48 (31.2 %; +8.3,
 #   CI -10.4 to +27.1). DetPool: 13 of 48 (27.1 %; -6.2 against the course run, CI -23.0 to +12.5), its
 #   validation L1 a little lower (0.079 -> 0.074). At 500 demos, twice the toys buy no more than twice the
-#   demos of each toy did.
+#   demos of each toy did. Both hints together (500 toys and the anchor): the oracle 17 of 48 (35.4 %; +12.5
+#   over the plain oracle, CI -4.2 to +29.2), DetPool 9 of 48 (18.8 %; -14.6 against the course run, CI -29.2
+#   to 0.0, closing 4.0 cm from the centre of mass).
 #
 # **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
 # exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
@@ -597,8 +599,9 @@ if __name__ == "__main__":
 # grasps of compact toys need the object's position to about a centimetre, which no course-scale policy
 # reaches (the anchored oracle, which has it, closes within 1 cm in 13 of 48 trials and then almost always
 # lifts), and the grasps of branched toys need their shape, which only the cameras give. Every change that
-# helped one kind of toy (the anchor, DART, top-down grasps, more toys) gained 8 to 10 points we cannot tell
-# from noise with 48 trials, and none is adopted. What this ladder has not tried is what the paper has and a
+# helped the oracle (the anchor, DART, top-down grasps, more toys; 8 to 12 points, the anchor and more toys
+# together 12.5) stayed inside the noise of 48 trials, none moved DetPool past its own retraining noise, and
+# none is adopted. What this ladder has not tried is what the paper has and a
 # CPU session does not: a 14 x 14 token grid (224 px images; ours are 128 px, 8 x 8 patches, each about 5 cm
 # wide at the workspace centre, 0.6 m from a camera with a 38 degree field of view), a ViT pretrained on real
 # images (MVP), an 86M-parameter policy and 900 epochs on a GPU. Nor a wrist camera, which would see the
