@@ -2,8 +2,8 @@
 
 The safety layer checks every command's TCP against a workspace box *before* it is sent, on a robot
 computer that has neither the simulator nor a planner; a policy that predicts TCP poses instead of joint
-angles (`lego_min.policy.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters are Franka's published modified
-Denavit-Hartenberg table (Craig's convention: each link is RotX(alpha) TransX(a) RotZ(theta) TransZ(d)),
+angles (`lego_min.policy.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters
+are Franka's published modified Denavit-Hartenberg table (Craig's convention: each link is RotX(alpha) TransX(a) RotZ(theta) TransZ(d)),
 then the flange, the hand (turned -45 deg about z) and the TCP between the fingertips, 10.34 cm past the
 flange (ManiSkill's `panda_hand_tcp`).
 """
@@ -29,14 +29,24 @@ TCP_FROM_FLANGE = 0.1034
 HAND_ROTATION = -np.pi / 4
 
 
-def _link(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
+def _links(a: float, d: float, alpha: float, theta: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) transforms of one link, RotX(alpha) TransX(a) RotZ(theta) TransZ(d), for N joint angles."""
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    return np.array([
-        [ct, -st, 0.0, a],
-        [st * ca, ct * ca, -sa, -d * sa],
-        [st * sa, ct * sa, ca, d * ca],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
+    out = np.zeros((len(theta), 4, 4))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 3] = ct, -st, a
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = st * ca, ct * ca, -sa, -d * sa
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2], out[:, 2, 3] = st * sa, ct * sa, ca, d * ca
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _link(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
+    """(4, 4) transform of one link for one joint angle."""
+    return _links(a, d, alpha, np.array([theta], dtype=float))[0]
+
+
+# the last joint's frame -> the flange -> the hand, turned about z -> the TCP between the fingertips
+FLANGE_TO_TCP = _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
 
 
 def panda_tcp_pose(joints) -> np.ndarray:
@@ -47,8 +57,7 @@ def panda_tcp_pose(joints) -> np.ndarray:
     pose = np.eye(4)
     for (a, d, alpha), theta in zip(PANDA_DH, joints):
         pose = pose @ _link(a, d, alpha, theta)
-    pose = pose @ _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
-    return pose
+    return pose @ FLANGE_TO_TCP
 
 
 def panda_tcp_position(joints) -> np.ndarray:
@@ -68,18 +77,7 @@ def panda_tcp_poses(joints) -> np.ndarray:
     pose = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
     for (a, d, alpha), theta in zip(PANDA_DH, joints.T):
         pose = pose @ _links(a, d, alpha, theta)
-    return pose @ _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
-
-
-def _links(a: float, d: float, alpha: float, theta: np.ndarray) -> np.ndarray:
-    """_link for a vector of joint angles: (N, 4, 4)."""
-    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    out = np.zeros((len(theta), 4, 4))
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 3] = ct, -st, a
-    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = st * ca, ct * ca, -sa, -d * sa
-    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2], out[:, 2, 3] = st * sa, ct * sa, ca, d * ca
-    out[:, 3, 3] = 1.0
-    return out
+    return pose @ FLANGE_TO_TCP
 
 
 def _pose_and_jacobian(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +86,7 @@ def _pose_and_jacobian(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for (a, d, alpha), theta in zip(PANDA_DH, joints):
         pose = pose @ _link(a, d, alpha, theta)
         frames.append(pose)  # in Craig's convention joint i turns about the z axis of frame i
-    tcp = pose @ _link(0.0, FLANGE_D, 0.0, 0.0) @ _link(0.0, TCP_FROM_FLANGE, 0.0, HAND_ROTATION)
+    tcp = pose @ FLANGE_TO_TCP
     jacobian = np.zeros((6, 7))
     for i, frame in enumerate(frames):
         axis = frame[:3, 2]
@@ -126,13 +124,12 @@ def panda_ik(target: np.ndarray, seed, iterations: int = 50, damping: float = 0.
     lower, upper = np.asarray(PANDA_JOINT_MIN), np.asarray(PANDA_JOINT_MAX)
     q = np.clip(np.asarray(seed, dtype=float).reshape(7), lower, upper)
     target = np.asarray(target, dtype=float)
-    for _ in range(iterations):
+    for step_index in range(iterations + 1):  # the last pass only measures the final errors
         pose, jacobian = _pose_and_jacobian(q)
         error = np.concatenate([target[:3, 3] - pose[:3, 3], rotation_error(target[:3, :3], pose[:3, :3])])
         position_error, angle_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
-        if position_error < tolerance[0] and angle_error < tolerance[1]:
+        if (position_error < tolerance[0] and angle_error < tolerance[1]) or step_index == iterations:
             break
         step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(6), error)
         q = np.clip(q + step, lower, upper)
-    pose = panda_tcp_pose(q)
-    return q, float(np.linalg.norm(target[:3, 3] - pose[:3, 3])), float(np.linalg.norm(rotation_error(target[:3, :3], pose[:3, :3])))
+    return q, float(position_error), float(angle_error)

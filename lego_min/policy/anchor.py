@@ -33,7 +33,6 @@ from lego_min.errors import UserError
 
 ANCHORED_MODE = "tcp-anchored"
 ROBOT_STATE_DIM = 8  # what a robot reports: 7 joints + the gripper opening
-ANCHORED_STATE_DIM = ROBOT_STATE_DIM + 3  # + the hand's position relative to the anchor
 PROBE_RIDGE = 1.0  # ridge penalty on standardised features (chapter 5's probe)
 PROBE_FOLDS = 5
 

@@ -143,11 +143,14 @@ class WindowDataset:
                 raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
             vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
             state, action = np.asarray(ep["state"], dtype=np.float32), np.asarray(ep["action"], dtype=np.float32)
-            if anchors is not None:  # hand poses and hand positions relative to the object's estimate
-                from lego_min.policy.anchor import anchored_states, shift_positions
+            if action_mode in ("tcp", ANCHORED_MODE):  # the joint targets' hand poses (forward kinematics)
                 from lego_min.policy.tcp_actions import joints_to_tcp
 
-                state, action = anchored_states(state, anchors[eid]), shift_positions(joints_to_tcp(action), -anchors[eid])
+                action = joints_to_tcp(action)
+            if anchors is not None:  # hand poses and hand positions relative to the object's estimate
+                from lego_min.policy.anchor import anchored_states, shift_positions
+
+                state, action = anchored_states(state, anchors[eid]), shift_positions(action, -anchors[eid])
             states.append(state)
             actions.append(action)
             for t in range(T):
@@ -161,10 +164,6 @@ class WindowDataset:
         self.vision = np.concatenate(vision)
         self.states = np.concatenate(states)
         self.actions = np.concatenate(actions)
-        if action_mode == "tcp":  # the joint targets' hand poses, computed once (forward kinematics)
-            from lego_min.policy.tcp_actions import joints_to_tcp
-
-            self.actions = joints_to_tcp(self.actions)
         self.history_rows = np.stack(hist_rows)  # (N, C) rows into the flat arrays
         self.chunk_rows = np.stack(chunk_rows)  # (N, K)
         self.valid = np.stack(valid)  # (N, K) bool
