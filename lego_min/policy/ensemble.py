@@ -2,16 +2,16 @@
 
 Chapter 5's ladder found that at course scale *which* validation toys a policy grasps changes from one
 training to the next far more than *how many*: two oracle policies of different widths share 3 of their 11
-and 12 successes, the course DetPool policy and its retraining with another seed 8 of 16 and 13. If much of the error were the training's own noise, an
-average of several trainings' predictions would cancel part of it (a deep ensemble; Lakshminarayanan et al.
-2017). Every member reads the same observation history through the same frozen encoder, so the
-encoder runs once per step and only the small policy heads multiply.
+and 12 successes, the course DetPool policy and its retraining with another seed 8 of 16 and 13. If much of
+the error were the training's own noise, an average of several trainings' predictions would cancel part of
+it (a deep ensemble; Lakshminarayanan et al. 2017). Every member reads the same observation history through
+the same frozen encoder, so the encoder runs once per step and only the small policy heads multiply.
 
 An ensemble is a checkpoint folder whose config.json is its first member's with an "ensemble" entry listing
 the member checkpoints (their action modes may differ: each member's runner returns joint targets);
 `load_policy_runner` returns an EnsembleRunner for it, so `lego-min eval`, `serve` and `deploy` take it
-like any other checkpoint. The gripper command is averaged too and, as for a single
-policy, the evaluation and the safety layer send its sign.
+like any other checkpoint. The gripper command is averaged too and, as for a single policy, the evaluation
+and the safety layer send its sign.
 
 Measured on chapter 5's ladder: four oracle policies averaged grasp 9 of the 48 validation toys, fewer than
 three of their members (11, 12, 12, 8). Retrained policies disagree about where the grasp is, and the mean of
