@@ -529,14 +529,15 @@ if __name__ == "__main__":
 #   to beat a retraining's 6 points and 13 changed toys before it means anything.
 # - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.policy.tcp_actions`; beyond the paper). The
 #   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
-#   kinematics (`lego_min.deploy.kinematics.panda_ik`, damped least squares from the measured joints; the demos'
-#   joint targets come back from their own hand poses within 0.006 rad). The oracle: 12 of 48 (25.0 %; +2.1
+#   kinematics (`lego_min.deploy.kinematics.panda_ik`, damped least squares from the measured joints; the
+#   validation demos' joint targets come back from their own hand poses a median 0.0008 rad off per 16-step
+#   chunk, 0.033 rad at worst, in 8 ms: `benchmarks/tcp_checks.py`). The oracle: 12 of 48 (25.0 %; +2.1
 #   points over joint angles, 95 % CI -8.3 to +12.5), the hand closing 4.3 cm from the centre of mass as before.
 #   The 2-3 cm the grasp regression charged to the joint space do not show in the closed loop.
 # - *Actions anchored to the object* (`--action-mode tcp-anchored`, `lego_min.policy.anchor`; beyond the paper).
 #   Hand poses relative to where the object is, estimated once per episode from the first frame by a ridge
 #   probe fitted on the training demos (0.08 cm from the truth on the validation demos for the oracle's input,
-#   1.3 cm for DetPool's), and the hand's position relative to it added to the state, so that "go to the
+#   1.3 cm for DetPool's; `results/ladder/tcp-checks-course-best.json`), and the hand's position relative to it added to the state, so that "go to the
 #   object" is the zero of the problem. The oracle: 15 of 48 (31.2 %; +8.3, CI -8.3 to +25.0), closing 2.7 cm
 #   from the centre of mass instead of 4.0. DetPool: 14 of 48 (29.2 %; -4.2 against the course run, CI -20.8 to
 #   +12.5). How the anchored oracle's trials end says how sharp the edge is: closing within 1 cm of the centre

@@ -56,7 +56,7 @@ def test_tcp_actions_round_trip_a_joint_path():
     np.testing.assert_allclose(back[:, 7], path[:, 7])
     np.testing.assert_allclose(panda_tcp_poses(back[:, :7]), panda_tcp_poses(path[:, :7]), atol=2e-3)  # the same hand
     # the joints may differ along the arm's redundant direction (this path turns joints at will; the demos'
-    # screw-motion paths come back within 0.006 rad), but they move as smoothly as the path's own joints
+    # screw-motion paths come back within 0.033 rad, benchmarks/tcp_checks.py), but they move as smoothly as the path's own joints
     assert np.abs(np.diff(back[:, :7], axis=0)).max() < 2 * np.abs(np.diff(path[:, :7], axis=0)).max()
     assert joints_to_tcp(path[None]).shape == (1, 16, 8)
     with pytest.raises(UserError, match="8 numbers"):
