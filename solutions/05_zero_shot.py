@@ -541,7 +541,8 @@ if __name__ == "__main__":
 #   object" is the zero of the problem. The oracle: 15 of 48 (31.2 %; +8.3, CI -8.3 to +25.0), closing 2.7 cm
 #   from the centre of mass instead of 4.0. DetPool: 14 of 48 (29.2 %; -4.2 against the course run, CI -20.8 to
 #   +12.5). How the anchored oracle's trials end says how sharp the edge is: closing within 1 cm of the centre
-#   of mass it lifts 12 times in 13, between 1 and 2 cm once in 6, further away 2 times in 29.
+#   of mass it lifts 12 times in 13, between 1 and 2 cm once in 6, further away 2 times in 29 (each trial's
+#   `close_offset_m` in `results/ladder/oracle-c16-best-anchored.eval_info.json`).
 # - *What the oracle cannot know* (`benchmarks/grasp_offset_split.py`). 20 of the 46 validation demos close more
 #   than 3 cm from the toy's centre of mass (15 more than 5 cm): long or branched composites, held by one of
 #   their parts. The oracle's eight numbers (centre of mass, box, footprint axis) do not say which part. Split
