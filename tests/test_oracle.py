@@ -30,7 +30,20 @@ def test_state_vector_gives_centre_of_mass_extents_and_footprint_axis():
     values = object_state_vector(pose(0.05, -0.02, 0.01, math.pi / 2), vertices, com_local)
     np.testing.assert_allclose(values[:3], [0.05, -0.02 + 0.01, 0.01], atol=1e-6)  # the com turned by the yaw
     np.testing.assert_allclose(values[3:6], [0.04, 0.10, 0.02], atol=1e-6)  # turned by 90 degrees: long along y
-    np.testing.assert_allclose(values[6:], [math.cos(math.pi), math.sin(math.pi)], atol=1e-6)  # axis along y: 2θ = π
+    # axis along y: 2θ = π, scaled by the elongation (8 corners: eigenvalues in the ratio 0.10² : 0.04²)
+    elongation = (0.10**2 - 0.04**2) / (0.10**2 + 0.04**2)
+    np.testing.assert_allclose(values[6:], [elongation * math.cos(math.pi), elongation * math.sin(math.pi)], atol=1e-6)
+
+
+def test_a_round_footprint_has_no_axis_and_float32_poses_give_the_same_code():
+    """A square footprint's long axis is undefined: the code must not jump between the training side's float64
+    pose and the live env's float32 one (before the elongation weight it flipped sign on such frames)."""
+    vertices = box_vertices(0.06, 0.06, 0.03)
+    for yaw in np.linspace(0.0, math.pi, 7):
+        exact = object_state_vector(pose(0.0, 0.0, 0.0, yaw), vertices, np.zeros(3))
+        rounded = object_state_vector(pose(0.0, 0.0, 0.0, yaw).astype(np.float32).astype(np.float64), vertices, np.zeros(3))
+        np.testing.assert_allclose(exact[6:], 0.0, atol=1e-5)
+        np.testing.assert_allclose(encode_state_vector(exact), encode_state_vector(rounded), atol=1e-3)
 
 
 def test_footprint_axis_is_the_same_for_a_half_turn():

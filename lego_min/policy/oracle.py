@@ -6,8 +6,8 @@ training do if the policy *knew* where the object is and how big it is? If the o
 
 The oracle "feature" of a frame is a Fourier encoding (sin, cos at 6 octaves) of 8 numbers: the object's
 centre of mass (x, y, z, world frame = robot frame up to a fixed shift), the extents of its world-aligned
-bounding box, and the direction of its footprint's long axis as (cos 2θ, sin 2θ) (a footprint turned by π is
-the same). Every (sin, cos) pair has norm 1, so the policy's per-camera LayerNorm keeps the information.
+bounding box, and the direction of its footprint's long axis as e (cos 2θ, sin 2θ) (a footprint turned by π is
+the same; e is the elongation, 0 for a round footprint whose axis is undefined). Every (sin, cos) pair has norm 1, so the policy's per-camera LayerNorm keeps the information.
 
 Training reads it from the demos' recorded env states (`OracleFeatures`, a FeatureSource); evaluation reads
 it from the live env (`OracleEncoder`, bound to the env by the evaluation worker).
@@ -40,7 +40,8 @@ ORACLE_DIM = oracle_dim()
 
 
 def object_state_vector(pose_matrix: np.ndarray, mesh_vertices: np.ndarray, com_local: np.ndarray) -> np.ndarray:
-    """(8,) centre of mass (3), world AABB extents (3), footprint axis (cos 2θ, sin 2θ) for one object pose."""
+    """(8,) centre of mass (3), world AABB extents (3), footprint axis e (cos 2θ, sin 2θ) for one object pose, with
+    e in [0, 1] the footprint's elongation."""
     rotation, translation = pose_matrix[:3, :3], pose_matrix[:3, 3]
     points = mesh_vertices @ rotation.T + translation
     com = rotation @ com_local + translation
@@ -49,7 +50,12 @@ def object_state_vector(pose_matrix: np.ndarray, mesh_vertices: np.ndarray, com_
     eigenvalues, eigenvectors = np.linalg.eigh(xy.T @ xy)
     axis = eigenvectors[:, np.argmax(eigenvalues)]
     theta = np.arctan2(axis[1], axis[0])
-    return np.concatenate([com, extents, [np.cos(2 * theta), np.sin(2 * theta)]]).astype(np.float32)
+    # A round or square footprint has no long axis: its eigenvectors, and so θ, flip with rounding noise (the
+    # training side's float64 pose against the live env's float32 one gave opposite axes on the same frame).
+    # Weighting by the elongation (0 for round, -> 1 for a stick) makes the value continuous in the pose.
+    elongation = (eigenvalues.max() - eigenvalues.min()) / max(float(eigenvalues.sum()), 1e-12)
+    axis_code = elongation * np.array([np.cos(2 * theta), np.sin(2 * theta)])
+    return np.concatenate([com, extents, axis_code]).astype(np.float32)
 
 
 def encode_state_vector(values: np.ndarray, octaves: int = OCTAVES) -> np.ndarray:
