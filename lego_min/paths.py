@@ -5,6 +5,8 @@ kit elsewhere without touching code:
 
     LEGO_DATA   generated outputs (toys, demos, checkpoints, reports); default: <repo>/data
     LEGO_YCB    the ycb16 evaluation objects; default: <repo>/../shared/assets/ycb16
+    LEGO_VAL_OBJECTS  the validation objects (neither toys nor ycb16; scripts/prepare_val_objects.py writes
+                them); default: <LEGO_DATA>/val-objects
 """
 
 from __future__ import annotations
@@ -25,6 +27,12 @@ def data_dir() -> Path:
 def ycb_dir() -> Path:
     """Folder holding the ycb16 objects and their manifest.json (not created: it is read-only data)."""
     return Path(os.environ.get("LEGO_YCB", REPO_ROOT.parent / "shared" / "assets" / "ycb16")).expanduser()
+
+
+def val_objects_dir() -> Path:
+    """Folder holding the validation objects and their manifest.json (ycb16's format); not created here."""
+    default = Path(os.environ.get("LEGO_DATA", REPO_ROOT / "data")).expanduser() / "val-objects"
+    return Path(os.environ.get("LEGO_VAL_OBJECTS", default)).expanduser()
 
 
 def quick_mode() -> bool:

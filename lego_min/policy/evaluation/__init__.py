@@ -25,10 +25,11 @@ from lego_min.policy.evaluation.artefacts import (
     markdown_table,
     write_highlights,
 )
-from lego_min.policy.evaluation.objects import object_spec, resolve_objects, training_toys
+from lego_min.policy.evaluation.objects import everyday_ids, object_spec, resolve_objects, training_toys
 from lego_min.policy.evaluation.protocol import (
     GRID_ORDER,
     GRID_SIZE,
+    VALIDATION_EVERYDAY,
     VALIDATION_OBJECTS,
     EvalConfig,
     chunk_schedule,
@@ -48,6 +49,7 @@ __all__ = [
     "HIGHLIGHTS_FILE",
     "INFO_FILE",
     "TABLE_FILE",
+    "VALIDATION_EVERYDAY",
     "VALIDATION_OBJECTS",
     "EvalConfig",
     "GraspTrace",
@@ -55,6 +57,7 @@ __all__ = [
     "chunk_schedule",
     "default_out",
     "episode_plan",
+    "everyday_ids",
     "evaluate",
     "executed_action",
     "fingerprint",

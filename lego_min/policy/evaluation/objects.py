@@ -1,5 +1,6 @@
 """What an object name means in an evaluation: 'ycb16' (the test set), 'val-toys' (the validation toys),
-'toys' (the policy's training toys) or single ids, and the sim's ObjectSpec for each."""
+'val-objects' (the everyday validation objects), 'toys' (the policy's training toys) or single ids, and the
+sim's ObjectSpec for each."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import json
 from pathlib import Path
 
 from lego_min.errors import UserError
-from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS
+from lego_min.policy.evaluation.protocol import EVERYDAY_PREFIX, VALIDATION_EVERYDAY, VALIDATION_OBJECTS
 
 
 def _default_toys_path() -> Path:
@@ -16,8 +17,23 @@ def _default_toys_path() -> Path:
     return data_dir() / "toys" / "toys.json"
 
 
+def everyday_ids() -> list[str]:
+    """The validation objects' ids ('val:<id>'), with a clear error when they have not been prepared."""
+    from lego_min.paths import val_objects_dir
+    from lego_min.sim.objects import ycb16_ids
+
+    folder = val_objects_dir()
+    if not (folder / "manifest.json").is_file():
+        raise FileNotFoundError(
+            f"no validation objects in {folder} (manifest.json missing): prepare them with "
+            "`python scripts/prepare_val_objects.py` (or point LEGO_VAL_OBJECTS at a folder that has them)."
+        )
+    return [EVERYDAY_PREFIX + i for i in ycb16_ids(folder)]
+
+
 def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None = None) -> list[str]:
-    """Expand 'ycb16' / 'val-toys' / 'toys' and check explicit ids; returns object ids (toys as 'toy:<toy_id>')."""
+    """Expand 'ycb16' / 'val-toys' / 'val-objects' / 'toys' and check explicit ids; returns object ids (toys as
+    'toy:<toy_id>', validation objects as 'val:<id>')."""
     from lego_min.sim.objects import ycb16_ids
     from lego_min.toys import validation_toy_set
 
@@ -29,6 +45,12 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
             ids += ycb
         elif name == VALIDATION_OBJECTS:
             ids += [f"toy:{t.toy_id}" for t in validation_toy_set()]
+        elif name == VALIDATION_EVERYDAY:
+            ids += everyday_ids()
+        elif name.startswith(EVERYDAY_PREFIX):
+            if name not in everyday_ids():
+                raise UserError(f"unknown validation object {name!r}; choose one of {everyday_ids()} or 'val-objects'")
+            ids.append(name)
         elif name == "toys":
             toys = toys if toys is not None else _load_toys(toys_path)
             ids += [f"toy:{t.toy_id}" for t in toys]
@@ -41,7 +63,7 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
                 ids.append(f"toy:{toy_id}")
             else:
                 raise UserError(
-                    f"unknown object {name!r}: use 'ycb16', 'val-toys', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
+                    f"unknown object {name!r}: use 'ycb16', 'val-toys', 'val-objects', 'toys', a ycb16 id ({', '.join(ycb[:3])}, ...) "
                     f"or a toy id from {toys_path or _default_toys_path()}"
                 )
     if not ids:
@@ -90,4 +112,8 @@ def object_spec(object_id: str, toys_path: Path | None = None):
         if toy is None:
             raise UserError(f"toy {toy_id!r} is not in {toys_path or _default_toys_path()}")
         return ObjectSpec.toy(toy)
+    if object_id.startswith(EVERYDAY_PREFIX):  # a validation object: ycb16's format in another folder
+        from lego_min.paths import val_objects_dir
+
+        return ObjectSpec.ycb(object_id.removeprefix(EVERYDAY_PREFIX), root=val_objects_dir())
     return ObjectSpec.ycb(object_id)

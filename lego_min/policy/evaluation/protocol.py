@@ -16,6 +16,10 @@ from lego_min.errors import UserError
 
 GRID_SIZE = 16  # the paper's 4x4 grid
 VALIDATION_OBJECTS = "val-toys"  # lego_min.toys.validation_toy_set(), one staggered grid placement per toy
+# everyday objects that are neither toys nor ycb16 (scripts/prepare_val_objects.py, lego_min.paths.val_objects_dir):
+# the second validation set, so that a choice is tuned on more than toys; their ids read "val:<id>"
+VALIDATION_EVERYDAY = "val-objects"
+EVERYDAY_PREFIX = "val:"
 
 
 @dataclass
@@ -26,6 +30,7 @@ class EvalConfig:
     """policy checkpoint folder written by `lego-min train` (config.json, model.safetensors, normalization.json)"""
     objects: tuple[str, ...] = ("ycb16",)
     """'ycb16' (the 16 YCB objects: the test set), 'val-toys' (48 toys never trained on: tune on these),
+    'val-objects' (everyday objects, neither toys nor ycb16: tune on these too; scripts/prepare_val_objects.py),
     'toys' (the training toys, an in-distribution check) or object ids"""
     episodes_per_object: int = 16
     """trials per object: the first n grid placements; more than 16 repeats the grid with new yaws"""
