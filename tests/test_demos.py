@@ -336,6 +336,31 @@ def test_a_bad_approach_cone_is_refused_before_anything_is_written(tmp_path):
     assert not (tmp_path / "demos").exists() or not any((tmp_path / "demos" / "stats").iterdir())
 
 
+def test_a_slowed_descent_keeps_the_path_and_only_adds_steps():
+    from lego_min.sim.demos import slowed
+
+    path = np.stack([np.linspace(0.0, 1.0, 9), np.linspace(2.0, 1.0, 9)], axis=1)
+    slow = slowed(path, 20)
+    assert slow.shape == (20, 2)
+    np.testing.assert_allclose(slow[[0, -1]], path[[0, -1]])  # same start and end
+    np.testing.assert_allclose(slow[:, 0] + slow[:, 1], 2.0)  # on the same (straight) path
+    assert np.abs(np.diff(slow, axis=0)).max() < np.abs(np.diff(path, axis=0)).max() / 2  # less than half the speed
+    assert slowed(path, 5) is path or np.array_equal(slowed(path, 5), path)  # never faster than the plan
+
+
+def test_slow_descent_settings_are_recorded_and_bad_ones_refused(tmp_path):
+    from lego_min.sim.collect import CollectConfig, _check_run_matches, collect_demos
+    from lego_min.toys import paper_toy_set
+
+    with pytest.raises(ValueError, match="descent-steps"):
+        collect_demos(CollectConfig(out=tmp_path / "demos", toys="1", descent_steps=-1))
+    toys = paper_toy_set()[:1]
+    _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2, descent_steps=20, grasp_settle_steps=8), toys)
+    assert json.loads((tmp_path / "run.json").read_text())["descent_steps"] == 20
+    with pytest.raises(ValueError, match="other settings"):  # the planner's timing makes other demos
+        _check_run_matches(tmp_path, CollectConfig(out=tmp_path, demos_per_toy=2), toys)
+
+
 def test_extra_demo_jobs_skip_ungraspable_toys_and_have_fixed_ids():
     from lego_min.sim.collect import extra_demo_jobs
     from lego_min.toys import paper_toy_set

@@ -45,6 +45,8 @@ class CollectConfig:
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during the reach; labels stay the plan's
     # largest angle between a grasp's approach and straight down (degrees); 5: top-down grasps only
     approach_cone_deg: float = GraspConfig.approach_cone_deg
+    descent_steps: int = DemoConfig.descent_steps  # the descent to the grasp takes at least this many steps (0: the planner's)
+    grasp_settle_steps: int | None = None  # steps at the grasp, gripper open, before closing (None: DemoConfig.settle_steps)
     progress: bool = True
 
 
@@ -164,9 +166,15 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
         raise UserError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
     if not 0 < config.approach_cone_deg <= 90:
         raise UserError(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
-    chosen = (config.grasp_choice, config.reach_noise, config.approach_cone_deg)
-    if demo_config is None and chosen != (DemoConfig.grasp_choice, DemoConfig.reach_noise, GraspConfig.approach_cone_deg):
+    if config.descent_steps < 0 or (config.grasp_settle_steps is not None and config.grasp_settle_steps < 0):
+        raise UserError(f"--descent-steps and --grasp-settle-steps must be >= 0, got {config.descent_steps} and "
+                        f"{config.grasp_settle_steps}")
+    chosen = (config.grasp_choice, config.reach_noise, config.approach_cone_deg, config.descent_steps, config.grasp_settle_steps)
+    defaults = (DemoConfig.grasp_choice, DemoConfig.reach_noise, GraspConfig.approach_cone_deg, DemoConfig.descent_steps,
+                DemoConfig.grasp_settle_steps)
+    if demo_config is None and chosen != defaults:
         demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise,
+                                 descent_steps=config.descent_steps, grasp_settle_steps=config.grasp_settle_steps,
                                  grasp=GraspConfig(approach_cone_deg=config.approach_cone_deg))
     toys = resolve_toys(config.toys)
     from lego_min.locks import FolderLock
@@ -228,6 +236,10 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
         current["reach_noise"] = config.reach_noise
     if config.approach_cone_deg != GraspConfig.approach_cone_deg:
         current["approach_cone_deg"] = config.approach_cone_deg
+    if config.descent_steps != DemoConfig.descent_steps:
+        current["descent_steps"] = config.descent_steps
+    if config.grasp_settle_steps is not None:
+        current["grasp_settle_steps"] = config.grasp_settle_steps
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:

@@ -32,6 +32,12 @@ class DemoConfig:
     lift_margin: float = 0.06  # lift the object this far beyond the success height
     close_steps: int = 8  # control steps (20 Hz) with the gripper closing, arm still
     settle_steps: int = 3  # control steps holding a waypoint so the PD arm catches up before the next phase
+    # The descent from the pre-grasp to the grasp takes at least this many control steps: the planner's path,
+    # resampled, so only its speed changes (0: the planner's own timing, ~9 steps for 8 cm, up to 1.5 cm a step).
+    # A cloned policy closes its gripper a few steps off the demo's moment (issue 20: 3 steps early on memorised
+    # demos); a slower descent turns those steps into millimetres instead of centimetres above the grasp.
+    descent_steps: int = 0
+    grasp_settle_steps: int | None = None  # steps at the grasp pose, gripper open, before closing (None: settle_steps)
     hold_steps: int = 6  # steps holding at the top: the env's success needs SUCCESS_HOLD_STEPS (5) held in a row
     max_candidates: int = 6  # grasp candidates tried (planned) per reset
     max_reach_steps: int = 60  # longest accepted path to the pre-grasp (3 s); RRT detours are rejected
@@ -152,6 +158,15 @@ def reach_offsets(n_steps: int, std: float, rng: np.random.Generator, correlatio
     return offsets * fade[:, None]
 
 
+def slowed(positions: np.ndarray, min_steps: int) -> np.ndarray:
+    """The same joint path (N, 7) in at least `min_steps` steps: linear interpolation along the waypoints."""
+    positions = np.asarray(positions)
+    if min_steps <= len(positions) or len(positions) < 2:
+        return positions
+    where = np.linspace(0.0, len(positions) - 1, min_steps)
+    return np.stack([np.interp(where, np.arange(len(positions)), positions[:, j]) for j in range(positions.shape[1])], axis=1)
+
+
 def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig,
                      rng: np.random.Generator | None = None) -> DemoResult:
     """Plan the first feasible candidate(s), execute in physics, return the first that lifts the object.
@@ -201,7 +216,8 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     if config.reach_noise > 0:
         offsets = reach_offsets(len(pre.positions), config.reach_noise, rng if rng is not None else np.random.default_rng())
     rec.follow(pre.positions, open_value, config.settle_steps, offsets)
-    rec.follow(approach.positions, open_value, config.settle_steps)
+    rec.follow(slowed(approach.positions, config.descent_steps), open_value,
+               config.settle_steps if config.grasp_settle_steps is None else config.grasp_settle_steps)
     hold = approach.positions[-1]
     for _ in range(config.close_steps):
         rec.step(hold, closed_value)
