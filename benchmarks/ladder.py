@@ -64,21 +64,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--note", default="", help="what this rung tests, for the results file")
+    parser.add_argument("--features", type=Path, default=None,
+                        help="train on this feature cache instead of the run's (the rung is still written under --run)")
+    parser.add_argument("--val-objects-episodes", type=int, default=8,
+                        help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
     from lego_min.pipeline import ORACLE, Run
     from lego_min.policy import PolicyConfig, TrainConfig, train
-    from lego_min.policy.evaluation import VALIDATION_OBJECTS, EvalConfig, evaluate
+    from lego_min.policy.evaluation import VALIDATION_EVERYDAY, VALIDATION_OBJECTS, EvalConfig, evaluate
 
     run = Run(args.run.name, args.run.resolve())
-    features = run.outputs("features")
-    if "val_caches" not in features:
-        raise SystemExit(f"{run.root} has no validation feature caches: run the pipeline with a profile that "
-                         "collects validation demos (course) up to --until features")
-    cache_of = lambda caches: caches[args.pooling] if args.pooling in caches else next(iter(caches.values()))  # noqa: E731
-    cache, val_cache = Path(cache_of(features["caches"])), Path(cache_of(features["val_caches"]))
-    n_frames = run.outputs("demos")["n_frames"]
+    if args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
+        from lego_min.policy.data import open_feature_cache
+
+        cache, val_cache = args.features.resolve(), None
+        source = open_feature_cache(cache)
+        n_frames = sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
+    else:
+        features = run.outputs("features")
+        if "val_caches" not in features:
+            raise SystemExit(f"{run.root} has no validation feature caches: run the pipeline with a profile that "
+                             "collects validation demos (course) up to --until features")
+        cache_of = lambda caches: caches[args.pooling] if args.pooling in caches else next(iter(caches.values()))  # noqa: E731
+        cache, val_cache = Path(cache_of(features["caches"])), Path(cache_of(features["val_caches"]))
+        n_frames = run.outputs("demos")["n_frames"]
     steps = max(1, math.ceil(args.epochs * n_frames / args.episodes_every / args.batch_size))
     folder = run.root / "ladder" / args.name
     t0 = time.perf_counter()
@@ -106,6 +117,14 @@ def main(argv: list[str] | None = None) -> int:
                    record_per_object=0, binarize_gripper=not args.raw_gripper)
     )
     agg = info["aggregated"]
+    objects_info = None
+    if args.val_objects_episodes:
+        objects_info = evaluate(
+            EvalConfig(checkpoint=checkpoint, objects=(VALIDATION_EVERYDAY,), episodes_per_object=args.val_objects_episodes,
+                       execute_steps=args.execute_steps, max_steps=args.max_steps, workers=args.workers,
+                       threads_per_worker=max(1, args.threads // args.workers), out=folder / "eval-val-objects",
+                       record_per_object=0, binarize_gripper=not args.raw_gripper)
+        )
     result = {
         "rung": args.name,
         "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -122,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),
         "val_toys": {"pc_success": agg["pc_success"], "ci_low": agg["ci_low"], "ci_high": agg["ci_high"],
                      "n_trials": len(info["per_episode"]), "n_success": sum(e["success"] for e in info["per_episode"])},
+        "val_objects": None if objects_info is None else {
+            "pc_success": objects_info["aggregated"]["pc_success"], "ci_low": objects_info["aggregated"]["ci_low"],
+            "ci_high": objects_info["aggregated"]["ci_high"], "n_trials": len(objects_info["per_episode"]),
+            "n_success": sum(e["success"] for e in objects_info["per_episode"]),
+            "per_trial_success": {f'{e["object_id"]}#{e["episode_ix"]}': e["success"] for e in objects_info["per_episode"]}},
         "how_trials_ended": closing_summary(info["per_episode"]),
         "success_rule": info["protocol"]["success"],
         "seconds": {"train_and_setup": round(train_s, 1), "eval": round(agg.get("eval_s") or 0.0, 1)},
@@ -131,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(json.dumps({k: result[k] for k in ("rung", "train_l1_final", "val_l1_final", "val_toys", "how_trials_ended")}, indent=1))
+    if objects_info is not None:
+        print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
 
 

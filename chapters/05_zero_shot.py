@@ -561,6 +561,21 @@ if __name__ == "__main__":
 # cameras (its appendix on the simulated set-up), so that rung would be ours, not the paper's.
 
 # %% [markdown]
+# **The decisive check: can the policy reproduce demos it has memorised?** A behaviour-cloning pipeline with a
+# defect somewhere (an image a step late, another padding at the episode start, a different normalisation)
+# fails even on the demos it was trained on, so this comes before any question of generalisation. Trained for
+# 180 epochs on 14 demos of 8 toys and run from each demo's own start, DetPool reproduced 13 of 14 and the
+# oracle 13 of 14 (`results/ladder/trace-memo-*.json`). Replaying the demos' actions live gives, at every step,
+# the state and the features that training saw (`benchmarks/closed_loop_inputs.py`). So the closed loop itself
+# is sound; one defect was found on the way, in the oracle (a round toy's undefined long axis flipped between
+# training and evaluation; now weighted by the footprint's elongation). What the check also showed is *how* a
+# cloned policy misses: it closes the gripper early in every one of the 14 demos, by a median 3 steps. The
+# demos descend the last 8 cm in about 9 control steps, up to 1.5 cm a step, so 3 steps early can put the
+# fingers 3 cm high, on the object instead of beside it: the height at which the course policies close. A
+# demo that descends slowly and waits before closing turns that timing error into millimetres
+# (`lego-min collect --descent-steps 24 --grasp-settle-steps 8`); the README says what it did at course scale.
+
+# %% [markdown]
 # ## What to take away
 #
 # - At course scale the numbers are far below the paper's (a 6-layer ViT pretrained for minutes on toy frames
