@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--note", default="", help="what this rung tests, for the results file")
     parser.add_argument("--features", type=Path, default=None,
                         help="train on this feature cache instead of the run's (the rung is still written under --run)")
+    parser.add_argument("--demos", type=Path, default=None,
+                        help="with --pooling oracle: train on this rendered demo dataset's states and actions (no feature cache, "
+                             "no encoder needed); the rung is written under --run")
     parser.add_argument("--val-objects-episodes", type=int, default=8,
                         help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
@@ -76,7 +79,16 @@ def main(argv: list[str] | None = None) -> int:
     from lego_min.policy.evaluation import VALIDATION_EVERYDAY, VALIDATION_OBJECTS, EvalConfig, evaluate
 
     run = Run(args.run.name, args.run.resolve())
-    if args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
+    source = None
+    if args.demos is not None:
+        if args.pooling != ORACLE:
+            raise SystemExit("--demos trains the oracle only (the cameras' features need a feature cache: --features)")
+        from lego_min.policy.oracle import OracleFeatures
+
+        source = OracleFeatures(DemoStates(args.demos.resolve()), octaves=args.oracle_octaves)
+        cache, val_cache = None, None
+        n_frames = sum(len(source.cache.load_episode(e)["state"]) for e in source.episode_ids)
+    elif args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
         from lego_min.policy.data import open_feature_cache
 
         cache, val_cache = args.features.resolve(), None
@@ -106,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
                 batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=saved, overwrite=not saved,
                 progress=False,
-            )
+            ),
+            source=source,
         )
     train_s = time.perf_counter() - t0
     log = [row for row in _read_log(folder / "policy" / "log.csv")]
@@ -158,6 +171,25 @@ def main(argv: list[str] | None = None) -> int:
     if objects_info is not None:
         print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
+
+
+class DemoStates:
+    """A FeatureSource of a rendered demo dataset's states and actions only (what the oracle rung needs)."""
+
+    def __init__(self, dataset_dir: Path):
+        from lego_min.sim.dataset import DemoDataset
+
+        self.dataset = DemoDataset(dataset_dir)
+        self.path = Path(dataset_dir) / "features" / "states"  # OracleFeatures reads the dataset two levels up
+        self.meta = {"spec": {"image_size": self.dataset.image_size}}
+
+    @property
+    def episode_ids(self) -> list:
+        return [str(e) for e in self.dataset.episode_ids]
+
+    def load_episode(self, episode_id) -> dict:
+        group = self.dataset._file()[f"traj_{int(episode_id)}"]
+        return {"state": group["state"][()].astype("float32"), "action": group["action"][()].astype("float32")}
 
 
 def _read_log(path: Path) -> list[dict]:
