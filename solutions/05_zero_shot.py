@@ -400,7 +400,7 @@ if __name__ == "__main__":
         v, ended = rung["val_toys"], rung["how_trials_ended"]
         print(f"| {rung['rung']} | {rung['note']} | {v['n_success']}/{v['n_trials']} ({v['pc_success']:.1f}%) | "
               f"{v['ci_low']:.0f}-{v['ci_high']:.0f} | {ended['close_offset_horizontal_median_cm']} | "
-              f"{rung['train_l1_final']:.3f} / {rung['val_l1_final']:.3f} |")
+              f"{rung['train_l1_final']:.3f} / {'-' if rung['val_l1_final'] is None else format(rung['val_l1_final'], '.3f')} |")
     course_dir = REPO_ROOT / "results" / "course"  # the course run: best-grasp demos, 10 epochs
     for pooling_dir in sorted((course_dir / "eval-val").glob("*")):
         info = json.loads((pooling_dir / "eval_info.json").read_text())
