@@ -31,8 +31,9 @@ def ycb_dir() -> Path:
 
 def val_objects_dir() -> Path:
     """Folder holding the validation objects and their manifest.json (ycb16's format); not created here."""
-    default = Path(os.environ.get("LEGO_DATA", REPO_ROOT / "data")).expanduser() / "val-objects"
-    return Path(os.environ.get("LEGO_VAL_OBJECTS", default)).expanduser()
+    if "LEGO_VAL_OBJECTS" in os.environ:
+        return Path(os.environ["LEGO_VAL_OBJECTS"]).expanduser()
+    return data_dir() / "val-objects"
 
 
 def quick_mode() -> bool:

@@ -48,8 +48,9 @@ def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None =
         elif name == VALIDATION_EVERYDAY:
             ids += everyday_ids()
         elif name.startswith(EVERYDAY_PREFIX):
-            if name not in everyday_ids():
-                raise UserError(f"unknown validation object {name!r}; choose one of {everyday_ids()} or 'val-objects'")
+            known = everyday_ids()
+            if name not in known:
+                raise UserError(f"unknown validation object {name!r}; choose one of {known} or 'val-objects'")
             ids.append(name)
         elif name == "toys":
             toys = toys if toys is not None else _load_toys(toys_path)
