@@ -55,6 +55,8 @@ class Profile:
     binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
     approach_cone_deg: float = 40.0  # demos: largest tilt of a grasp's approach from straight down (5: top-down only)
+    descent_steps: int = 0  # demos: the descent to the grasp takes at least this many steps (0: the planner's timing)
+    grasp_settle_steps: int | None = None  # demos: steps at the grasp, gripper open, before closing (None: the default)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
@@ -159,6 +161,10 @@ class PipelineConfig:
     """override the profile's DART noise (rad) on the training demos' reach; the validation demos stay clean"""
     approach_cone_deg: float | None = None
     """override the profile's largest approach tilt from straight down for the demos' grasps (5: top-down only)"""
+    descent_steps: int | None = None
+    """override the profile's slowest descent: the demos' last move to the grasp takes at least this many steps"""
+    grasp_settle_steps: int | None = None
+    """override the profile's wait at the grasp pose, gripper open, before the demos close the gripper"""
     demos_per_toy: int | None = None
     """override the profile's demos per toy (the paper's scaling axis); a profile that tops up to a number of
     demos (course: 500) tops up to n_toys x this instead"""
@@ -264,6 +270,7 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
             CollectConfig(
                 out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, grasp_choice=profile.grasp_choice,
                 reach_noise=reach_noise, approach_cone_deg=profile.approach_cone_deg,
+                descent_steps=profile.descent_steps, grasp_settle_steps=profile.grasp_settle_steps,
                 workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
             )
         )
@@ -422,8 +429,8 @@ def _outputs_exist(record: dict) -> bool:
 # threads and notes change how fast a step runs, not what it makes, so they never invalidate a finished step.
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
-    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "approach_cone_deg", "val_demos_per_toy",
-              "image_size"),
+    "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "approach_cone_deg", "descent_steps",
+              "grasp_settle_steps", "val_demos_per_toy", "image_size"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
@@ -434,7 +441,7 @@ STEP_FIELDS = {
 
 
 # What a field meant in runs recorded before it existed (a field not listed here counts as equal).
-LEGACY_VALUES = {"binarize_gripper": False}
+LEGACY_VALUES = {"binarize_gripper": False, "descent_steps": 0, "grasp_settle_steps": None}
 
 
 def _same_field(recorded: dict, current: dict, key: str) -> bool:
@@ -530,6 +537,12 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         if not 0 < config.approach_cone_deg <= 90:
             raise SystemExit(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
         profile = dataclasses.replace(profile, approach_cone_deg=config.approach_cone_deg)
+    for name in ("descent_steps", "grasp_settle_steps"):
+        value = getattr(config, name)
+        if value is not None:
+            if value < 0:
+                raise SystemExit(f"--{name.replace('_', '-')} must be >= 0 (steps), got {value}")
+            profile = dataclasses.replace(profile, **{name: value})
     if config.n_toys is not None:
         if config.n_toys < 1:
             raise SystemExit(f"--n-toys must be >= 1, got {config.n_toys}")
