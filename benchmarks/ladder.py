@@ -66,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--note", default="", help="what this rung tests, for the results file")
     parser.add_argument("--features", type=Path, default=None,
                         help="train on this feature cache instead of the run's (the rung is still written under --run)")
+    parser.add_argument("--val-features", type=Path, default=None,
+                        help="with --features: the validation demos' cache made with the same encoder (the validation L1)")
     parser.add_argument("--demos", type=Path, default=None,
                         help="with --pooling oracle: train on this rendered demo dataset's states and actions (no feature cache, "
                              "no encoder needed); the rung is written under --run")
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     elif args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
         from lego_min.policy.data import open_feature_cache
 
-        cache, val_cache = args.features.resolve(), None
+        cache, val_cache = args.features.resolve(), args.val_features.resolve() if args.val_features else None
         source = open_feature_cache(cache)
         n_frames = sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
     else:
