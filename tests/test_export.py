@@ -142,8 +142,34 @@ def test_export_refuses_to_replace_a_dataset_and_leaves_no_partial(tmp_path, cap
     (out / "keep.txt").write_text("mine")
     assert main(["export", "lerobot", "--demos", str(demos), "--out", str(out), "--image-size", "64"]) == 2
     assert "already exists and is not empty" in capsys.readouterr().err
+    # --overwrite replaces only an export of ours: a folder of someone else's stays as it was
+    assert main(["export", "lerobot", "--demos", str(demos), "--out", str(out), "--image-size", "64", "--overwrite"]) == 2
+    assert "not a LeRobot dataset written by `lego-min export lerobot`" in capsys.readouterr().err
     assert (out / "keep.txt").read_text() == "mine"
-    assert main(["export", "lerobot", "--demos", str(demos), "--out", str(out), "--image-size", "64", "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists() and not out.with_name("lerobot.partial").exists()
+    ours = tmp_path / "ours"
+    assert main(["export", "lerobot", "--demos", str(demos), "--out", str(ours), "--image-size", "64"]) == 0
+    (ours / "stale.txt").write_text("from an earlier export")
+    assert main(["export", "lerobot", "--demos", str(demos), "--out", str(ours), "--image-size", "64", "--overwrite"]) == 0
+    assert not (ours / "stale.txt").exists() and not ours.with_name("ours.partial").exists()
+    assert (ours / "meta" / "info.json").exists()
+
+
+def test_export_never_removes_its_input_or_a_folder_it_did_not_write(tmp_path, capsys):
+    demos = write_moving_square_demos(tmp_path / "project" / "demos", lengths=(3,))
+    (tmp_path / "project" / "notes.txt").write_text("mine")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    for out in (demos, demos.parent):  # the demos themselves, and the folder holding them
+        assert main(["export", "lerobot", "--demos", str(demos), "--out", str(out), "--image-size", "64",
+                     "--overwrite"]) == 2
+        assert "the demo dataset --demos" in capsys.readouterr().err
+    stranger = tmp_path / "other.partial"  # a folder named like the export's staging folder, not written by it
+    stranger.mkdir()
+    (stranger / "keep.txt").write_text("mine")
+    assert main(["export", "lerobot", "--demos", str(demos), "--out", str(tmp_path / "other"), "--image-size", "64"]) == 2
+    assert "was not written by `lego-min export lerobot`" in capsys.readouterr().err
+    after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert after == sorted(before + [Path("other.partial"), Path("other.partial/keep.txt")])
+
+
     assert main(["export", "parquet"]) == 2
     assert "unknown export format 'parquet'" in capsys.readouterr().err

@@ -39,6 +39,7 @@ VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.m
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 JOINT_NAMES = [f"panda_joint{i}" for i in range(1, 8)]
 INSTALL_HINT = "pip install -e '.[lerobot]'"
+PARTIAL_MARKER = ".lego-min-export-in-progress"  # marks the .partial folder as ours, so a rerun may remove it
 
 
 @dataclass
@@ -68,8 +69,7 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
     out = Path(config.out).expanduser()
     if config.episodes_per_file < 1:
         raise UserError(f"--episodes-per-file must be >= 1, got {config.episodes_per_file}")
-    if out.exists() and any(out.iterdir()) and not config.overwrite:
-        raise UserError(f"{out} already exists and is not empty: pass another --out, or --overwrite to replace it")
+    _check_out(out, Path(config.demos).expanduser(), config.overwrite)
     demos = DemoDataset(config.demos, image_size=config.image_size)
     if not len(demos):
         raise UserError(f"{config.demos} holds no episodes: collect demos first (`lego-min collect`)")
@@ -77,8 +77,13 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
     cameras = sorted(first["rgb"])
     height, width = first["rgb"][cameras[0]].shape[1:3]
     partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
+    if partial.exists():  # an earlier export killed half-way; anything else under that name is not ours to remove
+        if not (partial / PARTIAL_MARKER).exists():
+            raise UserError(f"{partial} exists and was not written by `lego-min export lerobot`: move it away, or "
+                            "pass another --out")
+        shutil.rmtree(partial)
     partial.mkdir(parents=True)
+    (partial / PARTIAL_MARKER).touch()
 
     features = _features(cameras, height, width)
     episodes, stats = [], _RunningStats()
@@ -142,10 +147,36 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
                      "repo_id": config.repo_id, "data_files": n_files},
     }
     (meta / "info.json").write_text(json.dumps(info, indent=4))
+    (partial / PARTIAL_MARKER).unlink()
     if out.exists():
-        shutil.rmtree(out)
+        shutil.rmtree(out)  # _check_out made sure it is empty or an export of ours
     partial.rename(out)
     return out
+
+
+def _is_our_export(folder: Path) -> bool:
+    """The folder holds a dataset this exporter wrote (its info.json carries the lego_min block)."""
+    try:
+        info = json.loads((folder / "meta" / "info.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(info, dict) and "lego_min" in info
+
+
+def _check_out(out: Path, demos: Path, overwrite: bool) -> None:
+    """Refuse an --out that would remove the demos being read or a folder this command did not write."""
+    out_resolved, demos_resolved = out.resolve(), demos.resolve()
+    if out_resolved == demos_resolved or out_resolved in demos_resolved.parents:
+        raise UserError(f"--out {out} is (or contains) the demo dataset --demos {demos} that the export reads: "
+                        "pass an --out outside it")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder: pass another --out")
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise UserError(f"{out} already exists and is not empty: pass another --out, or --overwrite to replace it")
+        if not _is_our_export(out):
+            raise UserError(f"{out} is not a LeRobot dataset written by `lego-min export lerobot` (no meta/info.json "
+                            "of ours), so --overwrite will not remove it: pass another --out")
 
 
 def _arrow():
