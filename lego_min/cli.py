@@ -14,7 +14,8 @@ import sys
 
 # Raised with the path that could not be read or written: the path is the message.
 _FILE_ERRORS = (FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)
-_RENDERER_WORDS = ("vulkan", "vk::", "vk_", "icd", "render device", "physical device", "sapien")
+# Words of a renderer that cannot start. Not "sapien": SAPIEN also raises for a bad mesh, which is no set-up problem.
+_RENDERER_WORDS = ("vulkan", "vk::", "vk_", "icd", "render device", "physical device")
 
 
 def user_error_message(error: BaseException) -> str | None:

@@ -520,10 +520,10 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
 
 
 def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
-    """The profile with the command line's overrides (each checked; a bad one exits with a message)."""
+    """The profile with the command line's overrides (each checked; a bad one raises UserError naming the option)."""
     if config.episodes_per_object is not None:
         if config.episodes_per_object < 1:
-            raise SystemExit(f"--episodes-per-object must be >= 1, got {config.episodes_per_object}")
+            raise UserError(f"--episodes-per-object must be >= 1, got {config.episodes_per_object}")
         profile = dataclasses.replace(profile, episodes_per_object=config.episodes_per_object)
     if config.poolings:
         profile = dataclasses.replace(profile, poolings=tuple(dict.fromkeys(config.poolings)))
@@ -531,25 +531,25 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         profile = dataclasses.replace(profile, grasp_choice=config.grasp_choice)
     if config.reach_noise is not None:
         if config.reach_noise < 0:
-            raise SystemExit(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
+            raise UserError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
         profile = dataclasses.replace(profile, reach_noise=config.reach_noise)
     if config.approach_cone_deg is not None:
         if not 0 < config.approach_cone_deg <= 90:
-            raise SystemExit(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
+            raise UserError(f"--approach-cone-deg must lie in (0, 90] degrees from straight down, got {config.approach_cone_deg}")
         profile = dataclasses.replace(profile, approach_cone_deg=config.approach_cone_deg)
     for name in ("descent_steps", "grasp_settle_steps"):
         value = getattr(config, name)
         if value is not None:
             if value < 0:
-                raise SystemExit(f"--{name.replace('_', '-')} must be >= 0 (steps), got {value}")
+                raise UserError(f"--{name.replace('_', '-')} must be >= 0 (steps), got {value}")
             profile = dataclasses.replace(profile, **{name: value})
     if config.n_toys is not None:
         if config.n_toys < 1:
-            raise SystemExit(f"--n-toys must be >= 1, got {config.n_toys}")
+            raise UserError(f"--n-toys must be >= 1, got {config.n_toys}")
         profile = dataclasses.replace(profile, n_toys=config.n_toys)
     if config.demos_per_toy is not None:
         if config.demos_per_toy < 1:
-            raise SystemExit(f"--demos-per-toy must be >= 1, got {config.demos_per_toy}")
+            raise UserError(f"--demos-per-toy must be >= 1, got {config.demos_per_toy}")
         profile = dataclasses.replace(profile, demos_per_toy=config.demos_per_toy)
     if config.n_toys is not None or config.demos_per_toy is not None:
         profile = dataclasses.replace(profile, min_demos=profile.n_toys * profile.demos_per_toy if profile.min_demos else 0)

@@ -86,7 +86,7 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "a pipeline root holding another profile": (["pipeline", "--profile", "quick", "--root", tmp / "smoke_root"],
                                                     "holds a run of the 'smoke' profile"),
         "a pipeline with a negative DART noise": (["pipeline", "--profile", "quick", "--reach-noise", "-1", "--root", tmp / "p2"],
-                                                  None),
+                                                  "lego-min pipeline: error: --reach-noise must be >= 0"),
         "a pretraining mask ratio of 1": (["pretrain", "--data", "synthetic", "--mask-ratio", "1.0", "--out", tmp / "m1"],
                                           "mask_ratio"),
         "a truncated --init weights file": (["pretrain", "--data", "synthetic", "--init", tmp / "cut.safetensors",
@@ -104,6 +104,11 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "an unwritable output folder": (["collect", "--out", "/sys/lego-min-test-out", "--toys", "2"],
                                         "/sys/lego-min-test-out: permission denied"),
         "toys written into an unwritable folder": (["toys", "--set", "2", "--out", "/sys/lego-min-test-toys"], "permission denied"),
+        # checked by the library, printed by the CLI with its prefix (they used to exit 1 through SystemExit)
+        "a toy set that is neither paper nor a number": (["toys", "--set", "many", "--out", tmp / "toys_bad"],
+                                                         "lego-min toys: error: --set must be 'paper' or a positive number"),
+        "a pipeline override out of range": (["pipeline", "--profile", "quick", "--root", tmp / "run_bad", "--n-toys", "0"],
+                                             "lego-min pipeline: error: --n-toys must be >= 1"),
     }
 
 
@@ -120,13 +125,6 @@ def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
 
         for name in ("encoder", "encoder_for_features"):
             save_checkpoint(tmp_path / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
-    if expected is None:  # validated by the option parser or with SystemExit: a message and a non-zero exit, no traceback
-        with pytest.raises(SystemExit) as exit_info:
-            main([str(a) for a in argv])
-        assert exit_info.value.code not in (0, None)
-        err = capsys.readouterr().err
-        assert "Traceback" not in err
-        return
     err = _run(argv, capsys)
     assert expected in err, err
 
@@ -193,6 +191,9 @@ def test_the_boundary_between_user_errors_and_bugs():
     vulkan = RuntimeError("vk::Instance::enumeratePhysicalDevices: ErrorInitializationFailed")
     assert "lego-min doctor" in user_error_message(vulkan)
     assert user_error_message(RuntimeError("CUDA out of memory")) is None
+    # a SAPIEN error about a mesh is not a Vulkan problem: it keeps its traceback instead of pointing at doctor
+    assert user_error_message(RuntimeError("sapien: failed to load mesh /tmp/toy.obj")) is None
+    assert "lego-min doctor" in user_error_message(RuntimeError("Failed to find a supported physical device"))
 
 
 def test_a_bug_keeps_its_traceback(monkeypatch, capsys):

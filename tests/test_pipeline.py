@@ -9,6 +9,7 @@ import pytest
 
 from _smoke_run import run_smoke_pipeline, smoke_env
 from lego_min import pipeline
+from lego_min.errors import UserError
 
 
 def test_profiles_name_the_requested_sizes():
@@ -47,16 +48,24 @@ def test_command_line_overrides_of_a_profile():
     more = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=4, reach_noise=0.05))
     assert (more.demos_per_toy, more.min_demos, more.reach_noise) == (4, 1000, 0.05) and more.n_toys == 250
     assert pipeline.with_overrides(pipeline.PROFILES["quick"], pipeline.PipelineConfig(demos_per_toy=3)).min_demos == 0
-    with pytest.raises(SystemExit, match="--demos-per-toy"):
+    with pytest.raises(UserError, match="--demos-per-toy"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", demos_per_toy=0))
     wider = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", n_toys=500, demos_per_toy=1))
     assert (wider.n_toys, wider.demos_per_toy, wider.min_demos) == (500, 1, 500)
-    with pytest.raises(SystemExit, match="--n-toys"):
+    with pytest.raises(UserError, match="--n-toys"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", n_toys=0))
     top_down = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_choice="canonical", approach_cone_deg=5))
     assert (top_down.grasp_choice, top_down.approach_cone_deg) == ("canonical", 5)
-    with pytest.raises(SystemExit, match="--approach-cone-deg"):
+    with pytest.raises(UserError, match="--approach-cone-deg"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", approach_cone_deg=0))
+    slow = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", descent_steps=24, grasp_settle_steps=8))
+    assert (slow.descent_steps, slow.grasp_settle_steps) == (24, 8)
+    assert not pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(slow), "demos")
+    older = {k: v for k, v in dataclasses.asdict(course).items() if k not in ("descent_steps", "grasp_settle_steps")}
+    assert pipeline._same_sizes(older, dataclasses.asdict(course), "demos")  # a run from before the fields existed
+    assert not pipeline._same_sizes(older, dataclasses.asdict(slow), "demos")
+    with pytest.raises(UserError, match="--grasp-settle-steps"):
+        pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_settle_steps=-1))
 
 
 def test_the_profiles_default_approach_cone_is_the_grasp_samplers():

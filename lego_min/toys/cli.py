@@ -10,6 +10,7 @@ from typing import Literal
 
 import tyro
 
+from lego_min.errors import UserError
 from lego_min.paths import data_dir
 
 
@@ -51,14 +52,14 @@ def run(argv: list[str], prog: str) -> int:
     elif config.set.isdigit() and int(config.set) > 0:
         n = int(config.set)
     else:
-        raise SystemExit(f"{prog}: --set must be 'paper' or a positive number of toys, got {config.set!r}")
+        raise UserError(f"--set must be 'paper' or a positive number of toys, got {config.set!r}")
     out = config.out if config.out is not None else data_dir() / "toys"
     started = time.perf_counter()
     toys = toy_set(
         n=n, exclude_kind=config.exclude_kind, n_primitives=config.n_primitives, color=config.color, seed=config.seed
     )
     if not toys:
-        raise SystemExit(f"{prog}: the filters leave no toys; relax --exclude-kind / --n-primitives")
+        raise UserError("the filters leave no toys; relax --exclude-kind / --n-primitives")
     paths = make_toy_assets(
         out, toys, gallery_max=config.gallery_per_row, scene_max=config.scene_max,
         bed_mm=config.bed_mm, min_wall_mm=config.min_wall_mm, stl=config.stl,
