@@ -239,8 +239,40 @@ def test_a_second_robot_is_told_the_server_is_busy(served):
 
     url, _ = served
     with PolicyClient(url):
-        with pytest.raises(ServerError, match="busy"):
+        with pytest.raises(ServerError, match="serving another robot"):
             PolicyClient(url)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_deploy_without_a_server_says_so_within_seconds(tmp_path, capsys):
+    from lego_min.cli import main
+
+    url = f"ws://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    code = main(["deploy", "--server", url, "--objects", "061_foam_brick", "--connect-timeout", "1",
+                 "--out", str(tmp_path / "deploy")])
+    err = capsys.readouterr().err
+    assert code == 2 and time.monotonic() - t0 < 10, err
+    assert f"no policy server answers at {url}" in err and "--connect-timeout" in err and "Traceback" not in err
+    assert not (tmp_path / "deploy" / "deploy_info.json").exists()
+
+
+def test_deploy_against_a_busy_server_says_so(served, tmp_path, capsys):
+    from lego_min.cli import main
+    from lego_min.deploy.client import PolicyClient
+
+    url, _ = served
+    with PolicyClient(url):  # another robot holds the server
+        code = main(["deploy", "--server", url, "--objects", "061_foam_brick", "--out", str(tmp_path / "deploy")])
+    err = capsys.readouterr().err
+    assert code == 2 and "is serving another robot" in err and url in err and "Traceback" not in err, err
 
 
 def test_serve_refuses_bad_options_before_loading(tmp_path):
@@ -461,7 +493,8 @@ def test_serve_and_deploy_agree_with_eval(checkpoint, tmp_path):
         assert f["traj_0/rgb/left"].shape == (12, SIZE, SIZE, 3) and f["traj_0/action"].shape == (12, 8)
     stopped = [json.loads(line) for line in (tmp_path / "stopped" / "episodes.jsonl").read_text().splitlines()]
     assert stopped[0]["interrupted"] and stopped[0]["safety_events"][-1]["limit"] == "stop"
-    assert json.loads((tmp_path / "stopped" / "deploy_info.json").read_text())["aggregated"]["n_episodes"] == 1
+    stopped_info = json.loads((tmp_path / "stopped" / "deploy_info.json").read_text())["aggregated"]
+    assert (stopped_info["n_episodes"], stopped_info["n_interrupted"]) == (0, 1)  # kept out of the success rate
 
 
 @pytest.mark.sim
@@ -503,3 +536,49 @@ def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(ch
     finally:
         robot.close()
         shutdown()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_a_server_that_dies_mid_episode_leaves_the_robot_held_and_the_episode_recorded(checkpoint, tmp_path, capsys):
+    """The server goes away after a few answers: the robot holds, the episode is recorded as interrupted (never
+    scored), deploy_info.json is written, the command says what to do; the rerun runs that episode again."""
+    from lego_min.cli import main
+    from lego_min.policy.runner import load_policy_runner
+
+    class DyingRunner:
+        """The real runner whose server is stopped from inside its fourth inference: a crash mid-episode."""
+
+        def __init__(self, runner):
+            self._runner, self.calls, self.shutdown = runner, 0, None
+
+        def __getattr__(self, name):
+            return getattr(self._runner, name)
+
+        def act_features(self, *args):
+            self.calls += 1
+            if self.calls == 4:
+                threading.Thread(target=self.shutdown, daemon=True).start()
+                time.sleep(2)  # the reply never leaves: the server closes the connection first
+            return self._runner.act_features(*args)
+
+    runner = DyingRunner(load_policy_runner(checkpoint))
+    url, _, shutdown = _serve_in_thread(runner, checkpoint)
+    runner.shutdown = shutdown
+    out = tmp_path / "deploy"
+    common = ["--objects", "061_foam_brick", "--episodes-per-object", "1", "--max-steps", "12", "--execute-steps", "4"]
+    code = main(["deploy", "--server", url, *common, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "recorded as interrupted" in err and "Traceback" not in err, err
+    record = json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
+    assert record["interrupted"] and record["steps"] == 3 and record["safety_events"][-1]["limit"] == "server"
+    info = json.loads((out / "deploy_info.json").read_text())
+    assert info["aggregated"]["n_episodes"] == 0 and info["interrupted"][0]["episode_ix"] == 0
+    # the rerun against a live server runs the interrupted episode again and scores it
+    url, _, shutdown = _serve_in_thread(load_policy_runner(checkpoint), checkpoint)
+    try:
+        assert main(["deploy", "--server", url, *common, "--out", str(out)]) == 0
+    finally:
+        shutdown()
+    info = json.loads((out / "deploy_info.json").read_text())
+    assert info["aggregated"]["n_episodes"] == 1 and info["interrupted"] == []

@@ -16,28 +16,55 @@ class ServerError(RuntimeError):
     """The server answered with an error (bad input named by field, or an internal error)."""
 
 
+class ServerBusy(ServerError, UserError):
+    """The server serves another robot; one connection at a time."""
+
+
+class ServerUnavailable(UserError, ConnectionError):
+    """No server answers at the address (none started, the wrong port, or still loading past the wait)."""
+
+
+class ConnectionLost(ConnectionError):
+    """The connection closed (the server stopped or crashed, the network went) while a request was open."""
+
+
 class LateReply(TimeoutError):
     """No answer within the deadline; the late answer is discarded when it comes."""
 
 
 class PolicyClient:
-    def __init__(self, url: str, connect_timeout: float = 30.0):
+    def __init__(self, url: str, connect_timeout: float = 5.0):
+        """Connect, retrying for `connect_timeout` seconds (a server may still be loading its checkpoint)."""
         from websockets.sync.client import connect
 
         if not url.startswith(("ws://", "wss://")):
             raise UserError(f"--server {url!r}: expected a websocket address such as ws://127.0.0.1:8000")
+        self.url = url
         deadline = time.monotonic() + connect_timeout
         self._stack = contextlib.ExitStack()
-        while True:  # the server may still be loading its checkpoint
+        while True:
             try:
-                self._ws = self._stack.enter_context(connect(url, compression=None, max_size=None, open_timeout=5))
+                self._ws = self._stack.enter_context(
+                    connect(url, compression=None, max_size=None, open_timeout=max(1.0, min(5.0, connect_timeout))))
                 break
-            except (ConnectionRefusedError, OSError, TimeoutError):
+            except (OSError, TimeoutError):  # ConnectionRefusedError is an OSError
                 if time.monotonic() > deadline:
-                    raise ConnectionError(f"no policy server answers at {url} after {connect_timeout:.0f} s; "
-                                          "start one with `lego-min serve --checkpoint ...`") from None
+                    raise ServerUnavailable(
+                        f"no policy server answers at {url} (waited {connect_timeout:.0f} s): start one with `lego-min "
+                        "serve --checkpoint CKPT`, check --server's host and port, or wait longer with "
+                        "--connect-timeout SECONDS") from None
                 time.sleep(0.25)
-        self.metadata = self._decode(self._ws.recv())
+        try:
+            frame = self._ws.recv()
+        except Exception as error:  # websockets.ConnectionClosed and friends
+            self.close()
+            raise ServerUnavailable(f"the policy server at {url} closed the connection before its metadata ({error}): "
+                                    "check its log, then start it again") from None
+        if isinstance(frame, str) and "busy" in frame:
+            self.close()
+            raise ServerBusy(f"the policy server at {url} is serving another robot (one at a time): stop that robot's "
+                             "`lego-min deploy`, or start another server with `lego-min serve --port N`")
+        self.metadata = self._decode(frame)
         self._pending = 0  # requests whose replies came too late and must be skipped
 
     def _decode(self, frame) -> dict:
@@ -46,15 +73,22 @@ class PolicyClient:
         return wire.unpackb(frame)
 
     def _request(self, message: dict, timeout: float | None) -> dict:
-        while self._pending:  # drop the answers that missed their deadline
-            self._ws.recv()
-            self._pending -= 1
-        self._ws.send(wire.packb(message))
+        from websockets.exceptions import ConnectionClosed
+
         try:
-            frame = self._ws.recv(timeout=timeout)
-        except TimeoutError:
-            self._pending += 1
-            raise LateReply(f"the server did not answer within {timeout:.3f} s") from None
+            while self._pending:  # drop the answers that missed their deadline
+                self._ws.recv()
+                self._pending -= 1
+            self._ws.send(wire.packb(message))
+            try:
+                frame = self._ws.recv(timeout=timeout)
+            except TimeoutError:
+                self._pending += 1
+                raise LateReply(f"the server did not answer within {timeout:.3f} s") from None
+        except LateReply:
+            raise
+        except (ConnectionClosed, OSError) as error:  # OSError: the socket itself failed
+            raise ConnectionLost(f"the connection to the policy server at {self.url} closed ({error})") from None
         return self._decode(frame)
 
     def reset(self, execute_steps: int | None = None, timeout: float | None = 30.0) -> dict:

@@ -41,6 +41,8 @@ class DeployConfig:
     """'sim': the LegoPick scene of chapter 5; 'droid': a Franka through DROID's RobotEnv (on the robot's computer)"""
     server: str = "ws://127.0.0.1:8000"
     """the policy server (`lego-min serve`)"""
+    connect_timeout: float = 5.0
+    """seconds to keep trying to reach the server before giving up (longer if it is still loading its checkpoint)"""
     objects: tuple[str, ...] = ("ycb16",)
     """sim: the objects, as for `lego-min eval` ('ycb16', 'val-toys', ids)"""
     episodes_per_object: int = 16
@@ -99,14 +101,25 @@ class _StopRequested:
 
 def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfig, cameras, segmenter=None,
                          stop: _StopRequested | None = None) -> tuple[dict, dict]:
-    """One episode through the server. Returns (the episode's record, its observations for the h5 file)."""
-    from lego_min.deploy.client import LateReply
+    """One episode through the server. Returns (the episode's record, its observations for the h5 file, or None
+    when the server could not even start the episode).
+
+    When the server goes away or fails mid-episode, the robot is held where it is and the episode ends as
+    interrupted (`"interrupted": true` with the reason): it is kept out of the success rate and runs again on
+    the next `lego-min deploy` with the same --out."""
+    from lego_min.deploy.client import ConnectionLost, LateReply, ServerError
 
     limits = config.limits
     period = 1.0 / (config.control_hz or robot.control_hz)
     paced = config.robot != "sim" or config.realtime
     safety.reset()
-    client.reset(execute_steps=config.execute_steps)
+    try:
+        client.reset(execute_steps=config.execute_steps)
+    except (ConnectionLost, ServerError) as error:
+        robot.command(safety.hold(robot.observe().state))
+        event = SafetyEvent(0, "server", f"{error}; holding")
+        return {"success": False, "steps": 0, "interrupted": True, "interruption": str(error), "latency_ms": {},
+                "safety_events": [event.to_dict()]}, None
     events: list[SafetyEvent] = []
     frames = {"rgb": {c: [] for c in cameras}, "mask": {c: [] for c in cameras}, "state": [], "action": []}
     latencies, ended, step = [], None, 0
@@ -129,6 +142,11 @@ def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfi
             except LateReply as late:
                 command = safety.hold(state)
                 events.append(SafetyEvent(step, "watchdog", f"{late}; holding"))
+            except (ConnectionLost, ServerError) as error:  # no more answers will come: hold and end the episode
+                robot.command(safety.hold(state))
+                events.append(SafetyEvent(step, "server", f"{error}; holding"))
+                ended = {"success": False, "steps": step, "interrupted": True, "interruption": str(error)}
+                break
         robot.command(command)
         for c in cameras:
             frames["rgb"][c].append(observation.images[c])
@@ -149,6 +167,8 @@ def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfi
     if ended is None:
         ended = {"success": False, "steps": step + 1}
     record = {**ended, "latency_ms": _percentiles(latencies), "safety_events": [e.to_dict() for e in events]}
+    if not frames["state"]:
+        return record, None
     data = {"rgb": {c: np.stack(v) for c, v in frames["rgb"].items()}, "mask": {c: np.stack(v) for c, v in frames["mask"].items()},
             "state": np.stack(frames["state"]).astype(np.float32), "action": np.stack(frames["action"]).astype(np.float32)}
     return record, data
@@ -169,6 +189,9 @@ def _read_done(path: Path) -> dict[int, dict]:
                 record = json.loads(line)
             except json.JSONDecodeError:  # a line cut by a kill: that episode runs again
                 continue
+            if record.get("interrupted"):  # stopped by Ctrl-C or a lost server: never scored, it runs again
+                done.pop(record["episode_ix"], None)
+                continue
             done[record["episode_ix"]] = record
     return done
 
@@ -188,16 +211,19 @@ def deploy(config: DeployConfig) -> dict:
         from lego_min.vision.masks import mask_source_from_name
 
         segmenter = mask_source_from_name(config.masks)  # an unknown colour fails here, before anything starts
+    if config.connect_timeout < 0:
+        raise UserError(f"--connect-timeout must be >= 0 seconds, got {config.connect_timeout}")
     out = Path(config.out)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     plan = _plan(config)
+    # connect before the stop handler: Ctrl-C or SIGTERM while waiting for a server just ends the command
+    client = PolicyClient(config.server, connect_timeout=config.connect_timeout)
+    meta = client.metadata
+    if config.masks == "server" and meta.get("masks") != "server":
+        client.close()
+        raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
+                         "color:<colour> or deploy with --masks gt / color:<colour>")
     with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
-        client = PolicyClient(config.server)
-        meta = client.metadata
-        if config.masks == "server" and meta.get("masks") != "server":
-            client.close()
-            raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
-                             "color:<colour> or deploy with --masks gt / color:<colour>")
         robot = _make_robot(config, meta)
         try:
             info = _run_plan(config, plan, client, robot, meta, stop, out, segmenter)
@@ -205,6 +231,9 @@ def deploy(config: DeployConfig) -> dict:
             robot.close()
             client.close()
     (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+    if info.get("server_lost"):
+        raise UserError(f"{info['server_lost']}. The robot was held and the episode is recorded as interrupted in "
+                        f"{out / EPISODES_FILE}; start the server again and rerun with the same --out to continue")
     return info
 
 
@@ -216,6 +245,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
     episodes_path = out / EPISODES_FILE
     done = _read_done(episodes_path)
     safety = SafetyLayer(config.limits)
+    server_lost = None
     t0 = time.perf_counter()
     with episodes_path.open("a") as sink:
         for task in plan:
@@ -234,11 +264,15 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
             record, data = run_deployed_episode(robot, client, safety, config, cameras, segmenter, stop)
             if config.robot == "droid" and not record.get("interrupted"):
                 record["success"] = input("did it grasp and lift the object? [y/N] ").strip().lower() == "y"
-            write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
+            if data is not None:
+                write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
             record = {**task, **record}
             sink.write(json.dumps(record) + "\n")
             sink.flush()
             done[task["episode_ix"]] = record
+            if "interruption" in record:  # the server went away: the next episode cannot start either
+                server_lost = f"episode {task['episode_ix']} stopped at step {record['steps']}: {record['interruption']}"
+                break
             fired = sorted({e["limit"] for e in record["safety_events"]})
             print(f"  episode {task['episode_ix']:4d} {task.get('object_id', 'robot'):<24} "
                   f"{'success' if record['success'] else 'fail   '} in {record['steps']:3d} steps, "
@@ -248,7 +282,10 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
                 print("stopped: the robot holds; rerun with the same --out to continue", flush=True)
                 break
     episodes = [done[t["episode_ix"]] for t in plan if t["episode_ix"] in done]
-    return _info(episodes, config, meta, time.perf_counter() - t0)
+    info = _info(episodes, config, meta, time.perf_counter() - t0)
+    if server_lost:
+        info["server_lost"] = server_lost
+    return info
 
 
 def _plan(config: DeployConfig) -> list[dict]:
@@ -272,6 +309,8 @@ def _make_robot(config: DeployConfig, meta: dict):
 def _info(episodes: list[dict], config: DeployConfig, meta: dict, seconds: float) -> dict:
     from lego_min.policy.stats import wilson_interval
 
+    interrupted = [e for e in episodes if e.get("interrupted")]
+    episodes = [e for e in episodes if not e.get("interrupted")]  # an interrupted trial is never scored
     n, wins = len(episodes), sum(bool(e["success"]) for e in episodes)
     low, high = wilson_interval(wins, n) if n else (0.0, 0.0)
     medians = [e["latency_ms"]["median"] for e in episodes if e.get("latency_ms")]
@@ -283,13 +322,14 @@ def _info(episodes: list[dict], config: DeployConfig, meta: dict, seconds: float
     return {
         "robot": config.robot, "server": config.server, "checkpoint": meta.get("checkpoint"),
         "aggregated": {"n_episodes": n, "n_success": wins, "pc_success": 100.0 * wins / n if n else 0.0,
-                       "ci_low": 100 * low, "ci_high": 100 * high},
+                       "ci_low": 100 * low, "ci_high": 100 * high, "n_interrupted": len(interrupted)},
         "latency_ms": {"median_of_episode_medians": float(np.median(medians)) if medians else None,
                        "max_episode_p99": float(np.max(p99s)) if p99s else None,
                        "budget_15hz": round(1000 / 15, 1)},
         "safety_events": limits_fired,
         "per_episode": [{k: e[k] for k in ("episode_ix", "object_id", "placement", "seed", "success", "steps") if k in e}
                         for e in episodes],
+        "interrupted": [{k: e[k] for k in ("episode_ix", "object_id", "steps", "interruption") if k in e} for e in interrupted],
         "config": json.loads(json.dumps(asdict(config), default=str)),
         "seconds": round(seconds, 1),
     }
