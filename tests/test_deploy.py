@@ -275,6 +275,28 @@ def test_deploy_against_a_busy_server_says_so(served, tmp_path, capsys):
     assert code == 2 and "is serving another robot" in err and url in err and "Traceback" not in err, err
 
 
+def test_serve_on_a_port_in_use_says_so(checkpoint, capsys):
+    import socket
+
+    from lego_min.cli import main
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        code = main(["serve", "--checkpoint", str(checkpoint), "--host", "127.0.0.1", "--port", str(port)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"cannot listen on 127.0.0.1:{port}" in err and "--port" in err, err
+
+
+def test_deploy_writes_under_lego_data_by_default(monkeypatch, tmp_path):
+    from lego_min.deploy.loop import DeployConfig, output_folder
+
+    monkeypatch.setenv("LEGO_DATA", str(tmp_path))
+    assert output_folder(DeployConfig()) == tmp_path / "deploy"
+    assert output_folder(DeployConfig(out=tmp_path / "mine")) == tmp_path / "mine"
+
+
 def test_serve_refuses_bad_options_before_loading(tmp_path):
     from lego_min.cli import main
 

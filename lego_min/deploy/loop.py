@@ -65,8 +65,8 @@ class DeployConfig:
     """droid: the serial numbers of the left, right and wrist cameras"""
     toys_path: Path | None = None
     """sim: toys JSON for toy ids"""
-    out: Path = Path("data/deploy")
-    """output folder"""
+    out: Path | None = None
+    """output folder; default <LEGO_DATA or data>/deploy, like every other command's outputs"""
     limits: SafetyLimits = field(default_factory=SafetyLimits)
 
 
@@ -196,6 +196,12 @@ def _read_done(path: Path) -> dict[int, dict]:
     return done
 
 
+def output_folder(config: DeployConfig) -> Path:
+    from lego_min.paths import data_dir
+
+    return Path(config.out).expanduser() if config.out is not None else data_dir() / "deploy"
+
+
 def deploy(config: DeployConfig) -> dict:
     """Run (or resume) the episodes; writes and returns deploy_info.json's dict."""
     from lego_min.deploy.client import PolicyClient
@@ -213,7 +219,7 @@ def deploy(config: DeployConfig) -> dict:
         segmenter = mask_source_from_name(config.masks)  # an unknown colour fails here, before anything starts
     if config.connect_timeout < 0:
         raise UserError(f"--connect-timeout must be >= 0 seconds, got {config.connect_timeout}")
-    out = Path(config.out)
+    out = output_folder(config)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     plan = _plan(config)
     # connect before the stop handler: Ctrl-C or SIGTERM while waiting for a server just ends the command
@@ -345,5 +351,5 @@ def run_deploy(argv: list[str], prog: str) -> int:
     info = deploy(config)
     agg = info["aggregated"]
     print(f"{agg['n_success']}/{agg['n_episodes']} succeeded ({agg['pc_success']:.1f} %); "
-          f"latency median {info['latency_ms']['median_of_episode_medians']} ms; wrote {Path(config.out) / INFO_FILE}")
+          f"latency median {info['latency_ms']['median_of_episode_medians']} ms; wrote {output_folder(config) / INFO_FILE}")
     return 0

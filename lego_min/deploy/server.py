@@ -134,21 +134,18 @@ class PolicyServer:
         self.execute_steps = execute_steps
         self.segmenter = segmenter
         self.metadata = server_metadata(runner, checkpoint, execute_steps, segmenter)
-        self._busy = False
+        self._one_robot = asyncio.Lock()  # held by the connected robot's handler
         self.port: int | None = None
 
     async def handle(self, websocket) -> None:
         import websockets
 
-        for _ in range(20):  # a robot that just hung up may still be closing: give it a second
-            if not self._busy:
-                break
-            await asyncio.sleep(0.05)
-        if self._busy:
+        try:  # a robot that just hung up may still be closing: give it a second
+            await asyncio.wait_for(self._one_robot.acquire(), timeout=1.0)
+        except TimeoutError:
             await websocket.send("error: the server is busy with another robot; one connection at a time")
             await websocket.close()
             return
-        self._busy = True
         session = PolicySession(self.runner, self.execute_steps, self.segmenter)
         logger.info("robot connected from %s", websocket.remote_address)
         try:
@@ -174,7 +171,7 @@ class PolicyServer:
         except websockets.ConnectionClosed:
             pass
         finally:
-            self._busy = False
+            self._one_robot.release()
             logger.info("robot disconnected")
 
     async def serve(self, host: str, port: int, ready: asyncio.Event | None = None, stop: asyncio.Event | None = None):
@@ -235,7 +232,15 @@ def run_serve(argv: list[str], prog: str) -> int:
     async def main():
         ready = asyncio.Event()
         task = asyncio.create_task(server.serve(config.host, config.port, ready))
-        await ready.wait()
+        waiting = asyncio.create_task(ready.wait())
+        await asyncio.wait({task, waiting}, return_when=asyncio.FIRST_COMPLETED)
+        if task.done():  # the server stopped before it was ready: most often the port is taken
+            waiting.cancel()
+            try:
+                task.result()
+            except OSError as error:
+                raise UserError(f"cannot listen on {config.host}:{config.port} ({error.strerror or error}): another "
+                                "program (an earlier `lego-min serve`?) holds the port; stop it or pass --port N") from None
         # one line a script can wait for: the address to connect to
         print(f"serving {config.checkpoint} on ws://{config.host}:{server.port} (health: http://{config.host}:{server.port}/healthz)",
               flush=True)
