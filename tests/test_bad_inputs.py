@@ -43,6 +43,7 @@ def _prepare(tmp: Path, checkpoint: Path) -> None:
     (tmp / "smoke_root" / "profile.json").write_text(json.dumps({"name": "smoke"}))
     weights = (checkpoint / "model.safetensors").read_bytes()
     (tmp / "cut.safetensors").write_bytes(weights[:1000])  # a copy cut short
+    (tmp / "garbage.pth").write_bytes(bytes(range(256)) * 8)  # not a torch file at all
     shutil.copytree(checkpoint, tmp / "cut_ckpt")
     (tmp / "cut_ckpt" / "model.safetensors").write_bytes(weights[: len(weights) // 2])
     from test_vision import write_demo_folder
@@ -90,7 +91,7 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "a pretraining mask ratio of 1": (["pretrain", "--data", "synthetic", "--mask-ratio", "1.0", "--out", tmp / "m1"],
                                           "mask_ratio"),
         "a truncated --init weights file": (["pretrain", "--data", "synthetic", "--init", tmp / "cut.safetensors",
-                                             "--out", tmp / "m2", "--steps", "1"], "cut.safetensors cannot be read as weights"),
+                                             "--out", tmp / "m2", "--steps", "1"], "cut.safetensors is not a checkpoint lego-min can read"),
         "a checkpoint with truncated weights": (["serve", "--checkpoint", tmp / "cut_ckpt"], "model.safetensors cannot be read"),
         "an unknown camera": (["features", "--data", tmp / "demos", "--encoder", tmp / "encoder_for_features", "--cameras", "top"],
                               "--cameras: ['top'] not in episode"),
@@ -107,6 +108,8 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         # checked by the library, printed by the CLI with its prefix (they used to exit 1 through SystemExit)
         "a toy set that is neither paper nor a number": (["toys", "--set", "many", "--out", tmp / "toys_bad"],
                                                          "lego-min toys: error: --set must be 'paper' or a positive number"),
+        "a garbage --init .pth file": (["pretrain", "--data", "synthetic", "--init", tmp / "garbage.pth", "--out", tmp / "m4",
+                                        "--steps", "1"], "garbage.pth is not a checkpoint lego-min can read"),
         "a pipeline override out of range": (["pipeline", "--profile", "quick", "--root", tmp / "run_bad", "--n-toys", "0"],
                                              "lego-min pipeline: error: --n-toys must be >= 1"),
     }
@@ -127,6 +130,12 @@ def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
             save_checkpoint(tmp_path / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
     err = _run(argv, capsys)
     assert expected in err, err
+    message = [line for line in err.strip().splitlines() if "it/s]" not in line]  # progress bars aside
+    assert len(message) <= 2, err  # one message, not a page of a library's advice
+    out = argv[argv.index("--out") + 1] if "--out" in argv else None
+    if argv[0] in ("collect", "pretrain") and isinstance(out, Path) and tmp_path in out.parents \
+            and case != "pretraining into an encoder folder":
+        assert not out.exists(), f"the refused command left {sorted(out.rglob('*'))}"  # no empty stats/ or --out
 
 
 def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):

@@ -154,7 +154,6 @@ def _worker(batch: WorkerBatch) -> list[dict]:
 def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) -> Path:
     """Collect (or resume) a demo dataset; returns the dataset folder. See the module docstring."""
     out = Path(config.out).expanduser()
-    (out / "stats").mkdir(parents=True, exist_ok=True)
     shard_index, shard_count = parse_shard(config.shard)
     if config.demos_per_toy < 1 or config.workers < 1:
         raise UserError("--demos-per-toy and --workers must be >= 1")
@@ -186,6 +185,7 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
 
 def _collect_locked(out: Path, config: CollectConfig, demo_config, toys: list, shard_index: int, shard_count: int) -> Path:
     _check_run_matches(out, config, toys)
+    (out / "stats").mkdir(parents=True, exist_ok=True)  # after every check: a refused collection leaves none
     mine = [(i, t.to_dict()) for i, t in enumerate(toys) if i % shard_count == shard_index]
     done = recording.completed_episode_ids(out)
     finished = _finished_jobs(out / "stats", done)

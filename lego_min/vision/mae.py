@@ -271,10 +271,9 @@ def pretrain(config: PretrainConfig) -> Path:
     if (out / CHECKPOINT_FILE).exists() and not config.overwrite:
         raise FileExistsError(f"{out / CHECKPOINT_FILE} already holds an encoder; pass --overwrite to replace it "
                               "or another --out")
-    out.mkdir(parents=True, exist_ok=True)
-
     frames = load_training_frames(config)
     model, note = build_model(config)
+    out.mkdir(parents=True, exist_ok=True)  # only now: a refused run (bad data, bad --init) leaves no empty folder
     model.to(config.device).train()
     optimizer = make_optimizer(model, config)
     rng = np.random.default_rng(config.seed)

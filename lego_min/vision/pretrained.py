@@ -63,8 +63,9 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # safetensors' and torch's errors for a cut or foreign file: name the file
-        raise UserError(f"{path} cannot be read as weights ({type(error).__name__}: {error}); it is truncated or not "
-                         "a weights file: copy it again, or pass another checkpoint") from None
+        # the error's type only: torch's text is eight lines of advice about weights_only that does not apply here
+        raise UserError(f"{path} is not a checkpoint lego-min can read ({type(error).__name__}): it is truncated or not "
+                         "a weights file; copy it again, or pass another checkpoint") from None
     for wrapper in ("model", "state_dict", "module"):  # MAE/MVP save {"model": ...}; Lightning "state_dict"
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]
