@@ -199,6 +199,22 @@ def test_missing_ycb_assets_say_where_they_looked(tmp_path, monkeypatch):
     assert str(tmp_path / "mani_skill2_ycb" / "info_pick_v0.json") in str(error.value)
 
 
+def test_a_truncated_collision_mesh_names_its_file(tmp_path):
+    import shutil
+
+    from lego_min.errors import DatasetError
+    from lego_min.paths import ycb_dir
+    from lego_min.sim.objects import collision_mesh
+
+    shutil.copy(ycb_dir() / "manifest.json", tmp_path / "manifest.json")
+    shutil.copytree(ycb_dir() / "061_foam_brick", tmp_path / "061_foam_brick")
+    path = tmp_path / "061_foam_brick" / "collision.obj"
+    path.write_bytes(path.read_bytes()[:89])  # cut inside a line: trimesh used to fail with a numpy broadcast error
+    with pytest.raises(DatasetError, match="collision.obj cannot be read as a mesh") as error:
+        collision_mesh(ObjectSpec.ycb("061_foam_brick", root=tmp_path))
+    assert str(path) in str(error.value)
+
+
 def test_stable_poses_rest_on_the_plane_with_mass_over_the_origin():
     from lego_min.sim.objects import collision_mesh, object_geometry
 

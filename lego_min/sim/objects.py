@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from lego_min.errors import MissingNameError, UserError
+from lego_min.errors import DatasetError, MissingNameError, UserError
 from lego_min.paths import ycb_dir
 
 TOY_MASS_MODES = ("printed", "solid")
@@ -243,13 +243,17 @@ class ObjectGeometry:
 
 
 def _convex_pieces_from_file(path: Path, scale) -> list[trimesh.Trimesh]:
-    loaded = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
-    pieces = []
-    for geom in loaded.dump():
-        geom = trimesh.Trimesh(np.asarray(geom.vertices) * np.asarray(scale), geom.faces)
-        # an .obj names its convex pieces ('o'); a .ply (ManiSkill's YCB) holds them as separate components
-        parts = geom.split(only_watertight=False) if path.suffix == ".ply" else [geom]
-        pieces.extend(part.convex_hull for part in parts if len(part.faces) >= 4)
+    try:
+        loaded = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
+        pieces = []
+        for geom in loaded.dump():
+            geom = trimesh.Trimesh(np.asarray(geom.vertices) * np.asarray(scale), geom.faces)
+            # an .obj names its convex pieces ('o'); a .ply (ManiSkill's YCB) holds them as separate components
+            parts = geom.split(only_watertight=False) if path.suffix == ".ply" else [geom]
+            pieces.extend(part.convex_hull for part in parts if len(part.faces) >= 4)
+    except (ValueError, IndexError, AttributeError) as error:  # what trimesh raises for a cut or garbled file
+        raise DatasetError(f"{path} cannot be read as a mesh ({type(error).__name__}: {error}): the file is truncated "
+                           "or corrupt; copy the object set again") from None
     if not pieces:
         raise UserError(f"no meshes found in {path}")
     return pieces
