@@ -192,6 +192,21 @@ def test_answers_written_in_the_notebook_are_graded(tmp_path):
     assert sync_notebook(script) is None  # now the script is the newer one
 
 
+def test_grading_a_file_that_does_not_parse_shows_the_syntax_error(tmp_path):
+    """It used to score 0/24 with eight failures that each named only a file and a line."""
+    from lego_min.course.build import CHAPTERS_DIR, start_work
+    from lego_min.course.grading import check_syntax
+    from lego_min.errors import UserError
+
+    start_work(CHAPTERS_DIR, tmp_path / "work")
+    check_syntax(1, "work", tmp_path)  # the untouched copy parses
+    script = sorted((tmp_path / "work").glob("01_*.py"))[0]
+    script.write_text(script.read_text() + "\ndef my_answer(:\n    return 1\n")
+    with pytest.raises(UserError, match="SyntaxError") as error:
+        check_syntax(1, "work", tmp_path)
+    assert f"{script}, line" in str(error.value) and "def my_answer(:" in str(error.value)
+
+
 def test_notebook_and_script_round_trip():
     from lego_min.course.notebook import notebook_to_percent, percent_to_notebook
 

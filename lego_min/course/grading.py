@@ -15,6 +15,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lego_min.errors import UserError
 from lego_min.paths import REPO_ROOT
 
 GRADED_DIR = REPO_ROOT / "tests" / "graded"
@@ -97,9 +98,30 @@ def graded_test_files(chapter: int | None) -> list[Path]:
     return files
 
 
+def check_syntax(chapter: int | None, source: str, root: Path = REPO_ROOT) -> None:
+    """A chapter file that does not parse fails every one of its tests with only a file and a line: say so first,
+    with the offending line, as Python would."""
+    from lego_min.course.loader import chapter_path
+
+    numbers = [chapter] if chapter is not None else sorted({int(p.name[7:9]) for p in graded_test_files(None)})
+    for number in numbers:
+        try:
+            path = chapter_path(number, source, root)
+        except FileNotFoundError:
+            continue  # the graded tests say which chapter file is missing
+        try:
+            compile(path.read_text(), str(path), "exec")
+        except SyntaxError as error:
+            line = (error.text or "").rstrip("\n")
+            pointer = " " * max((error.offset or 1) - 1, 0) + "^"
+            raise UserError(f"{path}, line {error.lineno}: SyntaxError: {error.msg}\n    {line}\n    {pointer}\n"
+                            "fix it, then grade again (no exercise can be graded while the file does not parse)") from None
+
+
 def run_graded_tests(chapter: int | None, source: str = "chapters", extra_args: tuple[str, ...] = ()) -> GradeReport:
     """Run the graded tests of one chapter (or all, chapter=None) against chapters/ or solutions/."""
     files = graded_test_files(chapter)
+    check_syntax(chapter, source)
     with tempfile.TemporaryDirectory() as tmp:
         report_path = Path(tmp) / "grade.json"
         command = [
