@@ -66,6 +66,15 @@ def read_config(path: Path) -> dict:
     return config
 
 
+def resolve_encoder_path(features_meta: dict, checkpoint_dir: Path) -> dict:
+    """features_meta with a relative encoder_checkpoint (a packaged policy's, lego_min.policy.package) made
+    absolute against the checkpoint folder."""
+    path = features_meta.get("encoder_checkpoint")
+    if path and not Path(path).is_absolute():
+        return {**features_meta, "encoder_checkpoint": str(Path(checkpoint_dir) / path)}
+    return features_meta
+
+
 def policy_config_from_dict(d: dict) -> PolicyConfig:
     """PolicyConfig from config.json's "policy" entry, naming unknown or missing fields."""
     fields = {f.name for f in dataclasses.fields(PolicyConfig)}

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from lego_min.errors import MissingNameError, UserError
-from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy
+from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy, resolve_encoder_path
 from lego_min.policy.anchor import ANCHORED_MODE, ROBOT_STATE_DIM, AnchorProbe, anchored_states, probe_input, shift_positions
 from lego_min.policy.normalize import from_delta
 from lego_min.policy.tcp_actions import tcp_to_joints
@@ -91,7 +91,7 @@ class PolicyRunner:
         self.device = torch.device(device)
         self.model.to(self.device)
         self.policy_config = self.model.config
-        features_meta = self.config.get("features", {})
+        features_meta = resolve_encoder_path(self.config.get("features", {}), Path(checkpoint_dir))
         self.cameras = tuple(features_meta.get("cameras") or DEFAULT_CAMERAS)
         if len(self.cameras) != self.policy_config.n_cams:
             raise CheckpointMismatchError(
