@@ -43,7 +43,7 @@ def step_split(checkpoint: Path, object_id: str, steps: int, execute_steps: int)
     from lego_min.policy.runner import load_policy_runner
     from lego_min.sim.env import SceneConfig, evaluation_grid, make_env
     from lego_min.sim.objects import ObjectSpec
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observation import observe
 
     torch.set_num_threads(1)
     runner = load_policy_runner(checkpoint)

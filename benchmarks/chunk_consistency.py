@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 def trial(env, runner, placement, seed: int, execute_steps: int, max_steps: int) -> dict:
     """One closed-loop trial of the evaluation (run_episode, binarised gripper), keeping every chunk it takes."""
-    from lego_min.deploy.kinematics import panda_tcp_position
+    from lego_min.sim.panda import panda_tcp_position
     from lego_min.policy.evaluation import run_episode
 
     chunks = []

@@ -4,7 +4,7 @@
 
 For each demo the env is reset exactly as the demo was (same seed, placement, object) and the demo's own
 recorded actions are replayed, live: at every step the observation the evaluation would give the policy
-(`lego_min.sim.observe`: state, images, masks, encoded by the rung's own encoder) is compared with what the
+(`lego_min.sim.observation`: state, images, masks, encoded by the rung's own encoder) is compared with what the
 training windows hold for that step (the feature cache, rendered afterwards by replaying env states). Then
 the rung's policy runs in closed loop from the same start, and the step where its state first leaves the
 demo's (by more than 0.01 rad on any arm joint) is recorded, with how many steps before the demo it first
@@ -33,7 +33,7 @@ def replay_inputs(env, record: dict, runner, episode: dict) -> dict:
     """Replay the demo's actions live; per step, the live state and features against the training ones."""
     from ladder_trace import reset_like
 
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observation import observe
 
     obs, _ = reset_like(env, record)
     actions, states, features = (np.asarray(episode[k], np.float32) for k in ("action", "state", "features"))
@@ -57,8 +57,8 @@ def closed_loop_divergence(env, record: dict, runner, episode: dict, execute_ste
 
     from lego_min.policy.evaluation import chunk_schedule
     from lego_min.policy.evaluation.protocol import executed_action
-    from lego_min.policy.evaluation.rollout import to_bool
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observation import to_bool
+    from lego_min.sim.observation import observe
 
     obs, _ = reset_like(env, record)
     runner.reset()

@@ -6,7 +6,7 @@
 A demo of a compact toy closes on its centre of mass; a demo of a long or branched composite closes on one of
 its parts, centimetres away. The oracle's input (centre of mass, box extents, footprint axis) cannot say
 which part: if the oracle succeeds on the compact toys and fails on the others, its ceiling is set by what its
-eight numbers leave out, not by the policy. `--offsets` is `python -m lego_min.sim.demo_offsets` on the
+eight numbers leave out, not by the policy. `--offsets` is `python benchmarks/demo_offsets.py` on the
 validation demos; each rung file is a ladder result (`per_trial_success`) or an eval_info.json.
 """
 

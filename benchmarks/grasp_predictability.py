@@ -33,7 +33,7 @@ import numpy as np
 
 import torch
 
-from lego_min.deploy.kinematics import panda_tcp_position
+from lego_min.sim.panda import panda_tcp_position
 from lego_min.policy.oracle import raw_pose_matrix, object_state_vector, object_vertices_and_com
 from lego_min.sim.grasps import footprint_axes
 from lego_min.sim.recording import read_json, read_trajectory

@@ -50,7 +50,8 @@ def reset_like(env, record: dict):
 
 
 def replay(env, record: dict, actions: np.ndarray) -> dict:
-    from lego_min.policy.evaluation.rollout import GraspTrace, to_bool
+    from lego_min.policy.evaluation.rollout import GraspTrace
+    from lego_min.sim.observation import to_bool
 
     reset_like(env, record)
     trace = GraspTrace(env)
@@ -77,8 +78,8 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
     blocked_cm, how far the real TCP sits above the TCP the commanded joints would give (a finger resting on
     the object holds the hand up), and the commanded wrist angle q7 (rad)."""
     from lego_min.policy.evaluation import GraspTrace, chunk_schedule
-    from lego_min.policy.evaluation.rollout import to_bool
-    from lego_min.sim.observe import _numpy, observe
+    from lego_min.sim.observation import to_bool
+    from lego_min.sim.observation import first_env_numpy, observe
 
     obs, _ = reset_like(env, record)
     runner.reset()
@@ -101,7 +102,7 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
         obs, _, _, truncated, info = env.step(action.astype(np.float32))
         trace.after_step(action, t + 1)
         if not at_close and float(action[7]) < 0:
-            actual = _numpy(env.unwrapped.agent.tcp.pose.p).astype(float)
+            actual = first_env_numpy(env.unwrapped.agent.tcp.pose.p).astype(float)
             at_close = {"blocked_cm": round(100 * float(actual[2] - tcp.world(action[:7])[2]), 2), "q7": round(float(action[6]), 3)}
         if to_bool(info["success"]):
             success = True
@@ -110,7 +111,7 @@ def closed_loop(env, record: dict, runner, execute_steps: int, max_steps: int, t
 
 
 class TcpKinematics:
-    """Forward kinematics of the Panda's TCP (lego_min.deploy.kinematics, numpy): joint targets -> a point in metres."""
+    """Forward kinematics of the Panda's TCP (lego_min.sim.panda, numpy): joint targets -> a point in metres."""
 
     def __init__(self, env):
         root = env.unwrapped.agent.robot.pose  # the kinematics' frame is the robot's base
@@ -118,7 +119,7 @@ class TcpKinematics:
 
     def __call__(self, arm: np.ndarray) -> np.ndarray:
         """The TCP in the robot's base frame."""
-        from lego_min.deploy.kinematics import panda_tcp_position
+        from lego_min.sim.panda import panda_tcp_position
 
         return panda_tcp_position(arm)
 

@@ -8,7 +8,7 @@ import io
 
 import pytest
 
-from lego_min.browser import find_browser, open_page
+from headless_browser import find_browser, open_page
 
 
 def toy_pixels(png: bytes) -> int:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from lego_min.deploy import wire
-from lego_min.deploy.kinematics import panda_tcp_position
+from lego_min.sim.panda import panda_tcp_position
 from lego_min.deploy.safety import PANDA_JOINT_MAX, SafetyLayer, SafetyLimits
 from lego_min.paths import REPO_ROOT
 from test_evaluate import make_tiny_checkpoint

@@ -127,7 +127,7 @@ def test_evaluation_feeds_the_policy_what_training_saw(tmp_path_factory):
     from lego_min.sim.dataset import DemoDataset
     from lego_min.sim.env import SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observation import observe
     from lego_min.vision import FeatureCache
 
     env_vars = smoke_env(tmp_path_factory)
@@ -236,7 +236,7 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
     from lego_min.policy.anchor import object_positions
     from lego_min.policy.oracle import ORACLE_DIM, OracleFeatures
     from lego_min.sim.env import ROBOT_BASE_XYZ, SceneConfig, make_env
-    from lego_min.sim.observe import _numpy
+    from lego_min.sim.observation import first_env_numpy
     from lego_min.sim.objects import ObjectSpec
     from lego_min.vision import FeatureCache
 
@@ -259,7 +259,7 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
         env.reset(**demo["reset_kwargs"])
         runner.encoder.bind(env)
         live = runner.encode({"left": np.zeros((64, 64, 3), np.uint8)}, {"left": np.zeros((64, 64), bool)})
-        live_com = _numpy(env.unwrapped._object_com()).astype(float)
+        live_com = first_env_numpy(env.unwrapped._object_com()).astype(float)
     finally:
         env.close()
     np.testing.assert_allclose(live.numpy()[0], trained_on[0, 0], atol=1e-4)

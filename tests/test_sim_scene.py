@@ -341,10 +341,10 @@ def test_package_observe_is_the_function_even_after_importing_its_module():
     import importlib
     import sys
 
-    importlib.import_module("lego_min.sim.observe")
+    importlib.import_module("lego_min.sim.observation")
     import lego_min.sim as sim
 
-    assert callable(sim.observe) and sim.observe is sys.modules["lego_min.sim.observe"].observe
+    assert callable(sim.observe) and sim.observe is sys.modules["lego_min.sim.observation"].observe
 
 
 @pytest.mark.sim

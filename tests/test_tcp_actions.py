@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from lego_min.deploy.kinematics import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_ik, panda_tcp_pose, panda_tcp_poses
+from lego_min.sim.panda import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_ik, panda_tcp_pose, panda_tcp_poses
 from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, WindowDataset, synthetic_features, train
 from lego_min.policy.checkpoint import load_policy

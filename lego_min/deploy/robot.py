@@ -20,8 +20,7 @@ import numpy as np
 
 from lego_min.errors import MissingNameError, UserError
 from lego_min.sim.cameras import POLICY_CAMERAS
-
-PANDA_MAX_OPENING = 0.08  # m, both fingers: the range of the policy's state[7]
+from lego_min.sim.panda import PANDA_MAX_OPENING
 
 
 @dataclass
@@ -85,7 +84,7 @@ class SimRobot(Robot):
         return self._env
 
     def observe(self) -> RobotObservation:
-        from lego_min.sim.observe import observe
+        from lego_min.sim.observation import observe
 
         observation = observe(self._env, self._obs)
         state = observation.state
@@ -98,7 +97,7 @@ class SimRobot(Robot):
         self._steps += 1
 
     def done(self) -> dict | None:
-        from lego_min.policy.evaluation.rollout import to_bool
+        from lego_min.sim.observation import to_bool
 
         if self._info is None:
             return None

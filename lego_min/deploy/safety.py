@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lego_min.errors import UserError
-from lego_min.deploy.kinematics import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_tcp_position
+from lego_min.sim.panda import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_tcp_position
 
 GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, -1.0
 

@@ -94,7 +94,7 @@ def cross_fitted(features: np.ndarray, positions: np.ndarray, folds: int = PROBE
 
 def anchored_states(states, anchor) -> np.ndarray:
     """(T, 8) robot states -> (T, 11): the states plus the hand's position (FK of the joints) minus the anchor."""
-    from lego_min.deploy.kinematics import panda_tcp_poses
+    from lego_min.sim.panda import panda_tcp_poses
 
     states = np.asarray(states, np.float32).reshape(-1, ROBOT_STATE_DIM)
     hand = panda_tcp_poses(states[:, :7])[:, :3, 3] - np.asarray(anchor, np.float64)

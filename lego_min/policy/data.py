@@ -67,7 +67,7 @@ def synthetic_features(
     gripper (command +1 open / -1 closed, as in LegoPick-v1). A policy can only predict the chunk by reading the goal from the features.
     With n_tokens, returns tokens (T, n, 1+n_tokens, D) whose mean over tokens carries the same signal.
     """
-    from lego_min.deploy.kinematics import panda_tcp_position
+    from lego_min.sim.panda import panda_tcp_position
 
     rng = np.random.default_rng(seed)
     home = np.array([0.0, 0.2, 0.0, -2.0, 0.0, 2.2, 0.8], dtype=np.float32)

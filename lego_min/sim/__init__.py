@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import importlib
 
-# Imported now (numpy only): the module lego_min.sim.observe has the name of its function, and a later
-# `import lego_min.sim.observe` would otherwise leave the package attribute `observe` pointing at the module.
-from lego_min.sim.observe import Observation, observe, render_camera_grid  # noqa: E402, F401
-
 _EXPORTS = {
-    # scene (env.py, objects.py, cameras.py, observe.py)
+    # scene (env.py, objects.py, cameras.py, observation.py)
+    "Observation": "lego_min.sim.observation",
+    "observe": "lego_min.sim.observation",
+    "render_camera_grid": "lego_min.sim.observation",
     "ENV_ID": "lego_min.sim.env",
     "LegoPickEnv": "lego_min.sim.env",
     "SceneConfig": "lego_min.sim.env",
@@ -41,7 +40,7 @@ _EXPORTS = {
     "DatasetError": "lego_min.sim.recording",
 }
 
-__all__ = sorted([*_EXPORTS, "Observation", "observe", "render_camera_grid"])
+__all__ = sorted(_EXPORTS)
 
 
 def __getattr__(name: str):

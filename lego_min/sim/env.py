@@ -37,9 +37,7 @@ from lego_min.sim.success import SUCCESS_HOLD_STEPS, SUCCESS_RULE, HoldCounter  
 ENV_ID = "LegoPick-v1"
 MAX_EPISODE_STEPS = 200  # 10 s at the 20 Hz control rate
 ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)  # ManiSkill's table-top tasks put the Panda here
-# PickSingleYCB's start pose: the hand points down 0.32 m above the workspace (fingertips ~0.30 m), gripper
-# open, so that it clears tall objects (the chips can stands 0.25 m; the table-top tasks' usual pose does not).
-REST_QPOS = np.array([0.0, 0.0, 0.0, -math.pi * 2 / 3, 0.0, math.pi * 2 / 3, math.pi / 4, 0.04, 0.04])
+from lego_min.sim.panda import REST_QPOS  # noqa: E402,F401  (the start pose: one definition, numpy only)
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid (App. "Simulation evaluation")
 DROP_GAP = 0.0005  # the object starts this far above the table: no initial contact, no bounce
 @dataclass(frozen=True)

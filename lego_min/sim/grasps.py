@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-# The Panda hand: each finger travels 0 .. 4 cm, so the jaw opens to 8 cm.
-PANDA_MAX_OPENING = 0.08
+from lego_min.sim.panda import PANDA_MAX_OPENING
+
 # panda_hand_tcp sits about 1 cm above the fingertips' lower edge and the pads reach ~4.5 cm above it.
 FINGERTIP_BELOW_TCP = 0.011
 FINGER_PAD_LENGTH = 0.045

@@ -52,7 +52,7 @@ def make_render_env(record: dict, image_size: int, cameras, scene_overrides: dic
 def render_episode(env, record: dict, data: dict) -> dict:
     """rgb/mask per camera, state and action of one episode, by replaying its env states in `env`."""
     from lego_min.sim.objects import ObjectSpec
-    from lego_min.sim.observe import observe
+    from lego_min.sim.observation import observe
 
     base = env.unwrapped
     env.reset(seed=record["reset_kwargs"].get("seed"),

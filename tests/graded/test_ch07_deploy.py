@@ -76,7 +76,7 @@ def test_clamp_step(ch):
 @pytest.mark.ex7_5
 @pytest.mark.points(3)
 def test_dh_link_and_forward_kinematics(ch):
-    from lego_min.deploy.kinematics import panda_tcp_position
+    from lego_min.sim.panda import panda_tcp_position
 
     link = ch.dh_link(0.1, 0.2, np.pi / 2, 0.0)
     np.testing.assert_allclose(link, [[1, 0, 0, 0.1], [0, 0, -1, -0.2], [0, 1, 0, 0], [0, 0, 0, 1]], atol=1e-12)

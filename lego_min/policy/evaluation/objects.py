@@ -31,6 +31,15 @@ def everyday_ids() -> list[str]:
     return [EVERYDAY_PREFIX + i for i in ycb16_ids(folder)]
 
 
+def may_name_training_toys(names) -> bool:
+    """Whether a name could be a toy of the policy's own training set ('toys', or an id that is neither a named
+    set, a ycb16 object nor a validation object), so the evaluation must find those toys."""
+    from lego_min.sim.objects import ycb16_ids
+
+    known = {"ycb16", VALIDATION_OBJECTS, VALIDATION_EVERYDAY, *ycb16_ids()}
+    return any(n == "toys" or not (n in known or n.startswith(EVERYDAY_PREFIX)) for n in names)
+
+
 def resolve_objects(names: tuple[str, ...] | list[str], toys_path: Path | None = None) -> list[str]:
     """Expand 'ycb16' / 'val-toys' / 'val-objects' / 'toys' and check explicit ids; returns object ids (toys as
     'toy:<toy_id>', validation objects as 'val:<id>')."""

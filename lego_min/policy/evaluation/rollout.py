@@ -10,16 +10,7 @@ import numpy as np
 
 from lego_min.errors import UserError
 from lego_min.policy.evaluation.protocol import chunk_schedule, executed_action
-
-
-def to_bool(value) -> bool:
-    """A flag from the env (a tensor, an array or a plain value; the first env of a batch)."""
-    return bool(np.asarray(value.cpu() if hasattr(value, "cpu") else value).reshape(-1)[0])
-
-
-def to_float(value) -> float:
-    """A number from the env (a tensor, an array or a plain value; the first env of a batch)."""
-    return float(np.asarray(value.cpu() if hasattr(value, "cpu") else value, dtype=float).reshape(-1)[0])
+from lego_min.sim.observation import to_bool, to_float  # numpy only: the env's flags and numbers as Python values
 
 
 def placement_dict(placement) -> dict:
@@ -39,7 +30,7 @@ def run_episode(
     returns is used only at the replanning steps of `chunk_schedule`. `on_chunk(t, chunk)`, if given, is
     called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones).
     """
-    from lego_min.sim.observe import observe  # the package attribute `observe` can be the submodule
+    from lego_min.sim.observation import observe
 
     cameras = runner.cameras
     t0 = time.perf_counter()
@@ -107,9 +98,9 @@ class GraspTrace:
         self.min_distance, self.max_lift, self.close_offset, self.close_step = math.inf, 0.0, None, None
 
     def _positions(self) -> tuple[np.ndarray, np.ndarray]:
-        from lego_min.sim.observe import _numpy  # first env of a batched tensor, as numpy
+        from lego_min.sim.observation import first_env_numpy  # first env of a batched tensor, as numpy
 
-        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._object_com()).astype(np.float64)
+        return first_env_numpy(self._tcp.pose.p).astype(np.float64), first_env_numpy(self._object_com()).astype(np.float64)
 
     def after_step(self, action: np.ndarray, step: int) -> None:
         """Record the poses after control step `step` (1-based), which executed `action`."""

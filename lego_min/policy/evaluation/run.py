@@ -19,8 +19,8 @@ from lego_min.policy.evaluation.artefacts import (
     write_highlights,
     write_video,
 )
-from lego_min.policy.evaluation.objects import object_spec, resolve_objects, training_toys
-from lego_min.policy.evaluation.protocol import EVERYDAY_PREFIX, VALIDATION_EVERYDAY, VALIDATION_OBJECTS, EvalConfig, episode_plan
+from lego_min.policy.evaluation.objects import may_name_training_toys, object_spec, resolve_objects, training_toys
+from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, EvalConfig, episode_plan
 from lego_min.policy.evaluation.rollout import placement_dict, run_episode
 
 EPISODES_FILE = "episodes.jsonl"
@@ -159,9 +159,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
     toys_path = cfg.toys_path
-    named_sets = ("ycb16", VALIDATION_OBJECTS, VALIDATION_EVERYDAY)
-    if toys_path is None and any(name == "toys" or not (name[:3].isdigit() or name.startswith(EVERYDAY_PREFIX))
-                                 for name in cfg.objects if name not in named_sets):
+    if toys_path is None and may_name_training_toys(cfg.objects):
         toys = training_toys(checkpoint)  # 'toys' means the ones this policy was trained on
         if toys:
             from lego_min.toys import save_toys

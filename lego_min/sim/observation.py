@@ -23,8 +23,19 @@ def robot_state(env) -> np.ndarray:
     return np.concatenate([qpos[:7], [qpos[7] + qpos[8]]]).astype(np.float32)
 
 
-def _numpy(x) -> np.ndarray:
+def first_env_numpy(x) -> np.ndarray:
+    """The first environment's entry of a batched ManiSkill tensor (or array), as numpy."""
     return x[0].cpu().numpy() if hasattr(x, "cpu") else np.asarray(x[0])
+
+
+def to_bool(value) -> bool:
+    """A flag from the env (a tensor, an array or a plain value; the first env of a batch)."""
+    return bool(np.asarray(value.cpu() if hasattr(value, "cpu") else value).reshape(-1)[0])
+
+
+def to_float(value) -> float:
+    """A number from the env (a tensor, an array or a plain value; the first env of a batch)."""
+    return float(np.asarray(value.cpu() if hasattr(value, "cpu") else value, dtype=float).reshape(-1)[0])
 
 
 def observe(env, obs: dict | None = None) -> Observation:
@@ -40,10 +51,10 @@ def observe(env, obs: dict | None = None) -> Observation:
             continue
         if "segmentation" not in data:
             raise UserError(f"observe() needs the target masks: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
-        rgb[name] = _numpy(data["rgb"])[..., :3].astype(np.uint8)
-        mask[name] = _numpy(data["segmentation"])[..., 0] == base.target_seg_id
+        rgb[name] = first_env_numpy(data["rgb"])[..., :3].astype(np.uint8)
+        mask[name] = first_env_numpy(data["segmentation"])[..., 0] == base.target_seg_id
         if "sensor_param" in obs and name in obs["sensor_param"]:
-            params[name] = {k: _numpy(v) for k, v in obs["sensor_param"][name].items()}
+            params[name] = {k: first_env_numpy(v) for k, v in obs["sensor_param"][name].items()}
     return Observation(rgb=rgb, mask=mask, state=robot_state(env), camera_params=params)
 
 

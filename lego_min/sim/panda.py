@@ -1,4 +1,5 @@
-"""Kinematics of the Franka Panda in plain numpy: joint angles <-> the TCP in the robot's base frame.
+"""The Franka Panda in plain numpy: its rest pose, its finger opening, and its kinematics (joint angles <-> the
+TCP in the robot's base frame). The one definition the simulator, the policy and the robot side all read.
 
 The safety layer checks every command's TCP against a workspace box *before* it is sent, on a robot
 computer that has neither the simulator nor a planner; a policy that predicts TCP poses instead of joint
@@ -13,6 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from lego_min.errors import UserError
+
+# LegoPick's rest pose, where every demo and trial starts: PickSingleYCB's, the hand pointing down 0.32 m above
+# the workspace (fingertips ~0.30 m) so that it clears tall objects (the chips can stands 0.25 m), gripper open.
+# The jaw opens to 8 cm (each finger 0 .. 4 cm): the range of the policy's state[7].
+REST_ARM_QPOS = (0.0, 0.0, 0.0, -np.pi * 2 / 3, 0.0, np.pi * 2 / 3, np.pi / 4)
+PANDA_MAX_OPENING = 0.08  # m
+REST_QPOS = np.array([*REST_ARM_QPOS, PANDA_MAX_OPENING / 2, PANDA_MAX_OPENING / 2])  # the two finger joints open
 
 # (a, d, alpha) per joint, metres and radians (Franka Control Interface documentation)
 PANDA_DH = (

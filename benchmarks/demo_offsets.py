@@ -6,7 +6,7 @@ number measured on the demos says how far from the centre of mass a *good* grasp
 often grasped by one part, away from its centre). Measured by setting the simulator to the recorded state
 just after the first closing action (as the evaluation does) and reading the TCP and the object's centre.
 
-    python -m lego_min.sim.demo_offsets DATASET_DIR [--limit N]
+    python benchmarks/demo_offsets.py DATASET_DIR [--limit N]
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def demo_close_offsets(dataset_dir: Path, limit: int | None = None) -> list[dict
     from lego_min.sim import recording
     from lego_min.sim.env import SceneConfig, make_env
     from lego_min.sim.objects import ObjectSpec
-    from lego_min.sim.observe import _numpy
+    from lego_min.sim.observation import first_env_numpy
 
     meta, records = recording.load_trajectories(Path(dataset_dir))
     episode_ids = sorted(records)[:limit]
@@ -42,7 +42,7 @@ def demo_close_offsets(dataset_dir: Path, limit: int | None = None) -> list[dict
             step = int(closing[0])
             base = env.unwrapped
             base.set_state_dict(recording.state_at(data["env_states"], step + 1))  # after the first closing action
-            offset = _numpy(base._object_com()).astype(float) - _numpy(base.agent.tcp.pose.p).astype(float)
+            offset = first_env_numpy(base._object_com()).astype(float) - first_env_numpy(base.agent.tcp.pose.p).astype(float)
             rows.append({"episode_id": episode_id, "toy_id": record.get("toy_id"), "close_step": step + 1,
                          "close_offset_m": offset.round(4).tolist()})
     finally:
