@@ -420,5 +420,5 @@ if __name__ == "__main__":
 #
 #
 # **Going further.** Collect with `--grasp-choice diverse` and with `best` and compare the demos' closing offsets
-# (`python -m lego_min.sim.demo_offsets DIR`); add DART noise (`--reach-noise 0.05`) and watch a perturbed demo
+# (`python benchmarks/demo_offsets.py DIR`); add DART noise (`--reach-noise 0.05`) and watch a perturbed demo
 # recover in its video; set `GraspConfig(friction=0.3)` and count how many toys still give demos.

@@ -479,7 +479,7 @@ if __name__ == "__main__":
 #   to beat a retraining's 6 points and 13 changed toys before it means anything.
 # - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.policy.tcp_actions`; beyond the paper). The
 #   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
-#   kinematics (`lego_min.deploy.kinematics.panda_ik`, damped least squares from the measured joints; the
+#   kinematics (`lego_min.sim.panda.panda_ik`, damped least squares from the measured joints; the
 #   validation demos' joint targets come back from their own hand poses a median 0.0008 rad off per 16-step
 #   chunk, 0.033 rad at worst, in 8 ms: `benchmarks/tcp_checks.py`). The oracle: 12 of 48 (25.0 %; +2.1
 #   points over joint angles, 95 % CI -8.3 to +12.5), the hand closing 4.3 cm from the centre of mass as before.

@@ -203,14 +203,14 @@ def tcp_position(joints) -> np.ndarray:
 # The box is where the TCP may go: above the table, inside the reach the demos used. A command whose TCP
 # leaves it is not sent; the robot holds its previous command. The check returns *why*, in words, because
 # the log is the first thing one reads after a robot stopped. It uses the library's forward kinematics
-# (`lego_min.deploy.kinematics.panda_tcp_position`, the reference for 7.5), so it works before 7.5 does.
+# (`lego_min.sim.panda.panda_tcp_position`, the reference for 7.5), so it works before 7.5 does.
 
 
 # %%
 @exercise('7.6')
 def workspace_violation(joints, low, high) -> str | None:
     """None if the command's TCP lies inside [low, high] (base frame, m); else which axis it leaves, in words."""
-    from lego_min.deploy.kinematics import panda_tcp_position
+    from lego_min.sim.panda import panda_tcp_position
 
     ## Hint: forward kinematics gives where the command would put the hand; refuse it if any axis leaves the box.
     raise NotImplementedError('Exercise 7.6: the TCP of the command, checked against the box, axis by axis')
@@ -218,7 +218,7 @@ def workspace_violation(joints, low, high) -> str | None:
 
 # %%
 if __name__ == "__main__":
-    from lego_min.deploy.kinematics import panda_tcp_position
+    from lego_min.sim.panda import panda_tcp_position
 
     rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4])  # LegoPick's start pose
     print("the TCP at the rest pose:", np.round(tcp_position(rest), 4), "m; the library:", np.round(panda_tcp_position(rest), 4))
