@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="train on every n-th demo (2: one demo per toy, half the data; the epochs stay the same)")
     parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
     parser.add_argument("--action-mode", default="absolute",
-                        help="absolute joint targets (paper), delta, or tcp: hand poses + inverse kinematics (lego_min.policy.tcp_actions)")
+                        help="absolute joint targets (paper), delta, or tcp: hand poses + inverse kinematics (lego_min.experiments.tcp_actions)")
     parser.add_argument("--seed", type=int, default=0, help="initialisation and batch order (TrainConfig.seed)")
     parser.add_argument("--execute-steps", type=int, default=8)
     parser.add_argument("--raw-gripper", action="store_true",
@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
     sys.path.insert(0, str(REPO))
     from lego_min.pipeline import ORACLE, Run
+    import lego_min.experiments  # noqa: F401  (registers the rejected hand-pose action modes, --action-mode tcp)
     from lego_min.policy import PolicyConfig, TrainConfig, train
     from lego_min.policy.evaluation import VALIDATION_EVERYDAY, VALIDATION_OBJECTS, EvalConfig, evaluate
 

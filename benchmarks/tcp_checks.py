@@ -30,10 +30,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sys.path.insert(0, str(REPO))
     from lego_min.pipeline import Run
-    from lego_min.policy.anchor import AnchorProbe, first_frame_features, object_positions
+    from lego_min.experiments.anchor import AnchoredCodec, first_frame_features, object_positions
     from lego_min.policy.checkpoint import read_config
     from lego_min.policy.oracle import OracleFeatures
-    from lego_min.policy.tcp_actions import joints_to_tcp, tcp_to_joints
+    from lego_min.experiments.tcp_actions import joints_to_tcp, tcp_to_joints
     from lego_min.vision import FeatureCache
 
     run = Run(args.run.name, args.run.resolve())
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         source = OracleFeatures(FeatureCache(val_caches["detpool"]), octaves=config["features"].get("oracle_octaves", 6)) \
             if pooling == "oracle" else FeatureCache(val_caches[pooling])
         ids = list(source.episode_ids)
-        estimate = AnchorProbe.from_dict(config["anchor_probe"]).predict(first_frame_features(source, ids))
+        estimate = AnchoredCodec.from_config(config).probe.predict(first_frame_features(source, ids))
         truth = object_positions(source, ids)
         error = np.linalg.norm(estimate[:, :2] - np.stack([truth[e] for e in ids])[:, :2], axis=1)
         result["anchor_probe_val_cm"][rung] = {"median": round(float(np.median(error) * 100), 2),

@@ -477,14 +477,14 @@ if __name__ == "__main__":
 #   batch order): 13 of 48 (27.1 %) against 16 (33.3 %; -6.2 points, CI -20.8 to +8.3). 8 toys are grasped by
 #   both, 8 only by the first, 5 only by the second. That is the noise floor of every rung here: a change has
 #   to beat a retraining's 6 points and 13 changed toys before it means anything.
-# - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.policy.tcp_actions`; beyond the paper). The
+# - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.experiments.tcp_actions`; beyond the paper). The
 #   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
 #   kinematics (`lego_min.sim.panda.panda_ik`, damped least squares from the measured joints; the
 #   validation demos' joint targets come back from their own hand poses a median 0.0008 rad off per 16-step
 #   chunk, 0.033 rad at worst, in 8 ms: `benchmarks/tcp_checks.py`). The oracle: 12 of 48 (25.0 %; +2.1
 #   points over joint angles, 95 % CI -8.3 to +12.5), the hand closing 4.3 cm from the centre of mass as before.
 #   The 2-3 cm the grasp regression charged to the joint space do not show in the closed loop.
-# - *Actions anchored to the object* (`--action-mode tcp-anchored`, `lego_min.policy.anchor`; beyond the paper).
+# - *Actions anchored to the object* (`--action-mode tcp-anchored`, `lego_min.experiments.anchor`; beyond the paper).
 #   Hand poses relative to where the object is, estimated once per episode from the first frame by a ridge
 #   probe fitted on the training demos (0.08 cm from the truth on the validation demos for the oracle's input,
 #   1.3 cm for DetPool's; `results/ladder/tcp-checks-course-best.json`), and the hand's position relative to it added to the state, so that "go to the
@@ -502,7 +502,7 @@ if __name__ == "__main__":
 #   the shape and do a little better where it decides the grasp, the oracle where the position does. Neither
 #   is a 90 % policy, and an oracle of position and size cannot be one on these toys: for 43 % of them its
 #   input does not fix the grasp.
-# - *An ensemble* (`lego_min.policy.ensemble`: four oracle policies on the same demos, their chunks averaged
+# - *An ensemble* (`lego_min.experiments.ensemble`: four oracle policies on the same demos, their chunks averaged
 #   step by step): 9 of 48 (18.8 %), below three of its four members (11, 12, 12 and 8). The members grasp 26
 #   different toys between them, yet their average grasps fewer: they disagree about *where* the grasp is, not
 #   by noise around one place, and the mean of two grasps is no grasp.

@@ -53,7 +53,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("lego_min.policy.cli:run_train", "train the LEGO policy (chapter 4)"),
     "eval": ("lego_min.policy.cli:run_eval", "closed-loop zero-shot evaluation on ycb16 (chapter 5)"),
     "package": ("lego_min.policy.package:run", "a trained policy and its encoder in one small folder you can move, commit or serve"),
-    "ensemble": ("lego_min.policy.ensemble:run", "combine policy checkpoints into one that averages their action chunks"),
+    "ensemble": ("lego_min.experiments.ensemble:run", "combine policy checkpoints into one that averages their action chunks"),
     "serve": ("lego_min.deploy.server:run_serve", "serve a policy checkpoint over a websocket, openpi's wire format (chapter 7)"),
     "deploy": ("lego_min.deploy.loop:run_deploy", "run a robot (the simulator or a DROID Franka) from a policy server (chapter 7)"),
     "export": ("lego_min.export.cli:run", "write demos in another format: `export lerobot` (a LeRobot v3.0 dataset)"),

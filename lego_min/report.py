@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from lego_min.policy import stats
+import lego_min.policy.stats as stats
 
 from lego_min.paper import PAPER_DEMOS, PAPER_SIM_TABLE, POOLING_NAMES
 

@@ -10,7 +10,7 @@ import torch
 
 from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, synthetic_features, train
-from lego_min.policy.ensemble import EnsembleRunner, is_ensemble, write_ensemble
+from lego_min.experiments.ensemble import EnsembleRunner, is_ensemble, write_ensemble
 from lego_min.policy.runner import load_policy_runner
 from test_policy import tiny_train_config
 
@@ -50,7 +50,7 @@ def test_ensemble_refuses_members_that_read_other_inputs(tmp_path):
         write_ensemble([members[0], members[0]], members[0])
     folder = write_ensemble([members[0], members[0]], tmp_path / "gone")
     config = json.loads((folder / "config.json").read_text())
-    config["ensemble"]["members"][1] = str(tmp_path / "nowhere")
+    config["members"][1] = str(tmp_path / "nowhere")
     (folder / "config.json").write_text(json.dumps(config))
     with pytest.raises(FileNotFoundError, match="nowhere"):
         EnsembleRunner(folder, encoder=torch.nn.Identity())

@@ -233,7 +233,7 @@ def test_oracle_trains_from_the_demos_states_and_sees_the_same_at_evaluation(tmp
     from lego_min.policy import PolicyConfig, TrainConfig, train
     from lego_min.policy.evaluation import EvalConfig, evaluate
     from lego_min.policy.runner import load_policy_runner
-    from lego_min.policy.anchor import object_positions
+    from lego_min.experiments.anchor import object_positions
     from lego_min.policy.oracle import ORACLE_DIM, OracleFeatures
     from lego_min.sim.env import ROBOT_BASE_XYZ, SceneConfig, make_env
     from lego_min.sim.observation import first_env_numpy

@@ -295,7 +295,7 @@ def test_runner_pads_history_like_training_windows(tmp_path):
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
     checkpoint = train(tiny_train_config(tmp_path, action_mode="delta"), source=source)
     model, _, normalizer = load_policy(checkpoint)
-    dataset = WindowDataset(source, history=4, chunk=3, action_mode="delta")
+    dataset = WindowDataset(source, history=4, chunk=3, codec="delta")
     dataset.normalizer = normalizer
     runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())  # features are given, the encoder is unused
     episode = source.load_episode(source.episode_ids[0])

@@ -12,7 +12,7 @@ from lego_min.sim.panda import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_ik, panda
 from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, WindowDataset, synthetic_features, train
 from lego_min.policy.checkpoint import load_policy
-from lego_min.policy.tcp_actions import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
+from lego_min.experiments.tcp_actions import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
 from test_policy import tiny_train_config
 
 REST = np.asarray(REST_JOINTS)
@@ -67,7 +67,7 @@ def test_tcp_actions_round_trip_a_joint_path():
 
 def test_tcp_policy_trains_on_hand_poses_and_the_runner_returns_joint_targets(tmp_path):
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
-    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp")
+    dataset = WindowDataset(source, history=4, chunk=3, codec="tcp")
     joints = WindowDataset(source, history=4, chunk=3)
     np.testing.assert_allclose(dataset.targets([5]), joints_to_tcp(joints.targets([5])), atol=1e-6)
     checkpoint = train(tiny_train_config(tmp_path, action_mode="tcp"), source=source)
@@ -83,11 +83,11 @@ def test_tcp_policy_trains_on_hand_poses_and_the_runner_returns_joint_targets(tm
     np.testing.assert_allclose(got, tcp_to_joints(predicted, episode["state"][0][:7]), atol=1e-5)
 
 
-# ---- object-anchored hand poses (lego_min.policy.anchor) ------------------------------------------------
+# ---- object-anchored hand poses (lego_min.experiments.anchor) ------------------------------------------------
 
 
 def test_anchor_probe_recovers_a_linear_position_code():
-    from lego_min.policy.anchor import AnchorProbe, cross_fitted
+    from lego_min.experiments.anchor import AnchorProbe, cross_fitted
 
     rng = np.random.default_rng(0)
     positions = rng.uniform(-0.2, 0.2, (80, 3))
@@ -105,45 +105,47 @@ def test_anchor_probe_recovers_a_linear_position_code():
 
 
 def test_anchored_dataset_is_relative_to_the_object():
-    from lego_min.policy.anchor import anchored_states
+    from lego_min.experiments.anchor import AnchoredCodec, anchored_states
 
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
     anchors = {e: np.array([0.5, 0.0, 0.1]) for e in source.episode_ids}
-    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored", anchors=anchors)
-    plain = WindowDataset(source, history=4, chunk=3, action_mode="tcp")
+    codec = AnchoredCodec()
+    codec.set_anchors(source, anchors)
+    dataset = WindowDataset(source, history=4, chunk=3, codec=codec)
+    plain = WindowDataset(source, history=4, chunk=3, codec="tcp")
     np.testing.assert_allclose(dataset.targets([5])[..., :3] + anchors[source.episode_ids[0]], plain.targets([5])[..., :3], atol=1e-5)
     np.testing.assert_allclose(dataset.targets([5])[..., 3:], plain.targets([5])[..., 3:])
     assert dataset.states.shape[1] == 11
     state = source.load_episode(source.episode_ids[0])["state"][:1]
     np.testing.assert_allclose(anchored_states(state, anchors[source.episode_ids[0]])[0, 8:],
                                panda_tcp_poses(state[:, :7])[0, :3, 3] - anchors[source.episode_ids[0]], atol=1e-6)
-    with pytest.raises(UserError, match="anchors"):
-        WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored")
-    with pytest.raises(UserError, match="anchors"):
-        WindowDataset(source, history=4, chunk=3, action_mode="tcp", anchors=anchors)
+    with pytest.raises(UserError, match="anchor"):
+        WindowDataset(source, history=4, chunk=3, codec="tcp-anchored")  # not fitted: no episode has an anchor
 
 
 def test_anchored_policy_estimates_the_anchor_once_per_episode(tmp_path):
-    from lego_min.policy.anchor import AnchorProbe, shift_positions
+    from lego_min.experiments.anchor import AnchoredCodec, shift_positions
 
     source = synthetic_features(n_episodes=6, length=12, feature_dim=16)
     checkpoint = train(tiny_train_config(tmp_path, action_mode="tcp-anchored", val_episodes=1), source=source)
     model, config, normalizer = load_policy(checkpoint)
-    assert normalizer.action_mode == "tcp-anchored" and model.config.state_dim == 11 and "anchor_probe" in config
-    probe = AnchorProbe.from_dict(config["anchor_probe"])
+    assert normalizer.action_mode == "tcp-anchored" and model.config.state_dim == 11
+    assert config["action_codec"]["module"] == "lego_min.experiments.anchor"
+    probe = AnchoredCodec.from_config(config).probe
     runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())
     assert runner.state_dim == 8
     episode = source.load_episode(source.episode_ids[0])
     got = runner.act_features(episode["features"][0], episode["state"][0])
     anchor = probe.predict(episode["features"][0].reshape(-1))
-    np.testing.assert_allclose(runner.anchor, anchor)
-    dataset = WindowDataset(source, history=4, chunk=3, action_mode="tcp-anchored", anchors={source.episode_ids[0]: anchor},
-                            episode_ids=source.episode_ids[:1])
+    np.testing.assert_allclose(runner.codec.anchor, anchor)
+    codec = AnchoredCodec(probe)
+    codec.set_anchors(source, {source.episode_ids[0]: anchor})
+    dataset = WindowDataset(source, history=4, chunk=3, codec=codec, episode_ids=source.episode_ids[:1])
     dataset.normalizer = normalizer
     with torch.no_grad():
         predicted = normalizer.denormalize_action(model(*(dataset.batch([0])[k] for k in ("vision", "state")))[0].numpy())
     np.testing.assert_allclose(got, tcp_to_joints(shift_positions(predicted, anchor), episode["state"][0][:7]), atol=1e-4)
     runner.act_features(episode["features"][3], episode["state"][3])
-    np.testing.assert_allclose(runner.anchor, anchor)  # the first frame's estimate holds for the episode
+    np.testing.assert_allclose(runner.codec.anchor, anchor)  # the first frame's estimate holds for the episode
     runner.reset()
-    assert runner.anchor is None
+    assert runner.codec.anchor is None

@@ -18,10 +18,8 @@ import numpy as np
 import torch
 
 from lego_min.errors import UserError
-from lego_min.policy.anchor import ANCHORED_MODE
-from lego_min.policy.normalize import Normalizer, to_delta
-
-ACTION_MODES = ("absolute", "delta", "tcp", ANCHORED_MODE)  # tcp: policy.tcp_actions; tcp-anchored: policy.anchor
+from lego_min.policy.actions import ActionCodec, make_codec
+from lego_min.policy.normalize import Normalizer
 
 
 class FeatureSource(Protocol):
@@ -89,7 +87,7 @@ def synthetic_features(
         goal_code = np.concatenate([goal - home, [0.0]]).astype(np.float32)
         features = np.einsum("a,nad->nd", goal_code, projection)[None].repeat(T, axis=0)
         features += 0.05 * rng.normal(size=features.shape).astype(np.float32)
-        # where the goal puts the hand: the tcp-anchored action mode's "object position" (lego_min.policy.anchor)
+        # where the goal puts the hand: the tcp-anchored action mode's "object position" (lego_min.experiments.anchor)
         episode = {"state": state, "action": action, "object_position": panda_tcp_position(goal)}
         if n_tokens is None:
             episode["features"] = features.astype(np.float32)
@@ -120,14 +118,11 @@ class WindowDataset:
     which makes a batch a handful of fancy-indexing calls instead of thousands of small copies.
     """
 
-    def __init__(self, source: FeatureSource, history: int, chunk: int, action_mode: str = "absolute", episode_ids=None,
-                 anchors: dict | None = None):
-        """anchors: {episode_id: (3,) object position estimate}, needed by (only by) the tcp-anchored mode."""
-        if action_mode not in ACTION_MODES:
-            raise UserError(f"action_mode={action_mode!r}; choose one of {ACTION_MODES}.")
-        if (action_mode == ANCHORED_MODE) != (anchors is not None):
-            raise UserError("the tcp-anchored action mode needs anchors (one object position per episode), and only it.")
-        self.history, self.chunk, self.action_mode = history, chunk, action_mode
+    def __init__(self, source: FeatureSource, history: int, chunk: int, codec: ActionCodec | str = "absolute",
+                 episode_ids=None):
+        """codec: what the targets are (lego_min.policy.actions; a name or a fitted codec)."""
+        self.codec = make_codec(codec) if isinstance(codec, str) else codec
+        self.history, self.chunk = history, chunk
         self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)
         if not self.episode_ids:
             raise UserError("the feature source has no episodes to train on.")
@@ -143,14 +138,7 @@ class WindowDataset:
                 raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
             vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
             state, action = np.asarray(ep["state"], dtype=np.float32), np.asarray(ep["action"], dtype=np.float32)
-            if action_mode in ("tcp", ANCHORED_MODE):  # the joint targets' hand poses (forward kinematics)
-                from lego_min.policy.tcp_actions import joints_to_tcp
-
-                action = joints_to_tcp(action)
-            if anchors is not None:  # hand poses and hand positions relative to the object's estimate
-                from lego_min.policy.anchor import anchored_states, shift_positions
-
-                state, action = anchored_states(state, anchors[eid]), shift_positions(action, -anchors[eid])
+            state, action = self.codec.episode(source, eid, state, action)
             states.append(state)
             actions.append(action)
             for t in range(T):
@@ -181,18 +169,19 @@ class WindowDataset:
     def feature_dim(self) -> int:
         return self.vision.shape[-1]
 
+    @property
+    def action_mode(self) -> str:
+        return self.codec.name
+
     def targets(self, indices) -> np.ndarray:
-        """Raw (unnormalised) target chunks (B, K, 8) in this dataset's action mode."""
-        chunk = self.actions[self.chunk_rows[indices]]
-        if self.action_mode == "delta":
-            chunk = to_delta(chunk, self.states[self.current_rows[indices]])
-        return chunk
+        """Raw (unnormalised) target chunks (B, K, 8) in this dataset's codec."""
+        return self.codec.targets(self.actions[self.chunk_rows[indices]], self.states[self.current_rows[indices]])
 
     def fit_normalizer(self) -> Normalizer:
         """Statistics of all states and of all target actions; stored on the dataset and returned."""
-        if self.action_mode != "delta":
+        if not self.codec.window_dependent:
             targets = self.actions  # every action of the data, once
-        else:  # delta targets depend on the window: gather them in slices to bound memory
+        else:  # the targets depend on the window (delta): gather them in slices to bound memory
             slices = np.array_split(np.arange(len(self)), max(1, len(self) // 4096))
             targets = np.concatenate([self.targets(i)[self.valid[i]] for i in slices])
         self.normalizer = Normalizer.fit(self.states, targets, self.action_mode)

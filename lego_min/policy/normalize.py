@@ -5,7 +5,7 @@ the gripper (last dimension) uses min/max mapped to [-1, 1], because it is a bou
 (open / closed) whose std says little about its range. Every dimension becomes (x - offset) / scale,
 and a scale floor keeps a dimension that never moves in the data (std = 0) from blowing up.
 
-In tcp mode the first seven action numbers are a hand pose (position, quaternion; lego_min.policy.tcp_actions)
+In tcp mode the first seven action numbers are a hand pose (position, quaternion; lego_min.experiments.tcp_actions)
 and get mean/std like the joints. In delta mode the action statistics are those of the delta targets (joint target minus current joint
 position, gripper absolute), so they are fitted on what the policy actually predicts.
 """

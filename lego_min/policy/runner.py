@@ -19,10 +19,8 @@ import numpy as np
 import torch
 
 from lego_min.errors import MissingNameError, UserError
+from lego_min.policy.actions import codec_from_checkpoint
 from lego_min.policy.checkpoint import CheckpointMismatchError, load_policy, resolve_encoder_path
-from lego_min.policy.anchor import ANCHORED_MODE, ROBOT_STATE_DIM, AnchorProbe, anchored_states, probe_input, shift_positions
-from lego_min.policy.normalize import from_delta
-from lego_min.policy.tcp_actions import tcp_to_joints
 
 from lego_min.sim.cameras import POLICY_CAMERAS as DEFAULT_CAMERAS  # the one definition
 
@@ -106,12 +104,7 @@ class PolicyRunner:
             )
         check_encoder_digest(self.encoder, features_meta)
         check_encoder_pooling(self.encoder, features_meta, self.policy_config.input_kind)
-        if self.normalizer.action_mode == ANCHORED_MODE:
-            if "anchor_probe" not in self.config:
-                raise CheckpointMismatchError(
-                    f"{checkpoint_dir} predicts tcp-anchored actions but its config.json has no anchor_probe."
-                )
-            self._anchor_probe = AnchorProbe.from_dict(self.config["anchor_probe"])
+        self.codec = codec_from_checkpoint(self.config, self.normalizer.action_mode)  # what the predictions are
         if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()
         self.reset()
@@ -122,14 +115,14 @@ class PolicyRunner:
 
     @property
     def state_dim(self) -> int:
-        """Numbers in the robot state `act` takes (the anchored mode adds its own three inside)."""
-        return ROBOT_STATE_DIM if self.normalizer.action_mode == ANCHORED_MODE else self.policy_config.state_dim
+        """Numbers in the robot state `act` takes (a codec may give the model more, lego_min.policy.actions)."""
+        return self.codec.robot_state_dim(self.policy_config.state_dim)
 
     def reset(self) -> None:
         """Forget the history: call at the start of every episode."""
         self._vision: deque[torch.Tensor] = deque(maxlen=self.history)
         self._states: deque[torch.Tensor] = deque(maxlen=self.history)
-        self.anchor = None  # tcp-anchored: the object's position estimated from the episode's first frame
+        self.codec.start_episode()
 
     @torch.no_grad()
     def encode(self, rgb: dict, mask: dict) -> torch.Tensor:
@@ -156,11 +149,7 @@ class PolicyRunner:
     @torch.no_grad()
     def observe_features(self, vision, state) -> None:
         """observe() from already encoded features (n_cams, D) (or tokens) of the current step."""
-        state = self._check_state(state)
-        if self.normalizer.action_mode == ANCHORED_MODE:
-            if self.anchor is None:
-                self.anchor = self._anchor_probe.predict(probe_input(torch.as_tensor(vision).cpu().numpy()))
-            state = anchored_states(state, self.anchor)[0]
+        state = self.codec.policy_state(self._check_state(state), vision)
         self._vision.append(torch.as_tensor(vision, dtype=torch.float32, device=self.device))
         self._states.append(torch.from_numpy(self.normalizer.normalize_state(state).astype(np.float32)))
 
@@ -173,14 +162,7 @@ class PolicyRunner:
         vision_history = torch.stack([self._vision[0]] * pad + list(self._vision))[None]
         state_history = torch.stack([self._states[0]] * pad + list(self._states))[None].to(self.device)
         normalized = self.model(vision_history, state_history)[0].cpu().numpy()
-        actions = self.normalizer.denormalize_action(normalized)
-        if self.normalizer.action_mode == "delta":
-            actions = from_delta(actions, state)
-        elif self.normalizer.action_mode == "tcp":  # hand poses -> joint targets, from the measured joints
-            actions = tcp_to_joints(actions, state[:7])
-        elif self.normalizer.action_mode == ANCHORED_MODE:  # relative to the object's estimate -> joint targets
-            actions = tcp_to_joints(shift_positions(actions, self.anchor), state[:7])
-        return actions.astype(np.float32)
+        return self.codec.decode(self.normalizer.denormalize_action(normalized), state).astype(np.float32)
 
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=np.float32)
@@ -190,15 +172,20 @@ class PolicyRunner:
 
 
 def load_policy_runner(checkpoint_dir: str | Path, encoder_checkpoint: str | Path | None = None, device: str = "cpu"):
-    """PolicyRunner (EnsembleRunner for an ensemble folder) with the encoder recorded in the checkpoint, or the
-    one at `encoder_checkpoint` instead."""
-    from lego_min.policy.ensemble import EnsembleRunner, is_ensemble
+    """The runner of a checkpoint folder, with the encoder recorded in it (or the one at `encoder_checkpoint`).
 
+    A PolicyRunner, unless the folder's config.json names another runner class ("runner": "module:Class", as a
+    folder combining several policies does: lego_min.experiments.ensemble)."""
+    import importlib
+
+    from lego_min.policy.checkpoint import read_config
+
+    config = read_config(checkpoint_dir)
     encoder = None
     if encoder_checkpoint is not None:
-        from lego_min.policy.checkpoint import read_config
-
-        meta = {**read_config(checkpoint_dir).get("features", {}), "encoder_checkpoint": str(encoder_checkpoint)}
-        encoder = load_frozen_encoder(meta)
-    runner_class = EnsembleRunner if is_ensemble(checkpoint_dir) else PolicyRunner
+        encoder = load_frozen_encoder({**config.get("features", {}), "encoder_checkpoint": str(encoder_checkpoint)})
+    runner_class = PolicyRunner
+    if "runner" in config:
+        module, _, name = config["runner"].partition(":")
+        runner_class = getattr(importlib.import_module(module), name)
     return runner_class(checkpoint_dir, encoder=encoder, device=device)

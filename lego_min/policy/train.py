@@ -43,8 +43,8 @@ from lego_min.policy.checkpoint import (
     read_config,
     save_checkpoint,
 )
-from lego_min.policy.anchor import ANCHORED_MODE, AnchorProbe, cross_fitted, first_frame_features, object_positions
-from lego_min.policy.data import ACTION_MODES, FeatureSource, WindowDataset, open_feature_cache
+from lego_min.policy.actions import make_codec
+from lego_min.policy.data import FeatureSource, WindowDataset, open_feature_cache
 from lego_min.policy.model import LegoPolicy, PolicyConfig, chunked_l1_loss, with_preset
 from lego_min.policy.normalize import Normalizer
 
@@ -59,9 +59,8 @@ class TrainConfig:
     out: Path | None = None  # output folder; default <data_dir>/policy
     preset: str | None = None  # transformer size by name: tiny, mini, small, vit-s, vit-b (paper); overrides policy.width/depth/heads
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    # "absolute" joint targets (paper), "delta" joint targets (the paper's ablation), "tcp": hand poses turned
-    # into joint targets by inverse kinematics (lego_min.policy.tcp_actions), or "tcp-anchored": hand poses
-    # relative to the object's position read from the first frame (lego_min.policy.anchor); both beyond the paper
+    # what the policy predicts (lego_min.policy.actions): "absolute" joint targets (the paper's) or "delta" joint
+    # targets (the paper's ablation); lego_min.experiments registers the rejected hand-pose modes
     action_mode: str = "absolute"
     steps: int = 2000  # optimiser steps (the paper trains 900 epochs)
     batch_size: int = 64  # windows per step (paper: 512 over 8 GPUs)
@@ -169,26 +168,6 @@ def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
         policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind,
         state_dim=dataset.states.shape[1],
     )
-
-
-def _fit_anchors(source, train_ids: list, val_source, val_ids: list):
-    """The anchor probe (fitted on every training episode's first frame), the training episodes' cross-fitted
-    anchors and the validation episodes' anchors from the probe (None without validation episodes;
-    lego_min.policy.anchor)."""
-    features = first_frame_features(source, train_ids)
-    positions = object_positions(source, train_ids)
-    targets = np.stack([positions[e] for e in train_ids])
-    probe = AnchorProbe.fit(features, targets)
-    estimates = cross_fitted(features, targets)
-    error = np.linalg.norm((estimates - targets)[:, :2], axis=1)
-    print(f"anchor probe: the object's x, y within {100 * np.median(error):.2f} cm (median, cross-fitted over the training demos)")
-    val_anchors = None
-    if val_ids:
-        val_anchors = dict(zip(val_ids, probe.predict(first_frame_features(val_source, val_ids))))
-        truth = object_positions(val_source, val_ids)
-        error = np.linalg.norm(np.stack([val_anchors[e] - truth[e] for e in val_ids])[:, :2], axis=1)
-        print(f"anchor probe: {100 * np.median(error):.2f} cm on the validation demos")
-    return probe, dict(zip(train_ids, estimates)), val_anchors
 
 
 def _features_meta(config: TrainConfig, source) -> dict:
@@ -307,19 +286,14 @@ def plot_loss(rows: list[dict], path: Path) -> None:
 
 def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     """Train a policy; returns the final checkpoint folder. `source` replaces config.features (e.g. in memory)."""
-    if config.action_mode not in ACTION_MODES:
-        raise UserError(f"action_mode={config.action_mode!r}; choose one of {ACTION_MODES}.")
+    make_codec(config.action_mode)  # an unknown mode fails here, before anything is read
     if config.steps < 1 or config.batch_size < 1:
         raise UserError("steps and batch_size must be at least 1.")
     _check_numbers(config)
     if source is None:
         if config.features is None:
             raise UserError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
-        source = open_feature_cache(config.features)
-        if config.oracle:
-            from lego_min.policy.oracle import OracleFeatures
-
-            source = OracleFeatures(source, octaves=config.oracle_octaves)  # same episodes, states and actions; the object's true state as input
+        source = _open_source(config.features, config)
     out = config.resolved_out()
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
@@ -377,72 +351,75 @@ def _check_numbers(config: TrainConfig) -> None:
             raise UserError(message)
 
 
+def _open_source(path: Path, config: TrainConfig) -> FeatureSource:
+    """A feature cache, or for the oracle the same episodes with the object's true state as their input."""
+    source = open_feature_cache(path)
+    if config.oracle:
+        from lego_min.policy.oracle import OracleFeatures
+
+        source = OracleFeatures(source, octaves=config.oracle_octaves)
+    return source
+
+
+def _episodes(config: TrainConfig, source: FeatureSource) -> tuple[list, FeatureSource | None, list]:
+    """(training episode ids, the held-out source, its episode ids): held out of the cache or another cache."""
+    train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
+    if config.episodes_every > 1:
+        train_ids = every_nth_episode(train_ids, config.episodes_every)
+    if config.val_features is None:
+        return train_ids, (source if val_ids else None), val_ids
+    if val_ids:
+        raise UserError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
+    val_source = _open_source(config.val_features, config)
+    return train_ids, val_source, list(val_source.episode_ids)
+
+
+def _resume(resume_from: Path, model, optimizer, scheduler, policy_config: PolicyConfig, n_windows: int, config: TrainConfig,
+            device) -> tuple[int, list[dict], Normalizer]:
+    """Load a checkpoint's weights, optimiser, schedule and RNG; returns (its step, its log, its normalizer)."""
+    saved = read_config(resume_from)
+    differences = config_differences(policy_config_from_dict(saved["policy"]), policy_config)
+    if differences:
+        raise CheckpointMismatchError(f"cannot resume from {resume_from}: " + "; ".join(differences))
+    try:
+        state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
+    except Exception as error:  # a file cut by a kill while it was written, or another file
+        raise UserError(f"{resume_from / TRAINING_STATE_FILE} cannot be read ({type(error).__name__}): resume from an "
+                        f"earlier checkpoint with --resume-from {resume_from.parent}/<step>, or train again without "
+                        "--resume") from None
+    if state["n_windows"] != n_windows:
+        raise CheckpointMismatchError(f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "
+                                      f"these features give {n_windows}.")
+    load_state_dict_strict(model, {k: v.to(device) for k, v in state["model"].items()}, str(resume_from / TRAINING_STATE_FILE))
+    optimizer.load_state_dict(state["optimizer"])
+    scheduler.load_state_dict(state["scheduler"])
+    torch.set_rng_state(state["torch_rng"])
+    if state["step"] > config.steps:
+        raise UserError(f"{resume_from} is at step {state['step']}, beyond --steps {config.steps}; raise --steps.")
+    return state["step"], state["log"], Normalizer.load(resume_from / "normalization.json")
+
+
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
            dist_info: Distributed = Distributed(), stale: Path | None = None) -> Path:
     torch.manual_seed(config.seed)
     policy = config.policy
-    train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
-    if config.episodes_every > 1:
-        train_ids = every_nth_episode(train_ids, config.episodes_every)
-    val_source = None
-    if config.val_features is not None:
-        if val_ids:
-            raise UserError("pass either --val-episodes (held out of the training cache) or --val-features, not both.")
-        val_source = open_feature_cache(config.val_features)
-        if config.oracle:
-            from lego_min.policy.oracle import OracleFeatures
-
-            val_source = OracleFeatures(val_source, octaves=config.oracle_octaves)
-    probe, anchors, val_anchors = None, None, None
-    if config.action_mode == ANCHORED_MODE:
-        held_out = (source, val_ids) if val_ids else (val_source, list(val_source.episode_ids)) if val_source else (None, [])
-        probe, anchors, val_anchors = _fit_anchors(source, train_ids, *held_out)
-    dataset = WindowDataset(source, policy.history, policy.chunk, config.action_mode, episode_ids=train_ids, anchors=anchors)
-    val_set = None
-    if val_ids:
-        val_set = WindowDataset(source, policy.history, policy.chunk, config.action_mode, val_ids, anchors=val_anchors)
-    elif val_source is not None:
-        val_set = WindowDataset(val_source, policy.history, policy.chunk, config.action_mode, anchors=val_anchors)
+    train_ids, val_source, val_ids = _episodes(config, source)
+    codec = make_codec(config.action_mode)
+    codec.fit(source, train_ids, val_source, val_ids)
+    dataset = WindowDataset(source, policy.history, policy.chunk, codec, episode_ids=train_ids)
+    val_set = WindowDataset(val_source, policy.history, policy.chunk, codec, val_ids) if val_ids else None
     policy_config = _policy_config(config, dataset)
-    if dist_info.world_size > 1:
-        device = _start_distributed(dist_info, config.device)
-    else:
-        device = torch.device(config.device)
+    device = _start_distributed(dist_info, config.device) if dist_info.world_size > 1 else torch.device(config.device)
     model = LegoPolicy(policy_config).to(device)  # the same seed on every rank: the same initial weights
     optimizer = build_optimizer(model, config)
-    warmup = config.resolved_warmup()
-    min_ratio = config.min_lr / config.lr
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda s: warmup_cosine(s, config.steps, warmup, min_ratio)
-    )
+    warmup, min_ratio = config.resolved_warmup(), config.min_lr / config.lr
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: warmup_cosine(s, config.steps, warmup, min_ratio))
     start_step, rows = 0, []
     if resume_from is None:
         normalizer = dataset.fit_normalizer()
     else:
-        saved = read_config(resume_from)
-        differences = config_differences(policy_config_from_dict(saved["policy"]), policy_config)
-        if differences:
-            raise CheckpointMismatchError(f"cannot resume from {resume_from}: " + "; ".join(differences))
-        try:
-            state = torch.load(resume_from / TRAINING_STATE_FILE, weights_only=False, map_location="cpu")
-        except Exception as error:  # a file cut by a kill while it was written, or another file
-            raise UserError(f"{resume_from / TRAINING_STATE_FILE} cannot be read ({type(error).__name__}: {error}); "
-                             f"resume from an earlier checkpoint with --resume-from {resume_from.parent}/<step>, or "
-                             "train again without --resume") from None
-        if state["n_windows"] != len(dataset):
-            raise CheckpointMismatchError(
-                f"cannot resume from {resume_from}: it was trained on {state['n_windows']} windows, "
-                f"these features give {len(dataset)}."
-            )
-        weights = {k: v.to(device) for k, v in state["model"].items()}
-        load_state_dict_strict(model, weights, str(resume_from / TRAINING_STATE_FILE))
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        torch.set_rng_state(state["torch_rng"])
-        start_step, rows = state["step"], state["log"]
-        if start_step > config.steps:
-            raise UserError(f"{resume_from} is at step {start_step}, beyond --steps {config.steps}; raise --steps.")
-        normalizer = Normalizer.load(resume_from / "normalization.json")
+        start_step, rows, normalizer = _resume(resume_from, model, optimizer, scheduler, policy_config, len(dataset),
+                                               config, device)
         dataset.normalizer = normalizer
     if val_set is not None:
         val_set.normalizer = normalizer  # held-out episodes are normalised with the training statistics
@@ -450,7 +427,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     run_config = {
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
         "features": _features_meta(config, source),
-        **({"anchor_probe": probe.to_dict()} if probe is not None else {}),
+        "action_codec": codec.to_dict(),
     }
     # DDP averages the gradients of the ranks; `model` stays the plain module for saving and validation
     trained = model

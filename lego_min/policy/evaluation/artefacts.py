@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lego_min.policy import stats
+import lego_min.policy.stats as stats
 from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, EvalConfig
 from lego_min.sim.success import SUCCESS_RULE  # imports no simulator
 

@@ -103,13 +103,13 @@ def _file_digest(path: Path) -> str | None:
 
 
 def _weights_digest(checkpoint: Path) -> str | None:
-    """The policy's weights digest; for an ensemble, one digest over its members' (lego_min.policy.ensemble)."""
+    """The policy's weights digest; for a folder combining several checkpoints ("members" in its config.json,
+    lego_min.experiments.ensemble), one digest over theirs."""
     from lego_min.policy.checkpoint import read_config
-    from lego_min.policy.ensemble import ENSEMBLE_KEY, is_ensemble
 
-    if not is_ensemble(checkpoint):
+    members = read_config(checkpoint).get("members")
+    if not members:
         return _file_digest(checkpoint / "model.safetensors")
-    members = read_config(checkpoint)[ENSEMBLE_KEY]["members"]
     return "+".join(str(_file_digest(Path(m) / "model.safetensors"))[:16] for m in members)
 
 

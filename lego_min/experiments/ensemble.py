@@ -7,9 +7,9 @@ the error were the training's own noise, an average of several trainings' predic
 it (a deep ensemble; Lakshminarayanan et al. 2017). Every member reads the same observation history through
 the same frozen encoder, so the encoder runs once per step and only the small policy heads multiply.
 
-An ensemble is a checkpoint folder whose config.json is its first member's with an "ensemble" entry listing
-the member checkpoints (their action modes may differ: each member's runner returns joint targets);
-`load_policy_runner` returns an EnsembleRunner for it, so `lego-min eval`, `serve` and `deploy` take it
+An ensemble is a checkpoint folder whose config.json is its first member's with "members" listing the member
+checkpoints (their action modes may differ: each member's runner returns joint targets) and "runner" naming
+EnsembleRunner, so `load_policy_runner` -- and with it `lego-min eval`, `serve` and `deploy` -- takes it
 like any other checkpoint. The gripper command is averaged too and, as for a single policy, the evaluation
 and the safety layer send its sign.
 
@@ -28,8 +28,9 @@ import numpy as np
 
 from lego_min.errors import UserError
 from lego_min.policy.checkpoint import read_config
+from lego_min.policy.runner import PolicyRunner
 
-ENSEMBLE_KEY = "ensemble"
+RUNNER = "lego_min.experiments.ensemble:EnsembleRunner"
 # what every member must share: the same inputs, read the same way, and the same outputs
 SHARED_FEATURES = ("encoder_digest", "pooling", "cameras", "image_size", "oracle_octaves")
 SHARED_POLICY = ("history", "chunk", "state_dim", "action_dim", "n_cams", "feature_dim", "input_kind")
@@ -37,7 +38,7 @@ SHARED_POLICY = ("history", "chunk", "state_dim", "action_dim", "n_cams", "featu
 
 def is_ensemble(checkpoint_dir: str | Path) -> bool:
     """The folder holds an ensemble's config.json (a damaged one raises read_config's message)."""
-    return (Path(checkpoint_dir) / "config.json").exists() and ENSEMBLE_KEY in read_config(checkpoint_dir)
+    return (Path(checkpoint_dir) / "config.json").exists() and read_config(checkpoint_dir).get("runner") == RUNNER
 
 
 def write_ensemble(members: list[str | Path], out: str | Path) -> Path:
@@ -59,7 +60,7 @@ def write_ensemble(members: list[str | Path], out: str | Path) -> Path:
     if (out / "model.safetensors").exists():
         raise FileExistsError(f"{out} holds a single policy checkpoint; write the ensemble into another folder.")
     out.mkdir(parents=True, exist_ok=True)
-    config = {**configs[0], ENSEMBLE_KEY: {"members": [str(m) for m in members]}}
+    config = {**configs[0], "members": [str(m) for m in members], "runner": RUNNER}
     (out / "config.json").write_text(json.dumps(config, indent=2))
     return out
 
@@ -76,10 +77,8 @@ class EnsembleRunner:
     """PolicyRunner's interface over several members: one encoder call per step, the members' chunks averaged."""
 
     def __init__(self, checkpoint_dir: str | Path, encoder=None, device: str = "cpu"):
-        from lego_min.policy.runner import PolicyRunner
-
         self.config = read_config(checkpoint_dir)
-        paths = self.config[ENSEMBLE_KEY]["members"]
+        paths = self.config["members"]
         missing = [p for p in paths if not (Path(p) / "config.json").exists()]
         if missing:
             raise FileNotFoundError(f"ensemble {checkpoint_dir} lists member checkpoints that do not exist: {missing}")

@@ -30,9 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from lego_min.errors import UserError
+from lego_min.experiments.tcp_actions import joints_to_tcp, tcp_to_joints
+from lego_min.policy.actions import ROBOT_STATE_DIM, ActionCodec, register_codec
 
 ANCHORED_MODE = "tcp-anchored"
-ROBOT_STATE_DIM = 8  # what a robot reports: 7 joints + the gripper opening
 PROBE_RIDGE = 1.0  # ridge penalty on standardised features (chapter 5's probe)
 PROBE_FOLDS = 5
 
@@ -118,7 +119,7 @@ def object_positions(source, episode_ids) -> dict:
     first = source.load_episode(episode_ids[0])
     if "object_position" in first:
         return {e: np.asarray(source.load_episode(e)["object_position"], np.float64) for e in episode_ids}
-    from lego_min.policy.oracle import raw_pose_matrix, object_vertices_and_com
+    from lego_min.policy.oracle import object_vertices_and_com, raw_pose_matrix
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.recording import read_json, read_trajectory
 
@@ -142,3 +143,74 @@ def first_frame_features(source, episode_ids) -> np.ndarray:
         episode = source.load_episode(e)
         rows.append(probe_input(episode["tokens" if "tokens" in episode else "features"][0]))
     return np.stack(rows)
+
+
+@register_codec
+class AnchoredCodec(ActionCodec):
+    """Hand poses relative to the anchor; the state gets the hand's position relative to it (11 numbers).
+
+    Training: fit() learns the probe on the training episodes' first frames and keeps every episode's anchor
+    (cross-fitted for the training episodes, the probe's estimate for the held-out ones). Running: the first
+    observed frame of an episode gives its anchor."""
+
+    name = ANCHORED_MODE
+
+    def __init__(self, probe: AnchorProbe | None = None):
+        self.probe = probe
+        self._anchors: dict = {}  # (id(source), episode_id) -> (3,) anchor, for training
+        self.anchor = None  # the running episode's
+
+    def fit(self, source, train_ids, held_out_source=None, held_out_ids=()):
+        features = first_frame_features(source, train_ids)
+        positions = object_positions(source, train_ids)
+        targets = np.stack([positions[e] for e in train_ids])
+        self.probe = AnchorProbe.fit(features, targets)
+        estimates = cross_fitted(features, targets)
+        self.set_anchors(source, dict(zip(train_ids, estimates)))
+        error = np.linalg.norm((estimates - targets)[:, :2], axis=1)
+        print(f"anchor probe: the object's x, y within {100 * np.median(error):.2f} cm (median, cross-fitted over the training demos)")
+        if held_out_ids:
+            held_out_ids = list(held_out_ids)
+            predicted = self.probe.predict(first_frame_features(held_out_source, held_out_ids))
+            self.set_anchors(held_out_source, dict(zip(held_out_ids, predicted)))
+            truth = object_positions(held_out_source, held_out_ids)
+            error = np.linalg.norm(np.stack([a - truth[e] for e, a in zip(held_out_ids, predicted)])[:, :2], axis=1)
+            print(f"anchor probe: {100 * np.median(error):.2f} cm on the validation demos")
+
+    def set_anchors(self, source, anchors: dict) -> None:
+        """{episode_id: (3,) anchor} for the episodes of `source` (what fit() sets; tests set their own)."""
+        self._anchors.update({(id(source), e): np.asarray(a, np.float64) for e, a in anchors.items()})
+
+    def episode(self, source, episode_id, state, action):
+        key = (id(source), episode_id)
+        if key not in self._anchors:
+            raise UserError("the tcp-anchored action mode needs each episode's anchor: fit() the codec on the "
+                            "training (and held-out) episodes first.")
+        anchor = self._anchors[key]
+        return anchored_states(state, anchor), shift_positions(joints_to_tcp(action), -anchor)
+
+    def to_dict(self):
+        return {**super().to_dict(), "probe": self.probe.to_dict()}
+
+    @classmethod
+    def from_config(cls, config):
+        recorded = (config.get("action_codec") or {}).get("probe") or config.get("anchor_probe")  # older checkpoints
+        if recorded is None:
+            raise UserError("the checkpoint predicts tcp-anchored actions but its config.json has no anchor probe.")
+        return cls(AnchorProbe.from_dict(recorded))
+
+    def robot_state_dim(self, model_state_dim):
+        return ROBOT_STATE_DIM
+
+    def start_episode(self):
+        self.anchor = None
+
+    def policy_state(self, state, vision):
+        if self.anchor is None:
+            import torch
+
+            self.anchor = self.probe.predict(probe_input(torch.as_tensor(vision).cpu().numpy()))
+        return anchored_states(state, self.anchor)[0]
+
+    def decode(self, chunk, state):
+        return tcp_to_joints(shift_positions(chunk, self.anchor), state[:7])

@@ -5,7 +5,7 @@ scale: a small network asked for the seven joint angles of a grasp misses it by 
 toys, the same network asked for the hand's *position* by 3.0 cm (`benchmarks/grasp_predictability.py`).
 A grasp is "the object's centre of mass plus an offset" in the hand's space and a curved, arm-specific
 function of it in joint space. With `action_mode="tcp"` the policy learns the former and the runner turns
-each predicted pose into joint targets with `lego_min.sim.panda.panda_ik`, so what leaves the runner
+each predicted pose into joint targets with `lego_min.sim.panda.panda_ik` (the codec below), so what leaves the runner
 is still a chunk of absolute joint targets (the env, the safety layer and the wire format do not change).
 This goes beyond the paper, which compared absolute with delta joint angles only. Measured on chapter 5's
 ladder: the oracle 25.0 % on the validation toys against 22.9 % with joint angles, so no profile uses it.
@@ -22,6 +22,7 @@ import numpy as np
 from transforms3d.quaternions import mat2quat, quat2mat
 
 from lego_min.errors import UserError
+from lego_min.policy.actions import ActionCodec, register_codec
 from lego_min.sim.panda import REST_ARM_QPOS, panda_ik, panda_tcp_pose, panda_tcp_poses
 
 # The hand's orientation at LegoPick's rest pose: the quaternions' sign reference.
@@ -59,3 +60,16 @@ def tcp_to_joints(chunk, joints) -> np.ndarray:
         seed, _, _ = panda_ik(target, seed)
         out[k, :7], out[k, 7] = seed, action[7]
     return out
+
+
+@register_codec
+class TcpCodec(ActionCodec):
+    """Targets: the joint targets' hand poses; decoded by inverse kinematics from the measured joints."""
+
+    name = "tcp"
+
+    def episode(self, source, episode_id, state, action):
+        return state, joints_to_tcp(action)
+
+    def decode(self, chunk, state):
+        return tcp_to_joints(chunk, state[:7])

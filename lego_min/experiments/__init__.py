@@ -1,0 +1,14 @@
+"""Ladder rungs that the measurements rejected, kept runnable with their results (chapter 5's ladder).
+
+None of them is part of the course's recipe; each module's docstring says what it tried and what it gave.
+
+    tcp_actions.py  the policy predicts hand poses, inverse kinematics gives the joint targets ("tcp")
+    anchor.py       hand poses relative to the object's position read from the first frame ("tcp-anchored")
+    ensemble.py     several policies' chunks averaged (`lego-min ensemble`)
+
+Importing this package registers the two action codecs with lego_min.policy.actions, so
+`TrainConfig(action_mode="tcp")` works after `import lego_min.experiments`, and a checkpoint trained with
+one loads anywhere (it records the module of its codec). Their results: results/ladder/ (README there).
+"""
+
+from lego_min.experiments import anchor, tcp_actions  # noqa: F401  (register their codecs)
