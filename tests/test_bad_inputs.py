@@ -216,6 +216,23 @@ def test_a_bug_keeps_its_traceback(monkeypatch, capsys):
         main(["toys"])
 
 
+def test_an_internal_shape_bug_keeps_its_traceback_and_a_user_mistake_gets_one_line():
+    """Broken invariants inside lego-min are ValueErrors with their traceback; bad input is a UserError."""
+    import torch
+
+    from lego_min.cli import user_error_message
+    from lego_min.errors import UserError
+    from lego_min.policy import LegoPolicy, policy_config_from_preset
+
+    model = LegoPolicy(policy_config_from_preset("tiny", feature_dim=16, n_cams=2, history=4, chunk=3))
+    with pytest.raises(ValueError, match="expected state") as shape_bug:
+        model(torch.zeros(1, 4, 2, 16), torch.zeros(1, 4, 7))  # a state one number short: our bug, not the user's
+    assert not isinstance(shape_bug.value, UserError) and user_error_message(shape_bug.value) is None
+    with pytest.raises(UserError, match="unknown policy preset") as mistake:
+        policy_config_from_preset("huge", feature_dim=16, n_cams=2)
+    assert user_error_message(mistake.value) == str(mistake.value)
+
+
 def test_a_truncated_training_state_is_named_with_the_way_out(tmp_path):
     from test_policy import tiny_train_config
 

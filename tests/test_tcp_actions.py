@@ -59,9 +59,9 @@ def test_tcp_actions_round_trip_a_joint_path():
     # screw-motion paths come back within 0.033 rad, benchmarks/tcp_checks.py), but they move as smoothly as the path's own joints
     assert np.abs(np.diff(back[:, :7], axis=0)).max() < 2 * np.abs(np.diff(path[:, :7], axis=0)).max()
     assert joints_to_tcp(path[None]).shape == (1, 16, 8)
-    with pytest.raises(UserError, match="8 numbers"):
+    with pytest.raises(ValueError, match="8 numbers"):  # a broken contract inside lego-min, not the user's input
         joints_to_tcp(np.zeros((3, 7)))
-    with pytest.raises(UserError, match=r"\(K, 8\)"):
+    with pytest.raises(ValueError, match=r"\(K, 8\)"):
         tcp_to_joints(np.zeros(8), REST)
 
 

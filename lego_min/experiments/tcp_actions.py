@@ -21,7 +21,6 @@ from __future__ import annotations
 import numpy as np
 from transforms3d.quaternions import mat2quat, quat2mat
 
-from lego_min.errors import UserError
 from lego_min.policy.actions import ActionCodec, register_codec
 from lego_min.sim.panda import REST_ARM_QPOS, panda_ik, panda_tcp_pose, panda_tcp_poses
 
@@ -34,7 +33,7 @@ def joints_to_tcp(actions) -> np.ndarray:
     """(..., 8) joint actions (7 angles + gripper) -> (..., 8) TCP actions (position, quaternion, gripper)."""
     actions = np.asarray(actions, dtype=np.float32)
     if actions.shape[-1] != 8:
-        raise UserError(f"joint actions must have 8 numbers (7 joints + gripper), got shape {actions.shape}.")
+        raise ValueError(f"joint actions must have 8 numbers (7 joints + gripper), got shape {actions.shape}.")
     flat = actions.reshape(-1, 8)
     poses = panda_tcp_poses(flat[:, :7])
     quaternions = np.stack([mat2quat(rotation) for rotation in poses[:, :3, :3]])
@@ -50,7 +49,7 @@ def tcp_to_joints(chunk, joints) -> np.ndarray:
     """
     chunk = np.asarray(chunk, dtype=np.float64)
     if chunk.ndim != 2 or chunk.shape[1] != 8:
-        raise UserError(f"a TCP action chunk must be (K, 8), got shape {chunk.shape}.")
+        raise ValueError(f"a TCP action chunk must be (K, 8), got shape {chunk.shape}.")
     seed = np.asarray(joints, dtype=float).reshape(-1)[:7]
     out = np.zeros((len(chunk), 8), np.float32)
     for k, action in enumerate(chunk):

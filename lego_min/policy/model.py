@@ -171,10 +171,10 @@ class LegoPolicy(nn.Module):
         cfg = self.config
         if cfg.input_kind == "tokens":
             if vision.dim() != 5:
-                raise UserError(f"input_kind='tokens' expects (B, C, n_cams, 1+N, D), got {tuple(vision.shape)}.")
+                raise ValueError(f"input_kind='tokens' expects (B, C, n_cams, 1+N, D), got {tuple(vision.shape)}.")
             vision = self.pool(vision)
         if vision.dim() != 4 or vision.shape[2:] != (cfg.n_cams, cfg.feature_dim):
-            raise UserError(
+            raise ValueError(
                 f"expected vision features (B, C, {cfg.n_cams}, {cfg.feature_dim}), got {tuple(vision.shape)}."
             )
         B, C = vision.shape[:2]
@@ -185,7 +185,7 @@ class LegoPolicy(nn.Module):
         """vision (B, C, n, D) features or (B, C, n, L, D) tokens; state (B, C, 8) -> actions (B, K, 8)."""
         cfg = self.config
         if state.shape[1:] != (cfg.history, cfg.state_dim):
-            raise UserError(f"expected state (B, {cfg.history}, {cfg.state_dim}), got {tuple(state.shape)}.")
+            raise ValueError(f"expected state (B, {cfg.history}, {cfg.state_dim}), got {tuple(state.shape)}.")
         x = self.encode_steps(vision, state) + self.pos_embed
         for block in self.blocks:
             x = block(x)

@@ -29,7 +29,7 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
     """Per-dimension offset and scale of samples x (N, A): mean/std, except min/max -> [-1, 1] on minmax_dims."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or len(x) == 0:
-        raise UserError(f"need a non-empty (N, dims) array to fit statistics, got shape {x.shape}.")
+        raise ValueError(f"need a non-empty (N, dims) array to fit statistics, got shape {x.shape}.")
     offset, scale = x.mean(axis=0), x.std(axis=0)
     for d in minmax_dims:
         lo, hi = x[:, d].min(), x[:, d].max()

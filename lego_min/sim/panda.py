@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lego_min.errors import UserError
 
 # LegoPick's rest pose, where every demo and trial starts: PickSingleYCB's, the hand pointing down 0.32 m above
 # the workspace (fingertips ~0.30 m) so that it clears tall objects (the chips can stands 0.25 m), gripper open.
@@ -61,7 +60,7 @@ def panda_tcp_pose(joints) -> np.ndarray:
     """4x4 pose of the TCP in the base frame for 7 joint angles (rad)."""
     joints = np.asarray(joints, dtype=float).reshape(-1)
     if joints.shape != (7,):
-        raise UserError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
+        raise ValueError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
     pose = np.eye(4)
     for (a, d, alpha), theta in zip(PANDA_DH, joints):
         pose = pose @ _link(a, d, alpha, theta)
@@ -81,7 +80,7 @@ def panda_tcp_poses(joints) -> np.ndarray:
     """(N, 4, 4) TCP poses for (N, 7) joint angles: panda_tcp_pose for a whole batch at once."""
     joints = np.asarray(joints, dtype=float)
     if joints.ndim != 2 or joints.shape[1] != 7:
-        raise UserError(f"expected (N, 7) joint angles, got {joints.shape}")
+        raise ValueError(f"expected (N, 7) joint angles, got {joints.shape}")
     pose = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
     for (a, d, alpha), theta in zip(PANDA_DH, joints.T):
         pose = pose @ _links(a, d, alpha, theta)

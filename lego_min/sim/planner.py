@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 from transforms3d.quaternions import mat2quat
 
-from lego_min.errors import UserError
 
 ARM_DOF = 7
 MOVE_GROUP = "panda_hand_tcp"
@@ -56,7 +55,7 @@ def pose_to_vector(pose) -> np.ndarray:
         return np.concatenate([pose[:3, 3], mat2quat(pose[:3, :3])])
     if pose.shape == (7,):
         return pose
-    raise UserError(f"expected a 4x4 pose, a sapien.Pose or a 7-vector, got shape {pose.shape}")
+    raise ValueError(f"expected a 4x4 pose, a sapien.Pose or a 7-vector, got shape {pose.shape}")
 
 
 @contextlib.contextmanager
