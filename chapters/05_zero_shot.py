@@ -374,192 +374,20 @@ if __name__ == "__main__":
                   f"{rows['rest']['always_the_mean_median_cm']} cm")
 
 # %% [markdown]
-# **What the ladder showed** (numbers in `results/ladder/`, validation toys, 48 trials each; paired differences
-# from `benchmarks/ladder_compare.py A.json B.json`):
-# - *The oracle is not the ceiling we hoped for.* With the object's true state instead of the cameras, the
-#   policy succeeded on 12 of 48 validation toys (25 %, 95 % CI 15-39) and closed the gripper a median 3.9 cm
-#   from the object's centre of mass, where the demos close 1.7 cm from it. Perfect vision would not fix the
-#   course numbers: the loss is between the demos and the closed-loop policy.
-# - *The encoder keeps the position.* A linear probe places the object within 1.5 cm (DetPool) and 1.6 cm
-#   (mean pooling) with the arm at rest, 1.9 and 2.2 cm with the hand over it, against 7.4 cm for guessing.
-# - *DetPool itself* reached 27 % (13/48) on the diverse demos: as good as the oracle, so the encoder is not
-#   what holds it back.
-# - *One grasp per object state* (the best-scoring grasp instead of a draw among the best): DetPool 25 %, mean
-#   pooling 12.5 %, the oracle 22.9 %. No gain: the grasp choice is not the lever.
-# - *Not the copycat problem.* A history of C = 2 steps instead of 16 (20.8 %) and noise on the past states
-#   (18.8 %) both leave the oracle where it was. The paper found the same direction: C = 4 falls to 22 % at
-#   250 demos, where C = 16 gives 57 % (its appendix table of C and K).
-# - *Recovery data (DART)*: demos whose reach is pushed off the plan by a smooth 0.05 rad joint offset while the
-#   recorded actions stay the plan's (`--reach-noise 0.05`). The oracle rises to 33.3 % (+10.4 points over the
-#   same demos without noise, 95 % CI -2.1 to +22.9), DetPool to 27.1 % (+2.1, CI -14.6 to +18.8), and the hand
-#   closes nearer the object (2.4 cm to the side instead of 3.0). A hint, not a result: both intervals
-#   contain zero.
-# - *A smoother oracle* (3 octaves instead of 6): its validation L1 improves (0.089 -> 0.071), its success does
-#   not (20.8 %). Neither here nor for DART does the validation L1 predict the closed-loop success.
-# - *Training three times longer* (30 epochs instead of 10, best-grasp demos): the training L1 falls from 0.052
-#   to 0.022 and the validation L1 from 0.079 to 0.061, yet DetPool succeeds 22.9 % (-2.1 points against the
-#   course run, 95 % CI -18.8 to +14.6). A closer fit, even one that generalises in L1, does not grasp more.
-# - *A four times wider policy* (the oracle with preset `small`, 3.3M parameters instead of 0.8M): 27.1 %
-#   against 25.0 %. The two differ on 13 of the 48 toys (7 one way, 6 the other): retraining alone moves a
-#   toy in or out, and capacity is not what 500 demos lack.
-# - *The gripper command, snapped to its sign.* The demos only ever command +1 (open) or -1 (closed); the
-#   regressed command passes through values in between around the moment of closing, and the env maps
-#   [-1, 1] linearly onto the finger targets, so +0.06 during the descent is a jaw 3.3 cm wide instead of
-#   8 cm, and -0.2 a grip that barely squeezes. Sending the sign instead (what a robot client does, and what
-#   chapter 7's safety layer does): DetPool 15 of 48 (31.2 %) against 12 (25.0 %), 3 toys gained and none
-#   lost; the oracle 11 against 11 (one each way); on the DART demos the oracle 18 against 16 (3 gained, 1
-#   lost) and DetPool 10 against 13 (3 lost). Over the four pairs, 7 trials gained and 5 lost: no gain we
-#   can tell from noise. The evaluation sends the sign from here on anyway (`EvalConfig.binarize_gripper`,
-#   on by default), because that is what the demos command and what a robot is sent (chapter 7), so the
-#   simulator measures the policy the robot would run; the table above was measured that way.
-# - *Half the data* (one demo per toy: 250 demos, the same 10 epochs; `--episodes-every 2`): the oracle
-#   falls from 22.9 % to 14.6 %, DetPool from 33.3 % to 16.7 % (the full data gains 16.7 points, 95 % CI
-#   +2.1 to +33.3: 12 toys grasped only with 500 demos, 4 only with 250), and the validation L1 rises from
-#   0.089 to 0.168 (oracle) and from 0.079 to 0.125 (DetPool). Of everything on this ladder, the number of
-#   demos is the one lever that moves success by more than the noise; the paper's own curve gains 11.5
-#   points from 250 to 500 demos and 3 more to 1,000.
-# - *Twice the data* (four demos per toy: 1,000 demos, a new collection with the same pipeline, the same 10
-#   epochs; `lego-min pipeline --profile course --demos-per-toy 4`): DetPool 33.3 % again (16 of 48, CI 22-47),
-#   10 toys gained and 10 lost against two demos per toy. The validation L1 improves (0.079 -> 0.053), the
-#   success does not. Between 250 and 500 demos the data was the lever; beyond 500 demos of the same 250 toys,
-#   more demos per toy buy nothing we can measure (the paper's curve: +3 points from 500 to 1,000). The course
-#   profile stays at two demos per toy: four cost twice the collection time for no gain.
-# - *Replanning more or less often*, the four-demo policy unchanged: every 4 steps 16.7 % (3 gained, 11 lost
-#   against every 8), every 16 steps 27.1 % (4 gained, 7 lost). Every 8 steps stays the default. Do
-#   successive chunks disagree? `benchmarks/chunk_consistency.py` compares, at each replanning step, the new
-#   chunk with the part of the previous one that covers the same future steps (TCP positions by forward
-#   kinematics): before the gripper closes they differ by a median 1.0 cm in successful trials and 0.8 cm in
-#   failed ones (90th percentile 2.0 and 2.4 cm; about 2 cm at the first replan, then 0.5-1 cm). The policy
-#   does change its mind by about a centimetre each time, but as much when it succeeds as when it fails, so
-#   this alone does not explain why replanning every 4 steps costs so much: an open question.
-# - *One closing axis per look of the object* (`--grasp-choice canonical`, `benchmarks/grasp_predictability.py`).
-#   A sphere or a square block can be closed along many horizontal axes that score alike, so the best-grasp
-#   demos turned the wrist at random between them: for round footprints the closing axis lay a median 48
-#   degrees from the rest pose's (45 is random), and predicting it from the five nearest training demos in the
-#   oracle's state space missed by 24 degrees. The canonical choice adds a bonus for closing along the
-#   footprint's short axis (round objects: the rest pose's axis): 10 degrees from it, a 12-degree
-#   nearest-neighbour error. The oracle went from 11 to 15 of 48 (31.2 %; +8.3 points, CI -4.2 to +20.8),
-#   DetPool from 16 to 13 (27.1 %; -6.2 points, CI -18.8 to +6.2). A more predictable wrist alone is not
-#   the lever.
-# - *Can 500 demos pin the grasp down at all?* The same script fits a small MLP from the object's true state
-#   (the oracle's 8 numbers) to the arm's joint targets at the grasp and scores it on the validation demos
-#   by forward kinematics: 4.6 cm from the demonstrated TCP on best-grasp demos (1.4 cm on the training
-#   demos), 4.5 cm with 1,000 demos, against 9.5 cm for always the mean joints. Its error is larger on
-#   the 37 % of demos whose approach tilts more than 10 degrees from vertical (the top-down validation demos:
-#   2.5-3.8 cm). Horizontally, where a finger lands: the MLP's joints put the hand 4.3 cm from the demo's
-#   grasp, the same MLP asked for the TCP *position* 3.0 cm, and the plain rule "centre of mass plus the
-#   training demos' mean offset" 1.5 cm. The object's state decides the grasp to about 1.5 cm; learning the
-#   arm's 7-joint inverse kinematics from 500 examples costs the other 2-3 cm. That is the oracle's ceiling,
-#   before any vision, and the same 3-4 cm the closed loop misses by.
-# - *Top-down grasps only* (`--grasp-choice canonical --approach-cone-deg 5`: the approach within 5 degrees of
-#   vertical, the paper's teleoperation protocol of "above the grasp, then down"). The MLP's error on the
-#   validation demos falls to 3.5 cm (0.9 cm on the training demos; horizontally 2.9 cm, against 1.4 cm for
-#   the centre-of-mass rule); 460 of the 500 demos come from the main pass (the rest are top-ups of toys that
-#   can be grasped from above). The oracle: 16 of 48 (33.3 %), +10.4 points over the best-grasp demos (95 % CI
-#   -4.2 to +25.0) and +2.1 over the canonical ones, the hand closing 2.9 cm from the centre of mass instead of
-#   4.0. But the camera policies trained on these demos (the course pipeline's own training,
-#   `lego-min pipeline --profile course --root data/runs/course-topdown --grasp-choice canonical
-#   --approach-cone-deg 5 --poolings detpool mean`) reach DetPool 13 of 48 (27.1 %; -6.2 points against the
-#   best-grasp course run, 95 % CI -20.8 to +8.3) and mean pooling 16 of 48 (33.3 %; +16.7 against its
-#   best-grasp run, CI 0.0 to +33.3). We had decided beforehand to adopt these demos only if DetPool did no
-#   worse on the validation toys than with the best-grasp demos; it did worse, so the course profile keeps
-#   `grasp_choice="best"` and ycb16 was not run for them.
-# - *Regularisation* (dropout 0.2 in the policy transformer, best-grasp demos; a smaller or more regularised MLP
-#   does regress the grasp better): DetPool 14 of 48 (29.2 %; -4.2 points against the course run, CI -18.8 to
-#   +10.4), the oracle 8 of 48 (16.7 %; -6.2, CI -20.8 to +8.3), and both validation L1s get worse (DetPool
-#   0.079 -> 0.094, the oracle 0.089 -> 0.128). Not the lever either.
-# - *Less capacity* (the oracle with preset `tiny`: 64 wide, 2 layers, trained in 95 s): 12 of 48 (25.0 %)
-#   against 11 with `mini` on the same demos (on the diverse demos: 12 with `mini`, 13 with the four times
-#   wider `small`). `tiny` and `mini` agree on only 3 of the toys they grasp (9 only one, 8 only the other):
-#   at this precision which toy a retrained policy grasps is close to a coin flip, and the width does not
-#   change the rate.
-# - *Retraining alone* (the course run's DetPool policy trained again with another seed: initialisation and
-#   batch order): 13 of 48 (27.1 %) against 16 (33.3 %; -6.2 points, CI -20.8 to +8.3). 8 toys are grasped by
-#   both, 8 only by the first, 5 only by the second. That is the noise floor of every rung here: a change has
-#   to beat a retraining's 6 points and 13 changed toys before it means anything.
-# - *Actions in the hand's space* (`--action-mode tcp`, `lego_min.experiments.tcp_actions`; beyond the paper). The
-#   policy predicts the TCP's position and orientation (a quaternion) and the runner solves the inverse
-#   kinematics (`lego_min.sim.panda.panda_ik`, damped least squares from the measured joints; the
-#   validation demos' joint targets come back from their own hand poses a median 0.0008 rad off per 16-step
-#   chunk, 0.033 rad at worst, in 8 ms: `benchmarks/tcp_checks.py`). The oracle: 12 of 48 (25.0 %; +2.1
-#   points over joint angles, 95 % CI -8.3 to +12.5), the hand closing 4.3 cm from the centre of mass as before.
-#   The 2-3 cm the grasp regression charged to the joint space do not show in the closed loop.
-# - *Actions anchored to the object* (`--action-mode tcp-anchored`, `lego_min.experiments.anchor`; beyond the paper).
-#   Hand poses relative to where the object is, estimated once per episode from the first frame by a ridge
-#   probe fitted on the training demos (0.08 cm from the truth on the validation demos for the oracle's input,
-#   1.3 cm for DetPool's; `results/ladder/tcp-checks-course-best.json`), and the hand's position relative to it added to the state, so that "go to the
-#   object" is the zero of the problem. The oracle: 15 of 48 (31.2 %; +8.3, CI -8.3 to +25.0), closing 2.7 cm
-#   from the centre of mass instead of 4.0. DetPool: 14 of 48 (29.2 %; -4.2 against the course run, CI -20.8 to
-#   +12.5). How the anchored oracle's trials end says how sharp the edge is: closing within 1 cm of the centre
-#   of mass it lifts 12 times in 13, between 1 and 2 cm once in 6, further away 2 times in 29 (each trial's
-#   `close_offset_m` in `results/ladder/oracle-c16-best-anchored.eval_info.json`).
-# - *What the oracle cannot know* (`benchmarks/grasp_offset_split.py`). 20 of the 46 validation demos close more
-#   than 3 cm from the toy's centre of mass (15 more than 5 cm): long or branched composites, held by one of
-#   their parts. The oracle's eight numbers (centre of mass, box, footprint axis) do not say which part. Split
-#   by it (`results/ladder/split-by-grasp-offset.json`), the six oracle rungs there grasp 5-11 of the 26
-#   compact toys (7.8 on average) and 3-7 of the 20 others (4.7); the five DetPool policies (the course run,
-#   its retraining, anchored, 500 toys, both) 4-7 (5.6) and 4-9 (6.4); mean pooling 2 and 6. The cameras see
-#   the shape and do a little better where it decides the grasp, the oracle where the position does. Neither
-#   is a 90 % policy, and an oracle of position and size cannot be one on these toys: for 43 % of them its
-#   input does not fix the grasp.
-# - *An ensemble* (`lego_min.experiments.ensemble`: four oracle policies on the same demos, their chunks averaged
-#   step by step): 9 of 48 (18.8 %), below three of its four members (11, 12, 12 and 8). The members grasp 26
-#   different toys between them, yet their average grasps fewer: they disagree about *where* the grasp is, not
-#   by noise around one place, and the mean of two grasps is no grasp.
-# - *More toys instead of more demos of each* (`lego-min pipeline --profile course --n-toys 500
-#   --demos-per-toy 1`: the same 500 demos, from 483 toys instead of 243). The oracle: 15 of 48 (31.2 %; +8.3,
-#   CI -10.4 to +27.1). DetPool: 13 of 48 (27.1 %; -6.2 against the course run, CI -23.0 to +12.5), its
-#   validation L1 a little lower (0.079 -> 0.074). At 500 demos, twice the toys buy no more than twice the
-#   demos of each toy did. Both hints together (500 toys and the anchor): the oracle 17 of 48 (35.4 %; +12.5
-#   over the plain oracle, CI -4.2 to +29.2), DetPool 9 of 48 (18.8 %; -14.6 against the course run, CI -29.2
-#   to 0.0, closing 4.0 cm from the centre of mass).
-#
-# **Where the closed loop leaves the demos** (`benchmarks/ladder_trace.py`, printed above). Reset the env
-# exactly as a demo was recorded, replay the demo (24 of 24 succeed), then run the policy from the same start.
-# - *On validation toys* DetPool succeeds 5 of 24 times. Fed the demo's own history (teacher forcing), it
-#   heads for a grasp 1.4 cm from the demo's; in closed loop the hand closes 3.8 cm to the side of the
-#   object's centre of mass and 2.7 cm above it (the demos: 1.2 and 0.35 cm), and the target it commands
-#   while hovering lies about 2 cm *below* the hand: a finger rests on the object and the hand cannot
-#   descend. Counted per trial at the first closing command, the hand sits over 1 cm above the pose its
-#   own joint targets give in 11 of DetPool's 19 failures (median 1.4 cm; successes -0.1 cm) and in 10 of
-#   the oracle's 14 (DART demos; median 2.4 cm), and the wrist angle q7 is a median 0.6 rad (DetPool) to
-#   0.8 rad (oracle) off the demo's: the fingers come down on the object instead of around it. Replanning
-#   more or less often does not change this (oracle: 8/24 replanning every 8 steps, 7/24 every 16, 6/24
-#   with ACT's temporal ensemble).
-# - *On its own training toys, at their demos' placements*, DetPool succeeds only 10 of 24 times, although it
-#   closes 1.1 cm to the side of the centre of mass and 0.6 cm above it (the demos: 0.3 cm, and 0.2 cm
-#   below; teacher forcing: 0.8 cm from the demo's grasp). Watching those trials step by step (toy_053,
-#   toy_054): the fingers do close on the object (`is_grasping` turns true for a step), then the object
-#   squeezes out and the fingers shut on air. toy_054 lies flat, its centre of mass 8 mm above the table;
-#   the demo's hand closes 5-6 mm above that centre, the policy's 8-10 mm above and 1 cm to the side, and
-#   the pads miss the part that holds.
-# - *How precise must a grasp be?* `benchmarks/grasp_tolerance.py` replans and executes each demo's own grasp
-#   shifted on purpose. On 24 validation demos, 5 mm off in any direction still lifts 92-100 % of the time,
-#   1 cm off 62-92 % (most failures: the planner refuses a descent that would land a finger on the object).
-#   toy_053 and toy_054 are less forgiving: 1 cm across the pads fails in 6 of 8 tries, and toy_054 already
-#   fails 5 mm higher, where the policy closed.
-#
-# So the course-scale policy is not failing to *find* the object: vision and the oracle agree to a centimetre
-# or two. It fails the last centimetre: a demo's grasp needs about 5 mm to 1 cm, the policy reaches about
-# 1 cm on its training toys and 3-4 cm on new ones, its closed loop doubling the teacher-forced error. Halving
-# the demos halves the success, but doubling them (four per toy) leaves it where it was. Where the last
-# centimetres go, the grasp regression above says: the object's state fixes the grasp to about 1.5 cm, and
-# mapping it onto seven absolute joint angles from a few hundred examples adds 2-3 cm on a new object, with
-# the true state as input, before any camera. Making the grasps themselves more predictable (one closing axis
-# per look, top-down only) shrank that error without a closed-loop gain we can tell from noise, and so did
-# predicting hand poses, anchored to the object or not. What the last rungs add is where the ceiling is: the
-# grasps of compact toys need the object's position to about a centimetre, which no course-scale policy
-# reaches (the anchored oracle, which has it, closes within 1 cm in 13 of 48 trials and then almost always
-# lifts), and the grasps of branched toys need their shape, which only the cameras give. Every change that
-# helped the oracle (the anchor, DART, top-down grasps, more toys; 8 to 12 points, the anchor and more toys
-# together 12.5) stayed inside the noise of 48 trials, none moved DetPool past its own retraining noise, and
-# none is adopted. What this ladder has not tried is what the paper has and a
-# CPU session does not: a 14 x 14 token grid (224 px images; ours are 128 px, 8 x 8 patches, each about 5 cm
-# wide at the workspace centre, 0.6 m from a camera with a 38 degree field of view), a ViT pretrained on real
-# images (MVP), an 86M-parameter policy and 900 epochs on a GPU. Nor a wrist camera, which would see the
-# fingers and the object together in the last centimetres; the paper's LEGO policy reads only the two table
-# cameras (its appendix on the simulated set-up), so that rung would be ours, not the paper's.
-
+# **What the ladder showed** (the full lab book, rung by rung: `results/ladder/README.md`; every number there has
+# its file and command in `results/ladder/`). In short:
+# - *The inputs are not the limit.* The oracle, fed the object's true state instead of the cameras, grasps no
+#   more validation toys than DetPool (25 % against 27 %), and a linear probe reads the object's position from
+#   the DetPool features to 1.5 cm. Perfect vision would not fix the course numbers.
+# - *Neither are the usual suspects.* A short history (C = 2), noise on the past states, one grasp per object
+#   state, a smoother oracle, three times the training, a four times wider policy, hand-pose actions (with or
+#   without an anchor on the object), an ensemble, DART recovery data and top-down grasps all stay inside the
+#   noise of 48 trials. The validation L1 does not predict the closed-loop success along any of them.
+# - *The number of demos is the one lever that moved it*: half the demos (250) lose 16.7 points (95 % CI +2.1 to
+#   +33.3), as the paper's own curve gains 11.5 points from 250 to 500.
+# - *Where the success goes*: the policy finds the object but misses the last centimetre. A demo's grasp
+#   tolerates about 5 mm to 1 cm along the closing axis; the course policies close 2-3 cm above or beside
+#   where the demo closed, a finger resting on the object.
 # %% [markdown]
 # **The decisive check: can the policy reproduce demos it has memorised?** A behaviour-cloning pipeline with a
 # defect somewhere (an image a step late, another padding at the episode start, a different normalisation)
