@@ -1,5 +1,5 @@
 # lego-min: two commands set up everything from a fresh Debian 12/13 machine.
-#   make quickstart   install, then run the course pipeline at quick scale
+#   make quickstart   install, show the shipped policy grasping ycb16 objects, then run the pipeline at quick scale
 #   make test         install, then the whole test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -21,9 +21,11 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	$(BIN)/python -m pip install -q -e ".[lerobot,notebook]"  # extras: `lego-min export lerobot`, Jupyter (and their tests)
 	touch $(STAMP)
 
-# Chapter 1's printable set (the paper's 250 toys as STL, the gallery, the meshcat page), then the whole
+# The shipped course policy on four ycb16 objects (the table and an MP4 per trial under data/quickstart/shipped),
+# chapter 1's printable set (the paper's 250 toys as STL, the gallery, the meshcat page), then the whole
 # pipeline (toys -> demos -> pretraining -> features -> training -> evaluation -> report) at quick scale.
 quickstart: $(STAMP)
+	$(BIN)/lego-min quickstart
 	$(BIN)/lego-min toys --set paper
 	$(BIN)/lego-min pipeline --profile quick
 

@@ -17,6 +17,10 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+# The trained course policy the repository ships (`lego-min package`; `lego-min quickstart` shows it grasping)
+SHIPPED_POLICY = REPO_ROOT / "checkpoints" / "course-detpool"
+
+
 def data_dir() -> Path:
     """Root folder for generated outputs (created on first use)."""
     path = Path(os.environ.get("LEGO_DATA", REPO_ROOT / "data")).expanduser()

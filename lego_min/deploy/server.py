@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lego_min.errors import UserError
 from lego_min.deploy import wire
+from lego_min.errors import UserError
+from lego_min.paths import SHIPPED_POLICY
 
 logger = logging.getLogger("lego_min.serve")
 
@@ -34,8 +35,8 @@ ACTION_UNITS = "7 arm joint targets (rad, absolute) + gripper command (+1 open, 
 class ServeConfig:
     """Options of `lego-min serve`."""
 
-    checkpoint: Path
-    """policy checkpoint folder (config.json, model.safetensors, normalization.json)"""
+    checkpoint: Path = SHIPPED_POLICY
+    """policy checkpoint folder (config.json, model.safetensors, normalization.json); default: the shipped course policy"""
     encoder_checkpoint: Path | None = None
     """override the encoder checkpoint recorded in the policy's config.json"""
     host: str = "127.0.0.1"
