@@ -84,10 +84,12 @@ class PolicySession:
             mask = {camera: (mask or {}).get(camera, None) for camera in self.spec.cameras}
             mask = {camera: m if m is not None else self.segmenter(rgb[camera]) for camera, m in mask.items()}
         t0 = time.perf_counter()
-        prediction = self.runner.act_features(self.runner.encode(rgb, mask), state)
+        features = self.runner.encode(rgb, mask)  # every frame: the history must be consecutive, as in training
+        if self.step % self.execute_steps == 0 or self.chunk is None:  # a new chunk starts: predict only now
+            self.chunk, self.chunk_step = self.runner.act_features(features, state), self.step
+        else:
+            self.runner.observe_features(features, state)
         infer_ms = 1000 * (time.perf_counter() - t0)
-        if self.step % self.execute_steps == 0 or self.chunk is None:
-            self.chunk, self.chunk_step = prediction, self.step
         action = self.chunk[self.step - self.chunk_step]
         reply = {"actions": self.chunk, "action": action, "step": self.step, "chunk_step": self.chunk_step,
                  "episode": self.episode,

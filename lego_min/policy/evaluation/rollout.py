@@ -48,14 +48,15 @@ def run_episode(
         mask = {cam: observation.mask[cam] for cam in cameras}
         features = runner.encode(rgb, mask)
         t1 = time.perf_counter()
-        prediction = runner.act_features(features, observation.state)
         _, action_ix = chunk_schedule(t, execute_steps)
-        if action_ix == 0:
-            chunk = np.asarray(prediction)
+        if action_ix == 0:  # a new chunk starts: predict; in between the runner only extends its history
+            chunk = np.asarray(runner.act_features(features, observation.state))
             if execute_steps > len(chunk):
                 raise UserError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
             if on_chunk is not None:
                 on_chunk(t, chunk)
+        else:
+            runner.observe_features(features, observation.state)
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
