@@ -297,6 +297,28 @@ def test_deploy_writes_under_lego_data_by_default(monkeypatch, tmp_path):
     assert output_folder(DeployConfig(out=tmp_path / "mine")) == tmp_path / "mine"
 
 
+def test_deploy_never_mixes_two_policies_in_one_folder(tmp_path, served):
+    from lego_min.deploy.loop import POLICY_FILE, _check_same_policy, _check_writable
+    from lego_min.errors import UserError
+
+    url, server = served
+    assert server.metadata["weights"] and len(server.metadata["weights"]) == 64  # the server says which weights it runs
+    (tmp_path / "episodes").mkdir()
+    _check_same_policy(tmp_path, server.metadata)  # first use: recorded
+    assert json.loads((tmp_path / POLICY_FILE).read_text())["weights"] == server.metadata["weights"]
+    _check_same_policy(tmp_path, server.metadata)  # the same policy resumes
+    with pytest.raises(UserError, match="holds episodes of another policy"):
+        _check_same_policy(tmp_path, {**server.metadata, "weights": "0" * 64, "checkpoint": "other"})
+    older = tmp_path / "older"
+    (older / "episodes").mkdir(parents=True)
+    (older / "episodes.jsonl").write_text("")
+    with pytest.raises(UserError, match="no policy.json"):
+        _check_same_policy(older, server.metadata)
+    (tmp_path / "blocked").write_text("a file where the episodes folder should be")
+    with pytest.raises(UserError, match="cannot write episodes into"):
+        _check_writable(tmp_path / "blocked")
+
+
 def test_serve_refuses_bad_options_before_loading(tmp_path):
     from lego_min.cli import main
 

@@ -31,6 +31,7 @@ from lego_min.deploy.safety import SafetyEvent, SafetyLayer, SafetyLimits
 
 INFO_FILE = "deploy_info.json"
 EPISODES_FILE = "episodes.jsonl"
+POLICY_FILE = "policy.json"  # which policy the episodes in this folder came from: a rerun must be served the same
 
 
 @dataclass
@@ -229,6 +230,12 @@ def deploy(config: DeployConfig) -> dict:
         client.close()
         raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
                          "color:<colour> or deploy with --masks gt / color:<colour>")
+    try:
+        _check_same_policy(out, meta)
+        _check_writable(out / "episodes")
+    except Exception:
+        client.close()
+        raise
     with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
         robot = _make_robot(config, meta)
         try:
@@ -241,6 +248,33 @@ def deploy(config: DeployConfig) -> dict:
         raise UserError(f"{info['server_lost']}. The robot was held and the episode is recorded as interrupted in "
                         f"{out / EPISODES_FILE}; start the server again and rerun with the same --out to continue")
     return info
+
+
+def _check_same_policy(out: Path, meta: dict) -> None:
+    """A folder's episodes come from one policy: refuse to resume them with another (record it on first use)."""
+    policy = {"checkpoint": meta.get("checkpoint"), "weights": meta.get("weights")}
+    path = out / POLICY_FILE
+    if path.exists():
+        recorded = json.loads(path.read_text())
+        if recorded.get("weights") != policy["weights"]:
+            raise UserError(f"{out} holds episodes of another policy ({recorded.get('checkpoint')}, weights "
+                            f"{str(recorded.get('weights'))[:12]}) than the server's ({policy['checkpoint']}, weights "
+                            f"{str(policy['weights'])[:12]}): pass another --out, or serve that policy again")
+    elif any((out / "episodes").glob("*.h5")) or (out / EPISODES_FILE).exists():
+        raise UserError(f"{out} holds episodes but no {POLICY_FILE} saying which policy ran them: pass another --out")
+    else:
+        path.write_text(json.dumps(policy, indent=2))
+
+
+def _check_writable(folder: Path) -> None:
+    """Before the robot moves: an episode that cannot be written would be lost after it ran."""
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check-"):
+            pass
+    except OSError as error:
+        raise UserError(f"cannot write episodes into {folder} ({error.strerror or error}): pass an --out you can write") from None
 
 
 def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict, stop: _StopRequested, out: Path,

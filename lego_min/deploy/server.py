@@ -104,10 +104,12 @@ def _image_size(runner) -> int:
 
 def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> dict:
     """What a client learns on connect: enough to build observations and read actions without our code."""
+    from lego_min.policy.checkpoint import weights_digest
+
     cameras = list(runner.cameras)
     size = _image_size(runner)
     return {
-        "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint),
+        "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint), "weights": weights_digest(Path(checkpoint)),
         "pooling": runner.config.get("features", {}).get("pooling"),
         "cameras": cameras, "image_size": size,
         "history": runner.policy_config.history, "chunk": runner.policy_config.chunk, "execute_steps": execute_steps,

@@ -66,6 +66,28 @@ def read_config(path: Path) -> dict:
     return config
 
 
+def _file_digest(path: Path) -> str | None:
+    """sha256 of a file's bytes (a checkpoint's weights), or None when it does not exist."""
+    import hashlib
+
+    if not path.is_file():
+        return None
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def weights_digest(checkpoint: Path) -> str | None:
+    """The policy's weights digest; for a folder combining several checkpoints ("members" in its config.json,
+    lego_min.experiments.ensemble), one digest over theirs."""
+    members = read_config(checkpoint).get("members")
+    if not members:
+        return _file_digest(checkpoint / "model.safetensors")
+    return "+".join(str(_file_digest(Path(m) / "model.safetensors"))[:16] for m in members)
+
+
 def resolve_encoder_path(features_meta: dict, checkpoint_dir: Path) -> dict:
     """features_meta with a relative encoder_checkpoint (a packaged policy's, lego_min.policy.package) made
     absolute against the checkpoint folder."""

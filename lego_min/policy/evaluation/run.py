@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from lego_min.errors import UserError
+from lego_min.policy.checkpoint import weights_digest
 from lego_min.policy.evaluation.artefacts import (
     INFO_FILE,
     TABLE_FILE,
@@ -89,36 +90,12 @@ def _run_task(task: dict) -> dict:
     return episode
 
 
-def _file_digest(path: Path) -> str | None:
-    """sha256 of a file's bytes (a checkpoint's weights), or None when it does not exist."""
-    import hashlib
-
-    if not path.is_file():
-        return None
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def _weights_digest(checkpoint: Path) -> str | None:
-    """The policy's weights digest; for a folder combining several checkpoints ("members" in its config.json,
-    lego_min.experiments.ensemble), one digest over theirs."""
-    from lego_min.policy.checkpoint import read_config
-
-    members = read_config(checkpoint).get("members")
-    if not members:
-        return _file_digest(checkpoint / "model.safetensors")
-    return "+".join(str(_file_digest(Path(m) / "model.safetensors"))[:16] for m in members)
-
-
 def fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
     """What the stored episodes depend on: a resumed run must match it."""
     return {
         "checkpoint": str(Path(cfg.checkpoint).resolve()),
         # the path alone would let a retrained policy in the same folder resume the old one's episodes
-        "weights": _weights_digest(Path(cfg.checkpoint)),
+        "weights": weights_digest(Path(cfg.checkpoint)),
         "encoder_checkpoint": str(Path(cfg.encoder_checkpoint).resolve()) if cfg.encoder_checkpoint else None,
         "objects": object_ids,
         "execute_steps": cfg.execute_steps,
