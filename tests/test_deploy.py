@@ -626,3 +626,27 @@ def test_a_server_that_dies_mid_episode_leaves_the_robot_held_and_the_episode_re
         shutdown()
     info = json.loads((out / "deploy_info.json").read_text())
     assert info["aggregated"]["n_episodes"] == 1 and info["interrupted"] == []
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_arm_returns_to_rest_through_the_safety_layer_between_episodes():
+    from lego_min.deploy.loop import REST_TOLERANCE_RAD, return_to_rest
+    from lego_min.deploy.robot import SimRobot
+    from lego_min.rendering import configure_vulkan
+    from lego_min.sim.env import evaluation_grid
+    from lego_min.sim.panda import REST_ARM_QPOS
+
+    configure_vulkan()
+    robot = SimRobot(SIZE, ("left", "right"), max_steps=400)
+    try:
+        robot.start("061_foam_brick", evaluation_grid(0)[0], seed=0)
+        away = np.asarray(REST_ARM_QPOS) + np.array([0.3, 0.2, -0.2, 0.3, 0.0, -0.2, 0.4])
+        for _ in range(30):  # where an episode might have left it, gripper closed
+            robot.command(np.concatenate([away, [-1.0]]).astype(np.float32))
+        assert np.abs(robot.observe().state[:7] - REST_ARM_QPOS).max() > 0.2
+        steps = return_to_rest(robot, SafetyLayer(SafetyLimits()), robot.control_hz, paced=False)
+        assert 0 < steps < 400 and np.abs(robot.observe().state[:7] - REST_ARM_QPOS).max() < REST_TOLERANCE_RAD
+        assert robot.observe().gripper_opening > 0.07  # open again
+    finally:
+        robot.close()

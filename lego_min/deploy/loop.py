@@ -29,6 +29,8 @@ import numpy as np
 from lego_min.errors import UserError
 from lego_min.deploy.safety import SafetyEvent, SafetyLayer, SafetyLimits
 
+REST_STEP_RAD = 0.04  # per control step on the way back to rest: 0.6 rad/s at 15 Hz, slow and predictable
+REST_TOLERANCE_RAD = 0.01
 INFO_FILE = "deploy_info.json"
 EPISODES_FILE = "episodes.jsonl"
 POLICY_FILE = "policy.json"  # which policy the episodes in this folder came from: a rerun must be served the same
@@ -98,6 +100,27 @@ class _StopRequested:
     def __exit__(self, *exc):
         for s, handler in self._old.items():
             signal.signal(s, handler)
+
+
+def return_to_rest(robot, safety: SafetyLayer, control_hz: float, paced: bool = True, max_steps: int = 400) -> int:
+    """Move the arm to LegoPick's rest pose -- where every demo started -- slowly in joint space with the gripper
+    open, every command through the safety layer (openpi's DROID loop resets its robot between episodes too).
+    Returns the steps it took; raises if the arm does not get there (something holds it: the operator must look)."""
+    from lego_min.sim.panda import REST_ARM_QPOS
+
+    rest = np.asarray(REST_ARM_QPOS)
+    safety.reset()
+    for step in range(max_steps):
+        state = robot.observe().state
+        if np.abs(state[:7] - rest).max() < REST_TOLERANCE_RAD:
+            return step
+        toward = state[:7] + np.clip(rest - state[:7], -REST_STEP_RAD, REST_STEP_RAD)
+        command, _ = safety.filter(np.concatenate([toward, [1.0]]), state, step)
+        robot.command(command)
+        if paced:
+            time.sleep(1.0 / control_hz)
+    raise UserError(f"the arm did not reach the rest pose within {max_steps} steps (joints {np.round(state[:7], 3)}): "
+                    "check that nothing blocks it, then run again")
 
 
 def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfig, cameras, segmenter=None,
@@ -298,7 +321,8 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
 
                 robot.start(task["object_id"], evaluation_grid(task["grid_seed"])[task["placement"]], task["seed"],
                             config.toys_path)
-            else:
+            else:  # the real arm: back to where the demos started, then the operator places the object
+                return_to_rest(robot, safety, config.control_hz or robot.control_hz)
                 input(f"episode {task['episode_ix']}: place the object, then press Enter ")
             print(f"  episode {task['episode_ix']:4d} started", flush=True)
             record, data = run_deployed_episode(robot, client, safety, config, cameras, segmenter, stop)
