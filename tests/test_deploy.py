@@ -297,6 +297,37 @@ def test_deploy_writes_under_lego_data_by_default(monkeypatch, tmp_path):
     assert output_folder(DeployConfig(out=tmp_path / "mine")) == tmp_path / "mine"
 
 
+def test_an_internal_error_ends_the_session_instead_of_serving_from_a_broken_history(checkpoint):
+    from lego_min.deploy.client import ConnectionLost, PolicyClient, ServerError
+    from lego_min.policy.runner import load_policy_runner
+
+    class BrokenRunner:
+        def __init__(self, runner):
+            self._runner = runner
+
+        def __getattr__(self, name):
+            return getattr(self._runner, name)
+
+        def act_features(self, *args):
+            raise RuntimeError("a bug inside inference")
+
+    url, _, shutdown = _serve_in_thread(BrokenRunner(load_policy_runner(checkpoint)), checkpoint)
+    try:
+        with PolicyClient(url) as client:
+            client.reset(execute_steps=4)
+            obs = _observation()
+            rgb = {c: obs[wire.IMAGE_KEY.format(camera=c)] for c in ("left", "right")}
+            masks = {c: obs[wire.MASK_KEY.format(camera=c)] for c in ("left", "right")}
+            with pytest.raises(ServerError, match="a bug inside inference"):
+                client.infer(rgb, _state(obs), masks)
+            with pytest.raises(ConnectionLost):  # closed with 1011: the session cannot serve again
+                client.infer(rgb, _state(obs), masks)
+        with PolicyClient(url):  # and the server takes the next robot
+            pass
+    finally:
+        shutdown()
+
+
 def test_deploy_never_mixes_two_policies_in_one_folder(tmp_path, served):
     from lego_min.deploy.loop import POLICY_FILE, _check_same_policy, _check_writable
     from lego_min.errors import UserError

@@ -167,10 +167,12 @@ class PolicyServer:
                 except wire.WireError as error:
                     await websocket.send(f"error: {error}")
                     continue
-                except Exception:  # a bug, not bad input: say so with the traceback, and keep serving
+                except Exception:  # a bug, not bad input: say so with the traceback, then close as openpi does
+                    # (1011): the session's image and state histories may be out of step and must not serve again
                     logger.exception("inference failed")
                     await websocket.send(f"internal error (a bug in lego-min, please report it):\n{traceback.format_exc()}")
-                    continue
+                    await websocket.close(code=1011, reason="internal error")
+                    return
                 reply.setdefault("server_timing", {})["total_ms"] = 1000 * (time.perf_counter() - t0)
                 await websocket.send(wire.packb(reply))
         except websockets.ConnectionClosed:
