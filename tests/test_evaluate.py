@@ -146,6 +146,38 @@ def tiny_checkpoint(tmp_path_factory):
 
 @pytest.mark.sim
 @pytest.mark.slow
+def test_robustness_options_reach_the_scene_and_the_masks(tiny_checkpoint, tmp_path, capsys):
+    """The paper's robustness tests: dimmer light, distractor toys, masks from a box perturbed to an IoU."""
+    from lego_min.cli import main
+    from lego_min.policy.evaluation import run as evaluation_run
+    from lego_min.vision.masks import NoisyBoxMask
+
+    out = tmp_path / "robust"
+    argv = ["eval", "--checkpoint", str(tiny_checkpoint), "--objects", "061_foam_brick", "--episodes-per-object", "1",
+            "--max-steps", "3", "--execute-steps", "2", "--record-per-object", "0", "--out", str(out),
+            "--mask-source", "noisy-box:0.6", "--lighting", "0.4", "--distractors", "1"]
+    assert main(argv) == 0
+    stamp = json.loads((out / "eval_config.json").read_text())["fingerprint"]
+    assert (stamp["mask_source"], stamp["lighting"], stamp["distractors"]) == ("noisy-box:0.6", 0.4, 1)
+    # a worker given these options builds that scene and that mask source
+    worker = {"checkpoint": str(tiny_checkpoint), "encoder_checkpoint": None, "toys_path": None, "threads_per_worker": 1,
+              "image_size": None, "max_steps": 3, "mask_source": "noisy-box:0.6", "lighting": 0.4, "distractors": 1}
+    evaluation_run._init_worker(worker)
+    env = evaluation_run._env_for("061_foam_brick")
+    try:
+        scene = env.unwrapped.scene_config
+        assert scene.distractors == 1 and scene.ambient_light == pytest.approx(0.12) and scene.directional_light == pytest.approx(0.4)
+        assert isinstance(evaluation_run._WORKER["masks"], NoisyBoxMask) and evaluation_run._WORKER["masks"].iou == 0.6
+    finally:
+        env.close()
+        evaluation_run._WORKER.clear()
+    assert main([*argv[:-6], "--mask-source", "noisy-box:0.6", "--lighting", "0.7", "--distractors", "1"]) == 2
+    assert "different lighting" in capsys.readouterr().err  # another lighting is another evaluation: not resumed
+    assert main([*argv[:-6], "--mask-source", "sam3"]) == 2
+
+
+@pytest.mark.sim
+@pytest.mark.slow
 def test_one_evaluation_episode_end_to_end(tiny_checkpoint, tmp_path):
     from lego_min.cli import main
 

@@ -60,6 +60,14 @@ class EvalConfig:
     """torch threads in each worker"""
     image_size: int | None = None
     """camera resolution; default: the one the encoder was trained at"""
+    # the robustness studies (the paper's lighting, clutter and mask-noise tests): evaluation only, no retraining
+    mask_source: str = "gt"
+    """the target's mask the policy is given: 'gt' (the simulator's), 'noisy-box:IOU' (the ground-truth box perturbed
+    to that IoU, the mask derived from it: the paper's mask-noise test), 'box', 'grabcut' or 'color:<toy colour>'"""
+    lighting: float = 1.0
+    """scale of the scene's ambient and directional light (the paper's lighting test: 1.0, 0.7, 0.4)"""
+    distractors: int = 0
+    """extra toys on the table, never the target (the paper's clutter test: 1 and 3)"""
 
 
 def stable_seed(*parts) -> int:

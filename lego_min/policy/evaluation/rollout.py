@@ -22,13 +22,15 @@ def placement_dict(placement) -> dict:
 
 def run_episode(
     env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
-    binarize_gripper: bool = False, on_chunk=None,
+    binarize_gripper: bool = False, on_chunk=None, mask_source=None,
 ) -> dict:
     """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
     The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
     returns is used only at the replanning steps of `chunk_schedule`. `on_chunk(t, chunk)`, if given, is
-    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones).
+    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones). `mask_source`
+    (lego_min.vision.masks) makes the target's mask from the image and the simulator's mask (default: the
+    simulator's mask itself).
     """
     from lego_min.sim.observation import observe
 
@@ -46,6 +48,9 @@ def run_episode(
         observation = observe(env, obs)  # the images rendered by the last reset/step
         rgb = {cam: observation.rgb[cam] for cam in cameras}
         mask = {cam: observation.mask[cam] for cam in cameras}
+        if mask_source is not None:  # e.g. the ground-truth box perturbed to an IoU: the paper's mask-noise test
+            mask = {cam: mask_source(rgb[cam], gt_mask=mask[cam], frame_key=seed * 1000 + t * 8 + i)
+                    for i, cam in enumerate(cameras)}
         features = runner.encode(rgb, mask)
         t1 = time.perf_counter()
         _, action_ix = chunk_schedule(t, execute_steps)

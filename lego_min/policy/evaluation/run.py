@@ -48,6 +48,9 @@ def _init_worker(config: dict) -> None:
     _WORKER.clear()
     _WORKER["config"] = config
     _WORKER["runner"] = load_policy_runner(config["checkpoint"], config["encoder_checkpoint"])
+    from lego_min.vision.masks import mask_source_from_name
+
+    _WORKER["masks"] = mask_source_from_name(config.get("mask_source", "gt"))
     _WORKER["env"], _WORKER["env_object"] = None, None
 
 
@@ -60,7 +63,11 @@ def _env_for(object_id: str):
     if _WORKER["env"] is None:
         runner = _WORKER["runner"]
         image_size = config["image_size"] or runner.config.get("features", {}).get("image_size") or 128
-        scene = SceneConfig(image_size=int(image_size), cameras=tuple(runner.cameras))
+        light = float(config.get("lighting", 1.0))
+        base = SceneConfig()
+        scene = SceneConfig(image_size=int(image_size), cameras=tuple(runner.cameras), ambient_light=base.ambient_light * light,
+                            directional_light=base.directional_light * light, distractors=int(config.get("distractors", 0)),
+                            distractor_seed=0)
         # the time limit is ours: max_steps, not the registered default
         _WORKER["env"] = make_env(spec, scene, max_episode_steps=config["max_steps"] + 1)
     elif _WORKER["env_object"] != object_id:
@@ -81,7 +88,7 @@ def _run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config["execute_steps"], config["max_steps"], record,
-        config["video_stride"], config["binarize_gripper"],
+        config["video_stride"], config["binarize_gripper"], mask_source=_WORKER.get("masks"),
     )
     frames = result.pop("frames", None)
     episode = {**task, **result, "placement_pose": placement_dict(placement), "time_s": time.perf_counter() - t0}
@@ -103,6 +110,9 @@ def fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
         "max_steps": cfg.max_steps,
         "seed": cfg.seed,
         "image_size": cfg.image_size,
+        "mask_source": cfg.mask_source,
+        "lighting": cfg.lighting,
+        "distractors": cfg.distractors,
     }
 
 
@@ -133,6 +143,11 @@ def evaluate(cfg: EvalConfig) -> dict:
         raise FileNotFoundError(f"{checkpoint} is not a policy checkpoint (no config.json): run `lego-min train` first")
     if cfg.execute_steps < 1 or cfg.max_steps < 1 or cfg.workers < 1:
         raise UserError("execute_steps, max_steps and workers must all be >= 1")
+    if not cfg.lighting > 0 or cfg.distractors < 0:
+        raise UserError(f"--lighting must be > 0 and --distractors >= 0, got {cfg.lighting} and {cfg.distractors}")
+    from lego_min.vision.masks import mask_source_from_name
+
+    mask_source_from_name(cfg.mask_source)  # an unknown mask source fails here, before any worker starts
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
     toys_path = cfg.toys_path
@@ -147,7 +162,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     config_path = out / CONFIG_FILE
     if config_path.exists():
         stored = json.loads(config_path.read_text())["fingerprint"]
-        stored = {"binarize_gripper": False, **stored}  # evaluations older than the option sent the raw command
+        # evaluations older than an option ran with what is now its default (the raw gripper command before that)
+        stored = {"binarize_gripper": False, "mask_source": "gt", "lighting": 1.0, "distractors": 0, **stored}
         changed = sorted(k for k in stamp if k in stored and stored[k] != stamp[k])  # (older files lack "weights")
         if changed:
             raise UserError(
@@ -172,6 +188,9 @@ def evaluate(cfg: EvalConfig) -> dict:
         "video_stride": cfg.video_stride,
         "threads_per_worker": cfg.threads_per_worker,
         "image_size": cfg.image_size,
+        "mask_source": cfg.mask_source,
+        "lighting": cfg.lighting,
+        "distractors": cfg.distractors,
         "out": str(out),
     }
     t0 = time.perf_counter()
