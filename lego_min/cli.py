@@ -58,6 +58,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "deploy": ("lego_min.deploy.loop:run_deploy", "run a robot (the simulator or a DROID Franka) from a policy server (chapter 7)"),
     "export": ("lego_min.export.cli:run", "write demos in another format: `export lerobot` (a LeRobot v3.0 dataset)"),
     "quickstart": ("lego_min.quickstart:run", "the shipped course policy grasping four ycb16 objects, filmed (a few minutes)"),
+    "study": ("lego_min.studies:run", "the paper's studies at CPU scale: robustness, similarity (chapter 6)"),
     "pipeline": ("lego_min.pipeline:run", "run the whole course pipeline at a profile's scale (quick, course, paper)"),
     "course": ("lego_min.course.cli:run_course", "build student chapters from solutions/, write notebooks"),
     "grade": ("lego_min.course.cli:run_grade", "grade a chapter's exercises and print the score table"),
