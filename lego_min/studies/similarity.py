@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 N_POINTS = 1500
-PAPER_BUCKETS = {"easy": 75.6, "medium": 83.0, "hard": 81.5}  # success, 250 toys x 10 demos (2,500)
+PAPER_BUCKETS = {"easy": 75.6, "medium": 83.0, "hard": 81.5}  # the paper's table, 65 ManiSkill objects
 # the four proper (determinant +1) sign flips of a principal frame
 FLIPS = [np.diag(d) for d in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1))]
 
@@ -104,7 +104,7 @@ def plot(result: dict, path) -> None:
 
 def markdown(result: dict, source: str) -> str:
     lines = [f"Success per ycb16 object against its Chamfer distance to the closest training toy ({source}).", "",
-             "| bucket | objects | success (95 % CI) | paper (65 objects, 2,500 demos) | CD mean | CD min-max |",
+             "| bucket | objects | success (95 % CI) | paper (65 objects) | CD mean | CD min-max |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, b in result["buckets"].items():
         lines.append(f"| {name} | {b['n_objects']} | {b['pc_success']:.1f} ({b['ci_low']:.0f}-{b['ci_high']:.0f}) | "
