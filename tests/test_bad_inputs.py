@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from lego_min.cli import main
-from test_evaluate import make_tiny_checkpoint
+from helpers import make_tiny_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ def _prepare(tmp: Path, checkpoint: Path) -> None:
     (tmp / "garbage.pth").write_bytes(bytes(range(256)) * 8)  # not a torch file at all
     shutil.copytree(checkpoint, tmp / "cut_ckpt")
     (tmp / "cut_ckpt" / "model.safetensors").write_bytes(weights[: len(weights) // 2])
-    from test_vision import write_demo_folder
+    from helpers import write_demo_folder
 
     write_demo_folder(tmp / "demos")
 
@@ -158,7 +158,7 @@ def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):
 def test_resume_messages_do_not_send_the_user_in_a_circle(tmp_path):
     """A run killed before its first save leaves an empty checkpoints/: without --resume training used to say
     'pass --resume', and with --resume 'train once without --resume'. Both now name the way out."""
-    from test_policy import tiny_train_config
+    from helpers import tiny_train_config
 
     from lego_min.policy import synthetic_features, train
 
@@ -234,7 +234,7 @@ def test_an_internal_shape_bug_keeps_its_traceback_and_a_user_mistake_gets_one_l
 
 
 def test_a_truncated_training_state_is_named_with_the_way_out(tmp_path):
-    from test_policy import tiny_train_config
+    from helpers import tiny_train_config
 
     from lego_min.errors import UserError
     from lego_min.policy import synthetic_features, train

@@ -16,7 +16,7 @@ from lego_min.deploy import wire
 from lego_min.sim.panda import panda_tcp_position
 from lego_min.deploy.safety import PANDA_JOINT_MAX, SafetyLayer, SafetyLimits
 from lego_min.paths import REPO_ROOT
-from test_evaluate import make_tiny_checkpoint
+from helpers import make_tiny_checkpoint
 
 REST = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4], np.float32)  # LegoPick's start
 SIZE = 64  # the tiny checkpoint's image size
@@ -546,7 +546,7 @@ def test_serve_and_deploy_agree_with_eval(checkpoint, tmp_path):
             seen.append(line)
             if "started" in line:
                 break
-        time.sleep(3)
+        time.sleep(1)  # the episode runs in real time for 20 s: one second in, it is mid-episode
         interrupted.send_signal(signal.SIGINT)
         output = "".join(seen) + interrupted.communicate(timeout=120)[0]
         assert interrupted.returncode == 0, output

@@ -12,16 +12,19 @@ from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, synthetic_features, train
 from lego_min.experiments.ensemble import EnsembleRunner, is_ensemble, write_ensemble
 from lego_min.policy.runner import load_policy_runner
-from test_policy import tiny_train_config
+from helpers import tiny_train_config
 
 
-def _members(tmp_path, n=3, **overrides):
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Three members trained alike from three seeds, shared by the module's tests (four trainings in all)."""
+    root = tmp_path_factory.mktemp("members")
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
-    return source, [train(tiny_train_config(tmp_path / f"seed{k}", seed=k, **overrides), source=source) for k in range(n)]
+    return source, [train(tiny_train_config(root / f"seed{k}", seed=k), source=source) for k in range(3)]
 
 
-def test_ensemble_averages_its_members_chunks(tmp_path):
-    source, members = _members(tmp_path)
+def test_ensemble_averages_its_members_chunks(tmp_path, trained):
+    source, members = trained
     folder = write_ensemble(members, tmp_path / "ensemble")
     assert is_ensemble(folder) and not is_ensemble(members[0])
     with pytest.raises(UserError, match="no encoder checkpoint"):  # found through the first member, like a policy
@@ -39,8 +42,8 @@ def test_ensemble_averages_its_members_chunks(tmp_path):
     assert all(len(m._states) == 0 for m in runner.members)
 
 
-def test_ensemble_refuses_members_that_read_other_inputs(tmp_path):
-    _, members = _members(tmp_path, n=1)
+def test_ensemble_refuses_members_that_read_other_inputs(tmp_path, trained):
+    members = trained[1][:1]
     other = train(tiny_train_config(tmp_path / "other"), source=synthetic_features(n_episodes=2, length=12, feature_dim=8))
     with pytest.raises(UserError, match="feature_dim"):
         write_ensemble([members[0], other], tmp_path / "bad")
@@ -56,10 +59,10 @@ def test_ensemble_refuses_members_that_read_other_inputs(tmp_path):
         EnsembleRunner(folder, encoder=torch.nn.Identity())
 
 
-def test_ensemble_command_writes_the_folder(tmp_path, capsys):
+def test_ensemble_command_writes_the_folder(tmp_path, capsys, trained):
     from lego_min.cli import main
 
-    _, members = _members(tmp_path, n=2)
+    members = trained[1][:2]
     assert main(["ensemble", "--members", *map(str, members), "--out", str(tmp_path / "both")]) == 0
     assert "an ensemble of 2 policies" in capsys.readouterr().out and is_ensemble(tmp_path / "both")
     assert main(["ensemble", "--members", str(members[0]), "--out", str(tmp_path / "one")]) == 2

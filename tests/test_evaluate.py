@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lego_min.policy import stats
+from helpers import make_tiny_checkpoint
 from lego_min.policy.evaluation import chunk_schedule, episode_plan, stable_seed
 
 
@@ -116,27 +117,6 @@ def test_episode_plan_is_stable_per_object_and_covers_the_grid():
 
 
 # ---- closed loop, in the simulator -----------------------------------------------------------------------
-
-
-def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
-    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would."""
-    import torch
-    from safetensors.torch import save_file
-
-    from lego_min.policy import LegoPolicy, Normalizer, policy_config_from_preset, save_checkpoint
-    from lego_min.vision.vit import ViT, ViTConfig
-
-    torch.manual_seed(0)
-    vit = ViT(ViTConfig(image_size=image_size, patch_size=16, width=64, depth=1, heads=1))
-    encoder = root / "encoder.safetensors"
-    save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(encoder))
-    kind = "tokens" if pooling == "attn" else "features"
-    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8)
-    # statistics around the Panda's rest pose, so the untrained policy commands plausible joint targets
-    rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
-    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
-    features = {"encoder_checkpoint": str(encoder), "pooling": pooling, "image_size": image_size, "cameras": ["left", "right"]}
-    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states), {"features": features})
 
 
 @pytest.fixture(scope="module")

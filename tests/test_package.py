@@ -9,12 +9,7 @@ import numpy as np
 import pytest
 
 from lego_min.cli import main
-from test_evaluate import make_tiny_checkpoint as _make_tiny
-
-
-def make_tiny_checkpoint(root):
-    root.mkdir(parents=True)
-    return _make_tiny(root)
+from helpers import make_tiny_checkpoint
 
 
 def _probe(runner, steps=5):

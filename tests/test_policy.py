@@ -33,7 +33,7 @@ from lego_min.policy import (
     window_indices,
 )
 
-TINY = PolicyConfig(width=32, depth=1, heads=2, history=4, chunk=3, feature_dim=16)
+from helpers import TINY, tiny_train_config  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -47,12 +47,6 @@ def one_thread():
 def losses(out: Path) -> list[float]:
     with open(out / "log.csv") as f:
         return [float(row["loss"]) for row in csv.DictReader(f)]
-
-
-def tiny_train_config(out: Path, **overrides) -> TrainConfig:
-    fields = dict(out=out, steps=30, batch_size=16, num_threads=1, progress=False, policy=TINY)
-    fields.update(overrides)
-    return TrainConfig(**fields)
 
 
 # --- model ---------------------------------------------------------------------------------------------

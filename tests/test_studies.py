@@ -31,9 +31,8 @@ def test_chamfer_on_normalised_meshes_finds_the_same_shape_at_any_size_and_pose(
 @pytest.mark.slow
 def test_a_robustness_study_at_smoke_scale_writes_skips_and_resumes(tmp_path, capsys):
     from lego_min.cli import main
-    from test_evaluate import make_tiny_checkpoint
+    from helpers import make_tiny_checkpoint
 
-    (tmp_path / "ckpt").mkdir()
     checkpoint = make_tiny_checkpoint(tmp_path / "ckpt")
     argv = ["study", "robustness", "--scale", "smoke", "--cells", "baseline", "light40", "--checkpoint", str(checkpoint),
             "--out", str(tmp_path / "results"), "--work", str(tmp_path / "work")]

@@ -13,7 +13,7 @@ from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, WindowDataset, synthetic_features, train
 from lego_min.policy.checkpoint import load_policy
 from lego_min.experiments.tcp_actions import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
-from test_policy import tiny_train_config
+from helpers import tiny_train_config
 
 REST = np.asarray(REST_JOINTS)
 

@@ -31,6 +31,7 @@ from lego_min.vision import (
 )
 from lego_min.vision.masks import mask_source_from_name
 from lego_min.vision.synthetic import synthetic_batch
+from helpers import write_demo_folder
 
 torch.set_num_threads(1)
 SMALL = ViTConfig(image_size=64, patch_size=16, width=64, depth=2, heads=2)  # 4x4 patches: fast
@@ -446,26 +447,6 @@ def test_mask_sources():
 
 
 # ------------------------------------------------------------------------------------------ on-disk demos + CLI
-def write_demo_folder(root: Path, lengths=(3, 2)) -> Path:
-    """A tiny dataset in the documented on-disk layout (index.json + observations_128.h5), read by DemoDataset."""
-    import h5py
-
-    root.mkdir(parents=True, exist_ok=True)
-    records = []
-    with h5py.File(root / "observations_128.h5", "w") as f:
-        for i, n in enumerate(lengths):
-            group = f.create_group(f"traj_{i}")
-            for c, camera in enumerate(("left", "right", "wrist")):
-                rgb, mask = synthetic_batch(n, 128, seed=100 * i + c)
-                group.create_dataset(f"rgb/{camera}", data=rgb)
-                group.create_dataset(f"mask/{camera}", data=mask)
-            group.create_dataset("state", data=np.zeros((n, 8), np.float32))
-            group.create_dataset("action", data=np.ones((n, 8), np.float32))
-            records.append({"episode_id": i, "toy_id": f"toy{i}", "n_primitives": 1, "demo_index": 0, "length": n})
-    (root / "index.json").write_text(json.dumps(records))
-    return root
-
-
 def test_cli_on_a_demo_folder(tmp_path, encoder_dir):
     from lego_min.sim.dataset import DemoDataset
     from lego_min.vision.cli import run_features, run_pretrain

@@ -1,0 +1,64 @@
+"""What several test modules build: a tiny checkpoint, a tiny training config, a demo folder on disk.
+
+Test modules import these from here, never from each other.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lego_min.policy import PolicyConfig, TrainConfig
+from lego_min.vision.synthetic import synthetic_batch
+
+TINY = PolicyConfig(width=32, depth=1, heads=2, history=4, chunk=3, feature_dim=16)
+
+
+def tiny_train_config(out: Path, **overrides) -> TrainConfig:
+    fields = dict(out=out, steps=30, batch_size=16, num_threads=1, progress=False, policy=TINY)
+    fields.update(overrides)
+    return TrainConfig(**fields)
+
+
+def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
+    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would."""
+    import torch
+    from safetensors.torch import save_file
+
+    from lego_min.policy import LegoPolicy, Normalizer, policy_config_from_preset, save_checkpoint
+    from lego_min.vision.vit import ViT, ViTConfig
+
+    Path(root).mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(0)
+    vit = ViT(ViTConfig(image_size=image_size, patch_size=16, width=64, depth=1, heads=1))
+    encoder = root / "encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(encoder))
+    kind = "tokens" if pooling == "attn" else "features"
+    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8)
+    # statistics around the Panda's rest pose, so the untrained policy commands plausible joint targets
+    rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
+    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
+    features = {"encoder_checkpoint": str(encoder), "pooling": pooling, "image_size": image_size, "cameras": ["left", "right"]}
+    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states), {"features": features})
+
+
+def write_demo_folder(root: Path, lengths=(3, 2)) -> Path:
+    """A tiny dataset in the documented on-disk layout (index.json + observations_128.h5), read by DemoDataset."""
+    import h5py
+
+    root.mkdir(parents=True, exist_ok=True)
+    records = []
+    with h5py.File(root / "observations_128.h5", "w") as f:
+        for i, n in enumerate(lengths):
+            group = f.create_group(f"traj_{i}")
+            for c, camera in enumerate(("left", "right", "wrist")):
+                rgb, mask = synthetic_batch(n, 128, seed=100 * i + c)
+                group.create_dataset(f"rgb/{camera}", data=rgb)
+                group.create_dataset(f"mask/{camera}", data=mask)
+            group.create_dataset("state", data=np.zeros((n, 8), np.float32))
+            group.create_dataset("action", data=np.ones((n, 8), np.float32))
+            records.append({"episode_id": i, "toy_id": f"toy{i}", "n_primitives": 1, "demo_index": 0, "length": n})
+    (root / "index.json").write_text(json.dumps(records))
+    return root
