@@ -368,3 +368,34 @@ def test_reset_after_a_low_final_action_leaves_the_new_object_alone(env):
     finally:
         base.scene_config.settle_steps = settle_steps
     assert float((base.obj.pose.p[0] - resting).norm()) < 0.005
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_inspire_hand_embodiment_resets_renders_and_closes():
+    """Issue 23 §1: LegoPick with the H1-2's left Inspire hand: 12 state numbers, 12 actions (6 base + 6 drives,
+    the wrist held), the same cameras and object, a held grasp only with thumb and finger on the object."""
+    from lego_min.sim.embodiment import INSPIRE_LEFT
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.observation import observe
+
+    env = make_env(None, SceneConfig(image_size=64, cameras=("left", "right", "wrist")), embodiment="inspire_left")
+    try:
+        obs, _ = env.reset(seed=0, options={"placement": evaluation_grid(0)[0]})
+        base = env.unwrapped
+        first = observe(env, obs)
+        assert first.state.shape == (INSPIRE_LEFT.state_dim,) == (12,) and np.allclose(first.state, 0, atol=1e-3)
+        assert set(first.rgb) == {"left", "right", "wrist"} and first.mask["left"].any()
+        assert base._controller_joints()[6:8] == list(INSPIRE_LEFT.held_joints)  # the wrist sits between base and drives
+        palm = base.hand_pose.p[0].numpy().copy()
+        action = np.zeros(12, np.float32)
+        action[:3] = 0.04  # 4 cm along each of the base frame's axes (turned palm-down: not the world's)
+        action[6:] = [-1.0, -0.4, -1.2, -1.2, -1.2, -1.2]  # the closing synergy
+        for _ in range(15):
+            obs, _, _, _, info = env.step(action)
+        state = observe(env, obs).state
+        assert np.all(np.isfinite(state)) and np.allclose(state[6:], action[6:], atol=0.05)  # the drives got there
+        assert np.linalg.norm(base.hand_pose.p[0].numpy() - palm) == pytest.approx(0.04 * 3**0.5, abs=0.01)  # the base moved
+        assert not bool(info["grasped"][0]) and not bool(info["success"][0])  # closed on air: nothing held
+    finally:
+        env.close()

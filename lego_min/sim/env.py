@@ -31,12 +31,13 @@ from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
 from lego_min.sim import lowpoly  # noqa: E402  (registers the "panda_lowpoly" agent)
 from lego_min.sim.cameras import ALL_CAMERAS, camera_configs  # noqa: E402
+from lego_min.sim.embodiment import PANDA, Embodiment, embodiment as embodiment_named, env_action  # noqa: E402
 from lego_min.sim.objects import TOY_MASS_MODES, ObjectSpec, build_actor, object_geometry, stable_poses  # noqa: E402
 from lego_min.sim.success import SUCCESS_HOLD_STEPS, SUCCESS_RULE, HoldCounter  # noqa: E402,F401
 
 ENV_ID = "LegoPick-v1"
 MAX_EPISODE_STEPS = 200  # 10 s at the 20 Hz control rate
-ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)  # ManiSkill's table-top tasks put the Panda here
+ROBOT_BASE_XYZ = tuple(PANDA.base_pose[:3])  # ManiSkill's table-top tasks put the Panda here
 from lego_min.sim.panda import REST_QPOS  # noqa: E402,F401  (the start pose: one definition, numpy only)
 GRID_OFFSETS = (-0.075, -0.025, 0.025, 0.075)  # the paper's 4x4 evaluation grid (App. "Simulation evaluation")
 DROP_GAP = 0.0005  # the object starts this far above the table: no initial contact, no bounce
@@ -137,11 +138,15 @@ class LegoPickEnv(BaseEnv):
     After a reset, `env.unwrapped.placement` is the placement used, with the resting pose it drew.
     """
 
-    SUPPORTED_ROBOTS = ["panda", "panda_lowpoly"]
+    SUPPORTED_ROBOTS = ["panda", "panda_lowpoly", "floating_inspire_hand_left"]
 
-    def __init__(self, *args, obj=None, scene_config: SceneConfig | None = None, robot_uids=None, **kwargs):
+    def __init__(self, *args, obj=None, scene_config: SceneConfig | None = None, robot_uids=None,
+                 embodiment: str | Embodiment = "panda", **kwargs):
         self.scene_config = scene_config if scene_config is not None else SceneConfig()
         self.obj_spec = _as_spec(obj)
+        self.body = embodiment if isinstance(embodiment, Embodiment) else embodiment_named(embodiment)
+        if robot_uids is None and self.body.name != "panda":
+            robot_uids = self.body.robot_uid
         if robot_uids is None:
             robot_uids = "panda_lowpoly" if self.scene_config.render_robot_lowpoly else "panda"
         if robot_uids == "panda_lowpoly":
@@ -160,7 +165,7 @@ class LegoPickEnv(BaseEnv):
     def _default_sensor_configs(self):
         cfg = self.scene_config
         target = np.array(self.workspace_xyz) + [0.0, 0.0, 0.04]  # a little above the table: where objects are
-        hand = self.agent.robot.links_map["panda_hand"] if "wrist" in cfg.cameras else None
+        hand = self.agent.robot.links_map[self.body.hand_link] if "wrist" in cfg.cameras else None
         return camera_configs(cfg.cameras, cfg.image_size, target, hand_link=hand, shader=cfg.shader)
 
     @property
@@ -168,8 +173,17 @@ class LegoPickEnv(BaseEnv):
         pose = sapien_utils.look_at([0.6, 0.7, 0.6], [0.0, 0.0, 0.25])
         return CameraConfig("render_camera", pose, 512, 512, 1, 0.01, 100)
 
+    @property
+    def base_pose(self) -> sapien.Pose:
+        return sapien.Pose(p=list(self.body.base_pose[:3]), q=list(self.body.base_pose[3:]))
+
+    @property
+    def hand_pose(self):
+        """The hand's pose (the Panda's TCP; a dexterous hand's palm base link)."""
+        return self.agent.tcp.pose if self.body.name == "panda" else self.agent.robot.links_map[self.body.hand_link].pose
+
     def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=list(ROBOT_BASE_XYZ)))
+        super()._load_agent(options, self.base_pose)
 
     def _load_lighting(self, options: dict):
         cfg = self.scene_config
@@ -232,10 +246,11 @@ class LegoPickEnv(BaseEnv):
         with torch.device(self.device):
             # (no table_scene.initialize: the table is kinematic and never moves, and its robot set-up would
             # draw from the episode RNG for "panda" only, so the two robot variants would see different episodes)
-            qpos = REST_QPOS.copy()
-            qpos[:-2] += rng.normal(0, cfg.robot_init_qpos_noise, len(qpos) - 2)
+            qpos = np.array(self.body.home_qpos, dtype=np.float64)
+            if self.body.name == "panda":  # a little noise on the arm's joints, as ManiSkill's table-top tasks do
+                qpos[:-2] += rng.normal(0, cfg.robot_init_qpos_noise, len(qpos) - 2)
             self.agent.reset(qpos)
-            self.agent.robot.set_root_pose(sapien.Pose(list(ROBOT_BASE_XYZ)))
+            self.agent.robot.set_root_pose(self.base_pose)
 
             placement = Placement.coerce(options["placement"]) if "placement" in options else self._sample_placement(rng)
             matrix, index = self._rest_matrix(self.rest_poses, self.rest_probs, placement, rng)
@@ -262,16 +277,42 @@ class LegoPickEnv(BaseEnv):
             actor.set_linear_velocity(torch.zeros(1, 3))
             actor.set_angular_velocity(torch.zeros(1, 3))
         self.agent.reset(qpos)
-        self.agent.robot.set_root_pose(sapien.Pose(list(ROBOT_BASE_XYZ)))
+        self.agent.robot.set_root_pose(self.base_pose)
+
+    # ------------------------------------------------------------------ actions
+    def step(self, action):
+        if self.body.name != "panda":  # the policy's 12 numbers -> the agent's controllers, held joints filled in
+            action = env_action(self.body, np.asarray(action), self._controller_joints())
+        return super().step(action)
+
+    def _controller_joints(self) -> list[str]:
+        names = []
+        for controller in self.agent.controller.controllers.values():
+            if int(np.prod(controller.single_action_space.shape)):
+                names += [joint.name for joint in controller.joints]
+        return names
 
     # ------------------------------------------------------------------ success
+    def is_held(self) -> torch.Tensor:
+        """The Panda's own grasp check; for a hand, the object touching a link of every contact group."""
+        if self.body.name == "panda":
+            return self.agent.is_grasping(self.obj)
+        links = self.agent.robot.links_map
+        held = torch.ones(1, dtype=torch.bool)
+        for group in self.body.contact_links:
+            touched = torch.zeros(1, dtype=torch.bool)
+            for name in group:
+                force = self.scene.get_pairwise_contact_forces(links[name], self.obj)
+                touched |= torch.linalg.norm(force, axis=-1).cpu() > 0.05
+            held &= touched
+        return held.to(self.device)
     def _object_com(self) -> torch.Tensor:
         pose = self.obj.pose
         return pose.p + _quat_rotate(pose.q, torch.as_tensor(self.com_local, device=self.device))
 
     def evaluate(self):
         height = self._object_com()[:, 2]  # table top is z = 0
-        grasped = self.agent.is_grasping(self.obj)
+        grasped = self.is_held()
         above = height > self.scene_config.success_height
         held_steps = self.hold_counter.update(int(self.elapsed_steps.reshape(-1)[0]), above & grasped)
         return dict(
@@ -284,13 +325,13 @@ class LegoPickEnv(BaseEnv):
         )
 
     def _get_obs_extra(self, info: dict):
-        obs = dict(tcp_pose=self.agent.tcp.pose.raw_pose)
+        obs = dict(tcp_pose=self.hand_pose.raw_pose)
         if "state" in self.obs_mode:
-            obs.update(obj_pose=self.obj.pose.raw_pose, tcp_to_obj_pos=self.obj.pose.p - self.agent.tcp.pose.p)
+            obs.update(obj_pose=self.obj.pose.raw_pose, tcp_to_obj_pos=self.obj.pose.p - self.hand_pose.p)
         return obs
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        reach = 1 - torch.tanh(5 * torch.linalg.norm(self.obj.pose.p - self.agent.tcp.pose.p, axis=1))
+        reach = 1 - torch.tanh(5 * torch.linalg.norm(self.obj.pose.p - self.hand_pose.p, axis=1))
         lift = torch.clamp(info["lifted_height"] / self.scene_config.success_height, 0, 1)
         return reach + info["grasped"].float() + 2 * lift * info["grasped"].float() + 2 * info["success"].float()
 

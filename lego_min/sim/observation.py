@@ -18,9 +18,14 @@ class Observation:
 
 
 def robot_state(env) -> np.ndarray:
-    """7 arm joint positions and the gripper opening (the two finger joints summed), float32 (8,)."""
-    qpos = env.unwrapped.agent.robot.get_qpos()[0].cpu().numpy()
-    return np.concatenate([qpos[:7], [qpos[7] + qpos[8]]]).astype(np.float32)
+    """The policy's state of the env's body (lego_min.sim.embodiment): the Panda's 7 arm joint positions and its
+    gripper opening (the two finger joints summed), float32 (8,); a hand's base and drive positions."""
+    from lego_min.sim.embodiment import PANDA, robot_state as body_state
+
+    base = env.unwrapped
+    robot = base.agent.robot
+    qpos = robot.get_qpos()[0].cpu().numpy()
+    return body_state(getattr(base, "body", PANDA), [j.name for j in robot.active_joints], qpos)
 
 
 def first_env_numpy(x) -> np.ndarray:

@@ -1,0 +1,112 @@
+"""The bodies LegoPick can be played with, one small dataclass each: a third body is one more entry.
+
+The policy sees a body only through its state and action vectors; everything else that differs between a
+parallel gripper and a dexterous hand is here: which ManiSkill agent, where its base stands, which joints make
+the state and the action (in which order), which joints are held still, where an episode starts, which action
+numbers close the hand, and which links must touch the object for it to count as held.
+
+    panda         the Franka Panda (chapters 2-7): 7 arm joints + the gripper (state: the finger opening in m;
+                  action: the command, +1 open / -1 closed), 8 + 8
+    inspire_left  the Unitree H1-2's left Inspire RH56 hand (chapter 7b), as ManiSkill's floating left hand: 6
+                  base degrees of freedom stand for the arm's reach (x, y, z, roll, pitch, yaw about the base
+                  pose), then the hand's 6 drives (thumb yaw, thumb pitch, index, middle, ring, pinky; 0 open,
+                  negative closed; the coupled joints follow as ManiSkill mimics them), 12 + 12. The wrist's two
+                  joints are held at 0: the H1-2 policy of the paper commands the arm and the hand's drives only.
+ManiSkill's full H1 with hands is disabled upstream (a simulation bug noted in unitree_h1/h1_dextrous_hand.py),
+hence the floating hand as the H1-2's left wrist and hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lego_min.errors import UserError
+from lego_min.sim.panda import PANDA_MAX_OPENING, REST_QPOS
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    name: str
+    robot_uid: str  # the ManiSkill agent
+    base_pose: tuple[float, ...]  # x, y, z, qw, qx, qy, qz of the agent's root in the world (table top z = 0)
+    state_joints: tuple[str, ...]  # the joints whose positions are the policy's state, in order
+    action_joints: tuple[str, ...]  # the joints whose targets the policy's action sets, in the agent's action order
+    home_qpos: tuple[float, ...]  # every active joint (the agent's order) at the start of an episode
+    closing_dims: tuple[int, ...]  # action numbers that close the hand (the gripper command; the finger drives)
+    hand_link: str  # the link the wrist camera mounts on and whose pose is the "TCP" for the diagnostics
+    contact_links: tuple[tuple[str, ...], ...] = ()  # held = the object touches a link of every group (hands)
+    held_joints: dict = field(default_factory=dict)  # joint name -> fixed target, filled into the env's action
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_joints)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_joints)
+
+
+PANDA = Embodiment(
+    name="panda",
+    robot_uid="panda_lowpoly",
+    base_pose=(-0.615, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+    state_joints=tuple(f"panda_joint{i}" for i in range(1, 8)) + ("gripper_opening",),
+    action_joints=tuple(f"panda_joint{i}" for i in range(1, 8)) + ("gripper_command",),
+    home_qpos=tuple(REST_QPOS),
+    closing_dims=(7,),
+    hand_link="panda_hand",
+)
+
+_ROOT = ("root_x_axis_joint", "root_y_axis_joint", "root_z_axis_joint", "root_x_rot_joint", "root_y_rot_joint",
+         "root_z_rot_joint")
+_LEFT_DRIVES = tuple(f"left_hand_{j}" for j in ("thumb_CMC_yaw_joint", "thumb_CMC_pitch_joint", "index_MCP_joint",
+                                                 "middle_MCP_joint", "ring_MCP_joint", "pinky_MCP_joint"))
+INSPIRE_LEFT = Embodiment(
+    name="inspire_left",
+    robot_uid="floating_inspire_hand_left",
+    # the palm 0.30 m above the workspace centre, facing down (ManiSkill's palm_side keyframe turned palm-down)
+    base_pose=(0.0, 0.0, 0.30, 0.5, 0.5, 0.5, -0.5),
+    state_joints=_ROOT + _LEFT_DRIVES,
+    action_joints=_ROOT + _LEFT_DRIVES,
+    # the drives at 0 (open); the coupled joints where their mimic constraints put them (ManiSkill's keyframe)
+    home_qpos=(0.0,) * 14 + (-0.16734816, -0.16734803, -0.16734798, -0.167348, -0.08147363, -0.07234851),
+    closing_dims=tuple(range(6, 12)),
+    hand_link="left_hand_hand_base_link",
+    contact_links=(("left_hand_thumb_distal", "left_hand_thumb_proximal", "left_hand_thumb_tip"),
+                   ("left_hand_index_middle", "left_hand_middle_middle", "left_hand_ring_middle", "left_hand_pinky_middle",
+                    "left_hand_index_tip", "left_hand_middle_tip", "left_hand_ring_tip", "left_hand_pinky_tip",
+                    "left_hand_index_proximal", "left_hand_middle_proximal")),
+    held_joints={"left_hand_wrist_pitch_joint": 0.0, "left_hand_wrist_yaw_joint": 0.0},
+)
+
+EMBODIMENTS = {e.name: e for e in (PANDA, INSPIRE_LEFT)}
+
+
+def embodiment(name: str) -> Embodiment:
+    if name not in EMBODIMENTS:
+        raise UserError(f"unknown embodiment {name!r}; choose one of {sorted(EMBODIMENTS)}")
+    return EMBODIMENTS[name]
+
+
+def robot_state(body: Embodiment, joint_names: list[str], qpos: np.ndarray) -> np.ndarray:
+    """The policy's state from the agent's joint positions (`joint_names` in the agent's active-joint order)."""
+    index = {name: i for i, name in enumerate(joint_names)}
+    if body.name == "panda":  # the two finger joints summed: the opening in metres
+        return np.concatenate([qpos[:7], [qpos[7] + qpos[8]]]).astype(np.float32)
+    return np.asarray([qpos[index[j]] for j in body.state_joints], np.float32)
+
+
+def env_action(body: Embodiment, action: np.ndarray, controller_joints: list[str]) -> np.ndarray:
+    """The policy's action -> the env's, in the agent controller's order, with the held joints filled in."""
+    action = np.asarray(action, np.float32).reshape(-1)
+    if action.shape != (body.action_dim,):
+        raise ValueError(f"{body.name} actions have {body.action_dim} numbers, got {action.shape}")
+    if body.name == "panda":
+        return action
+    given = dict(zip(body.action_joints, action))
+    return np.asarray([given[j] if j in given else body.held_joints[j] for j in controller_joints], np.float32)
+
+
+__all__ = ["EMBODIMENTS", "INSPIRE_LEFT", "PANDA", "PANDA_MAX_OPENING", "Embodiment", "embodiment", "env_action", "robot_state"]

@@ -1,0 +1,47 @@
+"""The policy the repository ships (checkpoints/course-detpool): it loads anywhere and it grasps."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lego_min.paths import SHIPPED_POLICY
+from lego_min.quickstart import OBJECTS
+
+MAX_PACKAGE_MB = 15
+
+
+def test_the_shipped_policy_is_a_small_self_contained_package():
+    from lego_min.policy.runner import load_policy_runner
+
+    files = [p for p in SHIPPED_POLICY.rglob("*") if p.is_file()]
+    assert sum(p.stat().st_size for p in files) < MAX_PACKAGE_MB * 1e6
+    config = json.loads((SHIPPED_POLICY / "config.json").read_text())
+    assert config["features"]["encoder_checkpoint"] == "encoder" and config["features"]["pooling"] == "detpool"
+    runner = load_policy_runner(SHIPPED_POLICY)  # the digest check inside: the encoder is the one it was trained on
+    assert runner.policy_config.history == 16 and runner.policy_config.chunk == 16
+    quickstart = json.loads((SHIPPED_POLICY / "quickstart_eval_info.json").read_text())
+    assert {e["object_id"] for e in quickstart["per_episode"]} == set(OBJECTS)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_shipped_policy_grasps_a_quickstart_trial(tmp_path):
+    """Rerun the quickstart trials that succeeded when the policy was shipped (the first of each object that
+    did, at most three trials): at least one must succeed again."""
+    from lego_min.quickstart import QuickstartConfig, run_quickstart
+
+    recorded = json.loads((SHIPPED_POLICY / "quickstart_eval_info.json").read_text())["per_episode"]
+    first_success = {}
+    for episode in recorded:
+        if episode["success"]:
+            first_success.setdefault(episode["object_id"], episode.get("trial", 0))
+    assert first_success, "the shipped policy's own quickstart grasped nothing"
+    chosen = sorted(first_success.items(), key=lambda item: item[1])[:3]
+    grasped = 0
+    for object_id, trial in chosen:
+        info = run_quickstart(QuickstartConfig(objects=(object_id,), episodes_per_object=trial + 1, workers=1,
+                                               out=tmp_path / object_id))
+        grasped += bool(info["per_episode"][trial]["success"])
+    assert grasped >= 1
