@@ -21,7 +21,7 @@ REST = np.asarray(REST_JOINTS)
 def test_batched_forward_kinematics_is_the_single_one():
     joints = REST + np.random.default_rng(0).normal(0, 0.4, (6, 7))
     np.testing.assert_allclose(panda_tcp_poses(joints), np.stack([panda_tcp_pose(q) for q in joints]), atol=1e-12)
-    with pytest.raises(UserError, match=r"\(N, 7\)"):
+    with pytest.raises(ValueError, match=r"\(N, 7\)"):  # a broken contract inside lego-min
         panda_tcp_poses(np.zeros(7))
 
 

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from lego_min.errors import UserError
+
 from lego_min.toys import (
     PAPER_COUNTS,
     PRIMITIVE_KINDS,
@@ -332,7 +334,7 @@ def test_make_toy_assets_and_cli(tmp_path):
     html = (tmp_path / "scene.html").read_text()
     assert "new MeshCat.Viewer" in html and "handle_command_bytearray" in html
     assert "<script src=" not in html  # the viewer is embedded: the page opens offline
-    with pytest.raises(SystemExit):
+    with pytest.raises(UserError, match="--set must be 'paper' or a positive number"):  # printed by the CLI, exit 2
         run(["--out", str(tmp_path), "--set", "many"], prog="lego-min toys")
     from lego_min.toys.assets import make_toy_assets
 
