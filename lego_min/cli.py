@@ -14,7 +14,8 @@ import sys
 
 # Raised with the path that could not be read or written: the path is the message.
 _FILE_ERRORS = (FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)
-_RENDERER_WORDS = ("vulkan", "vk::", "vk_", "icd", "render device", "physical device", "sapien")
+# Words of a renderer that cannot start. Not "sapien": SAPIEN also raises for a bad mesh, which is no set-up problem.
+_RENDERER_WORDS = ("vulkan", "vk::", "vk_", "icd", "render device", "physical device")
 
 
 def user_error_message(error: BaseException) -> str | None:
@@ -51,10 +52,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "features": ("lego_min.vision.cli:run_features", "build the frozen-encoder feature cache (chapter 3)"),
     "train": ("lego_min.policy.cli:run_train", "train the LEGO policy (chapter 4)"),
     "eval": ("lego_min.policy.cli:run_eval", "closed-loop zero-shot evaluation on ycb16 (chapter 5)"),
-    "ensemble": ("lego_min.policy.ensemble:run", "combine policy checkpoints into one that averages their action chunks"),
+    "package": ("lego_min.policy.package:run", "a trained policy and its encoder in one small folder you can move, commit or serve"),
+    "ensemble": ("lego_min.experiments.ensemble:run", "combine policy checkpoints into one that averages their action chunks"),
     "serve": ("lego_min.deploy.server:run_serve", "serve a policy checkpoint over a websocket, openpi's wire format (chapter 7)"),
     "deploy": ("lego_min.deploy.loop:run_deploy", "run a robot (the simulator or a DROID Franka) from a policy server (chapter 7)"),
     "export": ("lego_min.export.cli:run", "write demos in another format: `export lerobot` (a LeRobot v3.0 dataset)"),
+    "quickstart": ("lego_min.quickstart:run", "the shipped course policy grasping four ycb16 objects, filmed (a few minutes)"),
+    "study": ("lego_min.studies:run", "the paper's studies at CPU scale: robustness, similarity (chapter 6)"),
     "pipeline": ("lego_min.pipeline:run", "run the whole course pipeline at a profile's scale (quick, course, paper)"),
     "course": ("lego_min.course.cli:run_course", "build student chapters from solutions/, write notebooks"),
     "grade": ("lego_min.course.cli:run_grade", "grade a chapter's exercises and print the score table"),

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from lego_min.cli import main
-from test_evaluate import make_tiny_checkpoint
+from helpers import make_tiny_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +43,10 @@ def _prepare(tmp: Path, checkpoint: Path) -> None:
     (tmp / "smoke_root" / "profile.json").write_text(json.dumps({"name": "smoke"}))
     weights = (checkpoint / "model.safetensors").read_bytes()
     (tmp / "cut.safetensors").write_bytes(weights[:1000])  # a copy cut short
+    (tmp / "garbage.pth").write_bytes(bytes(range(256)) * 8)  # not a torch file at all
     shutil.copytree(checkpoint, tmp / "cut_ckpt")
     (tmp / "cut_ckpt" / "model.safetensors").write_bytes(weights[: len(weights) // 2])
-    from test_vision import write_demo_folder
+    from helpers import write_demo_folder
 
     write_demo_folder(tmp / "demos")
 
@@ -86,11 +87,11 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "a pipeline root holding another profile": (["pipeline", "--profile", "quick", "--root", tmp / "smoke_root"],
                                                     "holds a run of the 'smoke' profile"),
         "a pipeline with a negative DART noise": (["pipeline", "--profile", "quick", "--reach-noise", "-1", "--root", tmp / "p2"],
-                                                  None),
+                                                  "lego-min pipeline: error: --reach-noise must be >= 0"),
         "a pretraining mask ratio of 1": (["pretrain", "--data", "synthetic", "--mask-ratio", "1.0", "--out", tmp / "m1"],
                                           "mask_ratio"),
         "a truncated --init weights file": (["pretrain", "--data", "synthetic", "--init", tmp / "cut.safetensors",
-                                             "--out", tmp / "m2", "--steps", "1"], "cut.safetensors cannot be read as weights"),
+                                             "--out", tmp / "m2", "--steps", "1"], "cut.safetensors is not a checkpoint lego-min can read"),
         "a checkpoint with truncated weights": (["serve", "--checkpoint", tmp / "cut_ckpt"], "model.safetensors cannot be read"),
         "an unknown camera": (["features", "--data", tmp / "demos", "--encoder", tmp / "encoder_for_features", "--cameras", "top"],
                               "--cameras: ['top'] not in episode"),
@@ -104,6 +105,13 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "an unwritable output folder": (["collect", "--out", "/sys/lego-min-test-out", "--toys", "2"],
                                         "/sys/lego-min-test-out: permission denied"),
         "toys written into an unwritable folder": (["toys", "--set", "2", "--out", "/sys/lego-min-test-toys"], "permission denied"),
+        # checked by the library, printed by the CLI with its prefix (they used to exit 1 through SystemExit)
+        "a toy set that is neither paper nor a number": (["toys", "--set", "many", "--out", tmp / "toys_bad"],
+                                                         "lego-min toys: error: --set must be 'paper' or a positive number"),
+        "a garbage --init .pth file": (["pretrain", "--data", "synthetic", "--init", tmp / "garbage.pth", "--out", tmp / "m4",
+                                        "--steps", "1"], "garbage.pth is not a checkpoint lego-min can read"),
+        "a pipeline override out of range": (["pipeline", "--profile", "quick", "--root", tmp / "run_bad", "--n-toys", "0"],
+                                             "lego-min pipeline: error: --n-toys must be >= 1"),
     }
 
 
@@ -120,15 +128,14 @@ def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
 
         for name in ("encoder", "encoder_for_features"):
             save_checkpoint(tmp_path / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
-    if expected is None:  # validated by the option parser or with SystemExit: a message and a non-zero exit, no traceback
-        with pytest.raises(SystemExit) as exit_info:
-            main([str(a) for a in argv])
-        assert exit_info.value.code not in (0, None)
-        err = capsys.readouterr().err
-        assert "Traceback" not in err
-        return
     err = _run(argv, capsys)
     assert expected in err, err
+    message = [line for line in err.strip().splitlines() if "it/s]" not in line]  # progress bars aside
+    assert len(message) <= 2, err  # one message, not a page of a library's advice
+    out = argv[argv.index("--out") + 1] if "--out" in argv else None
+    if argv[0] in ("collect", "pretrain") and isinstance(out, Path) and tmp_path in out.parents \
+            and case != "pretraining into an encoder folder":
+        assert not out.exists(), f"the refused command left {sorted(out.rglob('*'))}"  # no empty stats/ or --out
 
 
 def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):
@@ -151,7 +158,7 @@ def test_an_episode_missing_a_camera_is_refused_not_skipped(tmp_path):
 def test_resume_messages_do_not_send_the_user_in_a_circle(tmp_path):
     """A run killed before its first save leaves an empty checkpoints/: without --resume training used to say
     'pass --resume', and with --resume 'train once without --resume'. Both now name the way out."""
-    from test_policy import tiny_train_config
+    from helpers import tiny_train_config
 
     from lego_min.policy import synthetic_features, train
 
@@ -193,6 +200,9 @@ def test_the_boundary_between_user_errors_and_bugs():
     vulkan = RuntimeError("vk::Instance::enumeratePhysicalDevices: ErrorInitializationFailed")
     assert "lego-min doctor" in user_error_message(vulkan)
     assert user_error_message(RuntimeError("CUDA out of memory")) is None
+    # a SAPIEN error about a mesh is not a Vulkan problem: it keeps its traceback instead of pointing at doctor
+    assert user_error_message(RuntimeError("sapien: failed to load mesh /tmp/toy.obj")) is None
+    assert "lego-min doctor" in user_error_message(RuntimeError("Failed to find a supported physical device"))
 
 
 def test_a_bug_keeps_its_traceback(monkeypatch, capsys):
@@ -206,8 +216,25 @@ def test_a_bug_keeps_its_traceback(monkeypatch, capsys):
         main(["toys"])
 
 
+def test_an_internal_shape_bug_keeps_its_traceback_and_a_user_mistake_gets_one_line():
+    """Broken invariants inside lego-min are ValueErrors with their traceback; bad input is a UserError."""
+    import torch
+
+    from lego_min.cli import user_error_message
+    from lego_min.errors import UserError
+    from lego_min.policy import LegoPolicy, policy_config_from_preset
+
+    model = LegoPolicy(policy_config_from_preset("tiny", feature_dim=16, n_cams=2, history=4, chunk=3))
+    with pytest.raises(ValueError, match="expected state") as shape_bug:
+        model(torch.zeros(1, 4, 2, 16), torch.zeros(1, 4, 7))  # a state one number short: our bug, not the user's
+    assert not isinstance(shape_bug.value, UserError) and user_error_message(shape_bug.value) is None
+    with pytest.raises(UserError, match="unknown policy preset") as mistake:
+        policy_config_from_preset("huge", feature_dim=16, n_cams=2)
+    assert user_error_message(mistake.value) == str(mistake.value)
+
+
 def test_a_truncated_training_state_is_named_with_the_way_out(tmp_path):
-    from test_policy import tiny_train_config
+    from helpers import tiny_train_config
 
     from lego_min.errors import UserError
     from lego_min.policy import synthetic_features, train

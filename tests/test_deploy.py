@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from lego_min.deploy import wire
-from lego_min.deploy.kinematics import panda_tcp_position
+from lego_min.sim.panda import panda_tcp_position
 from lego_min.deploy.safety import PANDA_JOINT_MAX, SafetyLayer, SafetyLimits
 from lego_min.paths import REPO_ROOT
-from test_evaluate import make_tiny_checkpoint
+from helpers import make_tiny_checkpoint
 
 REST = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4], np.float32)  # LegoPick's start
 SIZE = 64  # the tiny checkpoint's image size
@@ -239,8 +239,115 @@ def test_a_second_robot_is_told_the_server_is_busy(served):
 
     url, _ = served
     with PolicyClient(url):
-        with pytest.raises(ServerError, match="busy"):
+        with pytest.raises(ServerError, match="serving another robot"):
             PolicyClient(url)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_deploy_without_a_server_says_so_within_seconds(tmp_path, capsys):
+    from lego_min.cli import main
+
+    url = f"ws://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    code = main(["deploy", "--server", url, "--objects", "061_foam_brick", "--connect-timeout", "1",
+                 "--out", str(tmp_path / "deploy")])
+    err = capsys.readouterr().err
+    assert code == 2 and time.monotonic() - t0 < 10, err
+    assert f"no policy server answers at {url}" in err and "--connect-timeout" in err and "Traceback" not in err
+    assert not (tmp_path / "deploy" / "deploy_info.json").exists()
+
+
+def test_deploy_against_a_busy_server_says_so(served, tmp_path, capsys):
+    from lego_min.cli import main
+    from lego_min.deploy.client import PolicyClient
+
+    url, _ = served
+    with PolicyClient(url):  # another robot holds the server
+        code = main(["deploy", "--server", url, "--objects", "061_foam_brick", "--out", str(tmp_path / "deploy")])
+    err = capsys.readouterr().err
+    assert code == 2 and "is serving another robot" in err and url in err and "Traceback" not in err, err
+
+
+def test_serve_on_a_port_in_use_says_so(checkpoint, capsys):
+    import socket
+
+    from lego_min.cli import main
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        code = main(["serve", "--checkpoint", str(checkpoint), "--host", "127.0.0.1", "--port", str(port)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"cannot listen on 127.0.0.1:{port}" in err and "--port" in err, err
+
+
+def test_deploy_writes_under_lego_data_by_default(monkeypatch, tmp_path):
+    from lego_min.deploy.loop import DeployConfig, output_folder
+
+    monkeypatch.setenv("LEGO_DATA", str(tmp_path))
+    assert output_folder(DeployConfig()) == tmp_path / "deploy"
+    assert output_folder(DeployConfig(out=tmp_path / "mine")) == tmp_path / "mine"
+
+
+def test_an_internal_error_ends_the_session_instead_of_serving_from_a_broken_history(checkpoint):
+    from lego_min.deploy.client import ConnectionLost, PolicyClient, ServerError
+    from lego_min.policy.runner import load_policy_runner
+
+    class BrokenRunner:
+        def __init__(self, runner):
+            self._runner = runner
+
+        def __getattr__(self, name):
+            return getattr(self._runner, name)
+
+        def act_features(self, *args):
+            raise RuntimeError("a bug inside inference")
+
+    url, _, shutdown = _serve_in_thread(BrokenRunner(load_policy_runner(checkpoint)), checkpoint)
+    try:
+        with PolicyClient(url) as client:
+            client.reset(execute_steps=4)
+            obs = _observation()
+            rgb = {c: obs[wire.IMAGE_KEY.format(camera=c)] for c in ("left", "right")}
+            masks = {c: obs[wire.MASK_KEY.format(camera=c)] for c in ("left", "right")}
+            with pytest.raises(ServerError, match="a bug inside inference"):
+                client.infer(rgb, _state(obs), masks)
+            with pytest.raises(ConnectionLost):  # closed with 1011: the session cannot serve again
+                client.infer(rgb, _state(obs), masks)
+        with PolicyClient(url):  # and the server takes the next robot
+            pass
+    finally:
+        shutdown()
+
+
+def test_deploy_never_mixes_two_policies_in_one_folder(tmp_path, served):
+    from lego_min.deploy.loop import POLICY_FILE, _check_same_policy, _check_writable
+    from lego_min.errors import UserError
+
+    url, server = served
+    assert server.metadata["weights"] and len(server.metadata["weights"]) == 64  # the server says which weights it runs
+    (tmp_path / "episodes").mkdir()
+    _check_same_policy(tmp_path, server.metadata)  # first use: recorded
+    assert json.loads((tmp_path / POLICY_FILE).read_text())["weights"] == server.metadata["weights"]
+    _check_same_policy(tmp_path, server.metadata)  # the same policy resumes
+    with pytest.raises(UserError, match="holds episodes of another policy"):
+        _check_same_policy(tmp_path, {**server.metadata, "weights": "0" * 64, "checkpoint": "other"})
+    older = tmp_path / "older"
+    (older / "episodes").mkdir(parents=True)
+    (older / "episodes.jsonl").write_text("")
+    with pytest.raises(UserError, match="no policy.json"):
+        _check_same_policy(older, server.metadata)
+    (tmp_path / "blocked").write_text("a file where the episodes folder should be")
+    with pytest.raises(UserError, match="cannot write episodes into"):
+        _check_writable(tmp_path / "blocked")
 
 
 def test_serve_refuses_bad_options_before_loading(tmp_path):
@@ -439,7 +546,7 @@ def test_serve_and_deploy_agree_with_eval(checkpoint, tmp_path):
             seen.append(line)
             if "started" in line:
                 break
-        time.sleep(3)
+        time.sleep(1)  # the episode runs in real time for 20 s: one second in, it is mid-episode
         interrupted.send_signal(signal.SIGINT)
         output = "".join(seen) + interrupted.communicate(timeout=120)[0]
         assert interrupted.returncode == 0, output
@@ -461,7 +568,8 @@ def test_serve_and_deploy_agree_with_eval(checkpoint, tmp_path):
         assert f["traj_0/rgb/left"].shape == (12, SIZE, SIZE, 3) and f["traj_0/action"].shape == (12, 8)
     stopped = [json.loads(line) for line in (tmp_path / "stopped" / "episodes.jsonl").read_text().splitlines()]
     assert stopped[0]["interrupted"] and stopped[0]["safety_events"][-1]["limit"] == "stop"
-    assert json.loads((tmp_path / "stopped" / "deploy_info.json").read_text())["aggregated"]["n_episodes"] == 1
+    stopped_info = json.loads((tmp_path / "stopped" / "deploy_info.json").read_text())["aggregated"]
+    assert (stopped_info["n_episodes"], stopped_info["n_interrupted"]) == (0, 1)  # kept out of the success rate
 
 
 @pytest.mark.sim
@@ -503,3 +611,73 @@ def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(ch
     finally:
         robot.close()
         shutdown()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_a_server_that_dies_mid_episode_leaves_the_robot_held_and_the_episode_recorded(checkpoint, tmp_path, capsys):
+    """The server goes away after a few answers: the robot holds, the episode is recorded as interrupted (never
+    scored), deploy_info.json is written, the command says what to do; the rerun runs that episode again."""
+    from lego_min.cli import main
+    from lego_min.policy.runner import load_policy_runner
+
+    class DyingRunner:
+        """The real runner whose server is stopped from inside its fourth inference: a crash mid-episode."""
+
+        def __init__(self, runner):
+            self._runner, self.calls, self.shutdown = runner, 0, None
+
+        def __getattr__(self, name):
+            return getattr(self._runner, name)
+
+        def act_features(self, *args):
+            self.calls += 1
+            if self.calls == 4:
+                threading.Thread(target=self.shutdown, daemon=True).start()
+                time.sleep(2)  # the reply never leaves: the server closes the connection first
+            return self._runner.act_features(*args)
+
+    runner = DyingRunner(load_policy_runner(checkpoint))
+    url, _, shutdown = _serve_in_thread(runner, checkpoint)
+    runner.shutdown = shutdown
+    out = tmp_path / "deploy"
+    common = ["--objects", "061_foam_brick", "--episodes-per-object", "1", "--max-steps", "12", "--execute-steps", "4"]
+    code = main(["deploy", "--server", url, *common, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "recorded as interrupted" in err and "Traceback" not in err, err
+    record = json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
+    assert record["interrupted"] and record["steps"] == 3 and record["safety_events"][-1]["limit"] == "server"
+    info = json.loads((out / "deploy_info.json").read_text())
+    assert info["aggregated"]["n_episodes"] == 0 and info["interrupted"][0]["episode_ix"] == 0
+    # the rerun against a live server runs the interrupted episode again and scores it
+    url, _, shutdown = _serve_in_thread(load_policy_runner(checkpoint), checkpoint)
+    try:
+        assert main(["deploy", "--server", url, *common, "--out", str(out)]) == 0
+    finally:
+        shutdown()
+    info = json.loads((out / "deploy_info.json").read_text())
+    assert info["aggregated"]["n_episodes"] == 1 and info["interrupted"] == []
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_arm_returns_to_rest_through_the_safety_layer_between_episodes():
+    from lego_min.deploy.loop import REST_TOLERANCE_RAD, return_to_rest
+    from lego_min.deploy.robot import SimRobot
+    from lego_min.rendering import configure_vulkan
+    from lego_min.sim.env import evaluation_grid
+    from lego_min.sim.panda import REST_ARM_QPOS
+
+    configure_vulkan()
+    robot = SimRobot(SIZE, ("left", "right"), max_steps=400)
+    try:
+        robot.start("061_foam_brick", evaluation_grid(0)[0], seed=0)
+        away = np.asarray(REST_ARM_QPOS) + np.array([0.3, 0.2, -0.2, 0.3, 0.0, -0.2, 0.4])
+        for _ in range(30):  # where an episode might have left it, gripper closed
+            robot.command(np.concatenate([away, [-1.0]]).astype(np.float32))
+        assert np.abs(robot.observe().state[:7] - REST_ARM_QPOS).max() > 0.2
+        steps = return_to_rest(robot, SafetyLayer(SafetyLimits()), robot.control_hz, paced=False)
+        assert 0 < steps < 400 and np.abs(robot.observe().state[:7] - REST_ARM_QPOS).max() < REST_TOLERANCE_RAD
+        assert robot.observe().gripper_opening > 0.07  # open again
+    finally:
+        robot.close()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lego_min.policy import stats
+from helpers import make_tiny_checkpoint
 from lego_min.policy.evaluation import chunk_schedule, episode_plan, stable_seed
 
 
@@ -118,30 +119,41 @@ def test_episode_plan_is_stable_per_object_and_covers_the_grid():
 # ---- closed loop, in the simulator -----------------------------------------------------------------------
 
 
-def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
-    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would."""
-    import torch
-    from safetensors.torch import save_file
-
-    from lego_min.policy import LegoPolicy, Normalizer, policy_config_from_preset, save_checkpoint
-    from lego_min.vision.vit import ViT, ViTConfig
-
-    torch.manual_seed(0)
-    vit = ViT(ViTConfig(image_size=image_size, patch_size=16, width=64, depth=1, heads=1))
-    encoder = root / "encoder.safetensors"
-    save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(encoder))
-    kind = "tokens" if pooling == "attn" else "features"
-    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8)
-    # statistics around the Panda's rest pose, so the untrained policy commands plausible joint targets
-    rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
-    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
-    features = {"encoder_checkpoint": str(encoder), "pooling": pooling, "image_size": image_size, "cameras": ["left", "right"]}
-    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states), {"features": features})
-
-
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     return make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_robustness_options_reach_the_scene_and_the_masks(tiny_checkpoint, tmp_path, capsys):
+    """The paper's robustness tests: dimmer light, distractor toys, masks from a box perturbed to an IoU."""
+    from lego_min.cli import main
+    from lego_min.policy.evaluation import run as evaluation_run
+    from lego_min.vision.masks import NoisyBoxMask
+
+    out = tmp_path / "robust"
+    argv = ["eval", "--checkpoint", str(tiny_checkpoint), "--objects", "061_foam_brick", "--episodes-per-object", "1",
+            "--max-steps", "3", "--execute-steps", "2", "--record-per-object", "0", "--out", str(out),
+            "--mask-source", "noisy-box:0.6", "--lighting", "0.4", "--distractors", "1"]
+    assert main(argv) == 0
+    stamp = json.loads((out / "eval_config.json").read_text())["fingerprint"]
+    assert (stamp["mask_source"], stamp["lighting"], stamp["distractors"]) == ("noisy-box:0.6", 0.4, 1)
+    # a worker given these options builds that scene and that mask source
+    worker = {"checkpoint": str(tiny_checkpoint), "encoder_checkpoint": None, "toys_path": None, "threads_per_worker": 1,
+              "image_size": None, "max_steps": 3, "mask_source": "noisy-box:0.6", "lighting": 0.4, "distractors": 1}
+    evaluation_run._init_worker(worker)
+    env = evaluation_run._env_for("061_foam_brick")
+    try:
+        scene = env.unwrapped.scene_config
+        assert scene.distractors == 1 and scene.ambient_light == pytest.approx(0.12) and scene.directional_light == pytest.approx(0.4)
+        assert isinstance(evaluation_run._WORKER["masks"], NoisyBoxMask) and evaluation_run._WORKER["masks"].iou == 0.6
+    finally:
+        env.close()
+        evaluation_run._WORKER.clear()
+    assert main([*argv[:-6], "--mask-source", "noisy-box:0.6", "--lighting", "0.7", "--distractors", "1"]) == 2
+    assert "different lighting" in capsys.readouterr().err  # another lighting is another evaluation: not resumed
+    assert main([*argv[:-6], "--mask-source", "sam3"]) == 2
 
 
 @pytest.mark.sim

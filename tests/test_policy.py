@@ -33,7 +33,7 @@ from lego_min.policy import (
     window_indices,
 )
 
-TINY = PolicyConfig(width=32, depth=1, heads=2, history=4, chunk=3, feature_dim=16)
+from helpers import TINY, tiny_train_config  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -47,12 +47,6 @@ def one_thread():
 def losses(out: Path) -> list[float]:
     with open(out / "log.csv") as f:
         return [float(row["loss"]) for row in csv.DictReader(f)]
-
-
-def tiny_train_config(out: Path, **overrides) -> TrainConfig:
-    fields = dict(out=out, steps=30, batch_size=16, num_threads=1, progress=False, policy=TINY)
-    fields.update(overrides)
-    return TrainConfig(**fields)
 
 
 # --- model ---------------------------------------------------------------------------------------------
@@ -295,7 +289,7 @@ def test_runner_pads_history_like_training_windows(tmp_path):
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
     checkpoint = train(tiny_train_config(tmp_path, action_mode="delta"), source=source)
     model, _, normalizer = load_policy(checkpoint)
-    dataset = WindowDataset(source, history=4, chunk=3, action_mode="delta")
+    dataset = WindowDataset(source, history=4, chunk=3, codec="delta")
     dataset.normalizer = normalizer
     runner = PolicyRunner(checkpoint, encoder=torch.nn.Identity())  # features are given, the encoder is unused
     episode = source.load_episode(source.episode_ids[0])

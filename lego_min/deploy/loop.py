@@ -29,8 +29,11 @@ import numpy as np
 from lego_min.errors import UserError
 from lego_min.deploy.safety import SafetyEvent, SafetyLayer, SafetyLimits
 
+REST_STEP_RAD = 0.04  # per control step on the way back to rest: 0.6 rad/s at 15 Hz, slow and predictable
+REST_TOLERANCE_RAD = 0.01
 INFO_FILE = "deploy_info.json"
 EPISODES_FILE = "episodes.jsonl"
+POLICY_FILE = "policy.json"  # which policy the episodes in this folder came from: a rerun must be served the same
 
 
 @dataclass
@@ -41,6 +44,8 @@ class DeployConfig:
     """'sim': the LegoPick scene of chapter 5; 'droid': a Franka through DROID's RobotEnv (on the robot's computer)"""
     server: str = "ws://127.0.0.1:8000"
     """the policy server (`lego-min serve`)"""
+    connect_timeout: float = 5.0
+    """seconds to keep trying to reach the server before giving up (longer if it is still loading its checkpoint)"""
     objects: tuple[str, ...] = ("ycb16",)
     """sim: the objects, as for `lego-min eval` ('ycb16', 'val-toys', ids)"""
     episodes_per_object: int = 16
@@ -63,8 +68,8 @@ class DeployConfig:
     """droid: the serial numbers of the left, right and wrist cameras"""
     toys_path: Path | None = None
     """sim: toys JSON for toy ids"""
-    out: Path = Path("data/deploy")
-    """output folder"""
+    out: Path | None = None
+    """output folder; default <LEGO_DATA or data>/deploy, like every other command's outputs"""
     limits: SafetyLimits = field(default_factory=SafetyLimits)
 
 
@@ -97,16 +102,48 @@ class _StopRequested:
             signal.signal(s, handler)
 
 
+def return_to_rest(robot, safety: SafetyLayer, control_hz: float, paced: bool = True, max_steps: int = 400) -> int:
+    """Move the arm to LegoPick's rest pose -- where every demo started -- slowly in joint space with the gripper
+    open, every command through the safety layer (openpi's DROID loop resets its robot between episodes too).
+    Returns the steps it took; raises if the arm does not get there (something holds it: the operator must look)."""
+    from lego_min.sim.panda import REST_ARM_QPOS
+
+    rest = np.asarray(REST_ARM_QPOS)
+    safety.reset()
+    for step in range(max_steps):
+        state = robot.observe().state
+        if np.abs(state[:7] - rest).max() < REST_TOLERANCE_RAD:
+            return step
+        toward = state[:7] + np.clip(rest - state[:7], -REST_STEP_RAD, REST_STEP_RAD)
+        command, _ = safety.filter(np.concatenate([toward, [1.0]]), state, step)
+        robot.command(command)
+        if paced:
+            time.sleep(1.0 / control_hz)
+    raise UserError(f"the arm did not reach the rest pose within {max_steps} steps (joints {np.round(state[:7], 3)}): "
+                    "check that nothing blocks it, then run again")
+
+
 def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfig, cameras, segmenter=None,
                          stop: _StopRequested | None = None) -> tuple[dict, dict]:
-    """One episode through the server. Returns (the episode's record, its observations for the h5 file)."""
-    from lego_min.deploy.client import LateReply
+    """One episode through the server. Returns (the episode's record, its observations for the h5 file, or None
+    when the server could not even start the episode).
+
+    When the server goes away or fails mid-episode, the robot is held where it is and the episode ends as
+    interrupted (`"interrupted": true` with the reason): it is kept out of the success rate and runs again on
+    the next `lego-min deploy` with the same --out."""
+    from lego_min.deploy.client import ConnectionLost, LateReply, ServerError
 
     limits = config.limits
     period = 1.0 / (config.control_hz or robot.control_hz)
     paced = config.robot != "sim" or config.realtime
     safety.reset()
-    client.reset(execute_steps=config.execute_steps)
+    try:
+        client.reset(execute_steps=config.execute_steps)
+    except (ConnectionLost, ServerError) as error:
+        robot.command(safety.hold(robot.observe().state))
+        event = SafetyEvent(0, "server", f"{error}; holding")
+        return {"success": False, "steps": 0, "interrupted": True, "interruption": str(error), "latency_ms": {},
+                "safety_events": [event.to_dict()]}, None
     events: list[SafetyEvent] = []
     frames = {"rgb": {c: [] for c in cameras}, "mask": {c: [] for c in cameras}, "state": [], "action": []}
     latencies, ended, step = [], None, 0
@@ -129,6 +166,11 @@ def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfi
             except LateReply as late:
                 command = safety.hold(state)
                 events.append(SafetyEvent(step, "watchdog", f"{late}; holding"))
+            except (ConnectionLost, ServerError) as error:  # no more answers will come: hold and end the episode
+                robot.command(safety.hold(state))
+                events.append(SafetyEvent(step, "server", f"{error}; holding"))
+                ended = {"success": False, "steps": step, "interrupted": True, "interruption": str(error)}
+                break
         robot.command(command)
         for c in cameras:
             frames["rgb"][c].append(observation.images[c])
@@ -149,6 +191,8 @@ def run_deployed_episode(robot, client, safety: SafetyLayer, config: DeployConfi
     if ended is None:
         ended = {"success": False, "steps": step + 1}
     record = {**ended, "latency_ms": _percentiles(latencies), "safety_events": [e.to_dict() for e in events]}
+    if not frames["state"]:
+        return record, None
     data = {"rgb": {c: np.stack(v) for c, v in frames["rgb"].items()}, "mask": {c: np.stack(v) for c, v in frames["mask"].items()},
             "state": np.stack(frames["state"]).astype(np.float32), "action": np.stack(frames["action"]).astype(np.float32)}
     return record, data
@@ -169,8 +213,17 @@ def _read_done(path: Path) -> dict[int, dict]:
                 record = json.loads(line)
             except json.JSONDecodeError:  # a line cut by a kill: that episode runs again
                 continue
+            if record.get("interrupted"):  # stopped by Ctrl-C or a lost server: never scored, it runs again
+                done.pop(record["episode_ix"], None)
+                continue
             done[record["episode_ix"]] = record
     return done
+
+
+def output_folder(config: DeployConfig) -> Path:
+    from lego_min.paths import data_dir
+
+    return Path(config.out).expanduser() if config.out is not None else data_dir() / "deploy"
 
 
 def deploy(config: DeployConfig) -> dict:
@@ -188,16 +241,25 @@ def deploy(config: DeployConfig) -> dict:
         from lego_min.vision.masks import mask_source_from_name
 
         segmenter = mask_source_from_name(config.masks)  # an unknown colour fails here, before anything starts
-    out = Path(config.out)
+    if config.connect_timeout < 0:
+        raise UserError(f"--connect-timeout must be >= 0 seconds, got {config.connect_timeout}")
+    out = output_folder(config)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     plan = _plan(config)
+    # connect before the stop handler: Ctrl-C or SIGTERM while waiting for a server just ends the command
+    client = PolicyClient(config.server, connect_timeout=config.connect_timeout)
+    meta = client.metadata
+    if config.masks == "server" and meta.get("masks") != "server":
+        client.close()
+        raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
+                         "color:<colour> or deploy with --masks gt / color:<colour>")
+    try:
+        _check_same_policy(out, meta)
+        _check_writable(out / "episodes")
+    except Exception:
+        client.close()
+        raise
     with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
-        client = PolicyClient(config.server)
-        meta = client.metadata
-        if config.masks == "server" and meta.get("masks") != "server":
-            client.close()
-            raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
-                             "color:<colour> or deploy with --masks gt / color:<colour>")
         robot = _make_robot(config, meta)
         try:
             info = _run_plan(config, plan, client, robot, meta, stop, out, segmenter)
@@ -205,7 +267,37 @@ def deploy(config: DeployConfig) -> dict:
             robot.close()
             client.close()
     (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+    if info.get("server_lost"):
+        raise UserError(f"{info['server_lost']}. The robot was held and the episode is recorded as interrupted in "
+                        f"{out / EPISODES_FILE}; start the server again and rerun with the same --out to continue")
     return info
+
+
+def _check_same_policy(out: Path, meta: dict) -> None:
+    """A folder's episodes come from one policy: refuse to resume them with another (record it on first use)."""
+    policy = {"checkpoint": meta.get("checkpoint"), "weights": meta.get("weights")}
+    path = out / POLICY_FILE
+    if path.exists():
+        recorded = json.loads(path.read_text())
+        if recorded.get("weights") != policy["weights"]:
+            raise UserError(f"{out} holds episodes of another policy ({recorded.get('checkpoint')}, weights "
+                            f"{str(recorded.get('weights'))[:12]}) than the server's ({policy['checkpoint']}, weights "
+                            f"{str(policy['weights'])[:12]}): pass another --out, or serve that policy again")
+    elif any((out / "episodes").glob("*.h5")) or (out / EPISODES_FILE).exists():
+        raise UserError(f"{out} holds episodes but no {POLICY_FILE} saying which policy ran them: pass another --out")
+    else:
+        path.write_text(json.dumps(policy, indent=2))
+
+
+def _check_writable(folder: Path) -> None:
+    """Before the robot moves: an episode that cannot be written would be lost after it ran."""
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check-"):
+            pass
+    except OSError as error:
+        raise UserError(f"cannot write episodes into {folder} ({error.strerror or error}): pass an --out you can write") from None
 
 
 def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict, stop: _StopRequested, out: Path,
@@ -216,6 +308,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
     episodes_path = out / EPISODES_FILE
     done = _read_done(episodes_path)
     safety = SafetyLayer(config.limits)
+    server_lost = None
     t0 = time.perf_counter()
     with episodes_path.open("a") as sink:
         for task in plan:
@@ -228,17 +321,22 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
 
                 robot.start(task["object_id"], evaluation_grid(task["grid_seed"])[task["placement"]], task["seed"],
                             config.toys_path)
-            else:
+            else:  # the real arm: back to where the demos started, then the operator places the object
+                return_to_rest(robot, safety, config.control_hz or robot.control_hz)
                 input(f"episode {task['episode_ix']}: place the object, then press Enter ")
             print(f"  episode {task['episode_ix']:4d} started", flush=True)
             record, data = run_deployed_episode(robot, client, safety, config, cameras, segmenter, stop)
             if config.robot == "droid" and not record.get("interrupted"):
                 record["success"] = input("did it grasp and lift the object? [y/N] ").strip().lower() == "y"
-            write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
+            if data is not None:
+                write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
             record = {**task, **record}
             sink.write(json.dumps(record) + "\n")
             sink.flush()
             done[task["episode_ix"]] = record
+            if "interruption" in record:  # the server went away: the next episode cannot start either
+                server_lost = f"episode {task['episode_ix']} stopped at step {record['steps']}: {record['interruption']}"
+                break
             fired = sorted({e["limit"] for e in record["safety_events"]})
             print(f"  episode {task['episode_ix']:4d} {task.get('object_id', 'robot'):<24} "
                   f"{'success' if record['success'] else 'fail   '} in {record['steps']:3d} steps, "
@@ -248,7 +346,10 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
                 print("stopped: the robot holds; rerun with the same --out to continue", flush=True)
                 break
     episodes = [done[t["episode_ix"]] for t in plan if t["episode_ix"] in done]
-    return _info(episodes, config, meta, time.perf_counter() - t0)
+    info = _info(episodes, config, meta, time.perf_counter() - t0)
+    if server_lost:
+        info["server_lost"] = server_lost
+    return info
 
 
 def _plan(config: DeployConfig) -> list[dict]:
@@ -272,6 +373,8 @@ def _make_robot(config: DeployConfig, meta: dict):
 def _info(episodes: list[dict], config: DeployConfig, meta: dict, seconds: float) -> dict:
     from lego_min.policy.stats import wilson_interval
 
+    interrupted = [e for e in episodes if e.get("interrupted")]
+    episodes = [e for e in episodes if not e.get("interrupted")]  # an interrupted trial is never scored
     n, wins = len(episodes), sum(bool(e["success"]) for e in episodes)
     low, high = wilson_interval(wins, n) if n else (0.0, 0.0)
     medians = [e["latency_ms"]["median"] for e in episodes if e.get("latency_ms")]
@@ -283,13 +386,14 @@ def _info(episodes: list[dict], config: DeployConfig, meta: dict, seconds: float
     return {
         "robot": config.robot, "server": config.server, "checkpoint": meta.get("checkpoint"),
         "aggregated": {"n_episodes": n, "n_success": wins, "pc_success": 100.0 * wins / n if n else 0.0,
-                       "ci_low": 100 * low, "ci_high": 100 * high},
+                       "ci_low": 100 * low, "ci_high": 100 * high, "n_interrupted": len(interrupted)},
         "latency_ms": {"median_of_episode_medians": float(np.median(medians)) if medians else None,
                        "max_episode_p99": float(np.max(p99s)) if p99s else None,
                        "budget_15hz": round(1000 / 15, 1)},
         "safety_events": limits_fired,
         "per_episode": [{k: e[k] for k in ("episode_ix", "object_id", "placement", "seed", "success", "steps") if k in e}
                         for e in episodes],
+        "interrupted": [{k: e[k] for k in ("episode_ix", "object_id", "steps", "interruption") if k in e} for e in interrupted],
         "config": json.loads(json.dumps(asdict(config), default=str)),
         "seconds": round(seconds, 1),
     }
@@ -305,5 +409,5 @@ def run_deploy(argv: list[str], prog: str) -> int:
     info = deploy(config)
     agg = info["aggregated"]
     print(f"{agg['n_success']}/{agg['n_episodes']} succeeded ({agg['pc_success']:.1f} %); "
-          f"latency median {info['latency_ms']['median_of_episode_medians']} ms; wrote {Path(config.out) / INFO_FILE}")
+          f"latency median {info['latency_ms']['median_of_episode_medians']} ms; wrote {output_folder(config) / INFO_FILE}")
     return 0

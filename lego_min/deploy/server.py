@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lego_min.errors import UserError
 from lego_min.deploy import wire
+from lego_min.errors import UserError
+from lego_min.paths import SHIPPED_POLICY
 
 logger = logging.getLogger("lego_min.serve")
 
@@ -34,8 +35,8 @@ ACTION_UNITS = "7 arm joint targets (rad, absolute) + gripper command (+1 open, 
 class ServeConfig:
     """Options of `lego-min serve`."""
 
-    checkpoint: Path
-    """policy checkpoint folder (config.json, model.safetensors, normalization.json)"""
+    checkpoint: Path = SHIPPED_POLICY
+    """policy checkpoint folder (config.json, model.safetensors, normalization.json); default: the shipped course policy"""
     encoder_checkpoint: Path | None = None
     """override the encoder checkpoint recorded in the policy's config.json"""
     host: str = "127.0.0.1"
@@ -83,10 +84,12 @@ class PolicySession:
             mask = {camera: (mask or {}).get(camera, None) for camera in self.spec.cameras}
             mask = {camera: m if m is not None else self.segmenter(rgb[camera]) for camera, m in mask.items()}
         t0 = time.perf_counter()
-        prediction = self.runner.act_features(self.runner.encode(rgb, mask), state)
+        features = self.runner.encode(rgb, mask)  # every frame: the history must be consecutive, as in training
+        if self.step % self.execute_steps == 0 or self.chunk is None:  # a new chunk starts: predict only now
+            self.chunk, self.chunk_step = self.runner.act_features(features, state), self.step
+        else:
+            self.runner.observe_features(features, state)
         infer_ms = 1000 * (time.perf_counter() - t0)
-        if self.step % self.execute_steps == 0 or self.chunk is None:
-            self.chunk, self.chunk_step = prediction, self.step
         action = self.chunk[self.step - self.chunk_step]
         reply = {"actions": self.chunk, "action": action, "step": self.step, "chunk_step": self.chunk_step,
                  "episode": self.episode,
@@ -101,10 +104,12 @@ def _image_size(runner) -> int:
 
 def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> dict:
     """What a client learns on connect: enough to build observations and read actions without our code."""
+    from lego_min.policy.checkpoint import weights_digest
+
     cameras = list(runner.cameras)
     size = _image_size(runner)
     return {
-        "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint),
+        "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint), "weights": weights_digest(Path(checkpoint)),
         "pooling": runner.config.get("features", {}).get("pooling"),
         "cameras": cameras, "image_size": size,
         "history": runner.policy_config.history, "chunk": runner.policy_config.chunk, "execute_steps": execute_steps,
@@ -134,21 +139,18 @@ class PolicyServer:
         self.execute_steps = execute_steps
         self.segmenter = segmenter
         self.metadata = server_metadata(runner, checkpoint, execute_steps, segmenter)
-        self._busy = False
+        self._one_robot = asyncio.Lock()  # held by the connected robot's handler
         self.port: int | None = None
 
     async def handle(self, websocket) -> None:
         import websockets
 
-        for _ in range(20):  # a robot that just hung up may still be closing: give it a second
-            if not self._busy:
-                break
-            await asyncio.sleep(0.05)
-        if self._busy:
+        try:  # a robot that just hung up may still be closing: give it a second
+            await asyncio.wait_for(self._one_robot.acquire(), timeout=1.0)
+        except TimeoutError:
             await websocket.send("error: the server is busy with another robot; one connection at a time")
             await websocket.close()
             return
-        self._busy = True
         session = PolicySession(self.runner, self.execute_steps, self.segmenter)
         logger.info("robot connected from %s", websocket.remote_address)
         try:
@@ -165,16 +167,18 @@ class PolicyServer:
                 except wire.WireError as error:
                     await websocket.send(f"error: {error}")
                     continue
-                except Exception:  # a bug, not bad input: say so with the traceback, and keep serving
+                except Exception:  # a bug, not bad input: say so with the traceback, then close as openpi does
+                    # (1011): the session's image and state histories may be out of step and must not serve again
                     logger.exception("inference failed")
                     await websocket.send(f"internal error (a bug in lego-min, please report it):\n{traceback.format_exc()}")
-                    continue
+                    await websocket.close(code=1011, reason="internal error")
+                    return
                 reply.setdefault("server_timing", {})["total_ms"] = 1000 * (time.perf_counter() - t0)
                 await websocket.send(wire.packb(reply))
         except websockets.ConnectionClosed:
             pass
         finally:
-            self._busy = False
+            self._one_robot.release()
             logger.info("robot disconnected")
 
     async def serve(self, host: str, port: int, ready: asyncio.Event | None = None, stop: asyncio.Event | None = None):
@@ -235,7 +239,15 @@ def run_serve(argv: list[str], prog: str) -> int:
     async def main():
         ready = asyncio.Event()
         task = asyncio.create_task(server.serve(config.host, config.port, ready))
-        await ready.wait()
+        waiting = asyncio.create_task(ready.wait())
+        await asyncio.wait({task, waiting}, return_when=asyncio.FIRST_COMPLETED)
+        if task.done():  # the server stopped before it was ready: most often the port is taken
+            waiting.cancel()
+            try:
+                task.result()
+            except OSError as error:
+                raise UserError(f"cannot listen on {config.host}:{config.port} ({error.strerror or error}): another "
+                                "program (an earlier `lego-min serve`?) holds the port; stop it or pass --port N") from None
         # one line a script can wait for: the address to connect to
         print(f"serving {config.checkpoint} on ws://{config.host}:{server.port} (health: http://{config.host}:{server.port}/healthz)",
               flush=True)

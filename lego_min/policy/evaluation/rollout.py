@@ -10,16 +10,7 @@ import numpy as np
 
 from lego_min.errors import UserError
 from lego_min.policy.evaluation.protocol import chunk_schedule, executed_action
-
-
-def to_bool(value) -> bool:
-    """A flag from the env (a tensor, an array or a plain value; the first env of a batch)."""
-    return bool(np.asarray(value.cpu() if hasattr(value, "cpu") else value).reshape(-1)[0])
-
-
-def to_float(value) -> float:
-    """A number from the env (a tensor, an array or a plain value; the first env of a batch)."""
-    return float(np.asarray(value.cpu() if hasattr(value, "cpu") else value, dtype=float).reshape(-1)[0])
+from lego_min.sim.observation import to_bool, to_float  # numpy only: the env's flags and numbers as Python values
 
 
 def placement_dict(placement) -> dict:
@@ -31,15 +22,17 @@ def placement_dict(placement) -> dict:
 
 def run_episode(
     env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
-    binarize_gripper: bool = False, on_chunk=None,
+    binarize_gripper: bool = False, on_chunk=None, mask_source=None,
 ) -> dict:
     """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
     The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
     returns is used only at the replanning steps of `chunk_schedule`. `on_chunk(t, chunk)`, if given, is
-    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones).
+    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones). `mask_source`
+    (lego_min.vision.masks) makes the target's mask from the image and the simulator's mask (default: the
+    simulator's mask itself).
     """
-    from lego_min.sim.observe import observe  # the package attribute `observe` can be the submodule
+    from lego_min.sim.observation import observe
 
     cameras = runner.cameras
     t0 = time.perf_counter()
@@ -55,16 +48,20 @@ def run_episode(
         observation = observe(env, obs)  # the images rendered by the last reset/step
         rgb = {cam: observation.rgb[cam] for cam in cameras}
         mask = {cam: observation.mask[cam] for cam in cameras}
+        if mask_source is not None:  # e.g. the ground-truth box perturbed to an IoU: the paper's mask-noise test
+            mask = {cam: mask_source(rgb[cam], gt_mask=mask[cam], frame_key=seed * 1000 + t * 8 + i)
+                    for i, cam in enumerate(cameras)}
         features = runner.encode(rgb, mask)
         t1 = time.perf_counter()
-        prediction = runner.act_features(features, observation.state)
         _, action_ix = chunk_schedule(t, execute_steps)
-        if action_ix == 0:
-            chunk = np.asarray(prediction)
+        if action_ix == 0:  # a new chunk starts: predict; in between the runner only extends its history
+            chunk = np.asarray(runner.act_features(features, observation.state))
             if execute_steps > len(chunk):
                 raise UserError(f"execute_steps={execute_steps} is longer than the policy's chunk K={len(chunk)}")
             if on_chunk is not None:
                 on_chunk(t, chunk)
+        else:
+            runner.observe_features(features, observation.state)
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
@@ -107,9 +104,9 @@ class GraspTrace:
         self.min_distance, self.max_lift, self.close_offset, self.close_step = math.inf, 0.0, None, None
 
     def _positions(self) -> tuple[np.ndarray, np.ndarray]:
-        from lego_min.sim.observe import _numpy  # first env of a batched tensor, as numpy
+        from lego_min.sim.observation import first_env_numpy  # first env of a batched tensor, as numpy
 
-        return _numpy(self._tcp.pose.p).astype(np.float64), _numpy(self._object_com()).astype(np.float64)
+        return first_env_numpy(self._tcp.pose.p).astype(np.float64), first_env_numpy(self._object_com()).astype(np.float64)
 
     def after_step(self, action: np.ndarray, step: int) -> None:
         """Record the poses after control step `step` (1-based), which executed `action`."""

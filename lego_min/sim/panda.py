@@ -1,8 +1,9 @@
-"""Kinematics of the Franka Panda in plain numpy: joint angles <-> the TCP in the robot's base frame.
+"""The Franka Panda in plain numpy: its rest pose, its finger opening, and its kinematics (joint angles <-> the
+TCP in the robot's base frame). The one definition the simulator, the policy and the robot side all read.
 
 The safety layer checks every command's TCP against a workspace box *before* it is sent, on a robot
 computer that has neither the simulator nor a planner; a policy that predicts TCP poses instead of joint
-angles (`lego_min.policy.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters
+angles (`lego_min.experiments.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters
 are Franka's published modified Denavit-Hartenberg table (Craig's convention: each link is RotX(alpha) TransX(a) RotZ(theta) TransZ(d)),
 then the flange, the hand (turned -45 deg about z) and the TCP between the fingertips, 10.34 cm past the
 flange (ManiSkill's `panda_hand_tcp`).
@@ -12,7 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from lego_min.errors import UserError
+
+# LegoPick's rest pose, where every demo and trial starts: PickSingleYCB's, the hand pointing down 0.32 m above
+# the workspace (fingertips ~0.30 m) so that it clears tall objects (the chips can stands 0.25 m), gripper open.
+# The jaw opens to 8 cm (each finger 0 .. 4 cm): the range of the policy's state[7].
+REST_ARM_QPOS = (0.0, 0.0, 0.0, -np.pi * 2 / 3, 0.0, np.pi * 2 / 3, np.pi / 4)
+PANDA_MAX_OPENING = 0.08  # m
+REST_QPOS = np.array([*REST_ARM_QPOS, PANDA_MAX_OPENING / 2, PANDA_MAX_OPENING / 2])  # the two finger joints open
 
 # (a, d, alpha) per joint, metres and radians (Franka Control Interface documentation)
 PANDA_DH = (
@@ -53,7 +60,7 @@ def panda_tcp_pose(joints) -> np.ndarray:
     """4x4 pose of the TCP in the base frame for 7 joint angles (rad)."""
     joints = np.asarray(joints, dtype=float).reshape(-1)
     if joints.shape != (7,):
-        raise UserError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
+        raise ValueError(f"the Panda has 7 arm joints, got {joints.shape[0]} values")
     pose = np.eye(4)
     for (a, d, alpha), theta in zip(PANDA_DH, joints):
         pose = pose @ _link(a, d, alpha, theta)
@@ -73,7 +80,7 @@ def panda_tcp_poses(joints) -> np.ndarray:
     """(N, 4, 4) TCP poses for (N, 7) joint angles: panda_tcp_pose for a whole batch at once."""
     joints = np.asarray(joints, dtype=float)
     if joints.ndim != 2 or joints.shape[1] != 7:
-        raise UserError(f"expected (N, 7) joint angles, got {joints.shape}")
+        raise ValueError(f"expected (N, 7) joint angles, got {joints.shape}")
     pose = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
     for (a, d, alpha), theta in zip(PANDA_DH, joints.T):
         pose = pose @ _links(a, d, alpha, theta)
