@@ -511,3 +511,19 @@ def test_all_poolings_at_once_equal_one_at_a_time_with_two_vit_passes(tmp_path, 
             np.testing.assert_array_equal(a["visible"], b["visible"])
     tokens = together["attn"].load_episode("0")["tokens"].astype(np.float32)
     np.testing.assert_allclose(together["cls"].load_episode("0")["features"], tokens[:, :, 0], atol=2e-2)
+
+
+def test_training_refuses_a_feature_cache_cut_short(tmp_path, encoder_dir):
+    """A `lego-min features` run killed half-way leaves a cache of fewer episodes than its dataset: training on it
+    used to go on without a word."""
+    from lego_min.errors import UserError
+    from lego_min.policy import TrainConfig, train
+
+    demos = write_demo_folder(tmp_path / "demos")
+    cache = build_feature_cache(demos, encoder_dir, "detpool")
+    assert cache.missing_episodes() == []
+    index = json.loads((demos / "index.json").read_text())
+    (demos / "index.json").write_text(json.dumps(index + [{**index[0], "episode_id": 7}]))  # one the cache lacks
+    assert cache.missing_episodes() == ["7"]
+    with pytest.raises(UserError, match="holds 2 of its dataset's 3 episodes"):
+        train(TrainConfig(features=cache.path, out=tmp_path / "policy", steps=1, progress=False))

@@ -354,6 +354,11 @@ def _check_numbers(config: TrainConfig) -> None:
 def _open_source(path: Path, config: TrainConfig) -> FeatureSource:
     """A feature cache, or for the oracle the same episodes with the object's true state as their input."""
     source = open_feature_cache(path)
+    missing = source.missing_episodes()
+    if missing:
+        raise UserError(f"the feature cache {path} holds {len(source)} of its dataset's {len(source) + len(missing)} episodes "
+                        f"(missing e.g. {missing[:3]}): a `lego-min features` run was cut short. Run it again (it adds the "
+                        "missing episodes), then train")
     if config.oracle:
         from lego_min.policy.oracle import OracleFeatures
 

@@ -106,6 +106,15 @@ class FeatureCache:
     def __contains__(self, episode_id) -> bool:
         return str(episode_id) in self.episode_ids
 
+    def missing_episodes(self) -> list[str]:
+        """The episodes of the cache's demo dataset (its index.json, two folders up) that the cache lacks: a build
+        cut short by a kill leaves them out, and training on the rest would go on without a word."""
+        index = self.path.parent.parent / "index.json"
+        if not index.exists():
+            return []
+        have = set(self.episode_ids)
+        return [str(r["episode_id"]) for r in json.loads(index.read_text()) if str(r["episode_id"]) not in have]
+
     def __len__(self) -> int:
         return len(self.episode_ids)
 
