@@ -590,9 +590,9 @@ def test_watchdog_holds_the_robot_when_answers_are_late_or_observations_stale(ch
         def __getattr__(self, name):
             return getattr(self._runner, name)
 
-        def act_features(self, *args):
+        def encode(self, *args):  # every step encodes (a chunk is predicted only every few)
             time.sleep(0.05)
-            return self._runner.act_features(*args)
+            return self._runner.encode(*args)
 
     from lego_min.policy.runner import load_policy_runner
 
@@ -622,7 +622,7 @@ def test_a_server_that_dies_mid_episode_leaves_the_robot_held_and_the_episode_re
     from lego_min.policy.runner import load_policy_runner
 
     class DyingRunner:
-        """The real runner whose server is stopped from inside its fourth inference: a crash mid-episode."""
+        """The real runner whose server is stopped from inside its fourth step: a crash mid-episode."""
 
         def __init__(self, runner):
             self._runner, self.calls, self.shutdown = runner, 0, None
@@ -630,12 +630,12 @@ def test_a_server_that_dies_mid_episode_leaves_the_robot_held_and_the_episode_re
         def __getattr__(self, name):
             return getattr(self._runner, name)
 
-        def act_features(self, *args):
+        def encode(self, *args):
             self.calls += 1
             if self.calls == 4:
                 threading.Thread(target=self.shutdown, daemon=True).start()
                 time.sleep(2)  # the reply never leaves: the server closes the connection first
-            return self._runner.act_features(*args)
+            return self._runner.encode(*args)
 
     runner = DyingRunner(load_policy_runner(checkpoint))
     url, _, shutdown = _serve_in_thread(runner, checkpoint)
