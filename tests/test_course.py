@@ -87,9 +87,15 @@ def test_chapters_are_in_sync_with_solutions():
     assert not orphans, f"chapters without a solution: {sorted(orphans)}"
 
 
-def test_student_chapters_import_without_running_their_main_cells():
+def test_student_chapters_import_without_running_their_main_cells(capsys):
+    import inspect
+
     for source in solution_files():
-        load_chapter(int(source.name[:2]), "chapters")
+        module = load_chapter(int(source.name[:2]), "chapters")
+        own = [f for f in vars(module).values() if inspect.isfunction(f) and f.__module__ == module.__name__]
+        assert own, f"{source.name}: no functions of its own (the exercises) after import"
+        assert module.__name__ != "__main__"
+    assert capsys.readouterr().out == ""  # a main cell prints its results: none ran
 
 
 @pytest.fixture(scope="module")
