@@ -166,6 +166,9 @@ class DemoReplayRunner:
     def encode(self, rgb, mask):
         return None
 
+    def observe_features(self, features, state):  # a step between replans: the history moves on
+        self.t += 1
+
     def act_features(self, features, state):
         window = self.actions[self.t : self.t + self.chunk]
         window = np.concatenate([window, np.repeat(window[-1:], self.chunk - len(window), axis=0)])
