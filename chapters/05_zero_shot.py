@@ -399,9 +399,17 @@ if __name__ == "__main__":
 # training and evaluation; now weighted by the footprint's elongation). What the check also showed is *how* a
 # cloned policy misses: it closes the gripper early in every one of the 14 demos, by a median 3 steps. The
 # demos descend the last 8 cm in about 9 control steps, up to 1.5 cm a step, so 3 steps early can put the
-# fingers 3 cm high, on the object instead of beside it: the height at which the course policies close. A
-# demo that descends slowly and waits before closing turns that timing error into millimetres
-# (`lego-min collect --descent-steps 24 --grasp-settle-steps 8`); the README says what it did at course scale.
+# fingers 3 cm high, on the object instead of beside it: the height at which the course policies close.
+#
+# *Slow-descent demos* test that reading: the same toys and seeds, the last move to the grasp stretched to 24
+# control steps and 8 steps of waiting before the close (`lego-min pipeline --descent-steps 24
+# --grasp-settle-steps 8`), so closing a few steps early closes on a hand that has stopped at the grasp. The
+# oracle gained on both validation sets (toys 19/48 against 12/48, everyday objects 12/24 against 10/24); DetPool
+# split (toys 12/48 against 14/48, everyday objects 11/24 against 6/24; one encoder for both). And the closing
+# height did not move: every one of these policies closes a median 2.7-3.2 cm above the centre of mass, slow
+# demos or not, where the demos close 0.8 cm above it. So the miss is where the hand stops, not when it closes:
+# the policy's targets end the descent about 3 cm short. For DetPool the two validation sets disagree, so the
+# course profile keeps the planner's timing (`results/README.md`, "issue 20"); the slow demos stay an option.
 
 # %% [markdown]
 # ## What to take away
