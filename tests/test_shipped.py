@@ -33,10 +33,13 @@ def test_the_shipped_policy_grasps_a_quickstart_trial(tmp_path):
     from lego_min.quickstart import QuickstartConfig, run_quickstart
 
     recorded = json.loads((SHIPPED_POLICY / "quickstart_eval_info.json").read_text())["per_episode"]
+    first_ix = {}
+    for episode in recorded:  # an object's trials are consecutive episodes, its first trial the lowest index
+        first_ix[episode["object_id"]] = min(first_ix.get(episode["object_id"], episode["episode_ix"]), episode["episode_ix"])
     first_success = {}
     for episode in recorded:
         if episode["success"]:
-            first_success.setdefault(episode["object_id"], episode.get("trial", 0))
+            first_success.setdefault(episode["object_id"], episode["episode_ix"] - first_ix[episode["object_id"]])
     assert first_success, "the shipped policy's own quickstart grasped nothing"
     chosen = sorted(first_success.items(), key=lambda item: item[1])[:3]
     grasped = 0
