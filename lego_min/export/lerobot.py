@@ -23,13 +23,13 @@ half dataset that a loader would take for a whole one; rerunning starts it again
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from lego_min.errors import UserError
+from lego_min.staging import publish, start_staging
 
 CODEBASE_VERSION = "v3.0"
 FPS = 20  # LegoPick's control rate
@@ -39,7 +39,6 @@ VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.m
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 JOINT_NAMES = [f"panda_joint{i}" for i in range(1, 8)]
 INSTALL_HINT = "pip install -e '.[lerobot]'"
-PARTIAL_MARKER = ".lego-min-export-in-progress"  # marks the .partial folder as ours, so a rerun may remove it
 
 
 @dataclass
@@ -76,14 +75,7 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
     first = demos.load_episode(demos.episode_ids[0])
     cameras = sorted(first["rgb"])
     height, width = first["rgb"][cameras[0]].shape[1:3]
-    partial = out.with_name(out.name + ".partial")
-    if partial.exists():  # an earlier export killed half-way; anything else under that name is not ours to remove
-        if not (partial / PARTIAL_MARKER).exists():
-            raise UserError(f"{partial} exists and was not written by `lego-min export lerobot`: move it away, or "
-                            "pass another --out")
-        shutil.rmtree(partial)
-    partial.mkdir(parents=True)
-    (partial / PARTIAL_MARKER).touch()
+    partial = start_staging(out, "lego-min export lerobot")
 
     features = _features(cameras, height, width)
     episodes, stats = [], _RunningStats()
@@ -147,11 +139,7 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
                      "repo_id": config.repo_id, "data_files": n_files},
     }
     (meta / "info.json").write_text(json.dumps(info, indent=4))
-    (partial / PARTIAL_MARKER).unlink()
-    if out.exists():
-        shutil.rmtree(out)  # _check_out made sure it is empty or an export of ours
-    partial.rename(out)
-    return out
+    return publish(partial, out)  # _check_out made sure out is empty or an export of ours
 
 
 def _is_our_export(folder: Path) -> bool:

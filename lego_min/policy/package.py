@@ -27,9 +27,9 @@ import torch
 
 from lego_min.errors import UserError
 from lego_min.policy.checkpoint import CONFIG_FILE, NORMALIZATION_FILE, WEIGHTS_FILE, read_config, resolve_encoder_path
+from lego_min.staging import publish, start_staging
 
 ENCODER_FOLDER = "encoder"
-PARTIAL_MARKER = ".lego-min-package-in-progress"  # marks the staging folder as ours, so a rerun may remove it
 
 
 @dataclass
@@ -72,14 +72,7 @@ def package_policy(config: PackageConfig) -> Path:
             raise UserError(f"{out} is not a package written by `lego-min package`, so --overwrite will not remove it: "
                             "pass another --out")
     vit, _ = load_encoder(features["encoder_checkpoint"], image_size=features.get("image_size"))
-    staging = out.with_name(out.name + ".partial")
-    if staging.exists():  # a package killed half-way; anything else under that name is not ours to remove
-        if not (staging / PARTIAL_MARKER).exists():
-            raise UserError(f"{staging} exists and was not written by `lego-min package`: move it away, or pass "
-                            "another --out")
-        shutil.rmtree(staging)
-    staging.mkdir(parents=True)
-    (staging / PARTIAL_MARKER).touch()
+    staging = start_staging(out, "lego-min package")
     for name in (WEIGHTS_FILE, NORMALIZATION_FILE):
         shutil.copy2(source / name, staging / name)
     original = PolicyRunner(source)
@@ -100,11 +93,7 @@ def package_policy(config: PackageConfig) -> Path:
         raise RuntimeError(f"the packaged policy's actions differ by {difference:.2e} rad from the original's in float32")
     packaged_meta["packaged_from"]["largest_action_difference_rad"] = float(difference)
     (staging / CONFIG_FILE).write_text(json.dumps(packaged_meta, indent=2))
-    (staging / PARTIAL_MARKER).unlink()
-    if out.exists():
-        shutil.rmtree(out)
-    staging.rename(out)
-    return out
+    return publish(staging, out)  # out is empty or a package of ours (checked above)
 
 
 def _write_encoder(vit, folder: Path, dtype: torch.dtype, features: dict) -> None:
