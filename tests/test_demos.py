@@ -309,6 +309,49 @@ def test_killed_collection_resumes_without_duplicates_or_loss(tmp_path):
         finalize(out, env_info={})
 
 
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) processes whose parent is `pid`, from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_killed_collection_leaves_no_process_behind(tmp_path):
+    """Killing only the collecting process (SIGKILL, no process group) takes its workers and helpers with it."""
+    toys = _cuboid_toys(tmp_path / "toys.json", 2)
+    command = [sys.executable, "-m", "lego_min.cli", "collect", "--toys", str(toys), "--demos-per-toy", "2",
+               "--out", str(tmp_path / "ds"), "--no-progress", "--workers", "2", "--no-render"]
+    process = subprocess.Popen(command, env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(_children(process.pid)) < 2:
+        time.sleep(0.2)
+    children = _children(process.pid)
+    assert len(children) >= 2, "the collection should have started its workers"
+    process.kill()
+    process.wait()
+    deadline = time.time() + 15
+    while time.time() < deadline and any(_alive(pid) for pid in children):
+        time.sleep(0.2)
+    assert not [pid for pid in children if _alive(pid)], "processes of the killed collection are still running"
+
+
 def test_shards_and_resume_settings_are_checked(tmp_path):
     from lego_min.sim.collect import CollectConfig, _check_run_matches, parse_shard, resolve_toys
 

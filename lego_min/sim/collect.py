@@ -109,7 +109,8 @@ class WorkerBatch:
 
 def _worker(batch: WorkerBatch) -> list[dict]:
     """One worker process: its own env and planner, and its jobs one after the other."""
-    out, queue = batch.out, batch.queue
+    out = batch.out
+    queue = batch.queue if batch.queue is not None else _POOL_PROGRESS  # a pool worker reports through its initializer's queue
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -286,6 +287,17 @@ def _split(jobs: list, n: int) -> list[list]:
     return [jobs[i::n] for i in range(n) if jobs[i::n]]
 
 
+_POOL_PROGRESS = None  # a pool worker's progress queue (set by _init_pool_worker)
+
+
+def _init_pool_worker(parent_pid: int, queue) -> None:
+    global _POOL_PROGRESS
+    from lego_min.locks import die_with_parent
+
+    die_with_parent(parent_pid)
+    _POOL_PROGRESS = queue
+
+
 def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
     from tqdm.auto import tqdm
 
@@ -298,24 +310,22 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
         _worker(WorkerBatch(str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
         bar.close()
         return
-    from lego_min.locks import die_with_parent
-
     context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
-    with context.Manager() as manager:
-        queue = manager.Queue()
-        chunks = _split(todo, config.workers)
-        # workers die with this process: killed, it must not leave them writing into the folder
-        with context.Pool(len(chunks), initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-            pending = pool.map_async(_worker, [WorkerBatch(str(out), c, demo_dict, sorted(done), config.seed,
-                                                           config.max_attempts_per_demo, queue) for c in chunks])
-            while not pending.ready() or not queue.empty():
-                try:
-                    kind, _ = queue.get(timeout=0.5)
-                except Exception:
-                    continue
-                if kind == "episode":
-                    bar.update(1)
-            pending.get()  # re-raise a worker's exception here
+    # A plain queue handed to each worker as it starts (no Manager: a manager is one more process, and one that
+    # outlives a killed collection); workers die with this process, so a kill leaves nothing writing into the folder.
+    queue = context.Queue()
+    chunks = _split(todo, config.workers)
+    with context.Pool(len(chunks), initializer=_init_pool_worker, initargs=(os.getpid(), queue)) as pool:
+        pending = pool.map_async(_worker, [WorkerBatch(str(out), c, demo_dict, sorted(done), config.seed,
+                                                       config.max_attempts_per_demo) for c in chunks])
+        while not pending.ready() or not queue.empty():
+            try:
+                kind, _ = queue.get(timeout=0.5)
+            except Exception:
+                continue
+            if kind == "episode":
+                bar.update(1)
+        pending.get()  # re-raise a worker's exception here
     bar.close()
 
 
