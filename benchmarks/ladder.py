@@ -71,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--demos", type=Path, default=None,
                         help="with --pooling oracle: train on this rendered demo dataset's states and actions (no feature cache, "
                              "no encoder needed); the rung is written under --run")
+    parser.add_argument("--dagger", type=Path, action="append", default=[],
+                        help="also train on this DAgger dataset (lego_min.experiments.dagger; repeat for rounds): with --demos "
+                             "(the oracle) its states, with --features its feature cache of the same name, DAGGER/features/<name> "
+                             "(lego-min render, then lego-min features with the same encoder)")
     parser.add_argument("--val-objects-episodes", type=int, default=8,
                         help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
@@ -91,12 +95,31 @@ def main(argv: list[str] | None = None) -> int:
         source = OracleFeatures(DemoStates(args.demos.resolve()), octaves=args.oracle_octaves)
         cache, val_cache = None, None
         n_frames = sum(len(source.cache.load_episode(e)["state"]) for e in source.episode_ids)
+        if args.dagger:  # demos + DAgger rounds: windows of a DAgger episode start at its first expert step
+            from lego_min.experiments.dagger import DaggerSource, TrajectoryStates, labelled_from
+
+            extra = [OracleFeatures(TrajectoryStates(d.resolve()), octaves=args.oracle_octaves) for d in args.dagger]
+            labels = [labelled_from(d.resolve()) for d in args.dagger]
+            n_frames += sum(len(s.cache.load_episode(e)["state"]) - labels[i][str(e)] for i, s in enumerate(extra) for e in s.episode_ids)
+            source = DaggerSource([source, *extra], [{}, *labels])
     elif args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
         from lego_min.policy.data import open_feature_cache
 
         cache, val_cache = args.features.resolve(), args.val_features.resolve() if args.val_features else None
         source = open_feature_cache(cache)
         n_frames = sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
+        if args.dagger:  # demos + DAgger rounds, encoded by the same encoder: DAgger windows start at the first expert step
+            from lego_min.experiments.dagger import DaggerSource, labelled_from
+
+            extra = [open_feature_cache(d.resolve() / "features" / cache.name) for d in args.dagger]
+            labels = [labelled_from(d.resolve()) for d in args.dagger]
+            for d, extra_cache in zip(args.dagger, extra):
+                if extra_cache.missing_episodes():
+                    raise SystemExit(f"{extra_cache.path} lacks episodes of {d}: run `lego-min features` on it to the end")
+            n_frames += sum(len(s.load_episode(e)["state"]) - labels[i][str(e)] for i, s in enumerate(extra) for e in s.episode_ids)
+            source = DaggerSource([source, *extra], [{}, *labels])
+    elif args.dagger:
+        raise SystemExit("--dagger needs --demos (the oracle) or --features (a camera policy's cache)")
     else:
         features = run.outputs("features")
         if "val_caches" not in features:
@@ -151,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
                      "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
                      "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every,
-                     "action_mode": args.action_mode, "seed": args.seed},
+                     "action_mode": args.action_mode, "seed": args.seed,
+                     "dagger": [str(d) for d in args.dagger]},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),
         "val_l1_best": min((float(r["val_loss"]) for r in log if r.get("val_loss")), default=None),

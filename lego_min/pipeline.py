@@ -54,7 +54,10 @@ class Profile:
     grasp_choice: str = "diverse"  # demos: "diverse" (draws among the best grasps), "best" or "canonical" (lego_min.sim.demos)
     binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
-    approach_cone_deg: float = 40.0  # demos: largest tilt of a grasp's approach from straight down (5: top-down only)
+    # demos: largest tilt of a grasp's approach from straight down (5: top-down only). The value is the simulator's
+    # GraspConfig.approach_cone_deg, written out so that importing the pipeline loads no simulator module
+    # (tests/test_pipeline.py keeps the two equal)
+    approach_cone_deg: float = 40.0
     descent_steps: int = 0  # demos: the descent to the grasp takes at least this many steps (0: the planner's timing)
     grasp_settle_steps: int | None = None  # demos: steps at the grasp, gripper open, before closing (None: the default)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1

@@ -5,7 +5,9 @@ tokens=(T, n, 1+N, D), state=(T, 8), action=(T, 8))` -- the contract of lego_min
 Observation t is what the policy saw before applying action t, so the sample at step t pairs the
 observations t-C+1 .. t with the actions t .. t+K-1:
   - steps before the episode's start repeat the first frame (the robot stood still before it began);
-  - chunk steps past the end repeat the final action and are masked out of the loss.
+  - chunk steps past the end repeat the final action and are masked out of the loss;
+  - an episode may carry `labelled_from` (an int): its windows start there, so the steps before it serve only as
+    history (a DAgger episode: the policy's own steps, then the expert's; lego_min.experiments.dagger).
 """
 
 from __future__ import annotations
@@ -141,7 +143,10 @@ class WindowDataset:
             state, action = self.codec.episode(source, eid, state, action)
             states.append(state)
             actions.append(action)
-            for t in range(T):
+            first = int(ep.get("labelled_from", 0))
+            if not 0 <= first < T:
+                raise UserError(f"episode {eid!r}: labelled_from={first} lies outside its {T} steps.")
+            for t in range(first, T):
                 h, c, v = window_indices(T, t, history, chunk)
                 hist_rows.append(h + offset)
                 chunk_rows.append(c + offset)

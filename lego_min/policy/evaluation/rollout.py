@@ -22,13 +22,15 @@ def placement_dict(placement) -> dict:
 
 def run_episode(
     env, runner, placement, seed: int, execute_steps: int, max_steps: int, record: bool = False, video_stride: int = 2,
-    binarize_gripper: bool = False, on_chunk=None, mask_source=None,
+    binarize_gripper: bool = False, on_chunk=None, mask_source=None, on_step=None,
 ) -> dict:
     """Run one closed-loop trial; returns success, steps, sum_reward, a time split and (if record) video frames.
 
     The runner sees every step (its C-step history must be consecutive, as in training); the chunk it
     returns is used only at the replanning steps of `chunk_schedule`. `on_chunk(t, chunk)`, if given, is
-    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones). `mask_source`
+    called with each chunk taken (benchmarks/chunk_consistency.py compares successive ones); `on_step(t, action)`
+    just before step t executes `action`, with the env still in the state observation t was rendered in
+    (lego_min.experiments.dagger keeps the visited states). `mask_source`
     (lego_min.vision.masks) makes the target's mask from the image and the simulator's mask (default: the
     simulator's mask itself).
     """
@@ -64,6 +66,8 @@ def run_episode(
             runner.observe_features(features, observation.state)
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
+        if on_step is not None:
+            on_step(t, action)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
         t3 = time.perf_counter()
         timing["encoder_s"] += t1 - t0

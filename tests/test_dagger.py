@@ -1,0 +1,130 @@
+"""DAgger with the planner as the expert (lego_min.experiments.dagger): where it takes over, what it stores, how it trains."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lego_min.errors import UserError
+from lego_min.experiments.dagger import (
+    DaggerConfig,
+    DaggerSource,
+    TrajectoryStates,
+    collect_dagger,
+    labelled_from,
+    panda_state_from_env_states,
+    takeover_steps,
+)
+from lego_min.policy.data import InMemoryFeatures, WindowDataset
+
+
+def test_takeover_steps_always_include_the_step_before_closing():
+    rng = np.random.default_rng(0)
+    steps = takeover_steps(n_steps=80, close_step=41, count=3, min_prefix=4, rng=rng)
+    assert steps[-1] == 40 and len(steps) == 3 and all(4 <= s < 40 for s in steps[:-1])
+    assert takeover_steps(80, None, 1, 4, rng) == [79]  # never closed: the last step it reached
+    assert takeover_steps(3, 2, 5, 4, rng) == [1]  # a short rollout: only the step before closing
+    assert takeover_steps(0, None, 2, 4, rng) == []
+
+
+def _episode(T: int, offset: float) -> dict:
+    return {"features": np.full((T, 1, 4), offset, np.float32), "state": np.full((T, 8), offset, np.float32),
+            "action": np.arange(T, dtype=np.float32)[:, None].repeat(8, 1)}
+
+
+def test_windows_of_a_dagger_episode_start_at_its_first_expert_step():
+    demos = InMemoryFeatures({"0": _episode(10, 0.0)})
+    dagger = InMemoryFeatures({"0": _episode(12, 1.0)})
+    source = DaggerSource([demos, dagger], [{}, {"0": 5}])
+    assert source.episode_ids == ["0:0", "1:0"]  # the same id in two datasets stays two episodes
+    dataset = WindowDataset(source, history=4, chunk=3)
+    assert len(dataset) == 10 + (12 - 5)
+    # the first DAgger window: targets from step 5 on, history reaching back into the policy's own steps
+    first = 10
+    assert dataset.actions[dataset.chunk_rows[first]][:, 0].tolist() == [5.0, 6.0, 7.0]
+    assert (dataset.history_rows[first] - 10).tolist() == [2, 3, 4, 5]
+    with pytest.raises(UserError, match="labelled_from"):
+        WindowDataset(DaggerSource([dagger], [{"0": 12}]), history=4, chunk=3)
+
+
+def test_policy_state_from_env_states_reads_the_arm_joints_and_finger_opening():
+    qpos = np.arange(9, dtype=np.float32) / 10
+    row = np.concatenate([np.zeros(13, np.float32), qpos, np.zeros(9, np.float32)])
+    states = panda_state_from_env_states({"actors": {}, "articulations": {"panda": np.stack([row, row])}})
+    np.testing.assert_allclose(states[0], [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7 + 0.8], rtol=1e-6)
+    with pytest.raises(ValueError, match="one articulation"):
+        panda_state_from_env_states({"articulations": {}})
+
+
+def test_a_checkpoint_folder_is_required_before_anything_is_written(tmp_path):
+    with pytest.raises(UserError, match="not a policy checkpoint"):
+        collect_dagger(DaggerConfig(checkpoint=tmp_path / "nothing", demos=tmp_path, out=tmp_path / "dagger"))
+    assert not (tmp_path / "dagger").exists()
+
+
+@pytest.fixture(scope="module")
+def oracle_on_one_cuboid(tmp_path_factory):
+    """One cuboid's real demo (rendered) and an oracle policy trained briefly on it."""
+    from helpers import tiny_train_config
+
+    from lego_min.policy import train
+    from lego_min.policy.oracle import OracleFeatures
+    from lego_min.sim.collect import CollectConfig, collect_demos
+    from lego_min.toys import Primitive, Toy, save_toys
+
+    root = tmp_path_factory.mktemp("dagger")
+    toys = save_toys([Toy(toy_id="cube_0", seed=0, color="red",
+                          primitives=[Primitive("cuboid", {"length": 0.05, "width": 0.04, "height": 0.05})])], root / "toys.json")
+    demos = collect_demos(CollectConfig(out=root / "demos", toys=str(toys), demos_per_toy=1, workers=1, progress=False))
+    source = OracleFeatures(TrajectoryStates(demos))
+    checkpoint = train(tiny_train_config(root / "policy", oracle=True, steps=20), source=source)
+    return demos, checkpoint
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_trajectory_states_are_the_rendered_observations_states(oracle_on_one_cuboid):
+    import h5py
+
+    demos, _ = oracle_on_one_cuboid
+    source = TrajectoryStates(demos)
+    with h5py.File(demos / "observations_128.h5") as handle:
+        for episode_id in source.episode_ids:
+            episode = source.load_episode(episode_id)
+            np.testing.assert_array_equal(episode["state"], handle[f"traj_{episode_id}"]["state"][()])
+            np.testing.assert_array_equal(episode["action"], handle[f"traj_{episode_id}"]["action"][()])
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_cuboid, tmp_path):
+    demos, checkpoint = oracle_on_one_cuboid
+    config = DaggerConfig(checkpoint=checkpoint, demos=demos, out=tmp_path / "round1", rollouts=2, takeovers=2,
+                          max_steps=24, workers=1)
+    out = collect_dagger(config)
+    rollouts = [json.loads(p.read_text()) for p in sorted((out / "rollouts").glob("r_*.json"))]
+    assert len(rollouts) == 2 and all(1 <= len(r["takeover_steps"]) <= 2 for r in rollouts)
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["labelled_episodes"] == sum(sum(r["expert_success"]) for r in rollouts) >= 1, rollouts
+    labels = labelled_from(out)
+    records = json.loads((out / "trajectories.json").read_text())["episodes"]
+    for record in records:
+        s = labels[str(record["episode_id"])]
+        assert record["success"] and 0 <= s < record["length"] and record["env_kwargs"]["obj"]["object_id"] == "cube_0"
+        state = TrajectoryStates(out).load_episode(record["episode_id"])["state"]
+        # the expert starts from the state the policy reached: no jump in the arm at the takeover
+        assert np.abs(np.diff(state[:, :7], axis=0)).max() < 0.1
+    # resumed: nothing runs again; other settings into the same folder are refused
+    assert collect_dagger(config) == out and json.loads((out / "stats.json").read_text())["labelled_episodes"] == stats["labelled_episodes"]
+    with pytest.raises(UserError, match="other settings"):
+        collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=out, rollouts=3, max_steps=24, workers=1))
+    # demos + DAgger data train together, the DAgger windows from their first expert step
+    from lego_min.policy.oracle import OracleFeatures
+
+    joined = DaggerSource([OracleFeatures(TrajectoryStates(demos)), OracleFeatures(TrajectoryStates(out))], [{}, labels])
+    dataset = WindowDataset(joined, history=4, chunk=3)
+    n_demo = sum(r["length"] for r in json.loads((demos / "trajectories.json").read_text())["episodes"])
+    assert len(dataset) == n_demo + sum(r["length"] - labels[str(r["episode_id"])] for r in records)
