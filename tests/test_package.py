@@ -59,3 +59,16 @@ def test_package_refuses_what_it_cannot_carry_and_never_removes_a_stranger(tmp_p
     assert main(["package", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "oracle")]) == 2
     assert "only a policy trained on camera features" in capsys.readouterr().err
     assert not (tmp_path / "oracle").exists() and not (tmp_path / "oracle.partial").exists()
+
+
+def test_an_encoder_that_float16_would_change_is_kept_in_float32(tmp_path, capsys):
+    from lego_min.policy.runner import PolicyRunner
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "train")
+    # no difference at all is tolerated: float16 rounding changes the actions, so the package falls back to float32
+    assert main(["package", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "pkg"), "--tolerance-rad", "0"]) == 0
+    config = json.loads((tmp_path / "pkg" / "config.json").read_text())
+    assert config["packaged_from"]["encoder_dtype"] == "float32"
+    assert config["packaged_from"]["largest_action_difference_rad"] == 0.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg", "train"]  # no staging folder left behind
+    np.testing.assert_array_equal(_probe(PolicyRunner(tmp_path / "pkg")), _probe(PolicyRunner(checkpoint)))

@@ -57,7 +57,7 @@ def is_package(folder: Path) -> bool:
 def package_policy(config: PackageConfig) -> Path:
     """Write the package; returns its folder."""
     from lego_min.policy.runner import PolicyRunner
-    from lego_min.vision.pretrained import load_encoder, state_dict_digest
+    from lego_min.vision.pretrained import load_encoder
 
     source, out = Path(config.checkpoint), Path(config.out)
     meta = read_config(source)
@@ -73,27 +73,40 @@ def package_policy(config: PackageConfig) -> Path:
                             "pass another --out")
     vit, _ = load_encoder(features["encoder_checkpoint"], image_size=features.get("image_size"))
     staging = start_staging(out, "lego-min package")
-    for name in (WEIGHTS_FILE, NORMALIZATION_FILE):
-        shutil.copy2(source / name, staging / name)
-    original = PolicyRunner(source)
-    dtype = torch.float16 if config.half else torch.float32
+    try:
+        for name in (WEIGHTS_FILE, NORMALIZATION_FILE):
+            shutil.copy2(source / name, staging / name)
+        original = PolicyRunner(source)
+        # float16 unless it changes what the robot would do; then float32, which must reproduce the original
+        for dtype in (torch.float16, torch.float32) if config.half else (torch.float32,):
+            packaged_meta = _stage_encoder(vit, staging, dtype, meta, features, source)
+            difference = _largest_action_difference(original, PolicyRunner(staging))
+            if difference <= config.tolerance_rad:
+                break
+        else:
+            raise RuntimeError(f"the packaged policy's actions differ by {difference:.2e} rad from the original's in float32")
+        # the runner above needed config.json; the measured difference joins it once measured
+        packaged_meta["packaged_from"]["largest_action_difference_rad"] = float(difference)
+        (staging / CONFIG_FILE).write_text(json.dumps(packaged_meta, indent=2))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)  # ours: nothing half-written stays beside the package
+        raise
+    return publish(staging, out)  # out is empty or a package of ours (checked above)
+
+
+def _stage_encoder(vit, staging: Path, dtype: torch.dtype, meta: dict, features: dict, source: Path) -> dict:
+    """Write the encoder in `dtype` and the config.json pointing at it into `staging`; returns that config."""
+    from lego_min.vision.pretrained import load_encoder, state_dict_digest
+
+    shutil.rmtree(staging / ENCODER_FOLDER, ignore_errors=True)  # a float16 attempt that was not kept
     _write_encoder(vit, staging / ENCODER_FOLDER, dtype, features)
     packaged_meta = {**meta, "features": {**meta.get("features", {}), "encoder_checkpoint": ENCODER_FOLDER},
                      "packaged_from": {"checkpoint": str(source.resolve()), "encoder": features["encoder_checkpoint"],
                                        "encoder_dtype": str(dtype).removeprefix("torch.")}}
     loaded_vit, _ = load_encoder(staging / ENCODER_FOLDER, image_size=features.get("image_size"))
-    packaged_meta["features"]["encoder_digest"] = state_dict_digest(loaded_vit)
+    packaged_meta["features"]["encoder_digest"] = state_dict_digest(loaded_vit)  # the weights as they load
     (staging / CONFIG_FILE).write_text(json.dumps(packaged_meta, indent=2))
-    difference = _largest_action_difference(original, PolicyRunner(staging))
-    if difference > config.tolerance_rad and config.half:  # float16 changed what the robot would do: keep float32
-        shutil.rmtree(staging)
-        return package_policy(PackageConfig(config.checkpoint, config.out, half=False, tolerance_rad=config.tolerance_rad,
-                                            overwrite=config.overwrite))
-    if difference > config.tolerance_rad:
-        raise RuntimeError(f"the packaged policy's actions differ by {difference:.2e} rad from the original's in float32")
-    packaged_meta["packaged_from"]["largest_action_difference_rad"] = float(difference)
-    (staging / CONFIG_FILE).write_text(json.dumps(packaged_meta, indent=2))
-    return publish(staging, out)  # out is empty or a package of ours (checked above)
+    return packaged_meta
 
 
 def _write_encoder(vit, folder: Path, dtype: torch.dtype, features: dict) -> None:
