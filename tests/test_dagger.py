@@ -78,7 +78,7 @@ def oracle_on_one_cuboid(tmp_path_factory):
     root = tmp_path_factory.mktemp("dagger")
     toys = save_toys([Toy(toy_id="cube_0", seed=0, color="red",
                           primitives=[Primitive("cuboid", {"length": 0.05, "width": 0.04, "height": 0.05})])], root / "toys.json")
-    demos = collect_demos(CollectConfig(out=root / "demos", toys=str(toys), demos_per_toy=1, workers=1, progress=False))
+    demos = collect_demos(CollectConfig(out=root / "demos", toys=str(toys), demos_per_toy=1, workers=1, render=True, progress=False))
     source = OracleFeatures(TrajectoryStates(demos))
     checkpoint = train(tiny_train_config(root / "policy", oracle=True, steps=20), source=source)
     return demos, checkpoint

@@ -339,8 +339,9 @@ def test_a_killed_collection_leaves_no_process_behind(tmp_path):
                "--out", str(tmp_path / "ds"), "--no-progress", "--workers", "2", "--no-render"]
     process = subprocess.Popen(command, env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while time.time() < deadline and len(_children(process.pid)) < 2:
+    deadline = time.time() + 180
+    # killed once its workers are collecting (a worker still starting up exits by itself when it finds its parent gone)
+    while time.time() < deadline and not list((tmp_path / "ds" / "episodes").glob("ep_*.h5")):
         time.sleep(0.2)
     children = _children(process.pid)
     assert len(children) >= 2, "the collection should have started its workers"
