@@ -1,6 +1,7 @@
 """Two rungs of the ladder compared trial by trial on the validation toys (one trial per toy, same placements).
 
     python benchmarks/ladder_compare.py results/ladder/oracle-c16-dart.json results/ladder/oracle-c16-best.json
+    python benchmarks/ladder_compare.py --objects A.json B.json   # the validation objects' trials instead
 
 Each argument is a rung file (results/ladder/<name>.json) or an eval_info.json of the validation toys (e.g.
 results/course/eval-val/detpool/eval_info.json). Prints A - B in points with a 95 % bootstrap interval over
@@ -18,8 +19,13 @@ from pathlib import Path
 import numpy as np
 
 
-def trial_successes(path: Path) -> dict[str, bool]:
+def trial_successes(path: Path, objects: bool = False) -> dict[str, bool]:
+    """Per-trial outcomes of a rung file or eval_info.json; `objects`: the rung's validation-object trials."""
     data = json.loads(Path(path).read_text())
+    if objects:
+        if not (data.get("val_objects") or {}).get("per_trial_success"):
+            raise SystemExit(f"{path} holds no validation-object trials (a rung run with --val-objects-episodes 0 or before them)")
+        return {k: bool(v) for k, v in data["val_objects"]["per_trial_success"].items()}
     if "per_trial_success" in data:
         return {k: bool(v) for k, v in data["per_trial_success"].items()}
     return {str(e["object_id"]): bool(e["success"]) for e in data["per_episode"]}
@@ -45,10 +51,12 @@ def label(path: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    objects = "--objects" in args
+    args = [a for a in args if a != "--objects"]
     if len(args) != 2:
         raise SystemExit(__doc__)
-    result = paired(trial_successes(Path(args[0])), trial_successes(Path(args[1])))
+    result = paired(trial_successes(Path(args[0]), objects), trial_successes(Path(args[1]), objects))
     print(f"{label(args[0])} - {label(args[1])}: {result['difference_points']:+.1f} points "
           f"(95 % CI {result['ci_low']:+.1f} to {result['ci_high']:+.1f}, {result['n_trials']} paired trials; "
           f"A only {result['a_only']}, B only {result['b_only']}, both {result['both']})")

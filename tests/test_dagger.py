@@ -103,7 +103,7 @@ def test_trajectory_states_are_the_rendered_observations_states(oracle_on_one_cu
 def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_cuboid, tmp_path):
     demos, checkpoint = oracle_on_one_cuboid
     config = DaggerConfig(checkpoint=checkpoint, demos=demos, out=tmp_path / "round1", rollouts=2, takeovers=2,
-                          max_steps=24, workers=1)
+                          execute_steps=2, max_steps=24, workers=1)  # the test policy's chunk is 3 steps
     out = collect_dagger(config)
     rollouts = [json.loads(p.read_text()) for p in sorted((out / "rollouts").glob("r_*.json"))]
     assert len(rollouts) == 2 and all(1 <= len(r["takeover_steps"]) <= 2 for r in rollouts)
@@ -120,7 +120,8 @@ def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_c
     # resumed: nothing runs again; other settings into the same folder are refused
     assert collect_dagger(config) == out and json.loads((out / "stats.json").read_text())["labelled_episodes"] == stats["labelled_episodes"]
     with pytest.raises(UserError, match="other settings"):
-        collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=out, rollouts=3, max_steps=24, workers=1))
+        collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=out, rollouts=3, execute_steps=2, max_steps=24,
+                                    workers=1))
     # demos + DAgger data train together, the DAgger windows from their first expert step
     from lego_min.policy.oracle import OracleFeatures
 
