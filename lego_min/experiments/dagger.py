@@ -189,6 +189,8 @@ def _run_task(task: dict) -> dict:
     config = _WORKER["config"]
     out = Path(config["out"])
     t0 = time.perf_counter()
+    for k in range(config["takeovers"]):  # a rollout killed before its record: its episodes are redone, none kept
+        recording.episode_path(out, config["first_episode_id"] + task["rollout"] * config["takeovers"] + k).unlink(missing_ok=True)
     env, spec = _camera_env(task)
     env.reset(seed=task["seed"], options={"object": spec})  # draws the placement (and resting pose) from the seed
     placement = resolved_placement(env)
