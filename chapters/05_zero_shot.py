@@ -410,6 +410,15 @@ if __name__ == "__main__":
 # demos or not, where the demos close 0.8 cm above it. So the miss is where the hand stops, not when it closes:
 # the policy's targets end the descent about 3 cm short. For DetPool the two validation sets disagree, so the
 # course profile keeps the planner's timing (`results/README.md`, "issue 20"); the slow demos stay an option.
+#
+# *DAgger* asks the question the other way round: if the policy drifts into states no demo visited, label those
+# states. The policy runs on its training toys; at two of the states it reached (the step before it closed the
+# gripper, and one from its approach) the env is restored and the demos' planner grasps from there; these episodes
+# join the demos, trained on from the takeover step only (the policy's own steps are history, never targets), and
+# the policy is retrained (`lego_min.experiments.dagger`, `benchmarks/dagger.py`). One round moved both policies
+# the same way on both validation sets, for the first time on this ladder: the oracle from 12/48 to 14/48 toys
+# and from 10/24 to 17/24 everyday objects, DetPool from 14/48 to 17/48 and from 6/24 to 7/24. Only the oracle's
+# objects reach the edge of the noise; more rounds are the next measurement (`results/ladder/README.md`).
 
 # %% [markdown]
 # ## What to take away

@@ -21,6 +21,10 @@ labels to the data and retrains. Here the expert is the demos' own planner, whic
 trains on a DAgger dataset without rendering it. `benchmarks/dagger.py` runs the rounds (collect, train on the
 aggregate, evaluate on both validation sets). Results: results/ladder/ (README there).
 
+Measured on chapter 5's ladder (one round, validation toys / everyday objects): the oracle (tiny) 12/48 -> 14/48
+and 10/24 -> 17/24 with 250 rollouts; DetPool (mini) 14/48 -> 17/48 and 6/24 -> 7/24 with 128. The first rung
+that moves both policies the same way on both sets; only the oracle's objects reach the edge of the noise.
+
 Each rollout is one unit of work: its episodes and a small record under `rollouts/` are written when it ends,
 so a killed collection resumes at the rollout in progress.
 """
