@@ -115,8 +115,10 @@ def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_c
         s = labels[str(record["episode_id"])]
         assert record["success"] and 0 <= s < record["length"] and record["env_kwargs"]["obj"]["object_id"] == "cube_0"
         state = TrajectoryStates(out).load_episode(record["episode_id"])["state"]
-        # the expert starts from the state the policy reached: no jump in the arm at the takeover
-        assert np.abs(np.diff(state[:, :7], axis=0)).max() < 0.1
+        # the expert starts from the state the policy reached: no jump in the arm across the takeover (the
+        # untrained policy itself may jump: its first targets lie far from the rest pose)
+        steps = np.abs(np.diff(state[:, :7], axis=0)).max(axis=1)
+        assert steps[max(0, s - 1): s + 2].max() < 0.1, (s, steps[max(0, s - 1): s + 2])
     # resumed: nothing runs again; other settings into the same folder are refused
     assert collect_dagger(config) == out and json.loads((out / "stats.json").read_text())["labelled_episodes"] == stats["labelled_episodes"]
     with pytest.raises(UserError, match="other settings"):
