@@ -418,7 +418,8 @@ if __name__ == "__main__":
 # the policy is retrained (`lego_min.experiments.dagger`, `benchmarks/dagger.py`). One round moved both policies
 # the same way on both validation sets, for the first time on this ladder: the oracle from 12/48 to 14/48 toys
 # and from 10/24 to 17/24 everyday objects, DetPool from 14/48 to 17/48 and from 6/24 to 7/24. Only the oracle's
-# objects reach the edge of the noise; more rounds are the next measurement (`results/ladder/README.md`).
+# objects reach the edge of the noise, and a second round for the oracle fell back to 8/48 and 8/24, 17 trials
+# never closing (`results/ladder/README.md`): not adopted.
 
 # %% [markdown]
 # ## What to take away
