@@ -96,12 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         cache, val_cache = None, None
         n_frames = sum(len(source.cache.load_episode(e)["state"]) for e in source.episode_ids)
         if args.dagger:  # demos + DAgger rounds: windows of a DAgger episode start at its first expert step
-            from lego_min.experiments.dagger import DaggerSource, TrajectoryStates, labelled_from
+            from lego_min.experiments.dagger import TrajectoryStates
 
             extra = [OracleFeatures(TrajectoryStates(d.resolve()), octaves=args.oracle_octaves) for d in args.dagger]
-            labels = [labelled_from(d.resolve()) for d in args.dagger]
-            n_frames += sum(len(s.cache.load_episode(e)["state"]) - labels[i][str(e)] for i, s in enumerate(extra) for e in s.episode_ids)
-            source = DaggerSource([source, *extra], [{}, *labels])
+            source, n_frames = _with_dagger(source, n_frames, extra, args.dagger)
     elif args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
         from lego_min.policy.data import open_feature_cache
 
@@ -109,15 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         source = open_feature_cache(cache)
         n_frames = sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
         if args.dagger:  # demos + DAgger rounds, encoded by the same encoder: DAgger windows start at the first expert step
-            from lego_min.experiments.dagger import DaggerSource, labelled_from
-
             extra = [open_feature_cache(d.resolve() / "features" / cache.name) for d in args.dagger]
-            labels = [labelled_from(d.resolve()) for d in args.dagger]
             for d, extra_cache in zip(args.dagger, extra):
                 if extra_cache.missing_episodes():
                     raise SystemExit(f"{extra_cache.path} lacks episodes of {d}: run `lego-min features` on it to the end")
-            n_frames += sum(len(s.load_episode(e)["state"]) - labels[i][str(e)] for i, s in enumerate(extra) for e in s.episode_ids)
-            source = DaggerSource([source, *extra], [{}, *labels])
+            source, n_frames = _with_dagger(source, n_frames, extra, args.dagger)
     elif args.dagger:
         raise SystemExit("--dagger needs --demos (the oracle) or --features (a camera policy's cache)")
     else:
@@ -217,6 +211,18 @@ class DemoStates:
     def load_episode(self, episode_id) -> dict:
         group = self.dataset._file()[f"traj_{int(episode_id)}"]
         return {"state": group["state"][()].astype("float32"), "action": group["action"][()].astype("float32")}
+
+
+def _with_dagger(source, n_frames: int, extra: list, dagger_dirs: list[Path]):
+    """(the demos' source joined with the DAgger rounds' sources, the training windows counted): a DAgger
+    episode contributes the steps from its first expert step on."""
+    from lego_min.experiments.dagger import DaggerSource, labelled_from
+    from lego_min.sim.recording import read_json
+
+    labels = [labelled_from(d.resolve()) for d in dagger_dirs]
+    for d, label in zip(dagger_dirs, labels):  # the episodes' lengths are in the index: nothing is loaded twice
+        n_frames += sum(r["length"] - label[str(r["episode_id"])] for r in read_json(d.resolve() / "index.json"))
+    return DaggerSource([source, *extra], [{}, *labels]), n_frames
 
 
 def _read_log(path: Path) -> list[dict]:
