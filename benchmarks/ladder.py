@@ -90,14 +90,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.demos is not None:
         if args.pooling != ORACLE:
             raise SystemExit("--demos trains the oracle only (the cameras' features need a feature cache: --features)")
+        from lego_min.experiments.dagger import TrajectoryStates
         from lego_min.policy.oracle import OracleFeatures
+        from lego_min.sim.recording import read_json
 
-        source = OracleFeatures(DemoStates(args.demos.resolve()), octaves=args.oracle_octaves)
+        # the oracle reads only states and actions: straight from the recorded env states, no rendering needed
+        source = OracleFeatures(TrajectoryStates(args.demos.resolve()), octaves=args.oracle_octaves)
         cache, val_cache = None, None
-        n_frames = sum(len(source.cache.load_episode(e)["state"]) for e in source.episode_ids)
+        n_frames = sum(r["length"] for r in read_json(args.demos.resolve() / "index.json"))
         if args.dagger:  # demos + DAgger rounds: windows of a DAgger episode start at its first expert step
-            from lego_min.experiments.dagger import TrajectoryStates
-
             extra = [OracleFeatures(TrajectoryStates(d.resolve()), octaves=args.oracle_octaves) for d in args.dagger]
             source, n_frames = _with_dagger(source, n_frames, extra, args.dagger)
     elif args.features is not None:  # a cache made outside the pipeline (e.g. other demos, the run's encoder)
@@ -192,25 +193,6 @@ def main(argv: list[str] | None = None) -> int:
     if objects_info is not None:
         print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
-
-
-class DemoStates:
-    """A FeatureSource of a rendered demo dataset's states and actions only (what the oracle rung needs)."""
-
-    def __init__(self, dataset_dir: Path):
-        from lego_min.sim.dataset import DemoDataset
-
-        self.dataset = DemoDataset(dataset_dir)
-        self.path = Path(dataset_dir) / "features" / "states"  # OracleFeatures reads the dataset two levels up
-        self.meta = {"spec": {"image_size": self.dataset.image_size}}
-
-    @property
-    def episode_ids(self) -> list:
-        return [str(e) for e in self.dataset.episode_ids]
-
-    def load_episode(self, episode_id) -> dict:
-        group = self.dataset._file()[f"traj_{int(episode_id)}"]
-        return {"state": group["state"][()].astype("float32"), "action": group["action"][()].astype("float32")}
 
 
 def _with_dagger(source, n_frames: int, extra: list, dagger_dirs: list[Path]):

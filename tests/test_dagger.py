@@ -19,6 +19,7 @@ from lego_min.experiments.dagger import (
     takeover_steps,
 )
 from lego_min.policy.data import InMemoryFeatures, WindowDataset
+from lego_min.policy.normalize import Normalizer
 
 
 def test_takeover_steps_always_include_the_step_before_closing():
@@ -48,6 +49,18 @@ def test_windows_of_a_dagger_episode_start_at_its_first_expert_step():
     assert (dataset.history_rows[first] - 10).tolist() == [2, 3, 4, 5]
     with pytest.raises(UserError, match="labelled_from"):
         WindowDataset(DaggerSource([dagger], [{"0": 12}]), history=4, chunk=3)
+
+
+def test_the_action_statistics_leave_out_the_policys_own_steps():
+    # the policy's steps before labelled_from are history, never targets: only the expert's actions are fitted
+    policy_steps = np.full((6, 8), 100.0, np.float32)
+    expert_steps = np.linspace(-1, 1, 6, dtype=np.float32)[:, None].repeat(8, 1)
+    episode = {"features": np.zeros((12, 1, 4), np.float32), "state": np.zeros((12, 8), np.float32),
+               "action": np.concatenate([policy_steps, expert_steps])}
+    normalizer = WindowDataset(DaggerSource([InMemoryFeatures({"0": episode})], [{"0": 6}]), 4, 3).fit_normalizer()
+    expert = Normalizer.fit(episode["state"], expert_steps)
+    np.testing.assert_allclose(normalizer.action_offset, expert.action_offset, atol=1e-6)
+    np.testing.assert_allclose(normalizer.action_scale, expert.action_scale, atol=1e-6)
 
 
 def test_policy_state_from_env_states_reads_the_arm_joints_and_finger_opening():

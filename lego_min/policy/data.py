@@ -129,6 +129,7 @@ class WindowDataset:
         if not self.episode_ids:
             raise UserError("the feature source has no episodes to train on.")
         vision, states, actions, hist_rows, chunk_rows, valid, starts = [], [], [], [], [], [], []
+        is_target = []  # per row: can this step's action be a training target (never before labelled_from)
         offset = 0
         for eid in self.episode_ids:
             ep = source.load_episode(eid)
@@ -146,6 +147,7 @@ class WindowDataset:
             first = int(ep.get("labelled_from", 0))
             if not 0 <= first < T:
                 raise UserError(f"episode {eid!r}: labelled_from={first} lies outside its {T} steps.")
+            is_target.append(np.arange(T) >= first)
             for t in range(first, T):
                 h, c, v = window_indices(T, t, history, chunk)
                 hist_rows.append(h + offset)
@@ -157,6 +159,7 @@ class WindowDataset:
         self.vision = np.concatenate(vision)
         self.states = np.concatenate(states)
         self.actions = np.concatenate(actions)
+        self.target_rows = np.concatenate(is_target)  # (rows,) bool
         self.history_rows = np.stack(hist_rows)  # (N, C) rows into the flat arrays
         self.chunk_rows = np.stack(chunk_rows)  # (N, K)
         self.valid = np.stack(valid)  # (N, K) bool
@@ -183,9 +186,11 @@ class WindowDataset:
         return self.codec.targets(self.actions[self.chunk_rows[indices]], self.states[self.current_rows[indices]])
 
     def fit_normalizer(self) -> Normalizer:
-        """Statistics of all states and of all target actions; stored on the dataset and returned."""
+        """Statistics of all states (every one is an input) and of the actions that are targets; stored on the
+        dataset and returned. A DAgger episode's steps before `labelled_from` are the policy's own: history, never
+        targets, so they stay out of the action statistics."""
         if not self.codec.window_dependent:
-            targets = self.actions  # every action of the data, once
+            targets = self.actions[self.target_rows]  # every target action of the data, once
         else:  # the targets depend on the window (delta): gather them in slices to bound memory
             slices = np.array_split(np.arange(len(self)), max(1, len(self) // 4096))
             targets = np.concatenate([self.targets(i)[self.valid[i]] for i in slices])
