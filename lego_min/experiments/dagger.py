@@ -120,7 +120,7 @@ def collect_dagger(config: DaggerConfig) -> Path:
     recording.atomic_write_text(settings_path, json.dumps(settings, indent=1))
     recording.completed_episode_ids(out)  # removes temp files a killed run left
     todo = [t for t in tasks if not (out / ROLLOUTS_DIR / f"r_{t['rollout']:05d}.json").exists()]
-    worker_config = {**settings, "out": str(out), "parent_pid": os.getpid()}
+    worker_config = {**settings, "out": str(out)}
     t0 = time.perf_counter()
     for n, summary in enumerate(_run_all(todo, worker_config, min(config.workers, max(1, len(todo)))), 1):
         print(f"  rollout {summary['rollout']:4d} {summary['toy_id']}: policy {'success' if summary['policy_success'] else 'fail   '}"
@@ -147,10 +147,6 @@ _WORKER: dict = {}
 
 
 def _init_worker(config: dict) -> None:
-    from lego_min.locks import die_with_parent
-
-    if config.get("parent_pid") not in (None, os.getpid()):  # a pool worker: a killed collection takes it along
-        die_with_parent(config["parent_pid"])
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -255,25 +251,17 @@ def _concat_trees(first: dict, second: dict) -> dict:
     return {k: _concat_trees(v, second[k]) if isinstance(v, dict) else np.concatenate([v, second[k]]) for k, v in first.items()}
 
 
-def _run_all(todo: list[dict], worker_config: dict, workers: int):
-    if not todo:
-        return
-    if workers <= 1:
-        _init_worker(worker_config)
-        try:
-            for task in todo:
-                yield _run_task(task)
-        finally:
-            for key in ("env", "plan_env"):
-                if _WORKER.get(key) is not None:
-                    _WORKER[key].close()
-            _WORKER.clear()
-        return
-    import multiprocessing as mp
+def _close_worker() -> None:
+    for key in ("env", "plan_env"):
+        if _WORKER.get(key) is not None:
+            _WORKER[key].close()
+    _WORKER.clear()
 
-    ctx = mp.get_context("spawn")  # fork would copy SAPIEN's render state and torch threads
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(worker_config,)) as pool:
-        yield from pool.imap_unordered(_run_task, todo, chunksize=1)
+
+def _run_all(todo: list[dict], worker_config: dict, workers: int):
+    from lego_min.workers import run_tasks
+
+    yield from run_tasks(_run_task, todo, _init_worker, worker_config, workers, close_worker=_close_worker)
 
 
 # Training on demos + DAgger data

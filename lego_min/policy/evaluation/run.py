@@ -33,10 +33,6 @@ _WORKER: dict = {}
 
 
 def _init_worker(config: dict) -> None:
-    from lego_min.locks import die_with_parent
-
-    if "parent_pid" in config:
-        die_with_parent(config["parent_pid"])  # a killed evaluation takes its workers with it
     os.environ.setdefault("OMP_NUM_THREADS", str(config["threads_per_worker"]))
     import torch
 
@@ -222,21 +218,15 @@ def evaluate(cfg: EvalConfig) -> dict:
 
 
 def _run_all(todo: list[dict], worker_config: dict, workers: int):
-    """Yield finished episodes, in this process (workers == 1) or from a spawn pool."""
-    if workers <= 1:
-        saved = dict(_WORKER)
-        _init_worker(worker_config)
-        try:
-            for task in todo:
-                yield _run_task(task)
-        finally:
-            if _WORKER.get("env") is not None:
-                _WORKER["env"].close()
-            _WORKER.clear()
-            _WORKER.update(saved)
-        return
-    import multiprocessing as mp
+    """Yield finished episodes, in this process (workers == 1) or from a pool (lego_min.workers)."""
+    from lego_min.workers import run_tasks
 
-    ctx = mp.get_context("spawn")  # fork would copy SAPIEN's render state and torch threads
-    with ctx.Pool(workers, initializer=_init_worker, initargs=({**worker_config, "parent_pid": os.getpid()},)) as pool:
-        yield from pool.imap_unordered(_run_task, todo, chunksize=1)
+    saved = dict(_WORKER)  # an evaluation inside a worker of another (the ladder's) keeps the outer one's state
+
+    def close_here() -> None:
+        if _WORKER.get("env") is not None:
+            _WORKER["env"].close()
+        _WORKER.clear()
+        _WORKER.update(saved)
+
+    yield from run_tasks(_run_task, todo, _init_worker, worker_config, workers, close_worker=close_here)
