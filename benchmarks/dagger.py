@@ -8,6 +8,9 @@
         --val-objects-episodes 4 --features data/runs/course/demos/features/detpool-350603c9a554dc97 \\
         --val-features data/runs/course/val-demos/features/detpool-350603c9a554dc97
 
+    python benchmarks/dagger.py --run data/runs/course --base oracle-tiny-course --name oracle-tiny-dagger-near \
+        --expert near --rounds 1 --rollouts 250 -- --pooling oracle --preset tiny --epochs 10 --val-objects-episodes 4
+
 Round r runs the policy of round r-1 (round 0: the ladder rung `--base`, already trained under --run) on the
 demos' toys at new placements, lets the planner take over at a few of the states it reached
 (lego_min.experiments.dagger), and trains a new policy from scratch on the demos plus every round's DAgger data
@@ -44,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--rollouts", type=int, default=250, help="policy rollouts per round (one per toy, cycling)")
     parser.add_argument("--takeovers", type=int, default=2, help="expert takeovers per rollout")
+    parser.add_argument("--expert", default="demo", choices=("demo", "near"),
+                        help="how the planner takes over: as a demo (best grasp, 8 cm pre-grasp) or from where the hand is "
+                             "(the nearest good grasp, no backing off; DaggerConfig.expert)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--encoder", type=Path, default=None,
                         help="a camera policy's encoder (the one its --features cache was made with): each round is encoded with it")
@@ -64,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in range(1, args.rounds + 1):
         t0 = time.perf_counter()
         data = collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=run / "dagger" / args.name / f"round{r}",
-                                           rollouts=args.rollouts, takeovers=args.takeovers, seed=r, workers=args.workers))
+                                           rollouts=args.rollouts, takeovers=args.takeovers, seed=r, workers=args.workers,
+                                           expert=args.expert))
         rounds_data.append(data)
         if not oracle:  # the camera policy trains on features: render the round's episodes and encode them
             from lego_min.sim.replay import render_observations
@@ -88,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         ladder.main([*ladder_args, "--run", str(run), *(["--demos", str(demos)] if oracle else []), "--name", rung,
                      *[a for d in rounds_data for a in ("--dagger", str(d))],
                      "--note", f"issue 20 §3: DAgger round {r} of {args.base} ({args.rollouts} rollouts x {args.takeovers} takeovers per round, "
+                               f"expert {args.expert!r}, "
                                f"trained on the demos and rounds 1-{r})"])
         checkpoint = run / "ladder" / rung / "policy" / "checkpoints" / "last"
     return 0

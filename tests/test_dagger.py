@@ -144,3 +144,38 @@ def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_c
     dataset = WindowDataset(joined, history=4, chunk=3)
     n_demo = sum(r["length"] for r in json.loads((demos / "trajectories.json").read_text())["episodes"])
     assert len(dataset) == n_demo + sum(r["length"] - labels[str(r["episode_id"])] for r in records)
+
+
+def test_the_near_expert_descends_from_where_the_hand_is_and_prefers_the_grasp_it_is_turned_to():
+    from lego_min.experiments.dagger import nearest_grasps
+    from lego_min.sim.demos import MIN_PREGRASP_DISTANCE, pregrasp_distance_from
+    from lego_min.sim.grasps import Grasp
+
+    down = np.array([0.0, 0.0, -1.0])
+    top_down = Grasp(center=np.array([0.0, 0.0, 0.02]), closing=np.array([0.0, 1.0, 0.0]), approach=down, width=0.04)
+    pose = top_down.matrix()
+    assert pregrasp_distance_from([0.01, 0.0, 0.05], pose, 0.08) == pytest.approx(0.03)  # 3 cm above: descend 3 cm
+    assert pregrasp_distance_from([0.0, 0.0, 0.30], pose, 0.08) == 0.08  # far above: a demo's pre-grasp
+    assert pregrasp_distance_from([0.0, 0.0, 0.0], pose, 0.08) == MIN_PREGRASP_DISTANCE  # below the grasp
+
+    turned = Grasp(center=np.array([0.0, 0.0, 0.02]), closing=np.array([1.0, 0.0, 0.0]), approach=down, width=0.04)
+    flipped = Grasp(center=np.array([0.0, 0.0, 0.02]), closing=np.array([0.0, -1.0, 0.0]), approach=down, width=0.04)
+    beside = Grasp(center=np.array([0.06, 0.0, 0.02]), closing=np.array([0.0, 1.0, 0.0]), approach=down, width=0.04)
+    hand = top_down.matrix()
+    hand[2, 3] = 0.05
+    ordered = nearest_grasps([beside, turned, flipped], hand)
+    assert ordered[0] is flipped  # the same jaw turned half a turn: no wrist turn at all
+    assert ordered[-1] is turned  # a quarter turn of the wrist costs 7.9 cm, more than the 6 cm to `beside`
+
+
+def test_rollouts_keep_to_the_resting_poses_the_toys_demos_lie_in(tmp_path):
+    from lego_min.experiments.dagger import rollout_tasks
+
+    def record(toy, pose):
+        return {"toy_id": toy, "n_primitives": 1, "env_kwargs": {"obj": {"name": toy}},
+                "reset_kwargs": {"seed": 0, "options": {"placement": {"x": 0, "y": 0, "yaw": 0, "pose_index": pose}}}}
+
+    episodes = [record("toy_a", 2), record("toy_a", 0), record("toy_b", 1)]
+    (tmp_path / "trajectories.json").write_text(json.dumps({"env_info": {}, "episodes": episodes}))
+    tasks = rollout_tasks(DaggerConfig(checkpoint=tmp_path, demos=tmp_path, out=tmp_path / "out", rollouts=3))
+    assert [(t["toy_id"], t["pose_indices"]) for t in tasks] == [("toy_a", [0, 2]), ("toy_b", [1]), ("toy_a", [0, 2])]

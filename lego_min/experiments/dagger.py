@@ -5,12 +5,14 @@ demo visited, where it has learnt nothing (chapter 5's traces: the hand ends 2-3
 there). DAgger runs the policy, asks the expert what it should have done in the states it reached, adds those
 labels to the data and retrains. Here the expert is the demos' own planner, which can plan from any state:
 
-1. a *rollout*: the current policy runs on a training toy at a new placement (the evaluation's closed loop,
-   lego_min.policy.evaluation.rollout), and every step's env state and executed action are kept;
+1. a *rollout*: the current policy runs on a training toy at a new placement, in one of the resting poses its
+   demos lie in (the evaluation's closed loop, lego_min.policy.evaluation.rollout), and every step's env state
+   and executed action are kept;
 2. *takeovers*: at a few of its steps s (always the last step before the policy closed the gripper, where the
    error is largest, plus others drawn from the approach), the env is restored to the rollout's state s and the
    planner completes the grasp from there exactly as it makes a demo (`lego_min.sim.demos.plan_and_execute`:
-   grasps on the object as it now lies, pre-grasp, descent, close, lift);
+   grasps on the object as it now lies, pre-grasp, descent, close, lift); with `expert="near"` it takes the
+   good grasp nearest the hand and descends from where the hand is instead of backing off to a demo's pre-grasp;
 3. each takeover that lifts the object becomes one episode of a *DAgger dataset* in the demo format
    (ManiSkill h5 + json, so `lego-min render` and `lego-min features` work on it): the rollout's first s steps,
    then the expert's. Its record says `labelled_from` = s: training windows start there (the history before s
@@ -44,6 +46,8 @@ from lego_min.sim import recording
 
 LABELLED_FROM = "labelled_from"  # trajectories.json info key: the first step whose actions are the expert's
 ROLLOUTS_DIR = "rollouts"
+EXPERTS = ("demo", "near")  # DaggerConfig.expert
+WRIST_METRES_PER_RAD = 0.05  # "near": a wrist turned 1 rad away counts like a grasp 5 cm away
 
 
 @dataclass
@@ -62,6 +66,11 @@ class DaggerConfig:
     seed: int = 0
     workers: int = 2
     first_episode_id: int = 1_000_000  # DAgger episode ids never collide with the demos'
+    # How the expert completes a takeover. "demo": exactly as a demo is made (the best-scoring grasp, the
+    # pre-grasp 8 cm back, then down): from a hand already beside the object that label says "back off and come
+    # again", and more of it taught the oracle to hesitate (round 2). "near": of the best grasps the one nearest
+    # the hand (position and wrist), reached from where the hand is: sideways, then the short descent left.
+    expert: str = "demo"
 
 
 def demo_config_of(demos: Path):
@@ -80,14 +89,19 @@ def rollout_tasks(config: DaggerConfig) -> list[dict]:
     """One task per rollout: the toy's first demo record (object and scene) and a fresh reset seed."""
     records = recording.read_json(Path(config.demos) / "trajectories.json")["episodes"]
     first_of_toy: dict[str, dict] = {}
+    poses_of_toy: dict[str, set] = {}
     for record in records:
         first_of_toy.setdefault(record["toy_id"], record)
+        pose = record.get("reset_kwargs", {}).get("options", {}).get("placement", {}).get("pose_index")
+        if pose is not None:
+            poses_of_toy.setdefault(record["toy_id"], set()).add(int(pose))
     toys = list(first_of_toy.values())
     if not toys:
         raise UserError(f"{config.demos} lists no demos in trajectories.json: collect demos first (`lego-min collect`)")
     seeds = np.random.SeedSequence([config.seed, 20]).generate_state(config.rollouts)
     return [{"rollout": i, "toy_id": toys[i % len(toys)]["toy_id"], "n_primitives": toys[i % len(toys)]["n_primitives"],
-             "env_kwargs": toys[i % len(toys)]["env_kwargs"], "seed": int(seeds[i] % (2**31))} for i in range(config.rollouts)]
+             "env_kwargs": toys[i % len(toys)]["env_kwargs"], "seed": int(seeds[i] % (2**31)),
+             "pose_indices": sorted(poses_of_toy.get(toys[i % len(toys)]["toy_id"], ()))} for i in range(config.rollouts)]
 
 
 def takeover_steps(n_steps: int, close_step: int | None, count: int, min_prefix: int, rng: np.random.Generator) -> list[int]:
@@ -111,10 +125,13 @@ def collect_dagger(config: DaggerConfig) -> Path:
         raise UserError(f"{checkpoint} is not a policy checkpoint (no config.json): pass a folder like .../checkpoints/last")
     if config.rollouts < 1 or config.takeovers < 1 or config.workers < 1:
         raise UserError("rollouts, takeovers and workers must all be >= 1")
+    if config.expert not in EXPERTS:
+        raise UserError(f"expert {config.expert!r} is not one of {', '.join(EXPERTS)}")
     tasks = rollout_tasks(config)
     settings = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items() if k not in ("workers", "out")}
     settings_path = out / "dagger.json"
-    if settings_path.exists() and recording.read_json(settings_path) != settings:
+    defaults = {k: v for k, v in asdict(DaggerConfig(checkpoint=Path(), demos=Path(), out=Path())).items() if k in settings}
+    if settings_path.exists() and {**defaults, **recording.read_json(settings_path)} != settings:  # a later option: its default
         raise UserError(f"{out} holds DAgger data made with other settings ({settings_path}): pass another --out")
     (out / ROLLOUTS_DIR).mkdir(parents=True, exist_ok=True)
     recording.atomic_write_text(settings_path, json.dumps(settings, indent=1))
@@ -194,6 +211,13 @@ def _run_task(task: dict) -> dict:
     env, spec = _camera_env(task)
     env.reset(seed=task["seed"], options={"object": spec})  # draws the placement (and resting pose) from the seed
     placement = resolved_placement(env)
+    poses = task.get("pose_indices") or []
+    if poses and placement["pose_index"] not in poses:
+        # a resting pose none of the toy's demos lies in: the collection found no grasp there (a long toy lying
+        # flat) and moved on to another, so the policy never saw it and the expert could label nothing in it
+        placement["pose_index"] = poses[task["seed"] % len(poses)]
+        env.reset(seed=task["seed"], options={"placement": placement})
+        placement = resolved_placement(env)
     runner = _WORKER["runner"]
     if hasattr(runner.encoder, "bind"):  # the oracle reads the true object from the env
         runner.encoder.bind(env)
@@ -217,7 +241,12 @@ def _run_task(task: dict) -> dict:
         if demo_config.grasp_choice == "canonical":
             grasps = canonical_order(grasps, mesh.vertices, demo_config.grasp)
         # "diverse" and "best" both take the best-scoring feasible grasp here: a takeover has no earlier demos to differ from
-        expert = plan_and_execute(plan_env, planner, grasps, demo_config, rng) if grasps else None
+        hand = None
+        if config.get("expert", "demo") == "near":
+            hand = plan_env.unwrapped.hand_pose.to_transformation_matrix()[0].cpu().numpy().astype(float)
+            grasps = nearest_grasps(grasps[: 3 * demo_config.max_candidates], hand)
+        expert = plan_and_execute(plan_env, planner, grasps, demo_config, rng,
+                                  hand_position=None if hand is None else hand[:3, 3]) if grasps else None
         ok = bool(expert is not None and expert.success)
         expert_success.append(ok)
         expert_reasons.append("no_grasp" if expert is None else expert.reason)
@@ -244,6 +273,23 @@ def _run_task(task: dict) -> dict:
                "seconds": round(time.perf_counter() - t0, 2)}
     recording.atomic_write_text(out / ROLLOUTS_DIR / f"r_{task['rollout']:05d}.json", json.dumps(summary))
     return summary
+
+
+def nearest_grasps(grasps: list, hand_pose: np.ndarray) -> list:
+    """Grasps ordered by how far the hand (a 4x4 TCP pose) is from each: the distance between the TCP positions
+    plus WRIST_METRES_PER_RAD times the rotation between them, the jaw's half-turn symmetry about the approach
+    axis taken into account (two fingers alike: a grasp turned by pi is the same grasp)."""
+    flip = np.diag([-1.0, -1.0, 1.0])  # half a turn about the TCP's own z (the approach axis)
+
+    def cost(grasp) -> float:
+        pose = grasp.matrix()
+        angles = []
+        for rotation in (pose[:3, :3], pose[:3, :3] @ flip):
+            cos = (np.trace(hand_pose[:3, :3].T @ rotation) - 1) / 2
+            angles.append(float(np.arccos(np.clip(cos, -1.0, 1.0))))
+        return float(np.linalg.norm(pose[:3, 3] - hand_pose[:3, 3])) + WRIST_METRES_PER_RAD * min(angles)
+
+    return sorted(grasps, key=cost)
 
 
 def _concat_trees(first: dict, second: dict) -> dict:

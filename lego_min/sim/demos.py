@@ -21,6 +21,7 @@ from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
 
 GRASP_CHOICES = ("diverse", "best", "canonical")
+MIN_PREGRASP_DISTANCE = 0.01  # m: the shortest descent a plan from near the object still makes (plan_and_execute)
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
 
 
@@ -167,12 +168,22 @@ def slowed(positions: np.ndarray, min_steps: int) -> np.ndarray:
     return np.stack([np.interp(where, np.arange(len(positions)), positions[:, j]) for j in range(positions.shape[1])], axis=1)
 
 
+def pregrasp_distance_from(hand_position, grasp_pose: np.ndarray, longest: float) -> float:
+    """How far back along the approach axis (metres) to put the pre-grasp for a hand at hand_position: where the
+    hand already is, between MIN_PREGRASP_DISTANCE and `longest` (a demo's pre-grasp distance)."""
+    behind = -float(np.dot(np.asarray(hand_position, dtype=float) - grasp_pose[:3, 3], grasp_pose[:3, 2]))
+    return float(np.clip(behind, MIN_PREGRASP_DISTANCE, longest))
+
+
 def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig,
-                     rng: np.random.Generator | None = None) -> DemoResult:
+                     rng: np.random.Generator | None = None, hand_position: np.ndarray | None = None) -> DemoResult:
     """Plan the first feasible candidate(s), execute in physics, return the first that lifts the object.
 
     The env must be freshly reset; a failed execution leaves it dirty, so at most one execution is done
     here (the caller resets and calls again with the remaining candidates).
+    hand_position: the TCP's world position when planning starts near the object (a DAgger takeover): the
+    pre-grasp then lies no further back along the approach than the hand already is (at least
+    MIN_PREGRASP_DISTANCE), so the plan corrects sideways and descends instead of backing off first.
     """
     base = env.unwrapped
     open_value, closed_value = gripper_targets(env)
@@ -188,7 +199,9 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     chosen = None
     for grasp in candidates[: config.max_candidates]:
         grasp_pose = grasp.matrix()
-        pre = planner.plan_to(offset_pose(grasp_pose, config.pregrasp_distance), start)
+        back = config.pregrasp_distance if hand_position is None else pregrasp_distance_from(
+            hand_position, grasp_pose, config.pregrasp_distance)
+        pre = planner.plan_to(offset_pose(grasp_pose, back), start)
         if pre.ok and len(pre.positions) > config.max_reach_steps:
             pre.status = "plan_fail"  # a long detour: a poor demonstration to imitate
         if not pre.ok:
