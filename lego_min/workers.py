@@ -9,22 +9,23 @@ tasks run in this process, which is easier to debug and to profile.
 from __future__ import annotations
 
 import os
-from typing import Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 
-def _start_worker(parent_pid: int, init_worker: Callable[[dict], None], config: dict) -> None:
+def _start_worker(parent_pid: int, init_worker: Callable[[Any], None], config: Any) -> None:
     from lego_min.locks import die_with_parent
 
     die_with_parent(parent_pid)
     init_worker(config)
 
 
-def run_tasks(run_task: Callable[[dict], dict], tasks: Iterable[dict], init_worker: Callable[[dict], None],
-              config: dict, workers: int, close_worker: Callable[[], None] | None = None) -> Iterator[dict]:
+def run_tasks(run_task: Callable[[dict], dict], tasks: Iterable[dict], init_worker: Callable[[Any], None],
+              config: Any, workers: int, close_worker: Callable[[], None] | None = None) -> Iterator[dict]:
     """Yield run_task(task) for each task, in the order they finish.
 
-    run_task and init_worker must be module-level functions (a pool pickles them by name); close_worker, called
-    when the tasks run in this process, releases what init_worker opened (its environments).
+    run_task and init_worker must be module-level functions (a pool pickles them by name) and config picklable
+    (a dict, a dataclass); close_worker, called when the tasks run in this process, releases what init_worker
+    opened (its environments).
     """
     tasks = list(tasks)
     if not tasks:

@@ -118,16 +118,28 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
 CASES = sorted(_cases(Path("/nonexistent"), Path("/nonexistent/a/b/c")))
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_bad_input_is_named(case, checkpoint, tmp_path, capsys):
-    _prepare(tmp_path, checkpoint)
-    argv, expected = _cases(tmp_path, checkpoint)[case]
-    if case in ("pretraining into an encoder folder", "an unknown camera"):
-        from lego_min.vision.mae import MaskedAutoencoder, PretrainConfig, save_checkpoint
-        from lego_min.vision.vit import ViT
+@pytest.fixture(scope="module")
+def bad_files(checkpoint, tmp_path_factory) -> Path:
+    """The bad inputs, made once: the cases only read them, and each writes into an output folder of its own."""
+    from lego_min.vision.mae import MaskedAutoencoder, PretrainConfig, save_checkpoint
+    from lego_min.vision.vit import ViT
 
-        for name in ("encoder", "encoder_for_features"):
-            save_checkpoint(tmp_path / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
+    tmp = tmp_path_factory.mktemp("bad_files")
+    _prepare(tmp, checkpoint)
+    for name in ("encoder", "encoder_for_features"):
+        save_checkpoint(tmp / name, MaskedAutoencoder(ViT()), PretrainConfig(data="synthetic"), step=0)
+    return tmp
+
+
+def test_every_case_writes_into_an_output_folder_of_its_own():
+    outs = [argv[argv.index("--out") + 1] for argv, _ in _cases(Path("/t"), Path("/c")).values() if "--out" in argv]
+    assert len(outs) == len(set(map(str, outs)))  # the cases share their inputs, never an output
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_bad_input_is_named(case, checkpoint, bad_files, capsys):
+    tmp_path = bad_files
+    argv, expected = _cases(tmp_path, checkpoint)[case]
     err = _run(argv, capsys)
     assert expected in err, err
     message = [line for line in err.strip().splitlines() if "it/s]" not in line]  # progress bars aside

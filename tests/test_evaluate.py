@@ -140,8 +140,8 @@ def test_robustness_options_reach_the_scene_and_the_masks(tiny_checkpoint, tmp_p
     stamp = json.loads((out / "eval_config.json").read_text())["fingerprint"]
     assert (stamp["mask_source"], stamp["lighting"], stamp["distractors"]) == ("noisy-box:0.6", 0.4, 1)
     # a worker given these options builds that scene and that mask source
-    worker = {"checkpoint": str(tiny_checkpoint), "encoder_checkpoint": None, "toys_path": None, "threads_per_worker": 1,
-              "image_size": None, "max_steps": 3, "mask_source": "noisy-box:0.6", "lighting": 0.4, "distractors": 1}
+    worker = evaluation_run.WorkerConfig(checkpoint=str(tiny_checkpoint), out=str(out), max_steps=3,
+                                         mask_source="noisy-box:0.6", lighting=0.4, distractors=1)
     evaluation_run._init_worker(worker)
     env = evaluation_run._env_for("061_foam_brick")
     try:
