@@ -5,9 +5,9 @@ demo visited, where it has learnt nothing (chapter 5's traces: the hand ends 2-3
 there). DAgger runs the policy, asks the expert what it should have done in the states it reached, adds those
 labels to the data and retrains. Here the expert is the demos' own planner, which can plan from any state:
 
-1. a *rollout*: the current policy runs on a training toy at a new placement, in one of the resting poses its
-   demos lie in (the evaluation's closed loop, lego_min.policy.evaluation.rollout), and every step's env state
-   and executed action are kept;
+1. a *rollout*: the current policy runs on a training toy at a new placement (the evaluation's closed loop,
+   lego_min.policy.evaluation.rollout; a resting pose with no grasp is swapped for one the toy's demos lie in),
+   and every step's env state and executed action are kept;
 2. *takeovers*: at a few of its steps s (always the last step before the policy closed the gripper, where the
    error is largest, plus others drawn from the approach), the env is restored to the rollout's state s and the
    planner completes the grasp from there exactly as it makes a demo (`lego_min.sim.demos.plan_and_execute`:
@@ -212,9 +212,10 @@ def _run_task(task: dict) -> dict:
     env.reset(seed=task["seed"], options={"object": spec})  # draws the placement (and resting pose) from the seed
     placement = resolved_placement(env)
     poses = task.get("pose_indices") or []
-    if poses and placement["pose_index"] not in poses:
-        # a resting pose none of the toy's demos lies in: the collection found no grasp there (a long toy lying
-        # flat) and moved on to another, so the policy never saw it and the expert could label nothing in it
+    if poses and placement["pose_index"] not in poses and not _has_grasps(env, task["seed"]):
+        # a resting pose with no grasp (a long toy lying flat): the collection moved such a toy to another pose,
+        # and here the expert could label nothing; take a pose the toy's demos lie in instead. Every other pose
+        # stays as drawn: DAgger labels the states the policy meets at test time, in any resting pose.
         placement["pose_index"] = poses[task["seed"] % len(poses)]
         env.reset(seed=task["seed"], options={"placement": placement})
         placement = resolved_placement(env)
@@ -273,6 +274,15 @@ def _run_task(task: dict) -> dict:
                "seconds": round(time.perf_counter() - t0, 2)}
     recording.atomic_write_text(out / ROLLOUTS_DIR / f"r_{task['rollout']:05d}.json", json.dumps(summary))
     return summary
+
+
+def _has_grasps(env, seed: int) -> bool:
+    """Whether the demos' grasp sampler finds any grasp on the object as it lies now."""
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.grasps import sample_grasps
+
+    mesh, com = object_world_mesh(env)
+    return bool(sample_grasps(mesh, com, table_z=0.0, config=_WORKER["demo_config"].grasp, rng=np.random.default_rng(seed)))
 
 
 def nearest_grasps(grasps: list, hand_pose: np.ndarray) -> list:
