@@ -422,7 +422,9 @@ if __name__ == "__main__":
 # never closing (`results/ladder/README.md`): not adopted. Why round 2 hesitates says something about experts:
 # the planner takes over as it makes a demo, so from a hand 2-3 cm off it first backs up to a pre-grasp 8 cm
 # away; the policy learns "near the object, go back up". An expert that starts from where the hand is (the good
-# grasp nearest it, the rest of the descent only: `--expert near`) gave 17/48 and 13/24 after one round. And
+# grasp nearest it, the rest of the descent only: `--expert near`) gave 17/48 and 13/24 after one round, and
+# 12/48 and 17/24 after two, still with 17 trials that never close: what both experts teach at the step before
+# the policy closed is "not yet", since the expert itself closes later. And
 # training ten times longer (100 epochs) grasped less on both sets (8/48, 8/24): the closed loop's error is not
 # an unfinished fit.
 

@@ -26,6 +26,7 @@ aggregate, evaluate on both validation sets). Results: results/ladder/ (README t
 Measured on chapter 5's ladder (one round, validation toys / everyday objects): the oracle (tiny) 12/48 -> 14/48
 and 10/24 -> 17/24 with 250 rollouts; DetPool (mini) 14/48 -> 17/48 and 6/24 -> 7/24 with 128. The first rung
 that moves both policies the same way on both sets; only the oracle's objects reach the edge of the noise.
+With `expert="near"` the oracle reached 17/48 and 13/24 after one round, 12/48 and 17/24 after two (results/ladder).
 
 Each rollout is one unit of work: its episodes and a small record under `rollouts/` are written when it ends,
 so a killed collection resumes at the rollout in progress.
