@@ -419,12 +419,12 @@ if __name__ == "__main__":
 # the same way on both validation sets, for the first time on this ladder: the oracle from 12/48 to 14/48 toys
 # and from 10/24 to 17/24 everyday objects, DetPool from 14/48 to 17/48 and from 6/24 to 7/24. Only the oracle's
 # objects reach the edge of the noise, and a second round for the oracle fell back to 8/48 and 8/24, 17 trials
-# never closing (`results/ladder/README.md`): not adopted. Why round 2 hesitates says something about experts:
-# the planner takes over as it makes a demo, so from a hand 2-3 cm off it first backs up to a pre-grasp 8 cm
-# away; the policy learns "near the object, go back up". An expert that starts from where the hand is (the good
-# grasp nearest it, the rest of the descent only: `--expert near`) gave 17/48 and 13/24 after one round, and
-# 12/48 and 17/24 after two, still with 17 trials that never close: what both experts teach at the step before
-# the policy closed is "not yet", since the expert itself closes later. And
+# never closing (`results/ladder/README.md`): not adopted. Why does round 2 hesitate? A first guess: the planner
+# takes over as it makes a demo, so from a hand 2-3 cm off it first backs up to a pre-grasp 8 cm away, and the
+# policy learns "near the object, go back up". An expert that starts from where the hand is (the good grasp
+# nearest it, the rest of the descent only: `--expert near`) gave 17/48 and 13/24 after one round, and 12/48 and
+# 17/24 after two, still with 17 trials that never close, so backing off was not it: what both experts teach at
+# the step before the policy closed is "not yet", since the expert itself closes later. And
 # training ten times longer (100 epochs) grasped less on both sets (8/48, 8/24): the closed loop's error is not
 # an unfinished fit.
 
