@@ -50,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--expert", default="demo", choices=("demo", "near"),
                         help="how the planner takes over: as a demo (best grasp, 8 cm pre-grasp) or from where the hand is "
                              "(the nearest good grasp, no backing off; DaggerConfig.expert)")
+    parser.add_argument("--approach-only", action="store_true",
+                        help="take over only at steps drawn from the approach, never at the step before the policy closed "
+                             "(DaggerConfig.takeover_at_close=False)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--encoder", type=Path, default=None,
                         help="a camera policy's encoder (the one its --features cache was made with): each round is encoded with it")
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         data = collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=run / "dagger" / args.name / f"round{r}",
                                            rollouts=args.rollouts, takeovers=args.takeovers, seed=r, workers=args.workers,
-                                           expert=args.expert))
+                                           expert=args.expert, takeover_at_close=not args.approach_only))
         rounds_data.append(data)
         if not oracle:  # the camera policy trains on features: render the round's episodes and encode them
             from lego_min.sim.replay import render_observations
@@ -95,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         ladder.main([*ladder_args, "--run", str(run), *(["--demos", str(demos)] if oracle else []), "--name", rung,
                      *[a for d in rounds_data for a in ("--dagger", str(d))],
                      "--note", f"issue 20 §3: DAgger round {r} of {args.base} ({args.rollouts} rollouts x {args.takeovers} takeovers per round, "
-                               f"expert {args.expert!r}, "
+                               f"expert {args.expert!r}{', approach-only takeovers' if args.approach_only else ''}, "
                                f"trained on the demos and rounds 1-{r})"])
         checkpoint = run / "ladder" / rung / "policy" / "checkpoints" / "last"
     return 0

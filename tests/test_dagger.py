@@ -29,6 +29,9 @@ def test_takeover_steps_always_include_the_step_before_closing():
     assert takeover_steps(80, None, 1, 4, rng) == [79]  # never closed: the last step it reached
     assert takeover_steps(3, 2, 5, 4, rng) == [1]  # a short rollout: only the step before closing
     assert takeover_steps(0, None, 2, 4, rng) == []
+    approach = takeover_steps(n_steps=80, close_step=41, count=3, min_prefix=4, rng=rng, at_close=False)
+    assert len(approach) == 3 and all(4 <= s < 40 for s in approach)  # never the step before closing
+    assert takeover_steps(3, 2, 2, 4, rng, at_close=False) == [1]  # nothing earlier to draw from: that step after all
 
 
 def _episode(T: int, offset: float) -> dict:

@@ -8,8 +8,8 @@ labels to the data and retrains. Here the expert is the demos' own planner, whic
 1. a *rollout*: the current policy runs on a training toy at a new placement (the evaluation's closed loop,
    lego_min.policy.evaluation.rollout; a resting pose with no grasp is swapped for one the toy's demos lie in),
    and every step's env state and executed action are kept;
-2. *takeovers*: at a few of its steps s (always the last step before the policy closed the gripper, where the
-   error is largest, plus others drawn from the approach), the env is restored to the rollout's state s and the
+2. *takeovers*: at a few of its steps s (the last step before the policy closed the gripper, where the error
+   is largest, unless `takeover_at_close=False`, plus others drawn from the approach), the env is restored to the rollout's state s and the
    planner completes the grasp from there exactly as it makes a demo (`lego_min.sim.demos.plan_and_execute`:
    grasps on the object as it now lies, pre-grasp, descent, close, lift); with `expert="near"` it takes the
    good grasp nearest the hand and descends from where the hand is instead of backing off to a demo's pre-grasp;
@@ -72,6 +72,10 @@ class DaggerConfig:
     # again", and more of it taught the oracle to hesitate (round 2). "near": of the best grasps the one nearest
     # the hand (position and wrist), reached from where the hand is: sideways, then the short descent left.
     expert: str = "demo"
+    # Take over at the step before the policy closed (True) or only at steps drawn from its approach (False):
+    # at the closing step the expert's label is always "not yet" (it closes later), and two rounds with it made
+    # the oracle postpone closing until time ran out in 17 of 48 trials, whichever expert planned.
+    takeover_at_close: bool = True
 
 
 def demo_config_of(demos: Path):
@@ -105,17 +109,20 @@ def rollout_tasks(config: DaggerConfig) -> list[dict]:
              "pose_indices": sorted(poses_of_toy.get(toys[i % len(toys)]["toy_id"], ()))} for i in range(config.rollouts)]
 
 
-def takeover_steps(n_steps: int, close_step: int | None, count: int, min_prefix: int, rng: np.random.Generator) -> list[int]:
+def takeover_steps(n_steps: int, close_step: int | None, count: int, min_prefix: int, rng: np.random.Generator,
+                   at_close: bool = True) -> list[int]:
     """Where the expert takes over a rollout of `n_steps` steps: the step before the policy first commanded the
     gripper closed (close_step is 1-based: the step that executed it) or the last step, plus `count - 1` drawn
-    without replacement from the steps between `min_prefix` and it."""
+    without replacement from the steps between `min_prefix` and it. at_close=False: all `count` drawn from those
+    earlier steps, none at the step before closing (where the expert's label is always "not yet")."""
     if count < 1 or n_steps < 1:
         return []
     last = (close_step - 1) if close_step else n_steps - 1
     last = max(0, min(last, n_steps - 1))
     earlier = np.arange(min(min_prefix, last), last)
-    extra = rng.choice(earlier, size=min(count - 1, len(earlier)), replace=False) if len(earlier) else []
-    return sorted({last, *[int(s) for s in extra]})
+    drawn = count - 1 if at_close else count
+    extra = rng.choice(earlier, size=min(drawn, len(earlier)), replace=False) if len(earlier) else []
+    return sorted({last, *[int(s) for s in extra]} if at_close or not len(earlier) else {int(s) for s in extra})
 
 
 def collect_dagger(config: DaggerConfig) -> Path:
@@ -232,7 +239,8 @@ def _run_task(task: dict) -> dict:
     result = run_episode(env, runner, placement, task["seed"], config["execute_steps"], config["max_steps"],
                          binarize_gripper=config["binarize_gripper"], on_step=keep)
     rng = np.random.default_rng(task["seed"])
-    steps = takeover_steps(len(actions), result.get("close_step"), config["takeovers"], config["min_prefix"], rng)
+    steps = takeover_steps(len(actions), result.get("close_step"), config["takeovers"], config["min_prefix"], rng,
+                           at_close=config.get("takeover_at_close", True))
     plan_env, planner, demo_config = _WORKER["plan_env"], _WORKER["planner"], _WORKER["demo_config"]
     expert_success, expert_reasons, labelled_steps = [], [], 0
     for k, s in enumerate(steps):
