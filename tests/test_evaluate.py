@@ -8,7 +8,7 @@ import pytest
 
 from lego_min.policy import stats
 from helpers import make_tiny_checkpoint
-from lego_min.policy.evaluation import chunk_schedule, episode_plan, stable_seed
+from lego_min.policy.evaluation import EvalConfig, chunk_schedule, episode_plan, stable_seed
 
 
 # ---- statistics -----------------------------------------------------------------------------------------
@@ -140,8 +140,8 @@ def test_robustness_options_reach_the_scene_and_the_masks(tiny_checkpoint, tmp_p
     stamp = json.loads((out / "eval_config.json").read_text())["fingerprint"]
     assert (stamp["mask_source"], stamp["lighting"], stamp["distractors"]) == ("noisy-box:0.6", 0.4, 1)
     # a worker given these options builds that scene and that mask source
-    worker = evaluation_run.WorkerConfig(checkpoint=str(tiny_checkpoint), out=str(out), max_steps=3,
-                                         mask_source="noisy-box:0.6", lighting=0.4, distractors=1)
+    settings = EvalConfig(checkpoint=tiny_checkpoint, max_steps=3, mask_source="noisy-box:0.6", lighting=0.4, distractors=1)
+    worker = evaluation_run.WorkerConfig(settings, checkpoint=str(tiny_checkpoint), out=str(out))
     evaluation_run._init_worker(worker)
     env = evaluation_run._env_for("061_foam_brick")
     try:

@@ -104,9 +104,12 @@ def rollout_tasks(config: DaggerConfig) -> list[dict]:
     if not toys:
         raise UserError(f"{config.demos} lists no demos in trajectories.json: collect demos first (`lego-min collect`)")
     seeds = np.random.SeedSequence([config.seed, 20]).generate_state(config.rollouts)
-    return [{"rollout": i, "toy_id": toys[i % len(toys)]["toy_id"], "n_primitives": toys[i % len(toys)]["n_primitives"],
-             "env_kwargs": toys[i % len(toys)]["env_kwargs"], "seed": int(seeds[i] % (2**31)),
-             "pose_indices": sorted(poses_of_toy.get(toys[i % len(toys)]["toy_id"], ()))} for i in range(config.rollouts)]
+    tasks = []
+    for i in range(config.rollouts):
+        toy = toys[i % len(toys)]
+        tasks.append({"rollout": i, "toy_id": toy["toy_id"], "n_primitives": toy["n_primitives"], "env_kwargs": toy["env_kwargs"],
+                      "seed": int(seeds[i] % (2**31)), "pose_indices": sorted(poses_of_toy.get(toy["toy_id"], ()))})
+    return tasks
 
 
 def takeover_steps(n_steps: int, close_step: int | None, count: int, min_prefix: int, rng: np.random.Generator,
@@ -120,9 +123,10 @@ def takeover_steps(n_steps: int, close_step: int | None, count: int, min_prefix:
     last = (close_step - 1) if close_step else n_steps - 1
     last = max(0, min(last, n_steps - 1))
     earlier = np.arange(min(min_prefix, last), last)
-    drawn = count - 1 if at_close else count
-    extra = rng.choice(earlier, size=min(drawn, len(earlier)), replace=False) if len(earlier) else []
-    return sorted({last, *[int(s) for s in extra]} if at_close or not len(earlier) else {int(s) for s in extra})
+    if not at_close and len(earlier):
+        return sorted(int(s) for s in rng.choice(earlier, size=min(count, len(earlier)), replace=False))
+    extra = rng.choice(earlier, size=min(count - 1, len(earlier)), replace=False) if len(earlier) else []
+    return sorted({last, *[int(s) for s in extra]})
 
 
 def collect_dagger(config: DaggerConfig) -> Path:
@@ -240,7 +244,7 @@ def _run_task(task: dict) -> dict:
                          binarize_gripper=config["binarize_gripper"], on_step=keep)
     rng = np.random.default_rng(task["seed"])
     steps = takeover_steps(len(actions), result.get("close_step"), config["takeovers"], config["min_prefix"], rng,
-                           at_close=config.get("takeover_at_close", True))
+                           at_close=config["takeover_at_close"])
     plan_env, planner, demo_config = _WORKER["plan_env"], _WORKER["planner"], _WORKER["demo_config"]
     expert_success, expert_reasons, labelled_steps = [], [], 0
     for k, s in enumerate(steps):
@@ -252,7 +256,7 @@ def _run_task(task: dict) -> dict:
             grasps = canonical_order(grasps, mesh.vertices, demo_config.grasp)
         # "diverse" and "best" both take the best-scoring feasible grasp here: a takeover has no earlier demos to differ from
         hand = None
-        if config.get("expert", "demo") == "near":
+        if config["expert"] == "near":
             hand = plan_env.unwrapped.hand_pose.to_transformation_matrix()[0].cpu().numpy().astype(float)
             grasps = nearest_grasps(grasps[: 3 * demo_config.max_candidates], hand)
         expert = plan_and_execute(plan_env, planner, grasps, demo_config, rng,

@@ -33,40 +33,19 @@ CONFIG_FILE = "eval_config.json"
 
 @dataclass(frozen=True)
 class WorkerConfig:
-    """What a worker needs of the EvalConfig, paths resolved (sent to each worker process once)."""
+    """What a worker needs, sent to each worker process once: the evaluation's settings and its resolved paths."""
 
-    checkpoint: str
-    out: str
-    encoder_checkpoint: str | None = None
+    eval: EvalConfig
+    checkpoint: str  # resolved: the policy the trials run
+    out: str  # the evaluation folder (videos go under it)
     toys_path: str | None = None  # the toys file when the objects include toys
-    # the rest as in EvalConfig (its defaults, so the two cannot drift apart)
-    execute_steps: int = EvalConfig.execute_steps
-    binarize_gripper: bool = EvalConfig.binarize_gripper
-    max_steps: int = EvalConfig.max_steps
-    record_per_object: int = EvalConfig.record_per_object
-    video_stride: int = EvalConfig.video_stride
-    threads_per_worker: int = EvalConfig.threads_per_worker
-    image_size: int | None = EvalConfig.image_size  # None: the size the policy's features were made at
-    mask_source: str = EvalConfig.mask_source
-    lighting: float = EvalConfig.lighting
-    distractors: int = EvalConfig.distractors
-
-    @classmethod
-    def of(cls, cfg: EvalConfig, checkpoint: Path, toys_path: Path | None, out: Path) -> "WorkerConfig":
-        return cls(checkpoint=str(checkpoint), out=str(out),
-                   encoder_checkpoint=str(cfg.encoder_checkpoint) if cfg.encoder_checkpoint else None,
-                   toys_path=str(toys_path) if toys_path else None, execute_steps=cfg.execute_steps,
-                   binarize_gripper=cfg.binarize_gripper, max_steps=cfg.max_steps,
-                   record_per_object=cfg.record_per_object, video_stride=cfg.video_stride,
-                   threads_per_worker=cfg.threads_per_worker, image_size=cfg.image_size, mask_source=cfg.mask_source,
-                   lighting=cfg.lighting, distractors=cfg.distractors)
 
 
 _WORKER: dict = {}
 
 
 def _init_worker(config: WorkerConfig) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", str(config.threads_per_worker))
+    os.environ.setdefault("OMP_NUM_THREADS", str(config.eval.threads_per_worker))
     import torch
 
     from lego_min.policy.runner import load_policy_runner
@@ -74,11 +53,11 @@ def _init_worker(config: WorkerConfig) -> None:
     from lego_min.vision.masks import mask_source_from_name
 
     configure_vulkan()
-    torch.set_num_threads(int(config.threads_per_worker))
+    torch.set_num_threads(int(config.eval.threads_per_worker))
     _WORKER.clear()
     _WORKER["config"] = config
-    _WORKER["runner"] = load_policy_runner(config.checkpoint, config.encoder_checkpoint)
-    _WORKER["masks"] = mask_source_from_name(config.mask_source)
+    _WORKER["runner"] = load_policy_runner(config.checkpoint, str(config.eval.encoder_checkpoint) if config.eval.encoder_checkpoint else None)
+    _WORKER["masks"] = mask_source_from_name(config.eval.mask_source)
     _WORKER["env"], _WORKER["env_object"] = None, None
 
 
@@ -90,14 +69,14 @@ def _env_for(object_id: str):
     spec = object_spec(object_id, config.toys_path)
     if _WORKER["env"] is None:
         runner = _WORKER["runner"]
-        image_size = config.image_size or runner.config.get("features", {}).get("image_size") or 128
-        light = float(config.lighting)
+        image_size = config.eval.image_size or runner.config.get("features", {}).get("image_size") or 128
+        light = float(config.eval.lighting)
         base = SceneConfig()
         scene = SceneConfig(image_size=int(image_size), cameras=tuple(runner.cameras), ambient_light=base.ambient_light * light,
-                            directional_light=base.directional_light * light, distractors=int(config.distractors),
+                            directional_light=base.directional_light * light, distractors=int(config.eval.distractors),
                             distractor_seed=0)
         # the time limit is ours: max_steps, not the registered default
-        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config.max_steps + 1)
+        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config.eval.max_steps + 1)
     elif _WORKER["env_object"] != object_id:
         _WORKER["env"].reset(options={"object": spec})
     _WORKER["env_object"] = object_id
@@ -110,13 +89,13 @@ def _run_task(task: dict) -> dict:
     config: WorkerConfig = _WORKER["config"]
     env = _env_for(task["object_id"])
     placement = evaluation_grid(task["grid_seed"])[task["placement"]]
-    record = task.get("trial", task["placement"]) < config.record_per_object  # the object's first trials
+    record = task.get("trial", task["placement"]) < config.eval.record_per_object  # the object's first trials
     if hasattr(_WORKER["runner"].encoder, "bind"):  # the oracle reads the true object from the env
         _WORKER["runner"].encoder.bind(env)
     t0 = time.perf_counter()
     result = run_episode(
-        env, _WORKER["runner"], placement, task["seed"], config.execute_steps, config.max_steps, record,
-        config.video_stride, config.binarize_gripper, mask_source=_WORKER.get("masks"),
+        env, _WORKER["runner"], placement, task["seed"], config.eval.execute_steps, config.eval.max_steps, record,
+        config.eval.video_stride, config.eval.binarize_gripper, mask_source=_WORKER.get("masks"),
     )
     frames = result.pop("frames", None)
     episode = {**task, **result, "placement_pose": placement_dict(placement), "time_s": time.perf_counter() - t0}
@@ -205,7 +184,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     todo = [task for task in plan if (task["object_id"], task["episode_ix"]) not in done]
     if done:
         print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} episodes already done")
-    worker_config = WorkerConfig.of(cfg, checkpoint, toys_path, out)
+    worker_config = WorkerConfig(cfg, str(checkpoint), str(out), str(toys_path) if toys_path else None)
     t0 = time.perf_counter()
     if todo:
         with episodes_path.open("a") as sink:
