@@ -11,6 +11,10 @@
     python benchmarks/dagger.py --run data/runs/course --base oracle-tiny-course --name oracle-tiny-dagger-near \
         --expert near --rounds 1 --rollouts 250 -- --pooling oracle --preset tiny --epochs 10 --val-objects-episodes 4
 
+    python benchmarks/dagger.py --run data/runs/course --base oracle-tiny-course --name oracle-tiny-dagger-closehere \
+        --expert near --close-here --first-round 2 --prior oracle-tiny-dagger-near --rounds 2 --rollouts 250 -- \
+        --pooling oracle --preset tiny --epochs 10 --val-objects-episodes 4 --history 16
+
 Round r runs the policy of round r-1 (round 0: the ladder rung `--base`, already trained under --run) on the
 demos' toys at new placements, lets the planner take over at a few of the states it reached
 (lego_min.experiments.dagger), and trains a new policy from scratch on the demos plus every round's DAgger data
@@ -53,6 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--approach-only", action="store_true",
                         help="take over only at steps drawn from the approach, never at the step before the policy closed "
                              "(DaggerConfig.takeover_at_close=False)")
+    parser.add_argument("--close-here", action="store_true",
+                        help="at the step before the policy closed, label 'close here' where closing there lifts, the "
+                             "planner's grasp otherwise (DaggerConfig.close_here)")
+    parser.add_argument("--first-round", type=int, default=1,
+                        help="start at this round: rounds before it are NAME-r1.. already trained, or --prior's")
+    parser.add_argument("--prior", default=None,
+                        help="with --first-round R: the rounds 1..R-1 are those of this other DAgger name (its data and its "
+                             "round R-1 policy), so one round can be redone with other settings")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--encoder", type=Path, default=None,
                         help="a camera policy's encoder (the one its --features cache was made with): each round is encoded with it")
@@ -69,12 +81,19 @@ def main(argv: list[str] | None = None) -> int:
     run = args.run.resolve()
     demos = (args.demos or run / "demos").resolve()
     checkpoint = run / "ladder" / args.base / "policy" / "checkpoints" / "last"
-    rounds_data: list[Path] = []
-    for r in range(1, args.rounds + 1):
+    prior = args.prior or args.name
+    rounds_data = [run / "dagger" / prior / f"round{r}" for r in range(1, args.first_round)]
+    if args.first_round > 1:
+        checkpoint = run / "ladder" / f"{prior}-r{args.first_round - 1}" / "policy" / "checkpoints" / "last"
+    for path in [*rounds_data, checkpoint]:
+        if not path.exists():
+            raise SystemExit(f"{path} does not exist: run the earlier rounds first (or check --prior / --first-round)")
+    for r in range(args.first_round, args.rounds + 1):
         t0 = time.perf_counter()
         data = collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=run / "dagger" / args.name / f"round{r}",
                                            rollouts=args.rollouts, takeovers=args.takeovers, seed=r, workers=args.workers,
-                                           expert=args.expert, takeover_at_close=not args.approach_only))
+                                           expert=args.expert, takeover_at_close=not args.approach_only,
+                                           close_here=args.close_here))
         rounds_data.append(data)
         if not oracle:  # the camera policy trains on features: render the round's episodes and encode them
             from lego_min.sim.replay import render_observations
@@ -98,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         ladder.main([*ladder_args, "--run", str(run), *(["--demos", str(demos)] if oracle else []), "--name", rung,
                      *[a for d in rounds_data for a in ("--dagger", str(d))],
                      "--note", f"issue 20 §3: DAgger round {r} of {args.base} ({args.rollouts} rollouts x {args.takeovers} takeovers per round, "
-                               f"expert {args.expert!r}{', approach-only takeovers' if args.approach_only else ''}, "
+                               f"expert {args.expert!r}{', approach-only takeovers' if args.approach_only else ''}"
+                               f"{', close here where that lifts' if args.close_here else ''}"
+                               f"{f', rounds 1-{args.first_round - 1} from {prior}' if args.first_round > 1 else ''}, "
                                f"trained on the demos and rounds 1-{r})"])
         checkpoint = run / "ladder" / rung / "policy" / "checkpoints" / "last"
     return 0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lego_min.errors import UserError
+from lego_min.sim.demos import FAILURE_REASONS
 from lego_min.experiments.dagger import (
     DaggerConfig,
     DaggerSource,
@@ -119,12 +120,15 @@ def test_trajectory_states_are_the_rendered_observations_states(oracle_on_one_cu
 def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_cuboid, tmp_path):
     demos, checkpoint = oracle_on_one_cuboid
     config = DaggerConfig(checkpoint=checkpoint, demos=demos, out=tmp_path / "round1", rollouts=2, takeovers=2,
-                          execute_steps=2, max_steps=24, workers=1)  # the test policy's chunk is 3 steps
+                          execute_steps=2, max_steps=24, workers=1, close_here=True)  # the test policy's chunk is 3 steps
     out = collect_dagger(config)
     rollouts = [json.loads(p.read_text()) for p in sorted((out / "rollouts").glob("r_*.json"))]
     assert len(rollouts) == 2 and all(1 <= len(r["takeover_steps"]) <= 2 for r in rollouts)
     stats = json.loads((out / "stats.json").read_text())
     assert stats["labelled_episodes"] == sum(sum(r["expert_success"]) for r in rollouts) >= 1, rollouts
+    # close here (the untrained policy's hand is nowhere near a grasp) or else the planner, from a clean state
+    assert {r for s in rollouts for r in s["expert_reasons"]} <= {"ok", "closed_here", "no_grasp", *FAILURE_REASONS}
+    assert stats["closed_here"] == sum(r == "closed_here" for s in rollouts for r in s["expert_reasons"])
     labels = labelled_from(out)
     records = json.loads((out / "trajectories.json").read_text())["episodes"]
     for record in records:
@@ -139,7 +143,7 @@ def test_dagger_episodes_are_the_policys_steps_then_the_planners(oracle_on_one_c
     assert collect_dagger(config) == out and json.loads((out / "stats.json").read_text())["labelled_episodes"] == stats["labelled_episodes"]
     with pytest.raises(UserError, match="other settings"):
         collect_dagger(DaggerConfig(checkpoint=checkpoint, demos=demos, out=out, rollouts=3, execute_steps=2, max_steps=24,
-                                    workers=1))
+                                    workers=1, close_here=True))
     # demos + DAgger data train together, the DAgger windows from their first expert step
     from lego_min.policy.oracle import OracleFeatures
 

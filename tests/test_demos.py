@@ -454,3 +454,36 @@ def test_a_second_collection_into_one_folder_is_refused_naming_the_first(tmp_pat
     finally:
         holder.kill()
         holder.wait()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_closing_here_lifts_at_the_demos_grasp_and_misses_from_its_pregrasp(cuboid_dataset):
+    """The DAgger label "close here" (sim.demos.close_here): it lifts where the hand is at a grasp, not elsewhere."""
+    from lego_min.sim.demos import DemoConfig, close_here, make_planning_env
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.sim.planner import ArmPlanner
+    from lego_min.sim.recording import load_trajectories, read_trajectory, state_at
+
+    _, records = load_trajectories(cuboid_dataset)
+    episode_id, record = next(iter(records.items()))
+    data = read_trajectory(cuboid_dataset, episode_id)
+    first_close = int(np.argmax(data["actions"][:, 7] < 0))  # the demo's first closed-gripper command
+    config = DemoConfig()
+    env = make_planning_env()
+    env.reset(seed=0)
+    planner = ArmPlanner(env, config.planner)
+
+    def close_from(step: int):
+        env.reset(seed=record["reset_kwargs"]["seed"], options={"object": ObjectSpec.from_dict(record["env_kwargs"]["obj"]),
+                                                                "placement": record["reset_kwargs"]["options"]["placement"]})
+        env.unwrapped.set_state_dict(state_at(data["env_states"], step))
+        return close_here(env, planner, config)
+
+    at_grasp = close_from(first_close)
+    assert at_grasp.success and at_grasp.grasp is None, at_grasp.reason
+    assert (at_grasp.actions[: config.close_steps, 7] < 0).all()  # closes first, the arm held where it is
+    assert np.abs(at_grasp.actions[: config.close_steps, :7] - at_grasp.actions[0, :7]).max() == 0
+    above = close_from(max(0, first_close - 12))  # the hand still on its way down, a few centimetres above
+    assert not above.success and above.reason in ("missed", "slipped")
+    env.close()

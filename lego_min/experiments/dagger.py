@@ -13,6 +13,8 @@ labels to the data and retrains. Here the expert is the demos' own planner, whic
    planner completes the grasp from there exactly as it makes a demo (`lego_min.sim.demos.plan_and_execute`:
    grasps on the object as it now lies, pre-grasp, descent, close, lift); with `expert="near"` it takes the
    good grasp nearest the hand and descends from where the hand is instead of backing off to a demo's pre-grasp;
+   with `close_here=True`, at the step before the policy closed it first tries closing right there
+   (`lego_min.sim.demos.close_here`) and keeps that when it lifts, so that step's label is not always "not yet";
 3. each takeover that lifts the object becomes one episode of a *DAgger dataset* in the demo format
    (ManiSkill h5 + json, so `lego-min render` and `lego-min features` work on it): the rollout's first s steps,
    then the expert's. Its record says `labelled_from` = s: training windows start there (the history before s
@@ -76,6 +78,10 @@ class DaggerConfig:
     # at the closing step the expert's label is always "not yet" (it closes later), and two rounds with it made
     # the oracle postpone closing until time ran out in 17 of 48 trials, whichever expert planned.
     takeover_at_close: bool = True
+    # At the step before the policy closed, first try closing right there (`sim.demos.close_here`: the arm held,
+    # the gripper shut, the demos' lift): if that lifts, the label is "close here"; otherwise the expert's plan
+    # ("go there, then close"). Without it that step's label is always "not yet".
+    close_here: bool = False
 
 
 def demo_config_of(demos: Path):
@@ -163,6 +169,7 @@ def collect_dagger(config: DaggerConfig) -> Path:
         "policy_success": sum(s["policy_success"] for s in summaries),
         "takeovers": sum(len(s["takeover_steps"]) for s in summaries),
         "labelled_episodes": sum(sum(s["expert_success"]) for s in summaries),
+        "closed_here": sum(r == "closed_here" for s in summaries for r in s["expert_reasons"]),
         "labelled_steps": sum(s["labelled_steps"] for s in summaries),
         "seconds_this_run": round(time.perf_counter() - t0, 1),
     }
@@ -212,8 +219,7 @@ def _camera_env(task: dict):
 
 def _run_task(task: dict) -> dict:
     from lego_min.policy.evaluation.rollout import run_episode
-    from lego_min.sim.demos import object_pose_matrix, object_world_mesh, plan_and_execute, resolved_placement
-    from lego_min.sim.grasps import canonical_order, sample_grasps
+    from lego_min.sim.demos import close_here, resolved_placement
 
     config = _WORKER["config"]
     out = Path(config["out"])
@@ -247,23 +253,22 @@ def _run_task(task: dict) -> dict:
                            at_close=config["takeover_at_close"])
     plan_env, planner, demo_config = _WORKER["plan_env"], _WORKER["planner"], _WORKER["demo_config"]
     expert_success, expert_reasons, labelled_steps = [], [], 0
+    close_at = steps[-1] if config["takeover_at_close"] and steps else None  # takeover_steps: the closing step is last
     for k, s in enumerate(steps):
         plan_env.reset(seed=task["seed"], options={"object": spec, "placement": placement})
         plan_env.unwrapped.set_state_dict(states[s])
-        mesh, com = object_world_mesh(plan_env)
-        grasps = sample_grasps(mesh, com, table_z=0.0, config=demo_config.grasp, rng=rng)
-        if demo_config.grasp_choice == "canonical":
-            grasps = canonical_order(grasps, mesh.vertices, demo_config.grasp)
-        # "diverse" and "best" both take the best-scoring feasible grasp here: a takeover has no earlier demos to differ from
-        hand = None
-        if config["expert"] == "near":
-            hand = plan_env.unwrapped.hand_pose.to_transformation_matrix()[0].cpu().numpy().astype(float)
-            grasps = nearest_grasps(grasps[: 3 * demo_config.max_candidates], hand)
-        expert = plan_and_execute(plan_env, planner, grasps, demo_config, rng,
-                                  hand_position=None if hand is None else hand[:3, 3]) if grasps else None
+        expert = None
+        if config["close_here"] and s == close_at:
+            expert = close_here(plan_env, planner, demo_config)
+            if not expert.success:  # the hand is not at a grasp: plan from a clean copy of the same state
+                expert = None
+                plan_env.reset(seed=task["seed"], options={"object": spec, "placement": placement})
+                plan_env.unwrapped.set_state_dict(states[s])
+        if expert is None:
+            expert = _plan_from_here(plan_env, planner, demo_config, config["expert"], rng)
         ok = bool(expert is not None and expert.success)
         expert_success.append(ok)
-        expert_reasons.append("no_grasp" if expert is None else expert.reason)
+        expert_reasons.append("no_grasp" if expert is None else "closed_here" if ok and expert.grasp is None else expert.reason)
         if not ok:
             continue
         prefix = recording.stack_states(states[:s]) if s else None
@@ -277,7 +282,8 @@ def _run_task(task: dict) -> dict:
             success=np.concatenate([np.zeros(s, bool), expert.success_flags]),
             info={LABELLED_FROM: int(s), "rollout": task["rollout"], "policy_success": bool(result["success"]),
                   "policy_close_offset_m": result.get("close_offset_m"),
-                  "grasp": dict(width=expert.grasp.width, score=expert.grasp.score, center_world=expert.grasp.center.tolist())},
+                  "grasp": None if expert.grasp is None else dict(width=expert.grasp.width, score=expert.grasp.score,
+                                                                  center_world=expert.grasp.center.tolist())},
         )
         recording.write_episode(out, episode)
         labelled_steps += len(expert.actions)
@@ -287,6 +293,25 @@ def _run_task(task: dict) -> dict:
                "seconds": round(time.perf_counter() - t0, 2)}
     recording.atomic_write_text(out / ROLLOUTS_DIR / f"r_{task['rollout']:05d}.json", json.dumps(summary))
     return summary
+
+
+def _plan_from_here(plan_env, planner, demo_config, expert: str, rng: np.random.Generator):
+    """The planner's grasp from the env's current state (None: no grasp on the object as it lies)."""
+    from lego_min.sim.demos import object_world_mesh, plan_and_execute
+    from lego_min.sim.grasps import canonical_order, sample_grasps
+
+    mesh, com = object_world_mesh(plan_env)
+    grasps = sample_grasps(mesh, com, table_z=0.0, config=demo_config.grasp, rng=rng)
+    if demo_config.grasp_choice == "canonical":
+        grasps = canonical_order(grasps, mesh.vertices, demo_config.grasp)
+    # "diverse" and "best" both take the best-scoring feasible grasp here: a takeover has no earlier demos to differ from
+    hand = None
+    if expert == "near":
+        hand = plan_env.unwrapped.hand_pose.to_transformation_matrix()[0].cpu().numpy().astype(float)
+        grasps = nearest_grasps(grasps[: 3 * demo_config.max_candidates], hand)
+    if not grasps:
+        return None
+    return plan_and_execute(plan_env, planner, grasps, demo_config, rng, hand_position=None if hand is None else hand[:3, 3])
 
 
 def _has_grasps(env, seed: int) -> bool:

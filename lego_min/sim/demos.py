@@ -186,7 +186,7 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     MIN_PREGRASP_DISTANCE), so the plan corrects sideways and descends instead of backing off first.
     """
     base = env.unwrapped
-    open_value, closed_value = gripper_targets(env)
+    open_value, _ = gripper_targets(env)
     failures: dict[str, int] = {}
     t0 = time.perf_counter()
     start = _current_qpos(env)
@@ -231,14 +231,36 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     rec.follow(pre.positions, open_value, config.settle_steps, offsets)
     rec.follow(slowed(approach.positions, config.descent_steps), open_value,
                config.settle_steps if config.grasp_settle_steps is None else config.grasp_settle_steps)
-    hold = approach.positions[-1]
+    sim_seconds = time.perf_counter() - t1
+    return _close_and_lift(env, planner, rec, approach.positions[-1], grasp.matrix(), config, grasp, failures,
+                           plan_seconds, sim_seconds)
+
+
+def close_here(env, planner: ArmPlanner, config: DemoConfig) -> DemoResult:
+    """Close the gripper where the hand is, the arm held at its measured joints, then lift as a demo does.
+
+    The label "close here" of a DAgger takeover at the step where the policy closed (lego_min.experiments.dagger):
+    the env is in the state to label, the gripper open. DemoResult.grasp is None (no grasp was planned).
+    """
+    hand = env.unwrapped.hand_pose.to_transformation_matrix()[0].cpu().numpy().astype(float)
+    rec = _Recorder(env)
+    return _close_and_lift(env, planner, rec, _current_qpos(env)[:7], hand, config, None, {}, 0.0, 0.0)
+
+
+def _close_and_lift(env, planner: ArmPlanner, rec: "_Recorder", hold: np.ndarray, hand_pose: np.ndarray,
+                    config: DemoConfig, grasp: Grasp | None, failures: dict, plan_seconds: float,
+                    sim_seconds: float) -> DemoResult:
+    """The end of every demo: close with the arm held at `hold`, plan straight up from `hand_pose`, hold at the top."""
+    base = env.unwrapped
+    _, closed_value = gripper_targets(env)
+    t1 = time.perf_counter()
     for _ in range(config.close_steps):
         rec.step(hold, closed_value)
-    sim_seconds = time.perf_counter() - t1
+    sim_seconds += time.perf_counter() - t1
 
     t2 = time.perf_counter()
     lift_height = base.scene_config.success_height + config.lift_margin - float(base.evaluate()["object_height"][0])
-    lift_pose = grasp.matrix()
+    lift_pose = np.array(hand_pose, float)
     lift_pose[2, 3] += max(lift_height, 0.05)
     lift = planner.plan_to(lift_pose, _current_qpos(env), avoid_obstacles=False, allow_rrt=False)
     plan_seconds += time.perf_counter() - t2
