@@ -1,0 +1,388 @@
+# GENERATED FILE: made by `lego-min course build` from solutions/06_scaling.py; do not edit it by hand.
+# Fill in the exercises (each raises NotImplementedError) and check them with `lego-min grade 6`.
+# %% [markdown]
+# # Chapter 6 — Scaling studies: what makes toy training generalise
+#
+# Half of the paper is its studies. With DetPool fixed, it asks what the toys and the demos have to be like for a
+# policy trained on them to grasp YCB objects: more demos or more distinct toys (its scaling figure), which
+# primitives matter (removing the sphere hurts most), how complex a toy should be (two primitives are the most
+# useful), and how robust the policy is to dim light, clutter and a sloppy segmentation mask (its robustness
+# tables: 56.6 % at full light, 55.0 % at 40 %, 53.2 % with masks of 60 % IoU, all at 250 demos). And it asks
+# whether success depends on how much a test object looks like some training toy; it finds that it does not.
+#
+# A study is only as good as its comparison. Every cell of a study is a policy (or an evaluation setting) measured
+# on the same trials as the others, so two cells are compared **trial by trial**, with an interval on the
+# difference, and a trend over many cells is read with a curve fitted through them, not from two points. This
+# chapter builds those tools, then reads the studies this kit has run (`lego-min study NAME`, committed under
+# `results/studies/`) beside the paper's numbers, and says where they agree and where they cannot be told apart.
+#
+# **Objectives.** By the end you can cut nested training subsets by toy and demo count, measure how far a test
+# object's shape is from the closest toy (the Chamfer distance) and whether that predicts success (a rank
+# correlation), fit a saturating scaling curve and read what it predicts, and compare two cells of a study with
+# a paired bootstrap interval.
+#
+# **Prerequisites.** Chapter 5 (Wilson intervals, paired trials, the evaluation protocol); numpy.
+#
+# **What you implement**
+# 1. nested subsets of a demo collection by toy and demo count (6.1),
+# 2. the Chamfer distance between two point clouds (6.2),
+# 3. Spearman's rank correlation, ties included (6.3),
+# 4. a saturating scaling curve fitted by least squares (6.4),
+# 5. a paired bootstrap interval on the difference of two cells (6.5).
+#
+# The chapter trains nothing: it reads the committed results (seconds), and with `LEGO_QUICK=1` it is the same.
+# Outputs go to `data/ch06/`.
+
+# %%
+from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
+
+import json
+
+import numpy as np
+
+from lego_min.paper import PAPER_DEMOS, PAPER_SIM_TABLE
+
+
+# %% [markdown]
+# ## 6.1 Nested subsets: one collection, many dataset sizes
+#
+# The paper's scaling figure trains on 250 to 2,500 demos. Collecting a new set for every size would cost hours
+# per cell and, worse, change two things at once: the size *and* which toys and placements happen to be in it.
+# A scaling study cuts **nested** subsets out of one collection instead: the 10-toy subset lies inside the 50-toy
+# one, and 1 demo per toy inside 2 per toy, so a larger cell only *adds* data and the difference between two cells
+# is the added data alone. Two rules make that true: the toys are taken in one fixed (seeded) order, the first
+# `n_toys` of it; and each toy's demos by their `demo_index`, the first `demos_per_toy` of them
+# (`lego_min.sim.dataset.DemoDataset.subset` cuts the demos the same way).
+
+
+# %%
+@exercise('6.1')
+def nested_subset(records: list[dict], n_toys: int, demos_per_toy: int, seed: int = 0) -> list[dict]:
+    """The demos of the first `n_toys` toys of a seeded order, the first `demos_per_toy` of each by demo_index.
+
+    records: dicts with "toy_id" and "demo_index" (trajectories.json's episodes). The toy order is a permutation,
+    drawn with np.random.default_rng(seed), of the sorted distinct toy ids; the result keeps the records' own
+    order. Raises ValueError when there are fewer toys than `n_toys` or either count is below 1.
+    """
+    ## Hint: fix one order of the toys from the seed alone; a subset is then a prefix of it, so subsets nest.
+    raise NotImplementedError('Exercise 6.1: nested subsets by toy and demo count')
+
+
+# %% [markdown]
+# ## 6.2 How far is a shape from the toys? The Chamfer distance
+#
+# The paper's similarity study asks whether an object that resembles a training toy is grasped more often. It
+# needs a distance between shapes: sample points on both surfaces and average how far each point is from the
+# closest point of the other cloud, both ways,
+#
+# $$ CD(A, B) = \tfrac12 \Big( \tfrac{1}{|A|}\sum_{a \in A} \min_{b \in B} \lVert a-b \rVert
+#   + \tfrac{1}{|B|}\sum_{b \in B} \min_{a \in A} \lVert a-b \rVert \Big). $$
+#
+# Before that, both clouds are normalised (centred, unit RMS radius, turned into their principal axes:
+# `normalise_points` below, given), so that a soup can and a toy cylinder of another size still count as alike:
+# the question is the *shape*. One direction alone is not a distance: a small cloud inside a large one is close
+# to it one way and far the other.
+
+
+# %%
+def normalise_points(points: np.ndarray) -> np.ndarray:
+    """Centred on the centroid, unit RMS radius, rotated into the principal axes (largest variance first)."""
+    points = np.asarray(points, np.float64)
+    points = points - points.mean(axis=0)
+    points = points / np.sqrt((points**2).sum(axis=1).mean())
+    _, _, axes = np.linalg.svd(points, full_matrices=False)
+    if np.linalg.det(axes) < 0:  # a rotation, not a mirror
+        axes[2] *= -1
+    return points @ axes.T
+
+
+@exercise('6.2')
+def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """The symmetric Chamfer distance between point clouds a (N, 3) and b (M, 3): the mean distance from each
+    point to the closest point of the other cloud, averaged over the two directions (plain distances, not squared)."""
+    ## Hint: all N x M pairwise distances, then the minimum along each axis gives both directions at once.
+    raise NotImplementedError('Exercise 6.2: the Chamfer distance between two point clouds')
+
+
+# %% [markdown]
+# ## 6.3 Does the distance predict success? Spearman's rank correlation
+#
+# With 16 objects, each a success rate out of 16 trials, a straight-line (Pearson) correlation is at the mercy
+# of one odd object. Spearman's rho asks only whether the *order* agrees: replace each value by its rank (1 for
+# the smallest) and take the Pearson correlation of the ranks. Success rates tie often (three objects at 2/16),
+# and tied values share the mean of the ranks they occupy: 0.1, 0.5, 0.5, 0.9 rank as 1, 2.5, 2.5, 4.
+
+
+# %%
+@exercise('6.3')
+def spearman_rho(x, y) -> float:
+    """Spearman's rank correlation of two equal-length sequences, ties given their average rank.
+    Raises ValueError for fewer than 2 values or sequences of different lengths."""
+    ## Hint: rank each sequence (ties share the mean of their ranks), then the Pearson correlation of the ranks.
+    raise NotImplementedError("Exercise 6.3: Spearman's rank correlation with ties")
+
+
+# %% [markdown]
+# ## 6.4 A scaling curve: how much would more demos buy?
+#
+# The paper's DetPool column rises from 56.6 % at 250 demos to 80.0 % at 2,500, each step buying less. A curve
+# that saturates describes it: $s(n) = s_\infty - b\,n^{-\alpha}$, the success a very large dataset would reach
+# ($s_\infty$) minus a gap that shrinks as a power of the data. For a fixed $\alpha$ the model is linear in
+# $s_\infty$ and $b$ (regress $s$ on $n^{-\alpha}$), so the least-squares fit is: for each $\alpha$ on a grid,
+# solve the linear problem, and keep the $\alpha$ with the smallest squared error. Read a fitted curve with care:
+# $s_\infty$ extrapolates beyond the data, and three points (what a CPU study has) fix it only loosely.
+
+
+# %%
+@exercise('6.4')
+def fit_saturating_curve(n, success, alphas=np.linspace(0.05, 2.0, 391)) -> tuple[float, float, float]:
+    """Least-squares fit of success = s_inf - b * n**(-alpha) over the grid `alphas`; returns (s_inf, b, alpha).
+    Needs at least 3 points with distinct n > 0 (ValueError otherwise)."""
+    ## Hint: for one alpha, s = s_inf - b * x with x = n**-alpha is a straight line in x: fit it, keep the best alpha.
+    raise NotImplementedError('Exercise 6.4: a saturating scaling curve by least squares')
+
+
+def saturating_curve(n, s_inf: float, b: float, alpha: float) -> np.ndarray:
+    return s_inf - b * np.asarray(n, np.float64) ** -alpha
+
+
+# %% [markdown]
+# ## 6.5 Two cells, the same trials: a paired bootstrap
+#
+# Chapter 5 compared two poolings trial by trial. A study compares many pairs of cells, and the question each
+# time is "how large is the difference, and how sure are we?". The bootstrap answers it without a formula: the
+# trials are what we sampled, so resample them (with replacement, the same trial for both cells, which keeps
+# the pairing) many times, and read the spread of the mean difference. The 2.5th and 97.5th percentiles of the
+# resampled differences give a 95 % interval. A cell that is "better" by 6 points with an interval from -8 to
+# +20 is not better yet.
+
+
+# %%
+@exercise('6.5')
+def paired_bootstrap(a: dict, b: dict, n_resamples: int = 10000, seed: int = 0) -> tuple[float, float, float]:
+    """a, b: {trial id: success (bool)}. Over the trials both hold: (mean of a - b in points, 95 % percentile
+    interval low, high) from `n_resamples` resamples of the shared trials with replacement (np.random.default_rng(seed)).
+    Raises ValueError when the two share no trial."""
+    ## Hint: one difference per shared trial (+1, 0 or -1); resample those differences, not the two cells apart.
+    raise NotImplementedError('Exercise 6.5: a paired bootstrap interval on the difference of two cells')
+
+
+# %% [markdown]
+# ## Check your functions on hand cases
+
+# %%
+if __name__ == "__main__":
+    records = [{"toy_id": f"toy_{t}", "demo_index": d} for t in range(5) for d in range(3)]
+    small, large = nested_subset(records, 2, 1), nested_subset(records, 4, 2)
+    print(f"nested subsets: {len(small)} and {len(large)} demos; the small one inside the large: "
+          f"{all(r in large for r in small)}")
+    cube = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    print(f"Chamfer distance of a cube's corners to themselves {chamfer_distance(cube, cube):.3f}, "
+          f"to the same cube moved by 0.5 along x {chamfer_distance(cube, cube + [0.5, 0, 0]):.3f}")
+    print(f"Spearman rho of 1, 2, 3, 4 and 10, 20, 20, 40: {spearman_rho([1, 2, 3, 4], [10, 20, 20, 40]):.3f}")
+    s_inf, b, alpha = fit_saturating_curve(PAPER_DEMOS, PAPER_SIM_TABLE["detpool"])
+    print(f"the paper's DetPool column: s(n) = {s_inf:.1f} - {b:.1f} n^-{alpha:.2f}; at 5,000 demos "
+          f"{saturating_curve(5000, s_inf, b, alpha):.1f} %")
+    diff, low, high = paired_bootstrap({i: i < 30 for i in range(48)}, {i: i < 24 for i in range(48)})
+    print(f"30/48 against 24/48, the second's successes a subset of the first's: {diff:+.1f} points ({low:+.1f} to {high:+.1f})")
+
+# %% [markdown]
+# ## The data scaling this kit measured: demos and toys at CPU scale
+#
+# The training studies of `lego-min study` wait for a policy that grasps (see the end of this chapter), but
+# chapter 5's ladder already trained DetPool and the oracle on three nested demo counts of the course toys (one,
+# two and four demos per toy: 250, 500 and 1,000 demos; the 1,000 a new collection of the same 243 toys), and on
+# 500 demos of 483 toys instead of 243 (one demo each), all 10 epochs, each evaluated on the 48 validation toys.
+# Those are the first cells of the paper's toys x demos grid. Every file read here is in `results/ladder/` with
+# the command that made it.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.paths import REPO_ROOT, data_dir
+
+    out_dir = data_dir() / "ch06"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = REPO_ROOT / "results"
+
+    def trials_of(path) -> dict:
+        """{trial: success} of a ladder rung file or a validation-toy eval_info.json (one trial per toy)."""
+        data = json.loads((results / path).read_text())
+        if "per_trial_success" in data:
+            return {k: bool(v) for k, v in data["per_trial_success"].items()}
+        return {str(e["object_id"]): bool(e["success"]) for e in data["per_episode"]}
+
+    from lego_min.policy.stats import wilson_interval
+
+    # (policy, unique toys, demos) -> the cell's file; 500 demos of 243 toys is the course run itself
+    cells = {
+        ("DetPool", 243, 250): "ladder/detpool-c16-best-half.json",
+        ("DetPool", 243, 500): "course/eval-val/detpool/eval_info.json",
+        ("DetPool", 243, 1000): "ladder/detpool-c16-demos4.json",
+        ("DetPool", 483, 500): "ladder/detpool-c16-toys500.json",
+        ("oracle", 243, 250): "ladder/oracle-c16-best-half.json",
+        ("oracle", 243, 500): "ladder/oracle-c16-best.json",
+        ("oracle", 483, 500): "ladder/oracle-c16-toys500.json",
+    }
+    outcomes = {cell: trials_of(path) for cell, path in cells.items() if (results / path).exists()}
+    print("| policy | unique toys | demos | validation toys | 95 % CI |")
+    print("|---|---:|---:|---:|---:|")
+    for (policy, toys, demos), trials in outcomes.items():
+        wins, n = sum(trials.values()), len(trials)
+        lo, hi = wilson_interval(wins, n)
+        print(f"| {policy} | {toys} | {demos} | {wins}/{n} ({100 * wins / n:.1f} %) | {100 * lo:.0f}-{100 * hi:.0f} |")
+    for policy in ("DetPool", "oracle"):
+        for bigger, smaller, what in (((243, 500), (243, 250), "twice the demos (250 -> 500)"),
+                                      ((243, 1000), (243, 500), "twice again (500 -> 1,000)"),
+                                      ((483, 500), (243, 500), "the same 500 demos from twice the toys")):
+            a, b = outcomes.get((policy, *bigger)), outcomes.get((policy, *smaller))
+            if a and b:
+                diff, low, high = paired_bootstrap(a, b)
+                print(f"{policy}, {what}: {diff:+.1f} points, 95 % CI {low:+.1f} to {high:+.1f}")
+
+# %% [markdown]
+# Read against the paper: its DetPool gains 11.5 points from 250 to 500 demos and 3.0 more from 500 to 1,000,
+# and finds demos matter more than toys. At CPU scale the first doubling of the demos is the one change on the
+# whole ladder whose interval clears zero for DetPool; the second doubling and twice the toys are inside the
+# noise of 48 trials. The direction agrees with the paper; the level (a third of the toys grasped, where the
+# paper's policy grasps over half of the YCB objects) does not.
+#
+# Next, the paper's curve with the fit of 6.4, and what three CPU points can and cannot say about theirs.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.course.figures import pyplot, show
+
+    s_inf, b, alpha = fit_saturating_curve(PAPER_DEMOS, PAPER_SIM_TABLE["detpool"])
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    grid = np.geomspace(200, 5000, 100)
+    ax.plot(PAPER_DEMOS, PAPER_SIM_TABLE["detpool"], "s", color="tab:gray", label="paper, DetPool (YCB)")
+    ax.plot(grid, saturating_curve(grid, s_inf, b, alpha), "--", color="tab:gray",
+            label=f"fit: {s_inf:.0f} - {b:.0f} n^-{alpha:.2f}")
+    ours = sorted((demos, trials) for (policy, toys, demos), trials in outcomes.items() if policy == "DetPool" and toys == 243)
+    if ours:
+        xs = np.array([d for d, _ in ours], float)
+        rates = np.array([100 * np.mean(list(t.values())) for _, t in ours])
+        bounds = np.array([wilson_interval(sum(t.values()), len(t)) for _, t in ours]) * 100
+        ax.errorbar(xs, rates, yerr=[rates - bounds[:, 0], bounds[:, 1] - rates], fmt="o", capsize=3,
+                    color="tab:blue", label="ours, DetPool (48 validation toys)")
+    ax.set_xscale("log")
+    ax.set_xlabel("toy demos")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    show(fig, out_dir / "demo_scaling.png", dpi=120)
+    print(f"the paper's DetPool curve: s(n) = {s_inf:.1f} - {b:.1f} n^-{alpha:.2f}; wrote {out_dir / 'demo_scaling.png'}")
+
+# %% [markdown]
+# ## Similarity to the toys (the paper's similarity study)
+#
+# `lego-min study similarity` samples each ycb16 object's collision mesh and each of the 250 course toys',
+# normalises both (6.2's `normalise_points`, plus the best of the four sign flips of the principal frame), and
+# finds each object's closest toy by the Chamfer distance; then it sets the distance beside the object's success
+# under the course DetPool policy (16 placements each). The paper buckets its 65 objects at the 33rd and 66th
+# percentiles of the distance and finds success flat across them (75.6, 83.0, 81.5 %). Here is our result,
+# with the rank correlation recomputed by your `spearman_rho`.
+
+# %%
+if __name__ == "__main__":
+    similarity_file = results / "studies" / "similarity" / "similarity.json"
+    if similarity_file.exists():
+        similarity = json.loads(similarity_file.read_text())
+        rows = similarity["objects"]
+        distance = [r["chamfer"] for r in rows]
+        success = [r["pc_success"] for r in rows]
+        rho = spearman_rho(distance, success)
+        print(f"Spearman rho of distance and success over {len(rows)} objects: {rho:+.2f} "
+              f"(the study's own, scipy: {similarity['spearman_rho']:+.2f}, p = {similarity['spearman_p']:.2f})")
+        for name, bucket in similarity["buckets"].items():
+            print(f"  {name:6s} {bucket['n_objects']} objects, distance {bucket['cd_min']:.3f}-{bucket['cd_max']:.3f}: "
+                  f"{bucket['pc_success']:.1f} % ({bucket['ci_low']:.0f}-{bucket['ci_high']:.0f}); the paper {bucket['paper_pc_success']:.1f} %")
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        ax.scatter(distance, success)
+        for r in rows:
+            ax.annotate(r["object_id"].split("_", 1)[1], (r["chamfer"], r["pc_success"]), fontsize=7)
+        ax.set_xlabel("Chamfer distance to the closest toy")
+        ax.set_ylabel("success (%)")
+        ax.set_title(f"Spearman rho = {rho:+.2f}")
+        fig.tight_layout()
+        show(fig, out_dir / "similarity.png", dpi=120)
+    else:
+        print(f"no similarity study yet: `lego-min study similarity` writes {similarity_file}")
+
+# %% [markdown]
+# Flat, as the paper finds, but for another reason: the paper's policy grasps most objects whatever their
+# distance, ours grasps few of them whatever their distance (about 20 % in every bucket), and with 16 trials per
+# object no trend of a few points could show. The distances themselves span a range like the paper's.
+#
+# ## Robustness, evaluation only
+#
+# `lego-min study robustness --scale cpu` evaluates one policy (the shipped course DetPool policy) under dimmer
+# light, with distractor toys beside the target, and with masks cut from the ground-truth box shifted to an IoU
+# of 0.8 or 0.6 (chapter 3's box perturbation), each on a ycb16 transversal (4 placements per object) and the 48
+# validation toys. Every cell's trials are the baseline's trials under one change, so each is compared paired.
+
+# %%
+if __name__ == "__main__":
+    cells_dir = results / "studies" / "robustness" / "cpu" / "cells"
+    robustness = {p.stem: json.loads(p.read_text()) for p in sorted(cells_dir.glob("*.json"))} if cells_dir.exists() else {}
+    if "baseline" in robustness:
+        base = robustness["baseline"]
+        print("| cell | ycb16 | paired against the baseline (95 % CI) | validation toys | paper, 250 demos |")
+        print("|---|---:|---:|---:|---:|")
+        for cell, r in robustness.items():
+            diff, low, high = paired_bootstrap(r["ycb16"]["per_trial"], base["ycb16"]["per_trial"])
+            val = r.get("val_toys")
+            print(f"| {cell} | {r['ycb16']['n_success']}/{r['ycb16']['n_trials']} | {diff:+.1f} ({low:+.1f} to {high:+.1f}) | "
+                  + (f"{val['n_success']}/{val['n_trials']}" if val else "-") + f" | {r['paper_pc_success_250_demos']:.1f} |")
+    else:
+        print(f"no robustness study yet: `lego-min study robustness --scale cpu` writes {cells_dir}")
+
+# %% [markdown]
+# ## The training studies: not yet
+#
+# The paper's other studies (toys x demos in full, poolings x demos, leaving a primitive out, toy complexity,
+# colour, policy size, C and K, absolute against delta actions) train one policy per cell. On this machine a
+# cell costs 10-40 minutes, and at the course policy's level (a third of the validation toys, a fifth of ycb16)
+# the retraining noise alone moves a cell by 6 points (chapter 5's ladder): most cells would be
+# indistinguishable. They wait for the recipe of chapter 5's open issue (the policy that loses its demos in
+# closed loop); `lego-min study` is built so that they are one more list of cells when it lands.
+
+# %% [markdown]
+# ## What to take away
+#
+# - A scaling study cuts nested subsets of one collection, so that a larger cell only adds data; compare cells
+#   on the same trials, with an interval on the difference.
+# - A saturating fit summarises a curve and extrapolates it; its asymptote is only as firm as the points far
+#   along the curve, which a CPU study does not have.
+# - A flat similarity curve means "shape distance does not predict success" only where the policy succeeds
+#   often enough for a trend to show.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
+#
+# **Q1.** Why cut the 250-demo cell out of the 500-demo collection instead of collecting 250 new demos?
+#
+# *Your answer:*
+#
+#
+# **Q2.** The similarity study finds no correlation between shape distance and success, as the paper does. Why
+# does that mean less here than in the paper?
+#
+# *Your answer:*
+#
+#
+# **Q3.** A fit of the paper's DetPool column predicts about 82 % at 5,000 demos. What would make you trust that
+# number more, and what could make it wrong?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Run `lego-min study robustness --cells light40 --scale cpu` on a policy of your own
+# (`--checkpoint`), and compare it with the committed baseline cell paired; cut nested subsets of the course demos
+# with `DemoDataset.subset(demos_per_toy=1)` and train a cell with `lego-min train`.

@@ -1,0 +1,16 @@
+"""Chapter 6 runs as a script: it reads the committed studies and the ladder's demo-count rungs, and draws its plots."""
+
+from pathlib import Path
+
+from _chapter_run import run_chapter_script
+
+
+def test_chapter06_reads_the_committed_studies_and_draws_the_plots(tmp_path):
+    out = run_chapter_script("06_scaling.py", tmp_path, timeout=300).stdout
+    assert "the small one inside the large: True" in out
+    assert "| DetPool | 243 | 250 | 8/48 (16.7 %) |" in out  # the ladder's half-data rung
+    assert "DetPool, twice the demos (250 -> 500): +16.7 points, 95 % CI +2.1 to +33.3" in out
+    assert "the paper's DetPool curve: s(n) = 89.8" in out
+    assert "Spearman rho of distance and success over 16 objects: -0.27" in out  # the committed similarity study
+    for png in ("demo_scaling.png", "similarity.png"):
+        assert (Path(tmp_path) / "ch06" / png).stat().st_size > 10_000
