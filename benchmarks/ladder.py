@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
 
         cache, val_cache = args.features.resolve(), args.val_features.resolve() if args.val_features else None
         source = open_feature_cache(cache)
-        n_frames = sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
+        n_frames = _frames_of_cache(cache, source)
         if args.dagger:  # demos + DAgger rounds, encoded by the same encoder: DAgger windows start at the first expert step
             extra = [open_feature_cache(d.resolve() / "features" / cache.name) for d in args.dagger]
             for d, extra_cache in zip(args.dagger, extra):
@@ -193,6 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     if objects_info is not None:
         print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
+
+
+def _frames_of_cache(cache: Path, source) -> int:
+    """Training frames of a feature cache: its episodes' lengths from the demo dataset's index.json (two folders
+    up), without loading the features; loaded only for a cache made outside a dataset folder."""
+    index = cache.parent.parent / "index.json"
+    if index.exists():
+        lengths = {str(r["episode_id"]): r["length"] for r in json.loads(index.read_text())}
+        if all(str(e) in lengths for e in source.episode_ids):
+            return sum(lengths[str(e)] for e in source.episode_ids)
+    return sum(len(source.load_episode(e)["state"]) for e in source.episode_ids)
 
 
 def _with_dagger(source, n_frames: int, extra: list, dagger_dirs: list[Path]):
