@@ -20,6 +20,7 @@ from lego_min.sim.grasps import (
     canonical_order,
     first_hits,
     is_antipodal,
+    lateral_tolerance,
     offset_pose,
     outside_jaw,
     sample_grasps,
@@ -64,6 +65,25 @@ def test_box_grasps_fit_the_gripper_and_come_from_above():
     assert best.width == pytest.approx(0.03, abs=2e-3)  # across the thin side
     # fingertips (1 cm past the TCP) stay above the table
     assert all(g.center[2] - 0.010 * abs(g.approach[2]) >= config.table_clearance - 1e-6 for g in grasps)
+
+
+def test_lateral_tolerance_is_the_jaws_slack_around_the_part():
+    """A box closed across its width w: the hand may land (76 mm - w) / 2 beside it along the closing axis before a
+    finger comes down on it; across the pads a long box forgives any shift tried."""
+    def tolerance(width: float) -> float:
+        box = trimesh.creation.box((0.10, width, 0.05))  # long along x: the pads may slide along it
+        box.apply_translation([0.0, 0.0, 0.025])
+        config = GraspConfig(n_surface_samples=300)
+        grasps = sample_grasps(box, [0, 0, 0.025], table_z=0.0, config=config, rng=np.random.default_rng(0))
+        # top-down, across the width, nearest the middle of the box's length
+        across = sorted((g for g in grasps if abs(g.closing[1]) > 0.99 and g.approach[2] < -0.99), key=lambda g: abs(g.center[0]))
+        assert across, width
+        cloud = np.concatenate([trimesh.sample.sample_surface(box, 300, seed=0)[0], box.vertices])
+        return lateral_tolerance(across[0], box, cloud, config)
+
+    assert tolerance(0.02) == pytest.approx(0.025)  # 28 mm of slack: every step up to 25 mm
+    assert tolerance(0.05) == pytest.approx(0.010)  # 13 mm of slack
+    assert tolerance(0.068) == 0.0  # 4 mm of slack: even 5 mm puts a finger on the box
 
 
 def _horizontal_yaw_deg(vector) -> float:

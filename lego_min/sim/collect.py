@@ -39,8 +39,9 @@ class CollectConfig:
     seed: int = 0
     max_attempts_per_demo: int = 6
     min_demos: int = 0  # if the toys give fewer demos (some cannot be grasped), collect extra demos of the others
-    # "diverse" (the paper's varied grasps), "best" (one grasp per object state) or "canonical" (the best after
-    # fixing the closing axis by the object's footprint, lego_min.sim.grasps.canonical_order)
+    # "diverse" (the paper's varied grasps), "best" (one grasp per object state), "canonical" (the best after
+    # fixing the closing axis by the object's footprint, lego_min.sim.grasps.canonical_order) or "tolerant" (the
+    # grasp that forgives the most sideways error, lego_min.sim.grasps.tolerant_order)
     grasp_choice: str = "diverse"
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during the reach; labels stay the plan's
     # largest angle between a grasp's approach and straight down (degrees); 5: top-down grasps only

@@ -16,11 +16,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from lego_min.sim.grasps import GraspConfig, Grasp, canonical_order, diverse_order, offset_pose, outside_jaw, sample_grasps
+from lego_min.sim.grasps import (GraspConfig, Grasp, canonical_order, diverse_order, offset_pose, outside_jaw, sample_grasps,
+                                 tolerant_order)
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
 
-GRASP_CHOICES = ("diverse", "best", "canonical")
+GRASP_CHOICES = ("diverse", "best", "canonical", "tolerant")
 MIN_PREGRASP_DISTANCE = 0.01  # m: the shortest descent a plan from near the object still makes (plan_and_execute)
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
 
@@ -48,7 +49,8 @@ class DemoConfig:
     # did not use (the paper's diverse grasps); "best": always the best-scoring feasible candidate, so one
     # object state has one grasp to imitate (a deterministic function a small policy can learn); "canonical":
     # the best candidate after a bonus for closing along the footprint's short axis (round objects: the rest
-    # pose's closing axis), so that the wrist angle, too, follows from how the object looks (canonical_order)
+    # pose's closing axis), so that the wrist angle, too, follows from how the object looks (canonical_order);
+    # "tolerant": of the 48 best, the grasp the hand may land furthest beside and still hold (tolerant_order)
     grasp_choice: str = "diverse"
     # DART (Laskey et al. 2017): during the reach, execute the plan plus a smooth random joint offset of this
     # size (rad, std) that fades to zero before the pre-grasp, while the recorded actions stay the plan's. The
@@ -351,6 +353,8 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
                 ordered = diverse_order(grasps, used_local, world_from_object, rng)
             elif config.grasp_choice == "canonical":
                 ordered = canonical_order(grasps, mesh.vertices, config.grasp)
+            elif config.grasp_choice == "tolerant":
+                ordered = tolerant_order(grasps, mesh, config.grasp, seed=seed)
             else:
                 ordered = grasps
             grasp_seconds = time.perf_counter() - t0

@@ -319,6 +319,73 @@ def canonical_order(grasps: list[Grasp], object_points: np.ndarray, config: Gras
     return sorted(grasps, key=lambda g: -(g.score + weight * g.terms["canonical_yaw"]))
 
 
+TOLERANCE_STEPS = (0.005, 0.01, 0.015, 0.02, 0.025, 0.03)  # m: the shifts lateral_tolerance tries
+
+
+def lateral_tolerance(grasp: Grasp, surface: trimesh.Trimesh, cloud: np.ndarray, config: GraspConfig = GraspConfig(),
+                      steps: tuple[float, ...] = TOLERANCE_STEPS) -> float:
+    """How far (m) the hand may land beside this grasp and still close on the object: the largest of `steps` such
+    that, shifted by it or any smaller step in each of the jaw's four sideways directions (along the closing axis
+    and across the pads, both ways), the hand lands no finger on material and its closing fingers meet an antipodal
+    pair within the jaw. 0.0 when the first step already fails.
+
+    The shifted grasp must pass the sampler's own geometric tests (sample_grasps, grasp_depth), so the measure is
+    conservative: replanned and executed, demos still lift most of the time 5 mm off and often 1 cm off
+    (benchmarks/grasp_tolerance.py). A cloned policy lands its hand 2-3 cm beside a demo's grasp (chapter 5's
+    ladder; benchmarks/grasp_clearance.py compares the two). `surface` is the object's outer surface (world
+    frame), `cloud` points on it (what a finger must not land on).
+    """
+    pose = grasp.matrix()
+    # the sampler's own tests (sample_grasps, grasp_depth) run in the frame at the contacts' midpoint, before the
+    # TCP is pushed deeper along the approach: shift that frame
+    pose[:3, 3] = grasp.contacts.mean(axis=0) if np.any(grasp.contacts) else grasp.center
+    closing = pose[:3, 1]
+    inner = PANDA_MAX_OPENING / 2 - 0.002
+    directions = [pose[:3, 0], -pose[:3, 0], closing, -closing]
+    centres = np.array([[pose[:3, 3] + d * u for d in steps] for u in directions]).reshape(-1, 3)  # (4 * S, 3)
+    # each finger closes from the open jaw until it meets material anywhere across the jaw: the first finger to
+    # touch pushes the part until the other meets it, so a part off the jaw's centre is still held
+    origins = np.concatenate([centres - inner * closing, centres + inner * closing])
+    rays = np.concatenate([np.tile(closing, (len(centres), 1)), np.tile(-closing, (len(centres), 1))])
+    dist, faces = first_hits(origins, rays, surface, 2 * inner)
+    ok = np.ones(len(centres), bool)
+    for k, centre in enumerate(centres):
+        a, b = k, k + len(centres)
+        if faces[a] < 0 or faces[b] < 0:
+            ok[k] = False
+            continue
+        c1, c2 = origins[a] + dist[a] * closing, origins[b] - dist[b] * closing
+        m1, m2 = surface.face_normals[faces[a]], surface.face_normals[faces[b]]
+        local = (cloud - centre) @ pose[:3, :3]
+        on_finger = ((np.abs(local[:, 0]) < PAD_HALF_WIDTH) & (np.abs(local[:, 1]) > inner)
+                     & (np.abs(local[:, 1]) < inner + FINGER_THICKNESS)
+                     & (local[:, 2] > -FINGER_PAD_LENGTH) & (local[:, 2] < FINGERTIP_BELOW_TCP))
+        ok[k] = (np.linalg.norm(c2 - c1) <= config.max_width and is_antipodal(c1, m1, c2, m2, config.friction)
+                 and not on_finger.any())
+    ok = ok.reshape(len(directions), len(steps))
+    reached = [steps[int(np.argmin(row))] if not row.all() else None for row in ok]  # the first failing step
+    tolerance = steps[-1]
+    for row, first_fail in zip(ok, reached):
+        if first_fail is not None:
+            index = steps.index(first_fail)
+            tolerance = min(tolerance, steps[index - 1] if index else 0.0)
+    return float(tolerance)
+
+
+def tolerant_order(grasps: list[Grasp], mesh: trimesh.Trimesh, config: GraspConfig = GraspConfig(),
+                   top_k: int = 48, seed: int = 0) -> list[Grasp]:
+    """The top_k candidates by score re-ranked by lateral_tolerance (the most forgiving first, ties by score),
+    then the rest: demos whose grasp survives more of the offset a cloned policy closes with (issue 20, §3).
+    Fills grasp.terms["tolerance"] (m) for the re-ranked ones."""
+    surface = outer_surface(mesh)
+    points, _ = trimesh.sample.sample_surface(surface, config.n_surface_samples, seed=seed)
+    cloud = np.concatenate([points, surface.vertices])
+    head = grasps[:top_k]
+    for grasp in head:
+        grasp.terms["tolerance"] = lateral_tolerance(grasp, surface, cloud, config)
+    return sorted(head, key=lambda g: (-g.terms["tolerance"], -g.score)) + grasps[top_k:]
+
+
 def diverse_order(grasps: list[Grasp], used_local: list[np.ndarray], world_from_object: np.ndarray,
                   rng: np.random.Generator, top_k: int = 12, min_distance: float = 0.015) -> list[Grasp]:
     """Order candidates so a new demo prefers a grasp unlike the ones earlier demos of this object used.
