@@ -22,6 +22,7 @@ from lego_min.sim.grasps import (
     is_antipodal,
     lateral_tolerance,
     offset_pose,
+    tolerant_order,
     outside_jaw,
     sample_grasps,
 )
@@ -84,6 +85,26 @@ def test_lateral_tolerance_is_the_jaws_slack_around_the_part():
     assert tolerance(0.02) == pytest.approx(0.025)  # 28 mm of slack: every step up to 25 mm
     assert tolerance(0.05) == pytest.approx(0.010)  # 13 mm of slack
     assert tolerance(0.068) == 0.0  # 4 mm of slack: even 5 mm puts a finger on the box
+
+
+def test_tolerant_order_puts_the_most_forgiving_of_the_best_grasps_first():
+    # a block near the jaw's limit (6.5 cm wide: 5 mm of slack) with a thin bar (1.5 cm) sticking out of it: the
+    # block's grasps score best (nearest the centre of mass), the bar's forgive far more
+    bar = trimesh.creation.box((0.10, 0.015, 0.04))
+    bar.apply_translation([0.08, 0.0, 0.02])
+    block = trimesh.creation.box((0.065, 0.065, 0.04))
+    block.apply_translation([0.0, 0.0, 0.02])
+    shape = trimesh.util.concatenate([bar, block])
+    config = GraspConfig(n_surface_samples=150)
+    grasps = sample_grasps(shape, block.center_mass, table_z=0.0, config=config, rng=np.random.default_rng(0))
+    assert grasps[0].width > 0.06  # by score: the block
+    ordered = tolerant_order(grasps, shape, config, top_k=len(grasps))
+    assert sorted(map(id, ordered)) == sorted(map(id, grasps))  # a reordering, nothing lost
+    tolerances = [g.terms["tolerance"] for g in ordered]
+    assert tolerances == sorted(tolerances, reverse=True) and tolerances[0] >= 0.02 > tolerances[-1]
+    assert ordered[0].width < 0.02  # the bar, across its thin side
+    head = tolerant_order(grasps, shape, config, top_k=3)
+    assert head[3:] == grasps[3:]  # only the top_k by score are re-ranked
 
 
 def _horizontal_yaw_deg(vector) -> float:
