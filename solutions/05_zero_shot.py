@@ -474,9 +474,13 @@ if __name__ == "__main__":
 # policy learns "near the object, go back up". An expert that starts from where the hand is (the good grasp
 # nearest it, the rest of the descent only: `--expert near`) gave 17/48 and 13/24 after one round, and 12/48 and
 # 17/24 after two, still with 17 trials that never close, so backing off was not it: what both experts teach at
-# the step before the policy closed is "not yet", since the expert itself closes later. And
-# training ten times longer (100 epochs) grasped less on both sets (8/48, 8/24): the closed loop's error is not
-# an unfinished fit.
+# the step before the policy closed is "not yet", since the expert itself closes later. Labelling that step
+# "close here" wherever closing there lifts (`--close-here`) removes the hesitation and brings back the early
+# close 2.5 cm off (11/48, 13/24), as dropping that takeover does: DAgger moves *when* the policy closes, not
+# how precisely it places the hand. Nor do demos with more forgiving grasps close the gap (`--grasp-choice
+# tolerant`: 13/48, 15/24): the toys' parts are 4-7 cm wide in an 8 cm jaw, so most grasps forgive a centimetre
+# at most (`benchmarks/grasp_clearance.py`), and the closed loop lands 2-3 cm off. And training ten times longer
+# (100 epochs) grasped less on both sets (8/48, 8/24): the closed loop's error is not an unfinished fit.
 
 # %% [markdown]
 # ## What to take away
