@@ -362,14 +362,9 @@ def lateral_tolerance(grasp: Grasp, surface: trimesh.Trimesh, cloud: np.ndarray,
                      & (local[:, 2] > -FINGER_PAD_LENGTH) & (local[:, 2] < FINGERTIP_BELOW_TCP))
         ok[k] = (np.linalg.norm(c2 - c1) <= config.max_width and is_antipodal(c1, m1, c2, m2, config.friction)
                  and not on_finger.any())
-    ok = ok.reshape(len(directions), len(steps))
-    reached = [steps[int(np.argmin(row))] if not row.all() else None for row in ok]  # the first failing step
-    tolerance = steps[-1]
-    for row, first_fail in zip(ok, reached):
-        if first_fail is not None:
-            index = steps.index(first_fail)
-            tolerance = min(tolerance, steps[index - 1] if index else 0.0)
-    return float(tolerance)
+    in_a_row = ok.reshape(len(directions), len(steps)).cumprod(axis=1).sum(axis=1)  # steps passed before the first failure
+    n = int(in_a_row.min())
+    return float(steps[n - 1]) if n else 0.0
 
 
 def tolerant_order(grasps: list[Grasp], mesh: trimesh.Trimesh, config: GraspConfig = GraspConfig(),
