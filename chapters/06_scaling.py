@@ -330,17 +330,43 @@ if __name__ == "__main__":
     robustness = {p.stem: json.loads(p.read_text()) for p in sorted(cells_dir.glob("*.json"))} if cells_dir.exists() else {}
     if "baseline" in robustness:
         base = robustness["baseline"]
-        print("| cell | ycb16 | paired against the baseline (95 % CI) | validation toys | paper, 250 demos |")
-        print("|---|---:|---:|---:|---:|")
+        print("| cell | ycb16 | against the baseline, paired (95 % CI) | validation toys | against the baseline | paper, 250 demos |")
+        print("|---|---:|---:|---:|---:|---:|")
         for cell, r in robustness.items():
-            diff, low, high = paired_bootstrap(r["ycb16"]["per_trial"], base["ycb16"]["per_trial"])
-            val = r.get("val_toys")
-            print(f"| {cell} | {r['ycb16']['n_success']}/{r['ycb16']['n_trials']} | {diff:+.1f} ({low:+.1f} to {high:+.1f}) | "
-                  + (f"{val['n_success']}/{val['n_trials']}" if val else "-") + f" | {r['paper_pc_success_250_demos']:.1f} |")
+            row = f"| {cell} |"
+            for key in ("ycb16", "val_toys"):
+                if key not in r or key not in base:
+                    row += " - | - |"
+                    continue
+                diff, low, high = paired_bootstrap(r[key]["per_trial"], base[key]["per_trial"])
+                row += f" {r[key]['n_success']}/{r[key]['n_trials']} | {diff:+.1f} ({low:+.1f} to {high:+.1f}) |"
+            print(row + f" {r['paper_pc_success_250_demos']:.1f} |")
     else:
         print(f"no robustness study yet: `lego-min study robustness --scale cpu` writes {cells_dir}")
 
 # %% [markdown]
+# What the committed cells say (`results/studies/robustness/cpu/`, the shipped course DetPool policy; ycb16 at 4
+# placements per object, 64 trials, and the 48 validation toys, each cell paired with the baseline's trials):
+# - *Dim light* is where this kit and the paper part ways. At 40 % light the paper's policy keeps 55.0 % of its
+#   56.6 %; ours falls from 14 to 5 of 64 on ycb16 (-14.1 points, 95 % CI -26.6 to -1.6) and from 14 to 2 of 48 on
+#   the validation toys (-25.0, CI -39.6 to -10.4). Our encoder was pretrained for minutes on toy frames under one
+#   lighting, the paper's (MVP) on millions of real images: a darker image is a new input to ours, not to theirs.
+# - *Clutter* (3 distractor toys beside the target): ycb16 unchanged (14 of 64 both, CI -9.4 to +9.4), the
+#   validation toys down from 14 to 7 (-14.6, CI -29.2 to 0.0), against the paper's -9.9 points with 2-5 YCB
+#   objects. DetPool's mask keeps the distractors out of the feature; what they still change is the scene the
+#   arm moves in, and a distractor toy looks much more like a validation toy than like a YCB object.
+# - *Mask noise* (the target's mask cut from its ground-truth box shifted to an IoU of 0.6): ycb16 from 14 to 6
+#   of 64 (-12.5, CI -23.4 to -1.6), the validation toys from 14 to 6 of 48 (-16.7, CI -33.3 to -2.1); the paper
+#   loses 3.4 points. Our patches are 16 px of a 128 px image, about 5 cm of table each: a box shifted by a
+#   third of its size moves the object-patch set by a whole patch for a small object, where the paper's 14 x 14
+#   grid moves it by a fraction of one. DetPool's feature is only as good as the patches its mask selects.
+# - The milder cells (70 % light, one distractor, IoU 0.8) are not run yet: `lego-min study robustness --scale
+#   cpu` resumes the study with them (about 13 minutes a cell here).
+#
+# So at CPU scale the policy is *less* robust than the paper's on every axis but clutter on YCB, and each loss is
+# outside the noise of the paired trials. The paper's robustness rests on an encoder and a token grid this
+# course does not have; it is a claim about MVP's ViT-L as much as about DetPool.
+#
 # ## The training studies: not yet
 #
 # The paper's other studies (toys x demos in full, poolings x demos, leaving a primitive out, toy complexity,

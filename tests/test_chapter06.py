@@ -12,5 +12,6 @@ def test_chapter06_reads_the_committed_studies_and_draws_the_plots(tmp_path):
     assert "DetPool, twice the demos (250 -> 500): +16.7 points, 95 % CI +2.1 to +33.3" in out
     assert "the paper's DetPool curve: s(n) = 89.8" in out
     assert "Spearman rho of distance and success over 16 objects: -0.27" in out  # the committed similarity study
+    assert "| light40 | 5/64 | -14.1 (-26.6 to -1.6) | 2/48 | -25.0 (-39.6 to -10.4) | 55.0 |" in out  # and robustness
     for png in ("demo_scaling.png", "similarity.png"):
         assert (Path(tmp_path) / "ch06" / png).stat().st_size > 10_000

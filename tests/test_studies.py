@@ -48,3 +48,17 @@ def test_a_robustness_study_at_smoke_scale_writes_skips_and_resumes(tmp_path, ca
     assert main(argv) == 0
     assert "resuming" in capsys.readouterr().out and json.loads((cells / "light40.json").read_text())["cell"] == "light40"
     assert main([*argv[:5], "nope", *argv[6:]]) == 2
+
+
+def test_committed_robustness_cells_count_as_done_for_the_shipped_policy_on_any_clone():
+    """The cells record the shipped checkpoint relative to the repository, so a fresh clone resumes the study
+    with the cells left instead of re-running the committed ones."""
+    from lego_min.paths import SHIPPED_POLICY
+    from lego_min.studies import RESULTS, StudyConfig, _finished, checkpoint_label
+
+    assert checkpoint_label(SHIPPED_POLICY) == "checkpoints/course-detpool"
+    cells = sorted((RESULTS / "robustness" / "cpu" / "cells").glob("*.json"))
+    assert {c.stem for c in cells} >= {"baseline", "light40", "distractor3", "iou60"}
+    config = StudyConfig(name="robustness", scale="cpu")
+    assert all(_finished(c, config) for c in cells)
+    assert not _finished(cells[0], StudyConfig(name="robustness", scale="cpu", checkpoint=RESULTS))  # another policy

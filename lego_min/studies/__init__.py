@@ -86,7 +86,7 @@ def robustness_cell(config: StudyConfig, cell: str) -> dict:
     workers = 2 if config.workers == 1 else 1
     t0 = time.perf_counter()
     result = {"study": "robustness", "cell": cell, "scale": config.scale, "settings": settings,
-              "checkpoint": str(config.checkpoint), "paper_pc_success_250_demos": paper}
+              "checkpoint": checkpoint_label(config.checkpoint), "paper_pc_success_250_demos": paper}
     sets = [("ycb16", scale["objects"], scale["episodes_per_object"])]
     if scale["val_toys"]:
         sets.append(("val_toys", (VALIDATION_OBJECTS,), 1))
@@ -106,6 +106,13 @@ def robustness_cell(config: StudyConfig, cell: str) -> dict:
     return result
 
 
+def checkpoint_label(checkpoint: Path) -> str:
+    """The checkpoint a cell was run with, as recorded: relative to the repository when inside it (the shipped
+    policy), so committed cells are recognised as done on any clone."""
+    resolved = Path(checkpoint).resolve()
+    return str(resolved.relative_to(REPO_ROOT)) if resolved.is_relative_to(REPO_ROOT) else str(resolved)
+
+
 def _finished(path: Path, config: StudyConfig) -> bool:
     if not path.exists():
         return False
@@ -113,7 +120,7 @@ def _finished(path: Path, config: StudyConfig) -> bool:
         recorded = json.loads(path.read_text())
     except ValueError:
         return False  # cut by a kill: run the cell again (its evaluation resumes)
-    return recorded.get("checkpoint") == str(config.checkpoint)
+    return recorded.get("checkpoint") == checkpoint_label(config.checkpoint)
 
 
 def run_robustness(config: StudyConfig) -> list[dict]:
