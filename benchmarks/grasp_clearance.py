@@ -34,13 +34,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
-    import trimesh
-
     from lego_min.policy.evaluation.objects import object_spec
     from lego_min.rendering import configure_vulkan
     from lego_min.sim.demos import make_planning_env, object_world_mesh
     from lego_min.sim.env import evaluation_grid
-    from lego_min.sim.grasps import GraspConfig, outer_surface, lateral_tolerance, sample_grasps
+    from lego_min.sim.grasps import GraspConfig, sample_grasps, tolerant_order
 
     configure_vulkan()
     config = GraspConfig()
@@ -53,10 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         mesh, com = object_world_mesh(env)
         rng = np.random.default_rng(episode["seed"])
         grasps = sample_grasps(mesh, com, table_z=0.0, config=config, rng=rng)
-        surface = outer_surface(mesh)
-        points, _ = trimesh.sample.sample_surface(surface, config.n_surface_samples, seed=0)
-        cloud = np.concatenate([points, surface.vertices])
-        tolerances = [lateral_tolerance(g, surface, cloud, config) for g in grasps]
+        tolerant_order(grasps, mesh, config, top_k=len(grasps))  # fills every candidate's terms["tolerance"]
+        tolerances = [g.terms["tolerance"] for g in grasps]
         row = {"trial": episode["object_id"], "n_grasps": len(grasps),
                "best_grasp_tolerance_mm": round(1000 * tolerances[0]) if grasps else None,
                "max_tolerance_mm": round(1000 * max(tolerances)) if grasps else None,

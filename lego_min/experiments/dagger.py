@@ -254,16 +254,19 @@ def _run_task(task: dict) -> dict:
     plan_env, planner, demo_config = _WORKER["plan_env"], _WORKER["planner"], _WORKER["demo_config"]
     expert_success, expert_reasons, labelled_steps = [], [], 0
     close_at = steps[-1] if config["takeover_at_close"] and steps else None  # takeover_steps: the closing step is last
-    for k, s in enumerate(steps):
+
+    def restore(step: int) -> None:  # the planning env in the rollout's state at `step`
         plan_env.reset(seed=task["seed"], options={"object": spec, "placement": placement})
-        plan_env.unwrapped.set_state_dict(states[s])
+        plan_env.unwrapped.set_state_dict(states[step])
+
+    for k, s in enumerate(steps):
+        restore(s)
         expert = None
         if config["close_here"] and s == close_at:
             expert = close_here(plan_env, planner, demo_config)
             if not expert.success:  # the hand is not at a grasp: plan from a clean copy of the same state
                 expert = None
-                plan_env.reset(seed=task["seed"], options={"object": spec, "placement": placement})
-                plan_env.unwrapped.set_state_dict(states[s])
+                restore(s)
         if expert is None:
             expert = _plan_from_here(plan_env, planner, demo_config, config["expert"], rng)
         ok = bool(expert is not None and expert.success)
