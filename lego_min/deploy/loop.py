@@ -3,9 +3,10 @@
     lego-min serve --checkpoint CKPT &                # the policy, anywhere on the network
     lego-min deploy --robot sim --objects ycb16       # the chapter 5 trials, through the server
     lego-min deploy --robot droid --droid-cameras 24259877 24514023 13062452 --masks color:blue
+    lego-min deploy --robot h12 --h12-cameras 0 2 --h12-calibration 0.35 0.2 -0.25 0.0   # a hand-body policy (7b)
 
 Every control step: read the robot, send the policy cameras' images (and the target's mask) with the
-8-D state, execute the answer's `action` after the safety layer, then wait for the next tick of the control
+policy's state (the Panda's 8 numbers), execute the answer's `action` after the safety layer, then wait for the next tick of the control
 rate (the real robot always; the simulator only with --realtime, so it runs as fast as it can otherwise).
 The watchdog holds the robot when the answer is later than `limits.max_reply_s` or the observation older
 than `limits.max_observation_age_s`. Ctrl-C holds the robot, finishes the log and stops.
@@ -40,8 +41,9 @@ POLICY_FILE = "policy.json"  # which policy the episodes in this folder came fro
 class DeployConfig:
     """Options of `lego-min deploy`."""
 
-    robot: Literal["sim", "droid"] = "sim"
-    """'sim': the LegoPick scene of chapter 5; 'droid': a Franka through DROID's RobotEnv (on the robot's computer)"""
+    robot: Literal["sim", "droid", "h12"] = "sim"
+    """'sim': the LegoPick scene of chapter 5; 'droid': a Franka through DROID's RobotEnv (on the robot's computer);
+    'h12': a Unitree H1-2's left arm and Inspire hand through Unitree's SDK (chapter 7b; a policy of the hand body)"""
     server: str = "ws://127.0.0.1:8000"
     """the policy server (`lego-min serve`)"""
     connect_timeout: float = 5.0
@@ -66,6 +68,14 @@ class DeployConfig:
     """control rate; default the robot's (DROID 15 Hz, the simulator 20 Hz)"""
     droid_cameras: tuple[str, str, str] | None = None
     """droid: the serial numbers of the left, right and wrist cameras"""
+    h12_cameras: tuple[str, str] | None = None
+    """h12: the left and right cameras' video devices (OpenCV indices or paths; ZEDs as UVC cameras)"""
+    h12_calibration: tuple[float, float, float, float] | None = None
+    """h12: the table frame in the torso frame, x y z (m) yaw (rad) (lego_min.deploy.h12.table_from_hand_on_table)"""
+    h12_channel: str = "arm_sdk"
+    """h12: 'arm_sdk' (motion mode, the robot balances itself) or 'lowcmd' (debug mode, the robot hung)"""
+    h12_network_interface: str | None = None
+    """h12: the network interface on the robot's network (DDS), e.g. eth0"""
     toys_path: Path | None = None
     """sim: toys JSON for toy ids"""
     out: Path | None = None
@@ -106,20 +116,18 @@ def return_to_rest(robot, safety: SafetyLayer, control_hz: float, paced: bool = 
     """Move the arm to LegoPick's rest pose -- where every demo started -- slowly in joint space with the gripper
     open, every command through the safety layer (openpi's DROID loop resets its robot between episodes too).
     Returns the steps it took; raises if the arm does not get there (something holds it: the operator must look)."""
-    from lego_min.sim.panda import REST_ARM_QPOS
-
-    rest = np.asarray(REST_ARM_QPOS)
+    rest, n = np.asarray(robot.rest_action, dtype=float), robot.arm_dims
     safety.reset()
     for step in range(max_steps):
         state = robot.observe().state
-        if np.abs(state[:7] - rest).max() < REST_TOLERANCE_RAD:
+        if np.abs(state[:n] - rest[:n]).max() < REST_TOLERANCE_RAD:
             return step
-        toward = state[:7] + np.clip(rest - state[:7], -REST_STEP_RAD, REST_STEP_RAD)
-        command, _ = safety.filter(np.concatenate([toward, [1.0]]), state, step)
+        toward = state[:n] + np.clip(rest[:n] - state[:n], -REST_STEP_RAD, REST_STEP_RAD)
+        command, _ = safety.filter(np.concatenate([toward, rest[n:]]), state, step)
         robot.command(command)
         if paced:
             time.sleep(1.0 / control_hz)
-    raise UserError(f"the arm did not reach the rest pose within {max_steps} steps (joints {np.round(state[:7], 3)}): "
+    raise UserError(f"the arm did not reach the rest pose within {max_steps} steps (at {np.round(state[:n], 3)}): "
                     "check that nothing blocks it, then run again")
 
 
@@ -234,6 +242,9 @@ def deploy(config: DeployConfig) -> dict:
         raise UserError("--max-steps, --execute-steps, --episodes-per-object and --episodes must all be at least 1")
     if config.robot == "droid" and config.droid_cameras is None:
         raise UserError("--robot droid needs --droid-cameras LEFT RIGHT WRIST (the ZED serial numbers)")
+    if config.robot == "h12" and (config.h12_cameras is None or config.h12_calibration is None):
+        raise UserError("--robot h12 needs --h12-cameras LEFT RIGHT (video devices) and --h12-calibration X Y Z YAW "
+                        "(the table frame in the torso frame: lego_min.deploy.h12.table_from_hand_on_table)")
     if config.masks not in ("gt", "server") and not config.masks.startswith("color:"):
         raise UserError(f"--masks {config.masks!r}: use gt, server or color:<toy colour>")
     segmenter = None
@@ -254,6 +265,7 @@ def deploy(config: DeployConfig) -> dict:
         raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
                          "color:<colour> or deploy with --masks gt / color:<colour>")
     try:
+        _check_body(config, meta)
         _check_same_policy(out, meta)
         _check_writable(out / "episodes")
     except Exception:
@@ -271,6 +283,15 @@ def deploy(config: DeployConfig) -> dict:
         raise UserError(f"{info['server_lost']}. The robot was held and the episode is recorded as interrupted in "
                         f"{out / EPISODES_FILE}; start the server again and rerun with the same --out to continue")
     return info
+
+
+def _check_body(config: DeployConfig, meta: dict) -> None:
+    """A robot runs only a policy of its own body: the server says which (a Panda's when it does not say)."""
+    body = meta.get("embodiment", "panda")
+    wanted = "inspire_left" if config.robot == "h12" else "panda"
+    if body != wanted:
+        raise UserError(f"the server serves a policy of the {body} body; --robot {config.robot} runs {wanted} policies: "
+                        f"serve a checkpoint trained on {wanted} demos")
 
 
 def _check_same_policy(out: Path, meta: dict) -> None:
@@ -307,7 +328,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
     cameras = tuple(meta["cameras"])
     episodes_path = out / EPISODES_FILE
     done = _read_done(episodes_path)
-    safety = SafetyLayer(config.limits)
+    safety = robot.safety if config.robot == "h12" else SafetyLayer(config.limits)
     server_lost = None
     t0 = time.perf_counter()
     with episodes_path.open("a") as sink:
@@ -326,7 +347,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
                 input(f"episode {task['episode_ix']}: place the object, then press Enter ")
             print(f"  episode {task['episode_ix']:4d} started", flush=True)
             record, data = run_deployed_episode(robot, client, safety, config, cameras, segmenter, stop)
-            if config.robot == "droid" and not record.get("interrupted"):
+            if config.robot != "sim" and not record.get("interrupted"):
                 record["success"] = input("did it grasp and lift the object? [y/N] ").strip().lower() == "y"
             if data is not None:
                 write_observation_file(out / "episodes" / f"episode_{task['episode_ix']:04d}.h5", task["episode_ix"], data)
@@ -353,7 +374,7 @@ def _run_plan(config: DeployConfig, plan: list[dict], client, robot, meta: dict,
 
 
 def _plan(config: DeployConfig) -> list[dict]:
-    if config.robot == "droid":
+    if config.robot != "sim":
         return [{"episode_ix": i, "object_id": "robot"} for i in range(config.episodes)]
     from lego_min.policy.evaluation import VALIDATION_OBJECTS, episode_plan, resolve_objects
 
@@ -367,6 +388,11 @@ def _make_robot(config: DeployConfig, meta: dict):
     if config.robot == "sim":
         # the policy cameras only: the wrist camera would cost a third more rendering and the policy never reads it
         return SimRobot(int(meta["image_size"]), tuple(meta["cameras"]), config.max_steps)
+    if config.robot == "h12":
+        from lego_min.deploy.h12 import H12Calibration, H12Cameras, H12Robot
+
+        return H12Robot(H12Cameras(*config.h12_cameras), H12Calibration(*config.h12_calibration), int(meta["image_size"]),
+                        config.h12_channel, config.h12_network_interface)
     return DroidRobot(DroidCameras(*config.droid_cameras), int(meta["image_size"]))
 
 

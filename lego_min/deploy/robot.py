@@ -20,7 +20,7 @@ import numpy as np
 
 from lego_min.errors import MissingNameError, UserError
 from lego_min.sim.cameras import POLICY_CAMERAS
-from lego_min.sim.panda import PANDA_MAX_OPENING
+from lego_min.sim.panda import PANDA_MAX_OPENING, REST_ARM_QPOS
 
 
 @dataclass
@@ -30,10 +30,13 @@ class RobotObservation:
     gripper_opening: float  # m, sum of both fingers
     timestamp: float  # time.monotonic() when it was read (seconds)
     masks: dict[str, np.ndarray] = field(default_factory=dict)  # camera -> bool (H, W); only where the robot knows it
+    policy_state: np.ndarray | None = None  # a body other than the Panda's gives its policy's state itself (H1-2: 12)
 
     @property
     def state(self) -> np.ndarray:
-        """The policy's 8-D state."""
+        """The policy's state: the Panda's 8 numbers (7 joints, the finger opening), or `policy_state` where given."""
+        if self.policy_state is not None:
+            return np.asarray(self.policy_state, np.float32)
         return np.concatenate([np.asarray(self.joint_positions, np.float32), [np.float32(self.gripper_opening)]])
 
 
@@ -41,6 +44,8 @@ class Robot:
     """What the deploy loop needs from a robot."""
 
     control_hz: float = 15.0
+    arm_dims: int = 7  # the leading numbers of the policy's action that place the hand (the Panda's joints)
+    rest_action: tuple[float, ...] = (*REST_ARM_QPOS, 1.0)  # where every demo starts: the rest pose, gripper open
 
     def observe(self) -> RobotObservation:
         raise NotImplementedError

@@ -38,6 +38,10 @@ class Embodiment:
     hand_link: str  # the link the wrist camera mounts on and whose pose is the "TCP" for the diagnostics
     contact_links: tuple[tuple[str, ...], ...] = ()  # held = the object touches a link of every group (hands)
     held_joints: dict = field(default_factory=dict)  # joint name -> fixed target, filled into the env's action
+    # floating bodies: the hand link's 4x4 pose in the frame its six base joints move (all at zero), the held joints
+    # at their targets. The base joints are x, y, z along that frame's axes, then turns about its x, y and z axes in
+    # turn (each about the axis as the turns before left it); the frame itself sits at `base_pose`.
+    root_to_hand: tuple = ()
 
     @property
     def state_dim(self) -> int:
@@ -79,6 +83,8 @@ INSPIRE_LEFT = Embodiment(
                     "left_hand_index_tip", "left_hand_middle_tip", "left_hand_ring_tip", "left_hand_pinky_tip",
                     "left_hand_index_proximal", "left_hand_middle_proximal")),
     held_joints={"left_hand_wrist_pitch_joint": 0.0, "left_hand_wrist_yaw_joint": 0.0},
+    # the wrist pitch joint's origin (xyz 0, 0, 0.0785; rpy pi/2, 0, pi/2), then the wrist yaw joint's (rpy 0, -pi/2, 0)
+    root_to_hand=((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 0.0), (0.0, 1.0, 0.0, 0.0785), (0.0, 0.0, 0.0, 1.0)),
 )
 
 EMBODIMENTS = {e.name: e for e in (PANDA, INSPIRE_LEFT)}
@@ -109,4 +115,55 @@ def env_action(body: Embodiment, action: np.ndarray, controller_joints: list[str
     return np.asarray([given[j] if j in given else body.held_joints[j] for j in controller_joints], np.float32)
 
 
-__all__ = ["EMBODIMENTS", "INSPIRE_LEFT", "PANDA", "PANDA_MAX_OPENING", "Embodiment", "embodiment", "env_action", "robot_state"]
+def _pose_matrix(pose: tuple[float, ...]) -> np.ndarray:
+    """x, y, z, qw, qx, qy, qz -> 4x4."""
+    x, y, z, w, i, j, k = pose
+    out = np.eye(4)
+    out[:3, :3] = [[1 - 2 * (j * j + k * k), 2 * (i * j - k * w), 2 * (i * k + j * w)],
+                   [2 * (i * j + k * w), 1 - 2 * (i * i + k * k), 2 * (j * k - i * w)],
+                   [2 * (i * k - j * w), 2 * (j * k + i * w), 1 - 2 * (i * i + j * j)]]
+    out[:3, 3] = x, y, z
+    return out
+
+
+def _turns(a: float, b: float, c: float) -> np.ndarray:
+    """Rx(a) Ry(b) Rz(c): the base joints' three turns in their order."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def _floating(body: Embodiment) -> np.ndarray:
+    if not body.root_to_hand:
+        raise ValueError(f"{body.name} has no floating base: its hand is placed by its arm's joints")
+    return np.asarray(body.root_to_hand, dtype=float)
+
+
+def floating_hand_pose(body: Embodiment, base_joints) -> np.ndarray:
+    """4x4 world pose of a floating body's hand link for its six base joint positions."""
+    joints = np.asarray(base_joints, dtype=float).reshape(-1)
+    if joints.shape != (6,):
+        raise ValueError(f"a floating base has 6 joints, got {joints.shape[0]} values")
+    moved = np.eye(4)
+    moved[:3, :3] = _turns(*joints[3:])
+    moved[:3, 3] = joints[:3]
+    return _pose_matrix(body.base_pose) @ moved @ _floating(body)
+
+
+def floating_base_joints(body: Embodiment, hand_pose: np.ndarray) -> np.ndarray:
+    """The six base joint positions that put a floating body's hand link at the 4x4 world `hand_pose`.
+
+    The turns are the decomposition Rx(a) Ry(b) Rz(c) with b in [-pi/2, pi/2]: a body whose home has all turns at 0
+    keeps them small over the poses its demos visit (near b = +-pi/2 two of its axes line up)."""
+    relative = np.linalg.inv(_pose_matrix(body.base_pose)) @ np.asarray(hand_pose, dtype=float) @ np.linalg.inv(_floating(body))
+    r = relative[:3, :3]
+    b = np.arcsin(np.clip(r[0, 2], -1.0, 1.0))
+    a = np.arctan2(-r[1, 2], r[2, 2])
+    c = np.arctan2(-r[0, 1], r[0, 0])
+    return np.array([*relative[:3, 3], a, b, c])
+
+
+__all__ = ["EMBODIMENTS", "INSPIRE_LEFT", "PANDA", "PANDA_MAX_OPENING", "Embodiment", "embodiment", "env_action", "floating_base_joints", "floating_hand_pose",
+           "robot_state"]
