@@ -70,7 +70,7 @@ _LEFT_DRIVES = tuple(f"left_hand_{j}" for j in ("thumb_CMC_yaw_joint", "thumb_CM
 INSPIRE_LEFT = Embodiment(
     name="inspire_left",
     robot_uid="floating_inspire_hand_left",
-    # the palm 0.30 m above the workspace centre, facing down (ManiSkill's palm_side keyframe turned palm-down)
+    # the hand 0.30 m above the workspace centre on its side: palm toward +x, fingers along -y, thumb down (measured)
     base_pose=(0.0, 0.0, 0.30, 0.5, 0.5, 0.5, -0.5),
     state_joints=_ROOT + _LEFT_DRIVES,
     action_joints=_ROOT + _LEFT_DRIVES,
