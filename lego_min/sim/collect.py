@@ -48,6 +48,9 @@ class CollectConfig:
     approach_cone_deg: float = GraspConfig.approach_cone_deg
     descent_steps: int = DemoConfig.descent_steps  # the descent to the grasp takes at least this many steps (0: the planner's)
     grasp_settle_steps: int | None = None  # steps at the grasp, gripper open, before closing (None: DemoConfig.settle_steps)
+    # the body: "panda" (planned antipodal grasps) or "inspire_left" (the H1-2's hand, scripted hand grasps of
+    # lego_min.sim.hand_demos; the grasp options above are the Panda's)
+    embodiment: str = "panda"
     progress: bool = True
 
 
@@ -106,6 +109,7 @@ class WorkerBatch:
     seed: int
     max_attempts: int
     queue: object = None  # progress messages ("episode" | "toy", toy_id), or None
+    embodiment: str = "panda"
 
 
 def _worker(batch: WorkerBatch) -> list[dict]:
@@ -119,9 +123,10 @@ def _worker(batch: WorkerBatch) -> list[dict]:
     from lego_min.toys import Toy
 
     config = DemoConfig(**batch.demo_config) if batch.demo_config else DemoConfig()
-    env = make_planning_env()
+    env = make_planning_env(batch.embodiment)
     env.reset(seed=0)
-    planner = ArmPlanner(env, config.planner)
+    hand = batch.embodiment != "panda"
+    planner = None if hand else ArmPlanner(env, config.planner)
     all_stats = []
     for job in batch.jobs:
         toy = Toy.from_dict(job.toy)
@@ -135,9 +140,16 @@ def _worker(batch: WorkerBatch) -> list[dict]:
                 _queue.put(("episode", episode.toy_id))
 
         cpu0 = time.process_time()
-        stats = collect_toy_demos(env, planner, toy, job.toy_index, job.n_demos, job.first_episode_id, config,
-                                  set(batch.skip), batch.seed, batch.max_attempts, on_episode=store,
-                                  first_demo_index=job.first_demo_index)
+        if hand:
+            from lego_min.sim.hand_demos import HandGraspConfig, collect_hand_toy_demos
+
+            stats = collect_hand_toy_demos(env, toy, job.toy_index, job.n_demos, job.first_episode_id, HandGraspConfig(),
+                                           set(batch.skip), batch.seed, batch.max_attempts, on_episode=store,
+                                           first_demo_index=job.first_demo_index)
+        else:
+            stats = collect_toy_demos(env, planner, toy, job.toy_index, job.n_demos, job.first_episode_id, config,
+                                      set(batch.skip), batch.seed, batch.max_attempts, on_episode=store,
+                                      first_demo_index=job.first_demo_index)
         stats_dict = asdict(stats)
         stats_dict["cpu_seconds"] = time.process_time() - cpu0  # this toy's cost without start-up or contention
         stats_path = Path(out) / "stats" / f"{job.stats_name}.json"
@@ -173,6 +185,12 @@ def collect_demos(config: CollectConfig, demo_config: DemoConfig | None = None) 
     chosen = (config.grasp_choice, config.reach_noise, config.approach_cone_deg, config.descent_steps, config.grasp_settle_steps)
     defaults = (DemoConfig.grasp_choice, DemoConfig.reach_noise, GraspConfig.approach_cone_deg, DemoConfig.descent_steps,
                 DemoConfig.grasp_settle_steps)
+    from lego_min.sim.embodiment import embodiment
+
+    embodiment(config.embodiment)  # an unknown body fails here, naming the known ones
+    if config.embodiment != "panda" and chosen != defaults:
+        raise UserError(f"--grasp-choice, --reach-noise, --approach-cone-deg, --descent-steps and --grasp-settle-steps "
+                        f"shape the Panda's planned grasps; --embodiment {config.embodiment} uses scripted hand grasps")
     if demo_config is None and chosen != defaults:
         demo_config = DemoConfig(grasp_choice=config.grasp_choice, reach_noise=config.reach_noise,
                                  descent_steps=config.descent_steps, grasp_settle_steps=config.grasp_settle_steps,
@@ -242,6 +260,8 @@ def _check_run_matches(out: Path, config: CollectConfig, toys: list) -> None:
         current["descent_steps"] = config.descent_steps
     if config.grasp_settle_steps is not None:
         current["grasp_settle_steps"] = config.grasp_settle_steps
+    if config.embodiment != "panda":
+        current["embodiment"] = config.embodiment
     if run_file.exists():
         previous = recording.read_json(run_file)
         if previous != current:
@@ -308,7 +328,8 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
             def put(self, item):
                 if item[0] == "episode":
                     bar.update(1)
-        _worker(WorkerBatch(str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue()))
+        _worker(WorkerBatch(str(out), todo, demo_dict, sorted(done), config.seed, config.max_attempts_per_demo, _BarQueue(),
+                            config.embodiment))
         bar.close()
         return
     context = mp.get_context("spawn")  # a fresh interpreter per worker: SAPIEN/PhysX state is not fork-safe
@@ -318,7 +339,8 @@ def _run_workers(out, todo, config, demo_dict, done, wanted, already) -> None:
     chunks = _split(todo, config.workers)
     with context.Pool(len(chunks), initializer=_init_pool_worker, initargs=(os.getpid(), queue)) as pool:
         pending = pool.map_async(_worker, [WorkerBatch(str(out), c, demo_dict, sorted(done), config.seed,
-                                                       config.max_attempts_per_demo) for c in chunks])
+                                                       config.max_attempts_per_demo, embodiment=config.embodiment)
+                                           for c in chunks])
         while not pending.ready() or not queue.empty():
             try:
                 kind, _ = queue.get(timeout=0.5)
@@ -334,8 +356,9 @@ def summarize(out: Path, toys: list, mine: list, config: CollectConfig, seconds:
     """Merge episodes into the ManiSkill files, write stats.json and print per-toy and per-size stats."""
     from lego_min.sim.env import ENV_ID, MAX_EPISODE_STEPS
 
+    body = {"embodiment": config.embodiment} if config.embodiment != "panda" else {}
     index = recording.finalize(out, env_info=dict(env_id=ENV_ID, max_episode_steps=MAX_EPISODE_STEPS,
-                                                  env_kwargs=dict(control_mode="pd_joint_pos", obs_mode="none")))
+                                                  env_kwargs=dict(control_mode="pd_joint_pos", obs_mode="none", **body)))
     per_toy = {}
     for toy in toys:
         path = out / "stats" / f"{toy.toy_id}.json"

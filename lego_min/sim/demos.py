@@ -109,11 +109,11 @@ def table_points(center=(0.0, 0.0), half_size=0.3, spacing=0.02, z=-0.005) -> np
     return grid[grid[:, 0] > -0.4]
 
 
-def make_planning_env():
+def make_planning_env(embodiment: str = "panda"):
     """A LegoPick env for planning and executing demos: no cameras, no rendering (pixels come later, by replay)."""
     from lego_min.sim.env import SceneConfig, make_env
 
-    return make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None)
+    return make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None, embodiment=embodiment)
 
 
 def _current_qpos(env) -> np.ndarray:

@@ -46,7 +46,8 @@ def make_render_env(record: dict, image_size: int, cameras, scene_overrides: dic
     kwargs = record["env_kwargs"]
     scene = dict(kwargs["scene_config"])
     scene.update(image_size=int(image_size), cameras=tuple(cameras), **(scene_overrides or {}))
-    return make_env(ObjectSpec.from_dict(kwargs["obj"]), SceneConfig(**scene), obs_mode="rgb+segmentation")
+    return make_env(ObjectSpec.from_dict(kwargs["obj"]), SceneConfig(**scene), obs_mode="rgb+segmentation",
+                    embodiment=kwargs.get("embodiment", "panda"))  # demos before chapter 7b name no body: the Panda
 
 
 def render_episode(env, record: dict, data: dict) -> dict:
