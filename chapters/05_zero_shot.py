@@ -428,9 +428,10 @@ if __name__ == "__main__":
 # "close here" wherever closing there lifts (`--close-here`) removes the hesitation and brings back the early
 # close 2.5 cm off (11/48, 13/24), as dropping that takeover does: DAgger moves *when* the policy closes, not
 # how precisely it places the hand. Nor do demos with more forgiving grasps close the gap (`--grasp-choice
-# tolerant`: 13/48, 15/24): the toys' parts are 4-7 cm wide in an 8 cm jaw, so most grasps forgive a centimetre
-# at most (`benchmarks/grasp_clearance.py`), and the closed loop lands 2-3 cm off. And training ten times longer
-# (100 epochs) grasped less on both sets (8/48, 8/24): the closed loop's error is not an unfinished fit.
+# tolerant`: the oracle 13/48 and 15/24, DetPool 9/48 and 4/24, below its 14/48 and 6/24): the toys' parts are
+# 4-7 cm wide in an 8 cm jaw, so most grasps forgive a centimetre at most (`benchmarks/grasp_clearance.py`), and
+# the closed loop lands 2-3 cm off. And training ten times longer (100 epochs) grasped less on both sets (8/48,
+# 8/24): the closed loop's error is not an unfinished fit.
 
 # %% [markdown]
 # ## What to take away
