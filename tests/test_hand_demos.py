@@ -55,3 +55,33 @@ def test_collecting_hand_demos_refuses_the_pandas_grasp_options(tmp_path):
     with pytest.raises(UserError, match="unknown embodiment"):
         collect_demos(CollectConfig(out=tmp_path / "demos", toys="1", embodiment="shadow_hand"))
     assert not (tmp_path / "demos").exists()  # refused before anything was written
+
+
+@pytest.mark.sim
+def test_a_scripted_hand_attempt_is_recorded_like_a_demo():
+    """One reset and one scripted grasp of the default block: 12-number absolute actions that start where the hand is,
+    one env state more than actions, and an attempt the statistics count whatever its outcome."""
+    from lego_min.sim.demos import make_planning_env
+    from lego_min.sim.env import default_object
+    from lego_min.sim.hand_demos import collect_hand_toy_demos, execute_hand_grasp
+
+    env = make_planning_env("inspire_left")
+    try:
+        env.reset(seed=0, options={"object": default_object()})
+        home = floating_base_joints(INSPIRE_LEFT, env.unwrapped.hand_pose.sp.to_transformation_matrix())
+        actions, states, success, held, point = execute_hand_grasp(env, HandGraspConfig())
+        assert actions.shape == (len(success), 12) and len(states) == len(actions) + 1 and len(held) == len(actions)
+        assert np.abs(actions[0, :6] - home).max() < 0.2  # the reach starts at the hand, no jump
+        assert np.allclose(actions[-1, 6:], HandGraspConfig().closed)  # it ends closed, lifted
+        episodes = []
+        from lego_min.toys import Toy
+
+        toy = Toy.from_dict(default_object().toy_dict)
+        stats = collect_hand_toy_demos(env, toy, 0, 1, 0, HandGraspConfig(), set(), max_attempts_per_demo=1,
+                                       on_episode=episodes.append)
+        assert stats.attempts == 1 and stats.successes == len(episodes) <= 1
+        assert stats.successes or sum(stats.failures.values()) == 1  # a failed attempt names its reason
+        for episode in episodes:
+            assert episode.env_kwargs["embodiment"] == "inspire_left" and episode.actions.shape[1] == 12
+    finally:
+        env.close()

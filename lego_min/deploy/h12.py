@@ -330,8 +330,9 @@ class H12Robot(Robot):
                 frame = frame[:, : frame.shape[1] // 2]
             images[name] = square_resize(np.ascontiguousarray(frame[..., ::-1]), self.image_size)  # BGR -> RGB
         state = h12_policy_state(self.measured_arm(), read_left_hand(self._hand_state), self.calibration)
-        return RobotObservation(images=images, joint_positions=state[:6], gripper_opening=0.0, timestamp=time.monotonic(),
-                                policy_state=state)
+        # the arm's own joints for the log; the policy reads policy_state (the hand has no gripper opening)
+        return RobotObservation(images=images, joint_positions=self.measured_arm(), gripper_opening=0.0,
+                                timestamp=time.monotonic(), policy_state=state)
 
     def command(self, command: np.ndarray) -> None:
         """13 numbers from `H12Safety`: the left arm's 7 joint targets (rad), the hand's 6 normalised targets."""

@@ -6,8 +6,9 @@
     lego-min deploy --robot h12 --h12-cameras 0 2 --h12-calibration 0.35 0.2 -0.25 0.0   # a hand-body policy (7b)
 
 Every control step: read the robot, send the policy cameras' images (and the target's mask) with the
-policy's state (the Panda's 8 numbers), execute the answer's `action` after the safety layer, then wait for the next tick of the control
-rate (the real robot always; the simulator only with --realtime, so it runs as fast as it can otherwise).
+policy's state (the Panda's 8 numbers), execute the answer's `action` after the safety layer, then wait for the
+next tick of the control rate (the real robot always; the simulator only with --realtime, so it runs as fast as
+it can otherwise).
 The watchdog holds the robot when the answer is later than `limits.max_reply_s` or the observation older
 than `limits.max_observation_age_s`. Ctrl-C holds the robot, finishes the log and stops.
 
@@ -113,8 +114,8 @@ class _StopRequested:
 
 
 def return_to_rest(robot, safety: SafetyLayer, control_hz: float, paced: bool = True, max_steps: int = 400) -> int:
-    """Move the arm to LegoPick's rest pose -- where every demo started -- slowly in joint space with the gripper
-    open, every command through the safety layer (openpi's DROID loop resets its robot between episodes too).
+    """Move the arm to the robot's `rest_action` -- where every demo started: the Panda's rest pose, gripper open --
+    slowly, every command through the safety layer (openpi's DROID loop resets its robot between episodes too).
     Returns the steps it took; raises if the arm does not get there (something holds it: the operator must look)."""
     rest, n = np.asarray(robot.rest_action, dtype=float), robot.arm_dims
     safety.reset()

@@ -89,10 +89,7 @@ def grasp_pose(points: np.ndarray, center_of_mass: np.ndarray, config: HandGrasp
 def scripted_hand_actions(env, pose: np.ndarray, config: HandGraspConfig):
     """Yield the demo's actions (12 numbers each) for a hand grasp at the 4x4 `pose`, starting where the hand is."""
     body = env.unwrapped.body
-    start = env.unwrapped.hand_pose.raw_pose[0].cpu().numpy()  # x y z qw qx qy qz
-    from lego_min.sim.embodiment import _pose_matrix
-
-    here = _pose_matrix(tuple(float(v) for v in start))
+    here = env.unwrapped.hand_pose.sp.to_transformation_matrix()
     above = pose.copy()
     above[2, 3] += config.above
     preshape, closed = np.asarray(config.preshape), np.asarray(config.closed)
