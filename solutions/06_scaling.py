@@ -415,11 +415,14 @@ if __name__ == "__main__":
 #   loses 3.4 points. Our patches are 16 px of a 128 px image, about 5 cm of table each: a box shifted by a
 #   third of its size moves the object-patch set by a whole patch for a small object, where the paper's 14 x 14
 #   grid moves it by a fraction of one. DetPool's feature is only as good as the patches its mask selects.
-# - The milder cells (70 % light, one distractor, IoU 0.8) are not run yet: `lego-min study robustness --scale
-#   cpu` resumes the study with them (about 13 minutes a cell here).
+# - The milder cells follow the same pattern, smaller: at 70 % light ycb16 holds (15 of 64, +1.6 points, CI -10.9
+#   to +14.1) while the validation toys fall from 14 to 6 of 48 (-16.7, CI -29.2 to -4.2); one distractor changes
+#   nothing (15 of 64, +1.6, CI -3.1 to +6.2; 15 of 48, +2.1, CI -6.2 to +10.4); masks at IoU 0.8 cost 6.2 points
+#   on ycb16 (10 of 64, CI -17.2 to +4.7) and 10.4 on the toys (9 of 48, CI -25.0 to +4.2), inside the noise. The
+#   paper's policy loses 0.2, 6.4 and 0.8 points in these three cells.
 #
-# So at CPU scale the policy is *less* robust than the paper's on every axis but clutter on YCB, and each loss is
-# outside the noise of the paired trials. The paper's robustness rests on an encoder and a token grid this
+# So at CPU scale the policy is *less* robust than the paper's on every axis but clutter on YCB, and the strong
+# perturbations' losses (40 % light, masks at IoU 0.6) are outside the noise of the paired trials. The paper's robustness rests on an encoder and a token grid this
 # course does not have; it is a claim about MVP's ViT-L as much as about DetPool.
 #
 # ## The training studies: not yet
