@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lego_min.deploy.robot import Robot, RobotObservation, square_resize
-from lego_min.deploy.safety import SafetyEvent
+from lego_min.deploy.safety import SafetyEvent, clip_joints
 from lego_min.errors import UserError
 from lego_min.sim.embodiment import INSPIRE_LEFT, Embodiment, floating_base_joints, floating_hand_pose
 from lego_min.sim.h12 import (H12_LEFT_ARM_MAX, H12_LEFT_ARM_MIN, INSPIRE_LEFT_IDS, drives_from_unitree, drives_to_unitree,
@@ -225,26 +225,18 @@ class H12Safety:
                 events.append(SafetyEvent(step, "reach", f"the arm cannot put the hand there ({100 * position_error:.1f} cm, "
                                                          f"{angle_error:.2f} rad off); holding the arm"))
                 arm = previous[:7]
-        arm = self._clip(arm, np.asarray(lim.joint_min), np.asarray(lim.joint_max), "joint_limit", "outside the H1-2's joint range", step, events)
-        arm = self._clip(arm, previous[:7] - lim.max_step_rad, previous[:7] + lim.max_step_rad, "velocity",
-                         f"more than {lim.max_step_rad} rad from the previous command", step, events)
-        arm = self._clip(arm, measured - lim.max_lead_rad, measured + lim.max_lead_rad, "lead",
-                         f"more than {lim.max_lead_rad} rad from the measured joint", step, events)
+        arm = clip_joints(arm, np.asarray(lim.joint_min), np.asarray(lim.joint_max), "joint_limit",
+                          "outside the H1-2's joint range", step, events)
+        arm = clip_joints(arm, previous[:7] - lim.max_step_rad, previous[:7] + lim.max_step_rad, "velocity",
+                          f"more than {lim.max_step_rad} rad from the previous command", step, events)
+        arm = clip_joints(arm, measured - lim.max_lead_rad, measured + lim.max_lead_rad, "lead",
+                          f"more than {lim.max_lead_rad} rad from the measured joint", step, events)
         hand = drives_to_unitree(action[6:])
         stepped = np.clip(hand, previous[7:] - lim.max_drive_step, previous[7:] + lim.max_drive_step)
         if np.any(np.abs(stepped - hand) > 1e-9):
             events.append(SafetyEvent(step, "velocity", f"a drive moves more than {lim.max_drive_step} of its stroke in a step"))
         self._previous = np.concatenate([arm, stepped])
         return self._previous.astype(np.float32), events
-
-    @staticmethod
-    def _clip(values, low, high, limit, what, step, events):
-        clipped = np.clip(values, low, high)
-        moved = np.flatnonzero(np.abs(clipped - values) > 1e-9)
-        if len(moved):
-            joints = ", ".join(f"q{j + 1} {values[j]:+.3f} -> {clipped[j]:+.3f}" for j in moved)
-            events.append(SafetyEvent(step, limit, f"{what}: {joints}"))
-        return clipped
 
 
 # ------------------------------------------------------------------------------------------------ the robot

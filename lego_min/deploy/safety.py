@@ -62,6 +62,16 @@ class SafetyEvent:
         return {"step": self.step, "limit": self.limit, "detail": self.detail}
 
 
+def clip_joints(values, low, high, limit: str, what: str, step: int, events: list) -> np.ndarray:
+    """Joint targets clipped to [low, high]; an event naming each joint moved is appended to `events`."""
+    clipped = np.clip(values, low, high)
+    moved = np.flatnonzero(np.abs(clipped - values) > 1e-9)
+    if len(moved):
+        joints = ", ".join(f"q{j + 1} {values[j]:+.3f} -> {clipped[j]:+.3f}" for j in moved)
+        events.append(SafetyEvent(step, limit, f"{what}: {joints}"))
+    return clipped
+
+
 @dataclass
 class SafetyLayer:
     limits: SafetyLimits = field(default_factory=SafetyLimits)
@@ -93,19 +103,12 @@ class SafetyLayer:
         previous = self._previous if self._previous is not None else np.concatenate([measured[:7], [GRIPPER_OPEN]])
         arm = command[:7].copy()
 
-        def clip(values, low, high, limit, what):
-            clipped = np.clip(values, low, high)
-            moved = np.flatnonzero(np.abs(clipped - values) > 1e-9)
-            if len(moved):
-                joints = ", ".join(f"q{j + 1} {values[j]:+.3f} -> {clipped[j]:+.3f}" for j in moved)
-                events.append(SafetyEvent(step, limit, f"{what}: {joints}"))
-            return clipped
-
-        arm = clip(arm, np.asarray(lim.joint_min), np.asarray(lim.joint_max), "joint_limit", "outside the Panda's joint range")
-        arm = clip(arm, previous[:7] - lim.max_step_rad, previous[:7] + lim.max_step_rad, "velocity",
-                   f"more than {lim.max_step_rad} rad from the previous command")
-        arm = clip(arm, measured[:7] - lim.max_lead_rad, measured[:7] + lim.max_lead_rad, "lead",
-                   f"more than {lim.max_lead_rad} rad from the measured joint")
+        arm = clip_joints(arm, np.asarray(lim.joint_min), np.asarray(lim.joint_max), "joint_limit",
+                          "outside the Panda's joint range", step, events)
+        arm = clip_joints(arm, previous[:7] - lim.max_step_rad, previous[:7] + lim.max_step_rad, "velocity",
+                          f"more than {lim.max_step_rad} rad from the previous command", step, events)
+        arm = clip_joints(arm, measured[:7] - lim.max_lead_rad, measured[:7] + lim.max_lead_rad, "lead",
+                          f"more than {lim.max_lead_rad} rad from the measured joint", step, events)
         tcp = panda_tcp_position(arm)
         low, high = np.asarray(lim.workspace_min), np.asarray(lim.workspace_max)
         if np.any(tcp < low) or np.any(tcp > high):

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lego_min.sim.panda import rotation_error
+from lego_min.sim.panda import damped_least_squares
 
 
 def _rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -150,18 +150,8 @@ def h12_left_arm_ik(target: np.ndarray, seed, iterations: int = 100, damping: fl
     """The left arm's 7 joints (rad) that put the hand at the 4x4 `target` (torso frame), by damped least squares
     from `seed` (the arm's measured joints: the nearest solution, inside the URDF's limits). Returns the joints and
     the remaining position (m) and rotation (rad) errors, large when the target is out of the arm's reach."""
-    lower, upper = np.asarray(H12_LEFT_ARM_MIN), np.asarray(H12_LEFT_ARM_MAX)
-    q = np.clip(np.asarray(seed, dtype=float).reshape(7), lower, upper)
-    target = np.asarray(target, dtype=float)
-    for step_index in range(iterations + 1):
-        pose, jacobian = _pose_and_jacobian(q)
-        error = np.concatenate([target[:3, 3] - pose[:3, 3], rotation_error(target[:3, :3], pose[:3, :3])])
-        position_error, angle_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
-        if (position_error < tolerance[0] and angle_error < tolerance[1]) or step_index == iterations:
-            break
-        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(6), error)
-        q = np.clip(q + step, lower, upper)
-    return q, float(position_error), float(angle_error)
+    return damped_least_squares(_pose_and_jacobian, target, seed, H12_LEFT_ARM_MIN, H12_LEFT_ARM_MAX, iterations,
+                                damping, tolerance)
 
 
 # ------------------------------------------------------------------------------------------------ the hand's drives

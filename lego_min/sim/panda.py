@@ -128,11 +128,20 @@ def panda_ik(target: np.ndarray, seed, iterations: int = 50, damping: float = 0.
     seventh, redundant degree of freedom stays where it was), inside the joint limits. Returns the joints and
     the remaining position (m) and rotation (rad) errors, which are large when the target is out of reach.
     """
-    lower, upper = np.asarray(PANDA_JOINT_MIN), np.asarray(PANDA_JOINT_MAX)
-    q = np.clip(np.asarray(seed, dtype=float).reshape(7), lower, upper)
+    return damped_least_squares(_pose_and_jacobian, target, seed, PANDA_JOINT_MIN, PANDA_JOINT_MAX, iterations,
+                                damping, tolerance)
+
+
+def damped_least_squares(pose_and_jacobian, target: np.ndarray, seed, lower, upper, iterations: int, damping: float,
+                         tolerance: tuple[float, float]) -> tuple[np.ndarray, float, float]:
+    """Inverse kinematics of any arm: `pose_and_jacobian(q)` gives its 4x4 end pose and (6, n) geometric Jacobian.
+    From `seed`, steps clipped to the joint limits [lower, upper] until the 4x4 `target` is reached within
+    `tolerance` (m, rad) or `iterations` run out; returns the joints and the remaining position and rotation errors."""
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    q = np.clip(np.asarray(seed, dtype=float).reshape(len(lower)), lower, upper)
     target = np.asarray(target, dtype=float)
     for step_index in range(iterations + 1):  # the last pass only measures the final errors
-        pose, jacobian = _pose_and_jacobian(q)
+        pose, jacobian = pose_and_jacobian(q)
         error = np.concatenate([target[:3, 3] - pose[:3, 3], rotation_error(target[:3, :3], pose[:3, :3])])
         position_error, angle_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
         if (position_error < tolerance[0] and angle_error < tolerance[1]) or step_index == iterations:
