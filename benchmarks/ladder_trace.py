@@ -183,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ensemble", type=float, default=None,
                         help="ACT temporal ensembling with this decay (replaces --execute-steps): a new chunk every step")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="the feature cache of the demos (default: the run's own features step); any cache of "
+                             "the same demos serves the oracle, which reads only its states and actions")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
@@ -204,10 +207,13 @@ def main(argv: list[str] | None = None) -> int:
     checkpoint = run.root / "ladder" / args.rung / "policy" / "checkpoints" / "last"
     runner = load_policy_runner(checkpoint, None)
     oracle = hasattr(runner.encoder, "bind")
-    features = run.outputs("features")
-    key = "val_caches" if args.demos == "val" else "caches"
-    pooling = read_config(checkpoint).get("features", {}).get("pooling") or "detpool"
-    cache_path = Path(features[key].get(pooling) or next(iter(features[key].values())))
+    if args.cache is not None:
+        cache_path = args.cache
+    else:
+        features = run.outputs("features")
+        key = "val_caches" if args.demos == "val" else "caches"
+        pooling = read_config(checkpoint).get("features", {}).get("pooling") or "detpool"
+        cache_path = Path(features[key].get(pooling) or next(iter(features[key].values())))
     cache = open_feature_cache(cache_path)
     source = OracleFeatures(cache) if oracle else cache
     dataset = Path(cache.path).parent.parent

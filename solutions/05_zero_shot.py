@@ -481,7 +481,9 @@ if __name__ == "__main__":
 # tolerant`: the oracle 13/48 and 15/24, DetPool 9/48 and 4/24, below its 14/48 and 6/24): the toys' parts are
 # 4-7 cm wide in an 8 cm jaw, so most grasps forgive a centimetre at most (`benchmarks/grasp_clearance.py`), and
 # the closed loop lands 2-3 cm off. And training ten times longer (100 epochs) grasped less on both sets (8/48,
-# 8/24): the closed loop's error is not an unfinished fit.
+# 8/24), yet reproduced more of its own training demos from their starts (18/24 against 15/24, closing 0.7 cm
+# beside the centre of mass instead of 1.2): the closer the fit, the better on the demos and the worse between
+# them. At course scale the closed loop loses new toys to a generalisation gap, not its own demos to the loop.
 
 # %% [markdown]
 # ## What to take away
