@@ -1,0 +1,281 @@
+"""Two more families of scripted hand grasps, in physics (issue 23 §2, after `hand_grasp_search.py`'s pinch).
+
+`lego_min.sim.hand_demos`' palm-down pinch lifted 1 of 1,296 trials. This script measures the two designs tried
+next, on the same four primitives as `hand_grasp_search.py` (a 4 cm cube, a 5 cm sphere, a 5 x 8 cm cylinder
+standing, a 12 x 4 x 3 cm bar) and, for the first, on the course's training toys:
+
+- `side-cage`: the hand turned on its side (palm vertical, fingers horizontal, the index finger lowest, 2 cm
+  above the table) and lowered from above so that the object stands between the thumb, turned into opposition
+  and held straight as a peg 10-12 cm along the palm, and the fingertips; the fingers then curl and press the
+  object against the peg, squeezing it horizontally along the footprint's short axis, and the hand lifts. It
+  removes the table from the pinch's way: palm down, the 10 cm thumb meets the table before the fingertips reach
+  the object's middle.
+- `random`: the hand's orientation (the fingers tilted down 0-80 degrees, rolled about their own axis up to
+  +-103 degrees, along or across the short axis), where the object's centre of mass sits in the hand frame, the
+  thumb's yaw and pre-pitch, how far fingers and thumb close and in which order, drawn at random; settings whose
+  open hand would reach into the table are skipped before any physics. The approach comes along the palm's
+  normal from 6 cm and 3 cm above.
+
+Every trial: reach above, descend, close, lift 0.34 m, hold; success is the env's rule (held above 0.3 m).
+No cameras: about 1.5 s a trial. Writes one JSON with every trial's outcome and the successes per shape:
+
+    python benchmarks/hand_grasp_families.py --family side-cage --out results/hand/side-cage.json
+    python benchmarks/hand_grasp_families.py --family side-cage --toys data/runs/course/toys/toys.json --n-toys 40 \
+        --out results/hand/side-cage-toys.json
+    python benchmarks/hand_grasp_families.py --family random --settings 150 --out results/hand/random-search.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+
+SHAPES = {
+    "cube4": [("cuboid", {"length": 0.04, "width": 0.04, "height": 0.04})],
+    "sphere5": [("sphere", {"diameter": 0.05})],
+    "cylinder5x8": [("cylinder", {"diameter": 0.05, "height": 0.08})],
+    "bar12x4x3": [("cuboid", {"length": 0.12, "width": 0.04, "height": 0.03})],
+}
+SIDE_CAGE_GRID = {
+    "reach": (0.135, 0.15),  # m along the fingers from the hand base to the object's centre (the peg: 0.10-0.12)
+    "depth": (0.05, 0.065),  # m in front of the palm, at least (more where the object reaches toward the palm)
+    "thumb_close": (-0.2, -0.4),
+    "finger_close": (-0.8, -1.2),
+}
+INDEX_HEIGHT = 0.02  # m: the lowest finger's line above the table (1.2 cm let fingers into the table and fling objects)
+INDEX_OFFSET = 0.03  # m: the index finger lies this far along the hand base's x axis
+
+
+def _ry(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rx(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def side_cage_pose(vertices: np.ndarray, com: np.ndarray, reach: float, depth: float) -> np.ndarray:
+    """4x4 hand base pose of the side cage: palm vertical, fingers along the footprint's short axis, index lowest."""
+    from lego_min.sim.hand_demos import grasp_yaw, palm_down
+
+    rotation = palm_down(grasp_yaw(vertices)) @ _ry(math.pi / 2)  # base x now points down: the index finger lowest
+    toward_palm = float(((vertices - com) @ rotation[:, 2]).max())  # how far the object reaches toward the palm
+    in_hand = np.array([INDEX_HEIGHT + INDEX_OFFSET - com[2], reach, -min(max(toward_palm + 0.01, depth), 0.075)])
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = com - rotation @ in_hand
+    return pose
+
+
+def random_setting(rng: np.random.Generator) -> dict:
+    return {"tilt": float(rng.uniform(0, 1.4)), "roll": float(rng.uniform(-1.8, 1.8)),
+            "across": bool(rng.integers(2)),
+            "in_hand": [float(rng.uniform(-0.03, 0.05)), float(rng.uniform(0.04, 0.17)), float(rng.uniform(-0.10, -0.015))],
+            "thumb_yaw": float(rng.uniform(-1.3, 0.0)), "thumb_prepitch": float(rng.uniform(-0.3, 0.0)),
+            "thumb_close": float(rng.uniform(-0.5, -0.1)), "finger_close": float(rng.uniform(-1.34, -0.4)),
+            "order": str(rng.choice(["together", "fingers_first", "thumb_first"]))}
+
+
+def random_pose(vertices: np.ndarray, com: np.ndarray, setting: dict) -> np.ndarray:
+    from lego_min.sim.hand_demos import grasp_yaw, palm_down
+
+    yaw = grasp_yaw(vertices) + (math.pi / 2 if setting["across"] else 0.0)
+    rotation = palm_down(yaw) @ _rx(-setting["tilt"]) @ _ry(setting["roll"])
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = com - rotation @ np.asarray(setting["in_hand"])
+    return pose
+
+
+class HandTrials:
+    """One env with the Inspire hand; `attempt` runs one scripted grasp on the object as it lies."""
+
+    def __init__(self):
+        import torch
+
+        from lego_min.sim.env import SceneConfig, make_env
+
+        torch.set_num_threads(1)
+        self.env = make_env(None, SceneConfig(cameras=()), embodiment="inspire_left", obs_mode="none")
+        self.body = self.env.unwrapped.body
+        self.robot = self.env.unwrapped.agent.robot
+        self.names = [joint.name for joint in self.robot.active_joints]
+
+    def lowest_point(self, pose: np.ndarray, drives: np.ndarray) -> float:
+        """The lowest link origin of the hand set kinematically at `pose` with `drives` (the sim state restored)."""
+        import torch
+
+        from lego_min.sim.embodiment import floating_base_joints
+
+        thumb_yaw, thumb_pitch, *fingers = drives
+        values = dict(zip(self.names[:6], floating_base_joints(self.body, pose)))
+        values.update({"left_hand_thumb_CMC_yaw_joint": thumb_yaw, "left_hand_thumb_CMC_pitch_joint": thumb_pitch,
+                       "left_hand_thumb_MCP_joint": 4 / 3 * thumb_pitch - 0.0814487,  # ManiSkill's mimic joints
+                       "left_hand_thumb_IP_joint": 2 / 3 * thumb_pitch - 0.0407243})
+        for finger, curl in zip(("index", "middle", "ring", "pinky"), fingers):
+            values[f"left_hand_{finger}_MCP_joint"] = curl
+            values[f"left_hand_{finger}_PIP_joint"] = 1.06399 * curl - 0.167348
+        state = self.env.unwrapped.get_state_dict()
+        self.robot.set_qpos(torch.tensor([[values.get(name, 0.0) for name in self.names]], dtype=torch.float32))
+        low = min(float(link.pose.p[0, 2]) for name, link in self.robot.links_map.items() if name.startswith("left_hand"))
+        self.env.unwrapped.set_state_dict(state)
+        return low
+
+    def attempt(self, pose: np.ndarray, preshape, closed, approach: np.ndarray, order: str = "together") -> dict:
+        from lego_min.sim.embodiment import floating_base_joints
+
+        preshape, closed = np.asarray(preshape, float), np.asarray(closed, float)
+        above = pose.copy()
+        above[:3, 3] += approach
+        here = self.env.unwrapped.hand_pose.sp.to_transformation_matrix()
+        start, over, at = (floating_base_joints(self.body, m) for m in (here, above, pose))
+        info = {}
+
+        def step(joints, drives):
+            nonlocal info
+            _, _, _, _, info = self.env.step(np.concatenate([joints, drives]).astype(np.float32))
+
+        for t in np.linspace(0, 1, 16)[1:]:
+            step(start + t * (over - start), t * preshape)
+        for t in np.linspace(0, 1, 13)[1:]:
+            step(over + t * (at - over), preshape)
+        for _ in range(3):
+            step(at, preshape)
+        first = preshape.copy()
+        if order == "fingers_first":
+            first[2:] = closed[2:]
+        elif order == "thumb_first":
+            first[:2] = closed[:2]
+        else:
+            first = closed
+        for t in np.linspace(0, 1, 9)[1:]:
+            step(at, preshape + t * (first - preshape))
+        for t in np.linspace(0, 1, 7)[1:]:
+            step(at, first + t * (closed - first))
+        for _ in range(4):
+            step(at, closed)
+        held_when_closed = bool(np.asarray(info["grasped"]).reshape(-1)[0])
+        top = pose.copy()
+        top[2, 3] += 0.34
+        lifted = floating_base_joints(self.body, top)
+        highest = -math.inf
+        for t in np.linspace(0, 1, 41)[1:]:
+            step(at + t * (lifted - at), closed)
+            highest = max(highest, float(np.asarray(info["object_height"]).reshape(-1)[0]))
+        for _ in range(8):
+            step(lifted, closed)
+        return {"held_when_closed": held_when_closed, "highest_m": round(highest, 3),
+                "flung": bool(highest > 1.0),  # a solver blow-up threw the object, not a lift
+                "success": bool(np.asarray(info["success"]).reshape(-1)[0])}
+
+
+def primitive_specs() -> dict:
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.toys import Primitive, Toy
+
+    return {name: ObjectSpec.toy(Toy(toy_id=name, seed=0, color="red", primitives=[Primitive(k, p) for k, p in parts]))
+            for name, parts in SHAPES.items()}
+
+
+def placements(n: int):
+    from lego_min.sim.env import Placement
+
+    rng = np.random.default_rng(0)
+    return [Placement(float(x), float(y), float(yaw)) for x, y, yaw in
+            zip(rng.uniform(-0.05, 0.05, n), rng.uniform(-0.05, 0.05, n), rng.uniform(0, 2 * np.pi, n))]
+
+
+def side_cage_trial(trials: HandTrials, setting: dict) -> dict:
+    from lego_min.sim.demos import object_world_mesh
+
+    mesh, com = object_world_mesh(trials.env)
+    pose = side_cage_pose(mesh.vertices, com, setting["reach"], setting["depth"])
+    drop = max(0.08, float(mesh.vertices[:, 2].max()) + 0.02 - INDEX_HEIGHT)  # from above the object's top
+    return trials.attempt(pose, (-1.3, 0.0, 0, 0, 0, 0), (-1.3, setting["thumb_close"], *[setting["finger_close"]] * 4),
+                          np.array([0.0, 0.0, drop]))
+
+
+def random_trial(trials: HandTrials, setting: dict) -> dict:
+    from lego_min.sim.demos import object_world_mesh
+
+    mesh, com = object_world_mesh(trials.env)
+    pose = random_pose(mesh.vertices, com, setting)
+    preshape = (setting["thumb_yaw"], setting["thumb_prepitch"], 0, 0, 0, 0)
+    if trials.lowest_point(pose, preshape) < 0.004:
+        return {"skipped": "the open hand reaches into the table"}
+    closed = (setting["thumb_yaw"], setting["thumb_close"], *[setting["finger_close"]] * 4)
+    approach = pose[:3, :3] @ np.array([0.0, 0.0, 0.06]) + np.array([0.0, 0.0, 0.03])
+    return trials.attempt(pose, preshape, closed, approach, setting["order"])
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--family", choices=("side-cage", "random"), required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--placements", type=int, default=2, help="placements per object and setting")
+    parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
+    parser.add_argument("--toys", type=Path, default=None, help="a toys.json: grasp its toys instead of the primitives "
+                        "(side-cage, at its best primitive setting)")
+    parser.add_argument("--n-toys", type=int, default=40)
+    args = parser.parse_args(argv)
+
+    sys.path.insert(0, str(REPO))
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.toys import load_toys
+
+    trials = HandTrials()
+    if args.toys is not None:
+        objects = {toy.toy_id: (ObjectSpec.toy(toy), toy.n_primitives) for toy in load_toys(args.toys)[: args.n_toys]}
+    else:
+        objects = {name: (spec, 1) for name, spec in primitive_specs().items()}
+    if args.family == "side-cage":
+        grid = [dict(zip(SIDE_CAGE_GRID, values)) for values in itertools.product(*SIDE_CAGE_GRID.values())]
+        if args.toys is not None:
+            grid = [{"reach": 0.15, "depth": 0.05, "thumb_close": -0.4, "finger_close": -0.8}]  # best on the cube
+        run_trial = side_cage_trial
+    else:
+        rng = np.random.default_rng(7)
+        grid = [random_setting(rng) for _ in range(args.settings)]
+        run_trial = random_trial
+    rows, t0 = [], time.perf_counter()
+    for name, (spec, n_primitives) in objects.items():
+        trials.env.reset(seed=0, options={"object": spec})
+        for index, setting in enumerate(grid):
+            outcomes = []
+            for placement in placements(args.placements):
+                trials.env.reset(seed=0, options={"placement": placement})
+                outcomes.append(run_trial(trials, setting))
+                if "skipped" in outcomes[-1]:
+                    break
+            rows.append({"object": name, "n_primitives": n_primitives, "setting_index": index, "outcomes": outcomes})
+            print(json.dumps(rows[-1]), flush=True)
+    tried = [(row, o) for row in rows for o in row["outcomes"] if "skipped" not in o]
+    by_object = {name: {"trials": sum(1 for r, o in tried if r["object"] == name),
+                        "successes": sum(o["success"] for r, o in tried if r["object"] == name),
+                        "held_when_closed": sum(o["held_when_closed"] for r, o in tried if r["object"] == name),
+                        "flung": sum(o["flung"] for r, o in tried if r["object"] == name)} for name in objects}
+    by_setting = [{"setting": setting, "successes": sum(o["success"] for r, o in tried if r["setting_index"] == i),
+                   "trials": sum(1 for r, o in tried if r["setting_index"] == i)} for i, setting in enumerate(grid)]
+    result = {"command": "python benchmarks/hand_grasp_families.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "family": args.family, "trials": len(tried), "successes": sum(o["success"] for _, o in tried),
+              "skipped": sum(1 for row in rows for o in row["outcomes"] if "skipped" in o),
+              "by_object": by_object, "settings_that_lifted": [s for s in by_setting if s["successes"]],
+              "rows": rows, "seconds": round(time.perf_counter() - t0, 1)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
