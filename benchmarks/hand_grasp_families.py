@@ -51,6 +51,8 @@ SIDE_CAGE_GRID = {
     "thumb_close": (-0.2, -0.4),
     "finger_close": (-0.8, -1.2),
 }
+# one of the three settings that lifted the 4 cm cube at both placements (results/hand/side-cage.json)
+SIDE_CAGE_TOY_SETTING = {"reach": 0.135, "depth": 0.05, "thumb_close": -0.2, "finger_close": -0.8}
 INDEX_HEIGHT = 0.02  # m: the lowest finger's line above the table (1.2 cm let fingers into the table and fling objects)
 INDEX_OFFSET = 0.03  # m: the index finger lies this far along the hand base's x axis
 
@@ -226,8 +228,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--placements", type=int, default=2, help="placements per object and setting")
     parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
     parser.add_argument("--toys", type=Path, default=None, help="a toys.json: grasp its toys instead of the primitives "
-                        "(side-cage, at its best primitive setting)")
-    parser.add_argument("--n-toys", type=int, default=40)
+                        "(side-cage, at a setting that lifted the cube)")
+    parser.add_argument("--n-toys", type=int, default=40, help="toys taken evenly spaced through the file (it is "
+                        "ordered by the number of primitives)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
@@ -236,13 +239,15 @@ def main(argv: list[str] | None = None) -> None:
 
     trials = HandTrials()
     if args.toys is not None:
-        objects = {toy.toy_id: (ObjectSpec.toy(toy), toy.n_primitives) for toy in load_toys(args.toys)[: args.n_toys]}
+        toys = load_toys(args.toys)
+        chosen = [toys[i] for i in np.linspace(0, len(toys) - 1, min(args.n_toys, len(toys))).round().astype(int)]
+        objects = {toy.toy_id: (ObjectSpec.toy(toy), toy.n_primitives) for toy in chosen}  # spread over the file
     else:
         objects = {name: (spec, 1) for name, spec in primitive_specs().items()}
     if args.family == "side-cage":
         grid = [dict(zip(SIDE_CAGE_GRID, values)) for values in itertools.product(*SIDE_CAGE_GRID.values())]
         if args.toys is not None:
-            grid = [{"reach": 0.15, "depth": 0.05, "thumb_close": -0.4, "finger_close": -0.8}]  # best on the cube
+            grid = [SIDE_CAGE_TOY_SETTING]
         run_trial = side_cage_trial
     else:
         rng = np.random.default_rng(7)
@@ -265,12 +270,15 @@ def main(argv: list[str] | None = None) -> None:
                         "successes": sum(o["success"] for r, o in tried if r["object"] == name),
                         "held_when_closed": sum(o["held_when_closed"] for r, o in tried if r["object"] == name),
                         "flung": sum(o["flung"] for r, o in tried if r["object"] == name)} for name in objects}
+    by_complexity = {n: {"trials": sum(1 for r, o in tried if r["n_primitives"] == n),
+                         "successes": sum(o["success"] for r, o in tried if r["n_primitives"] == n)}
+                     for n in sorted({n for _, n in objects.values()})}
     by_setting = [{"setting": setting, "successes": sum(o["success"] for r, o in tried if r["setting_index"] == i),
                    "trials": sum(1 for r, o in tried if r["setting_index"] == i)} for i, setting in enumerate(grid)]
     result = {"command": "python benchmarks/hand_grasp_families.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "family": args.family, "trials": len(tried), "successes": sum(o["success"] for _, o in tried),
               "skipped": sum(1 for row in rows for o in row["outcomes"] if "skipped" in o),
-              "by_object": by_object, "settings_that_lifted": [s for s in by_setting if s["successes"]],
+              "by_object": by_object, "by_n_primitives": by_complexity, "settings_that_lifted": [s for s in by_setting if s["successes"]],
               "rows": rows, "seconds": round(time.perf_counter() - t0, 1)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
