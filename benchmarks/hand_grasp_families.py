@@ -1,8 +1,8 @@
-"""Two more families of scripted hand grasps, in physics (issue 23 §2, after `hand_grasp_search.py`'s pinch).
+"""More families of scripted hand grasps, in physics (issue 23 §2, after `hand_grasp_search.py`'s pinch).
 
-`lego_min.sim.hand_demos`' palm-down pinch lifted 1 of 1,296 trials. This script measures the two designs tried
+`lego_min.sim.hand_demos`' palm-down pinch lifted 1 of 1,296 trials. This script measures the designs tried
 next, on the same four primitives as `hand_grasp_search.py` (a 4 cm cube, a 5 cm sphere, a 5 x 8 cm cylinder
-standing, a 12 x 4 x 3 cm bar) and, for the first, on the course's training toys:
+standing, a 12 x 4 x 3 cm bar) and, for the side cages, on the course's training toys:
 
 - `side-cage`: the hand turned on its side (palm vertical, fingers horizontal, the index finger lowest, 2 cm
   above the table) and lowered from above so that the object stands between the thumb, turned into opposition
@@ -10,6 +10,9 @@ standing, a 12 x 4 x 3 cm bar) and, for the first, on the course's training toys
   object against the peg, squeezing it horizontally along the footprint's short axis, and the hand lifts. It
   removes the table from the pinch's way: palm down, the 10 cm thumb meets the table before the fingertips reach
   the object's middle.
+- `side-cage-fit`: the side cage placed per object: of 24 hand yaws and squeeze centres on a 1.5 cm grid over the
+  footprint, the placement nearest the centre of mass where no surface point lies where the hand, the thumb peg or
+  the fingertips' descent will be and some part stands in the cage (no physics); a trial without one is skipped.
 - `random`: the hand's orientation (the fingers tilted down 0-80 degrees, rolled about their own axis up to
   +-103 degrees, along or across the short axis), where the object's centre of mass sits in the hand frame, the
   thumb's yaw and pre-pitch, how far fingers and thumb close and in which order, drawn at random; settings whose
@@ -22,6 +25,8 @@ No cameras: about 1.5 s a trial. Writes one JSON with every trial's outcome and 
     python benchmarks/hand_grasp_families.py --family side-cage --out results/hand/side-cage.json
     python benchmarks/hand_grasp_families.py --family side-cage --toys data/runs/course/toys/toys.json --n-toys 40 \
         --out results/hand/side-cage-toys.json
+    python benchmarks/hand_grasp_families.py --family side-cage-fit --toys data/runs/course/toys/toys.json --n-toys 40 \
+        --out results/hand/side-cage-fit-toys.json
     python benchmarks/hand_grasp_families.py --family random --settings 150 --out results/hand/random-search.json
 """
 
@@ -78,6 +83,54 @@ def side_cage_pose(vertices: np.ndarray, com: np.ndarray, reach: float, depth: f
     pose[:3, :3] = rotation
     pose[:3, 3] = com - rotation @ in_hand
     return pose
+
+
+# Where the side cage's hand is, in its base frame (x down, y along the fingers, the palm facing -z), for the fit:
+PEG_Y = 0.118  # the thumb peg's far side along the fingers: no object between the wrist and here, in front of the palm
+PEG_DEPTH = 0.105  # how far in front of the palm the peg reaches
+PALM_SLAB = 0.025  # the palm and the straight fingers: no object this close in front of the palm (or behind it)
+TIPS_Y = 0.17  # beyond this along the fingers the fingertips come down, to HOOK_DEPTH in front of the palm
+HOOK_DEPTH = 0.075
+CAGE = ((0.12, 0.17), (-0.075, -0.03), (0.01, 0.05))  # y, z in the hand; world height: where the cage must hold
+
+
+def side_cage_fit_pose(vertices: np.ndarray, com: np.ndarray, surface: np.ndarray, reach: float = 0.135,
+                       depth: float = 0.05, yaws: int = 24, spacing: float = 0.015) -> np.ndarray | None:
+    """The side cage placed per object: of the hand yaws (every 15 degrees) and squeeze centres on a grid over the
+    footprint, those where no surface point lies where the hand, the peg or the fingertips' descent will be and
+    some part stands in the cage; the one nearest the centre of mass. None when no placement fits."""
+    lo, hi = surface[:, :2].min(0), surface[:, :2].max(0)
+    xs, ys = np.arange(lo[0], hi[0] + 1e-9, spacing), np.arange(lo[1], hi[1] + 1e-9, spacing)
+    centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+    centres = centres[np.argsort(np.linalg.norm(centres - com[:2], axis=1))]
+    height = surface[:, 2]
+    in_band = (height > CAGE[2][0]) & (height < CAGE[2][1])
+    above_floor = height > 0.008  # the hand's lowest finger runs 1.1 cm above the table: a thin plate can pass under it
+    for centre in centres:
+        for k in range(yaws):
+            rotation = _side_rotation(2 * math.pi * k / yaws)
+            base = np.array([*centre, 0.0]) - rotation @ np.array([0.0, reach, -depth])
+            base[2] = INDEX_HEIGHT + INDEX_OFFSET
+            q = (surface - base) @ rotation  # the points in the hand frame
+            y, z = q[:, 1], q[:, 2]
+            near_hand = (z < 0.03) & (y > -0.1) & above_floor  # the back of the hand is at z ~ 0.03, the wrist at y < 0
+            blocked = near_hand & (((y < PEG_Y) & (z > -PEG_DEPTH)) | ((z > -PALM_SLAB) & (y < TIPS_Y + 0.02))
+                                   | ((y >= TIPS_Y) & (y < TIPS_Y + 0.03) & (z > -HOOK_DEPTH)))
+            if blocked.any():
+                continue
+            caged = in_band & (y > CAGE[0][0]) & (y < CAGE[0][1]) & (z > CAGE[1][0]) & (z < CAGE[1][1])
+            if caged.sum() < 20:
+                continue
+            pose = np.eye(4)
+            pose[:3, :3], pose[:3, 3] = rotation, base
+            return pose
+    return None
+
+
+def _side_rotation(yaw: float) -> np.ndarray:
+    from lego_min.sim.hand_demos import palm_down
+
+    return palm_down(yaw) @ _ry(math.pi / 2)
 
 
 def random_setting(rng: np.random.Generator) -> dict:
@@ -208,6 +261,21 @@ def side_cage_trial(trials: HandTrials, setting: dict) -> dict:
                           np.array([0.0, 0.0, drop]))
 
 
+def side_cage_fit_trial(trials: HandTrials, setting: dict) -> dict:
+    import trimesh
+
+    from lego_min.sim.demos import object_world_mesh
+
+    mesh, com = object_world_mesh(trials.env)
+    surface = np.concatenate([mesh.vertices, trimesh.sample.sample_surface(mesh, 3000, seed=0)[0]])
+    pose = side_cage_fit_pose(mesh.vertices, com, surface)
+    if pose is None:
+        return {"skipped": "no placement of the side cage fits the object"}
+    drop = max(0.08, float(mesh.vertices[:, 2].max()) + 0.02 - INDEX_HEIGHT)
+    return trials.attempt(pose, (-1.3, 0.0, 0, 0, 0, 0), (-1.3, setting["thumb_close"], *[setting["finger_close"]] * 4),
+                          np.array([0.0, 0.0, drop]))
+
+
 def random_trial(trials: HandTrials, setting: dict) -> dict:
     from lego_min.sim.demos import object_world_mesh
 
@@ -223,7 +291,7 @@ def random_trial(trials: HandTrials, setting: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", choices=("side-cage", "random"), required=True)
+    parser.add_argument("--family", choices=("side-cage", "side-cage-fit", "random"), required=True)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--placements", type=int, default=2, help="placements per object and setting")
     parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
@@ -249,6 +317,9 @@ def main(argv: list[str] | None = None) -> None:
         if args.toys is not None:
             grid = [SIDE_CAGE_TOY_SETTING]
         run_trial = side_cage_trial
+    elif args.family == "side-cage-fit":
+        grid = [SIDE_CAGE_TOY_SETTING]
+        run_trial = side_cage_fit_trial
     else:
         rng = np.random.default_rng(7)
         grid = [random_setting(rng) for _ in range(args.settings)]
@@ -261,8 +332,8 @@ def main(argv: list[str] | None = None) -> None:
             for placement in placements(args.placements):
                 trials.env.reset(seed=0, options={"placement": placement})
                 outcomes.append(run_trial(trials, setting))
-                if "skipped" in outcomes[-1]:
-                    break
+                if "skipped" in outcomes[-1] and args.family == "random":
+                    break  # a random setting that reaches into the table does so at every placement
             rows.append({"object": name, "n_primitives": n_primitives, "setting_index": index, "outcomes": outcomes})
             print(json.dumps(rows[-1]), flush=True)
     tried = [(row, o) for row in rows for o in row["outcomes"] if "skipped" not in o]
