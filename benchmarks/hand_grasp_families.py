@@ -42,14 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
+BENCHMARKS = Path(__file__).resolve().parent
+REPO = BENCHMARKS.parent
+sys.path.insert(0, str(BENCHMARKS))
+from hand_grasp_search import SHAPES  # noqa: E402  the same four primitives as the pinch's grid
 
-SHAPES = {
-    "cube4": [("cuboid", {"length": 0.04, "width": 0.04, "height": 0.04})],
-    "sphere5": [("sphere", {"diameter": 0.05})],
-    "cylinder5x8": [("cylinder", {"diameter": 0.05, "height": 0.08})],
-    "bar12x4x3": [("cuboid", {"length": 0.12, "width": 0.04, "height": 0.03})],
-}
 SIDE_CAGE_GRID = {
     "reach": (0.135, 0.15),  # m along the fingers from the hand base to the object's centre (the peg: 0.10-0.12)
     "depth": (0.05, 0.065),  # m in front of the palm, at least (more where the object reaches toward the palm)
