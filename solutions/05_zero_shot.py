@@ -483,7 +483,8 @@ if __name__ == "__main__":
 # the closed loop lands 2-3 cm off. And training ten times longer (100 epochs) grasped less on both sets (8/48,
 # 8/24), yet reproduced more of its own training demos from their starts (18/24 against 15/24, closing 0.7 cm
 # beside the centre of mass instead of 1.2): the closer the fit, the better on the demos and the worse between
-# them. At course scale the closed loop loses new toys to a generalisation gap, not its own demos to the loop.
+# them (that difference alone is inside the noise). At course scale this points to a generalisation gap, not to
+# a loop that loses its own demos.
 
 # %% [markdown]
 # ## What to take away
