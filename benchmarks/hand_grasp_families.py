@@ -71,9 +71,9 @@ def _rx(angle: float) -> np.ndarray:
 
 def side_cage_pose(vertices: np.ndarray, com: np.ndarray, reach: float, depth: float) -> np.ndarray:
     """4x4 hand base pose of the side cage: palm vertical, fingers along the footprint's short axis, index lowest."""
-    from lego_min.sim.hand_demos import grasp_yaw, palm_down
+    from lego_min.sim.hand_demos import grasp_yaw
 
-    rotation = palm_down(grasp_yaw(vertices)) @ _ry(math.pi / 2)  # base x now points down: the index finger lowest
+    rotation = _side_rotation(grasp_yaw(vertices))
     toward_palm = float(((vertices - com) @ rotation[:, 2]).max())  # how far the object reaches toward the palm
     in_hand = np.array([INDEX_HEIGHT + INDEX_OFFSET - com[2], reach, -min(max(toward_palm + 0.01, depth), 0.075)])
     pose = np.eye(4)
@@ -91,8 +91,8 @@ HOOK_DEPTH = 0.075
 CAGE = ((0.12, 0.17), (-0.075, -0.03), (0.01, 0.05))  # y, z in the hand; world height: where the cage must hold
 
 
-def side_cage_fit_pose(vertices: np.ndarray, com: np.ndarray, surface: np.ndarray, reach: float = 0.135,
-                       depth: float = 0.05, yaws: int = 24, spacing: float = 0.015) -> np.ndarray | None:
+def side_cage_fit_pose(com: np.ndarray, surface: np.ndarray, reach: float = 0.135, depth: float = 0.05,
+                       yaws: int = 24, spacing: float = 0.015) -> np.ndarray | None:
     """The side cage placed per object: of the hand yaws (every 15 degrees) and squeeze centres on a grid over the
     footprint, those where no surface point lies where the hand, the peg or the fingertips' descent will be and
     some part stands in the cage; the one nearest the centre of mass. None when no placement fits."""
@@ -103,9 +103,9 @@ def side_cage_fit_pose(vertices: np.ndarray, com: np.ndarray, surface: np.ndarra
     height = surface[:, 2]
     in_band = (height > CAGE[2][0]) & (height < CAGE[2][1])
     above_floor = height > 0.008  # the hand's lowest finger runs 1.1 cm above the table: a thin plate can pass under it
+    rotations = [_side_rotation(2 * math.pi * k / yaws) for k in range(yaws)]
     for centre in centres:
-        for k in range(yaws):
-            rotation = _side_rotation(2 * math.pi * k / yaws)
+        for rotation in rotations:
             base = np.array([*centre, 0.0]) - rotation @ np.array([0.0, reach, -depth])
             base[2] = INDEX_HEIGHT + INDEX_OFFSET
             q = (surface - base) @ rotation  # the points in the hand frame
@@ -125,6 +125,7 @@ def side_cage_fit_pose(vertices: np.ndarray, com: np.ndarray, surface: np.ndarra
 
 
 def _side_rotation(yaw: float) -> np.ndarray:
+    """The side cage's hand orientation: fingers along `yaw`, palm vertical, base x down (the index finger lowest)."""
     from lego_min.sim.hand_demos import palm_down
 
     return palm_down(yaw) @ _ry(math.pi / 2)
@@ -252,10 +253,7 @@ def side_cage_trial(trials: HandTrials, setting: dict) -> dict:
     from lego_min.sim.demos import object_world_mesh
 
     mesh, com = object_world_mesh(trials.env)
-    pose = side_cage_pose(mesh.vertices, com, setting["reach"], setting["depth"])
-    drop = max(0.08, float(mesh.vertices[:, 2].max()) + 0.02 - INDEX_HEIGHT)  # from above the object's top
-    return trials.attempt(pose, (-1.3, 0.0, 0, 0, 0, 0), (-1.3, setting["thumb_close"], *[setting["finger_close"]] * 4),
-                          np.array([0.0, 0.0, drop]))
+    return _side_cage_attempt(trials, mesh, side_cage_pose(mesh.vertices, com, setting["reach"], setting["depth"]), setting)
 
 
 def side_cage_fit_trial(trials: HandTrials, setting: dict) -> dict:
@@ -265,9 +263,14 @@ def side_cage_fit_trial(trials: HandTrials, setting: dict) -> dict:
 
     mesh, com = object_world_mesh(trials.env)
     surface = np.concatenate([mesh.vertices, trimesh.sample.sample_surface(mesh, 3000, seed=0)[0]])
-    pose = side_cage_fit_pose(mesh.vertices, com, surface)
+    pose = side_cage_fit_pose(com, surface)
     if pose is None:
         return {"skipped": "no placement of the side cage fits the object"}
+    return _side_cage_attempt(trials, mesh, pose, setting)
+
+
+def _side_cage_attempt(trials: HandTrials, mesh, pose: np.ndarray, setting: dict) -> dict:
+    """The side cage at `pose`: lowered from above the object's top, the thumb a straight peg, then closed."""
     drop = max(0.08, float(mesh.vertices[:, 2].max()) + 0.02 - INDEX_HEIGHT)
     return trials.attempt(pose, (-1.3, 0.0, 0, 0, 0, 0), (-1.3, setting["thumb_close"], *[setting["finger_close"]] * 4),
                           np.array([0.0, 0.0, drop]))

@@ -367,8 +367,9 @@ if __name__ == "__main__":
 #   paper's policy loses 0.2, 6.4 and 0.8 points in these three cells.
 #
 # So at CPU scale the policy is *less* robust than the paper's on every axis but clutter on YCB, and the strong
-# perturbations' losses (40 % light, masks at IoU 0.6) are outside the noise of the paired trials. The paper's robustness rests on an encoder and a token grid this
-# course does not have; it is a claim about MVP's ViT-L as much as about DetPool.
+# perturbations' losses (40 % light, masks at IoU 0.6) are outside the noise of the paired trials. The paper's
+# robustness rests on an encoder and a token grid this course does not have; it is a claim about MVP's ViT-L as
+# much as about DetPool.
 #
 # ## The training studies: not yet
 #

@@ -17,11 +17,11 @@ Every action is absolute, as the policy predicts them: the floating base's 6 joi
 Status (issue 23 §2, open): this grasp does not lift yet. Over a grid of 162 settings of its parameters on four
 primitives (`benchmarks/hand_grasp_search.py`, `results/hand/grasp-search.json`) it lifted 1 of 1,296 trials: with
 the thumb as a wall 10-12 cm along the palm and the fingertips' arc reaching back only to 13 cm at the object's
-mid-height, a 4-5 cm object has no room between them; the fingers press its top and tilt it. Two more families,
+mid-height, a 4-5 cm object has no room between them; the fingers press its top and tilt it. Three more families,
 measured by `benchmarks/hand_grasp_families.py` and not used here, do no better on the toys: the hand on its side
-with the thumb as a peg lifts a 4 cm cube (9 of 32) but 3 of 80 course-toy trials (placed per object: 1 of 80), and a random search over the
-hand's pose and synergy lifts 3 of 328 trials (`results/hand/README.md`). The collection, recording and replay
-around it are the hand's (`lego-min collect --embodiment inspire_left`).
+with the thumb as a peg lifts a 4 cm cube (9 of 32) but only 3 of 80 course-toy trials (1 of 80 when placed per
+object), and a random search over the hand's pose and synergy lifts 3 of 328 trials (`results/hand/README.md`).
+The collection, recording and replay around it are the hand's (`lego-min collect --embodiment inspire_left`).
 """
 
 from __future__ import annotations
