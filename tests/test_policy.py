@@ -33,6 +33,8 @@ from lego_min.policy import (
     window_indices,
 )
 
+from lego_min.policy.train import windows_tensors
+
 from helpers import TINY, tiny_train_config  # noqa: E402
 
 
@@ -213,6 +215,20 @@ def test_history_noise_changes_training_and_stays_seeded(tmp_path):
     train(tiny_train_config(tmp_path / "b", history_noise=0.2), source=source)
     assert losses(tmp_path / "a") == losses(tmp_path / "b")
     assert losses(tmp_path / "a") != losses(tmp_path / "plain")
+
+
+def test_windows_on_device_draws_the_same_batches(tmp_path):
+    # the GPU option only moves where the windows live: the run must be the one without it, loss for loss
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "gathered"), source=source)
+    train(tiny_train_config(tmp_path / "resident", windows_on_device=True), source=source)
+    assert losses(tmp_path / "resident") == losses(tmp_path / "gathered")
+    dataset = WindowDataset(source, 4, 4, episode_ids=source.episode_ids)
+    dataset.fit_normalizer()
+    resident = windows_tensors(dataset, "cpu", chunk=5)  # several chunks, glued back in index order
+    picked = np.array([7, 0, len(dataset) - 1])
+    for key, value in dataset.batch(picked).items():
+        assert torch.equal(resident[key][torch.from_numpy(picked)], value)
 
 
 def test_same_seed_same_losses_other_seed_other_losses(tmp_path):

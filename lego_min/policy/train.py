@@ -89,6 +89,9 @@ class TrainConfig:
     # Train on every n-th episode of the cache (by episode id): 2 keeps one demo per toy of a collection with two
     # per toy (toy i's demos are episodes 2i and 2i + 1), for a data-scaling study. 1 = every episode.
     episodes_every: int = 1
+    # Build every training window once and keep the lot on the device. A GPU then never waits for numpy to gather a
+    # batch (the course cache: 1.7 GB as float32); the batches and their order are the same as without it.
+    windows_on_device: bool = False
 
     def resolved_out(self) -> Path:
         if self.out is not None:
@@ -140,6 +143,12 @@ def validation_loss(model: LegoPolicy, dataset: WindowDataset, device, batch_siz
         count += weights
     model.train()
     return total / max(count, 1.0)
+
+
+def windows_tensors(dataset: WindowDataset, device, chunk: int = 4096) -> dict[str, torch.Tensor]:
+    """Every window of `dataset`, in index order, as the tensors `dataset.batch` gives, on `device`."""
+    parts = [dataset.batch(np.arange(start, min(start + chunk, len(dataset)))) for start in range(0, len(dataset), chunk)]
+    return {key: torch.cat([part[key] for part in parts]).to(device) for key in parts[0]}
 
 
 def noisy_history(state: torch.Tensor, std: float) -> torch.Tensor:
@@ -428,6 +437,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
         dataset.normalizer = normalizer
     if val_set is not None:
         val_set.normalizer = normalizer  # held-out episodes are normalised with the training statistics
+    windows = windows_tensors(dataset, device) if config.windows_on_device else None
 
     run_config = {
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
@@ -481,8 +491,12 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
                disable=not config.progress or not dist_info.main)
     for step in bar:
         indices = batch_indices(step, len(dataset), config.batch_size, config.seed)
-        batch = dataset.batch(indices[dist_info.rank :: dist_info.world_size])  # this rank's share of the batch
-        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        indices = indices[dist_info.rank :: dist_info.world_size]  # this rank's share of the batch
+        if windows is None:
+            batch = {k: v.to(device, non_blocking=True) for k, v in dataset.batch(indices).items()}
+        else:
+            picked = torch.from_numpy(indices).to(device)
+            batch = {k: v[picked] for k, v in windows.items()}
         if config.history_noise > 0:
             batch["state"] = noisy_history(batch["state"], config.history_noise)
         pred = trained(batch["vision"], batch["state"])
