@@ -22,8 +22,9 @@ def tiny_train_config(out: Path, **overrides) -> TrainConfig:
     return TrainConfig(**fields)
 
 
-def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
-    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would."""
+def make_tiny_checkpoint(root, pooling="detpool", image_size=64, body="panda"):
+    """A random-weight encoder and policy saved the way `lego-min pretrain` / `lego-min train` would, for the
+    Panda or another body of lego_min.sim.embodiment (its state and action sizes, recorded in config.json)."""
     import torch
     from safetensors.torch import save_file
 
@@ -36,12 +37,20 @@ def make_tiny_checkpoint(root, pooling="detpool", image_size=64):
     encoder = root / "encoder.safetensors"
     save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(encoder))
     kind = "tokens" if pooling == "attn" else "features"
-    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8)
-    # statistics around the Panda's rest pose, so the untrained policy commands plausible joint targets
-    rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
-    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
+    from lego_min.sim.embodiment import embodiment
+
+    layout = embodiment(body)
+    config = policy_config_from_preset("tiny", feature_dim=64, n_cams=2, input_kind=kind, history=4, chunk=8,
+                                       state_dim=layout.state_dim, action_dim=layout.action_dim)
+    # statistics around the body's rest pose, so the untrained policy commands plausible joint targets
+    if body == "panda":
+        rest = np.array([0.0, np.pi / 8, 0.0, -np.pi * 5 / 8, 0.0, np.pi * 3 / 4, np.pi / 4, 0.08], np.float32)
+    else:
+        rest = np.zeros(layout.state_dim, np.float32)  # the floating hand at its base pose, the drives open
+    states = rest + 0.05 * np.random.default_rng(0).normal(size=(64, layout.state_dim)).astype(np.float32)
     features = {"encoder_checkpoint": str(encoder), "pooling": pooling, "image_size": image_size, "cameras": ["left", "right"]}
-    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states), {"features": features})
+    return save_checkpoint(root / "policy", LegoPolicy(config), Normalizer.fit(states, states, minmax_dims=layout.closing_dims),
+                           {"features": features, **({} if body == "panda" else {"embodiment": body})})
 
 
 def write_demo_folder(root: Path, lengths=(3, 2)) -> Path:

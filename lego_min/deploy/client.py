@@ -98,13 +98,18 @@ class PolicyClient:
         return self._request(message, timeout)
 
     def infer(self, rgb: dict, state: np.ndarray, mask: dict | None = None, timeout: float | None = None) -> dict:
-        """One control step: the policy cameras' images (and masks), the 8-D state -> the server's reply."""
+        """One control step: the policy cameras' images (and masks), the body's state -> the server's reply.
+
+        A Panda's 8 numbers go as openpi's DROID keys; another body's state (metadata "embodiment") as one array."""
         state = np.asarray(state, dtype=np.float32)
         message = {wire.IMAGE_KEY.format(camera=c): np.ascontiguousarray(image) for c, image in rgb.items()}
         for c, m in (mask or {}).items():
             message[wire.MASK_KEY.format(camera=c)] = np.ascontiguousarray(m, dtype=bool)
-        message[wire.JOINTS_KEY] = state[:7]
-        message[wire.GRIPPER_KEY] = state[7:8]
+        if self.metadata.get("embodiment", "panda") == "panda":
+            message[wire.JOINTS_KEY] = state[:7]
+            message[wire.GRIPPER_KEY] = state[7:8]
+        else:
+            message[wire.STATE_KEY] = state
         return self._request(message, timeout)
 
     def close(self) -> None:

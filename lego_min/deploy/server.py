@@ -27,10 +27,6 @@ from lego_min.paths import SHIPPED_POLICY
 
 logger = logging.getLogger("lego_min.serve")
 
-STATE_UNITS = "7 arm joint positions (rad) + finger opening (m, sum of both fingers)"
-ACTION_UNITS = "7 arm joint targets (rad, absolute) + gripper command (+1 open, -1 closed)"
-
-
 @dataclass
 class ServeConfig:
     """Options of `lego-min serve`."""
@@ -58,7 +54,9 @@ class PolicySession:
     def __init__(self, runner, execute_steps: int, segmenter=None):
         self.runner = runner
         self.segmenter = segmenter
-        self.spec = wire.ObservationSpec(tuple(runner.cameras), _image_size(runner), masks_required=segmenter is None)
+        body = _embodiment(runner)
+        self.spec = wire.ObservationSpec(tuple(runner.cameras), _image_size(runner), masks_required=segmenter is None,
+                                         embodiment=body.name, state_dim=body.state_dim)
         self.execute_steps = execute_steps
         self.episode = -1
         self.step = 0
@@ -102,12 +100,20 @@ def _image_size(runner) -> int:
     return int(runner.config.get("features", {}).get("image_size") or 128)
 
 
+def _embodiment(runner):
+    """The served policy's body (a runner without one, such as an ensemble of Panda policies, is a Panda's)."""
+    from lego_min.sim.embodiment import PANDA
+
+    return getattr(runner, "embodiment", PANDA)
+
+
 def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> dict:
     """What a client learns on connect: enough to build observations and read actions without our code."""
     from lego_min.policy.checkpoint import weights_digest
 
     cameras = list(runner.cameras)
     size = _image_size(runner)
+    body = _embodiment(runner)
     return {
         "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint), "weights": weights_digest(Path(checkpoint)),
         "pooling": runner.config.get("features", {}).get("pooling"),
@@ -118,9 +124,11 @@ def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> 
             **{wire.IMAGE_KEY.format(camera=c): f"uint8 ({size}, {size}, 3) RGB" for c in cameras},
             **{wire.MASK_KEY.format(camera=c): f"bool ({size}, {size}) target mask"
                + (" (optional: the server segments)" if segmenter is not None else "") for c in cameras},
-            wire.JOINTS_KEY: "float (7,) rad", wire.GRIPPER_KEY: "float (1,) finger opening, m",
+            **({wire.JOINTS_KEY: "float (7,) rad", wire.GRIPPER_KEY: "float (1,) finger opening, m"} if body.name == "panda"
+               else {wire.STATE_KEY: f"float ({body.state_dim},) {body.state_units}"}),
         },
-        "state": STATE_UNITS, "action": ACTION_UNITS,
+        "embodiment": body.name, "state_dim": body.state_dim, "action_dim": body.action_dim,
+        "state": body.state_units, "action": body.action_units,
     }
 
 

@@ -9,8 +9,12 @@ The conversation:
     server -> client  metadata (on connect): the policy's cameras, image size, C, K, units of state and action
     client -> server  {"type": "reset", ...}            -> {"type": "reset", "episode": n}
     client -> server  an observation (see OBSERVATION_KEYS; "type" may be left out, as openpi-client does)
-    server -> client  {"actions": (K, 8), "action": (8,), "step": t, "chunk_step": s, "visible": {camera: bool},
+    server -> client  {"actions": (K, A), "action": (A,), "step": t, "chunk_step": s, "visible": {camera: bool},
                        "server_timing": {...}}
+
+A is the served body's action size (metadata "embodiment", "action_dim": the Panda's 8). A Panda's state
+travels as openpi's DROID keys (7 joints, the finger opening); another body's as one array, STATE_KEY, in its
+embodiment's order (lego_min.sim.embodiment; the H1-2's left hand: 12 numbers).
 
 `action` is the one to execute at step t: action `t - chunk_step` of the chunk predicted at step
 `chunk_step` (the open-loop schedule of chapter 5); `actions` is that whole chunk.
@@ -31,6 +35,7 @@ IMAGE_KEY = "observation/image/{camera}"  # uint8 (H, W, 3) RGB, the policy came
 MASK_KEY = "observation/mask/{camera}"  # bool or uint8 (H, W): the target object; optional if the server segments
 JOINTS_KEY = "observation/joint_position"  # float (7,): arm joint positions, rad
 GRIPPER_KEY = "observation/gripper_position"  # float (1,) or scalar: finger opening, metres (sum of both fingers)
+STATE_KEY = "observation/state"  # float (S,): the whole state of a body other than the Panda, in its embodiment's order
 MESSAGE_TYPES = ("reset", "infer")
 
 
@@ -80,9 +85,11 @@ class ObservationSpec:
     cameras: tuple[str, ...]
     image_size: int
     masks_required: bool  # False when the server segments the images itself
+    embodiment: str = "panda"  # whose state comes: the Panda's as JOINTS_KEY + GRIPPER_KEY, another's as STATE_KEY
+    state_dim: int = 8
 
     def parse(self, message: dict) -> tuple[dict, dict | None, np.ndarray]:
-        """(rgb {camera: uint8 (H,W,3)}, mask {camera: bool (H,W)} or None, state float32 (8,)), or WireError."""
+        """(rgb {camera: uint8 (H,W,3)}, mask {camera: bool (H,W)} or None, state float32 (S,)), or WireError."""
         size = self.image_size
         rgb, mask = {}, {}
         for camera in self.cameras:
@@ -108,6 +115,8 @@ class ObservationSpec:
             # an all-False mask is legal: the target is occluded or out of view in this camera, and DetPool then
             # gives its zero feature, as in training; the reply's "visible" says so
             mask[camera] = m.astype(bool)
+        if self.embodiment != "panda":
+            return rgb, (mask if mask else None), self._body_state(message)
         joints = _array(message, JOINTS_KEY, "7 floats (rad)")
         if joints.shape != (7,) or joints.dtype.kind not in "fi":
             raise WireError(f"{JOINTS_KEY}: expected 7 numbers (arm joints, rad), got dtype {joints.dtype} shape {joints.shape}")
@@ -119,6 +128,18 @@ class ObservationSpec:
             bad = [JOINTS_KEY if i < 7 else GRIPPER_KEY for i in np.flatnonzero(~np.isfinite(state))]
             raise WireError(f"{bad[0]}: NaN or infinite value; the robot state must be finite")
         return rgb, (mask if mask else None), state
+
+    def _body_state(self, message: dict) -> np.ndarray:
+        expected = f"{self.state_dim} floats, the {self.embodiment} state"
+        if STATE_KEY not in message and JOINTS_KEY in message:
+            raise WireError(f"{STATE_KEY}: missing; this server runs a {self.embodiment} policy, whose state travels as "
+                            f"one array of {self.state_dim} numbers, not as a Panda's {JOINTS_KEY}")
+        state = _array(message, STATE_KEY, expected)
+        if state.shape != (self.state_dim,) or state.dtype.kind not in "fi":
+            raise WireError(f"{STATE_KEY}: expected {expected}, got dtype {state.dtype} shape {state.shape}")
+        if not np.all(np.isfinite(state)):
+            raise WireError(f"{STATE_KEY}: NaN or infinite value; the robot state must be finite")
+        return state.astype(np.float32)
 
 
 def _value(message: dict, key: str, expected: str):

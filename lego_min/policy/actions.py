@@ -1,7 +1,9 @@
 """What the policy's action numbers mean: a codec between the robot's commands and the policy's targets.
 
 Whatever the policy predicts, the robot receives a chunk of K absolute joint targets plus the gripper command
-(8 numbers a step): LegoPick-v1's `pd_joint_pos` controller, the safety layer and the wire format never change.
+(8 numbers a step for the Panda; 12 for the Inspire hand, lego_min.sim.embodiment): LegoPick-v1's
+`pd_joint_pos` controller, the safety layer and the wire format never change. A codec knows its body
+(`codec.body`), which the training data names and the checkpoint records.
 A codec says what the policy learns instead and how the runner turns it back:
 
     training   episode(...)  what one episode's states and actions become before its windows are cut
@@ -22,8 +24,14 @@ import numpy as np
 
 from lego_min.errors import UserError
 from lego_min.policy.normalize import from_delta, to_delta
+from lego_min.sim.embodiment import PANDA, Embodiment, embodiment
 
-ROBOT_STATE_DIM = 8  # what a robot reports: 7 joint positions + the gripper opening
+ROBOT_STATE_DIM = PANDA.state_dim  # what a Panda reports: 7 joint positions + the gripper opening
+
+
+def checkpoint_embodiment(config: dict) -> Embodiment:
+    """The body a checkpoint's config.json was trained on (checkpoints from before chapter 7b name none: the Panda)."""
+    return embodiment(config.get("embodiment", PANDA.name))
 
 
 class ActionCodec:
@@ -31,6 +39,7 @@ class ActionCodec:
 
     name = "absolute"
     window_dependent = False  # True when targets() depends on the window's own state (its statistics then too)
+    body: Embodiment = PANDA  # whose actions these are; make_codec and codec_from_checkpoint set it
 
     # ---- training --------------------------------------------------------------------------------------
     def fit(self, source, train_ids: list, held_out_source=None, held_out_ids: list = ()) -> None:
@@ -77,10 +86,10 @@ class DeltaCodec(ActionCodec):
     window_dependent = True
 
     def targets(self, chunk, current_state):
-        return to_delta(chunk, current_state)
+        return to_delta(chunk, current_state, self.body.arm_dims)
 
     def decode(self, chunk, state):
-        return from_delta(chunk, state)
+        return from_delta(chunk, state, self.body.arm_dims)
 
 
 _CODECS: dict[str, type[ActionCodec]] = {"absolute": ActionCodec, "delta": DeltaCodec}
@@ -96,12 +105,17 @@ def codec_names() -> tuple[str, ...]:
     return tuple(_CODECS)
 
 
-def make_codec(name: str) -> ActionCodec:
-    """A new codec by name, for training."""
+def make_codec(name: str, body: Embodiment = PANDA) -> ActionCodec:
+    """A new codec by name, for training the actions of `body`."""
     if name not in _CODECS:
         raise UserError(f"action_mode={name!r}: choose one of {codec_names()} (experiments register more: "
                         "import lego_min.experiments first for its hand-pose modes)")
-    return _CODECS[name]()
+    if body is not PANDA and name not in ("absolute", "delta"):
+        raise UserError(f"action_mode={name!r} is written for the Panda; {body.name} demos train with "
+                        "--action-mode absolute or delta")
+    codec = _CODECS[name]()
+    codec.body = body
+    return codec
 
 
 def codec_from_checkpoint(config: dict, action_mode: str) -> ActionCodec:
@@ -114,4 +128,6 @@ def codec_from_checkpoint(config: dict, action_mode: str) -> ActionCodec:
     if name not in _CODECS:
         raise UserError(f"the checkpoint's actions are {name!r}, a codec this code does not know; known: {codec_names()} "
                         "(the hand-pose modes live in lego_min.experiments)")
-    return _CODECS[name].from_config(config)
+    codec = _CODECS[name].from_config(config)
+    codec.body = checkpoint_embodiment(config)
+    return codec

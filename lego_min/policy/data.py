@@ -113,6 +113,14 @@ def open_feature_cache(path: Path):
     return FeatureCache(path)
 
 
+def source_embodiment(source: FeatureSource):
+    """The body whose states and actions a feature source holds: its metadata's "embodiment" (a feature cache
+    copies it from the demos), the Panda when it names none."""
+    from lego_min.sim.embodiment import PANDA, embodiment
+
+    return embodiment((getattr(source, "meta", None) or {}).get("embodiment", PANDA.name))
+
+
 class WindowDataset:
     """Every (history, chunk) window of every episode, gathered into batches with numpy indexing.
 
@@ -122,8 +130,11 @@ class WindowDataset:
 
     def __init__(self, source: FeatureSource, history: int, chunk: int, codec: ActionCodec | str = "absolute",
                  episode_ids=None):
-        """codec: what the targets are (lego_min.policy.actions; a name or a fitted codec)."""
-        self.codec = make_codec(codec) if isinstance(codec, str) else codec
+        """codec: what the targets are (lego_min.policy.actions; a name or a fitted codec). The body whose
+        states and actions these are is the source's (`source_embodiment`) when codec is a name, the codec's when
+        it is a codec."""
+        self.codec = make_codec(codec, source_embodiment(source)) if isinstance(codec, str) else codec
+        body = self.codec.body
         self.history, self.chunk = history, chunk
         self.episode_ids = list(source.episode_ids if episode_ids is None else episode_ids)
         if not self.episode_ids:
@@ -139,6 +150,10 @@ class WindowDataset:
             T = len(ep["state"])
             if len(ep[key]) != T or len(ep["action"]) != T:
                 raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
+            if np.shape(ep["state"])[1:] != (body.state_dim,) or np.shape(ep["action"])[1:] != (body.action_dim,):
+                raise UserError(f"episode {eid!r} has {np.shape(ep['state'])[1:]} states and {np.shape(ep['action'])[1:]} "
+                                f"actions, but a {body.name} has {body.state_dim} and {body.action_dim}: its features "
+                                "must name the body they were collected with (meta.json 'embodiment', from the demos)")
             vision.append(np.asarray(ep[key]))  # tokens stay float16 in memory; batches are float32
             state, action = np.asarray(ep["state"], dtype=np.float32), np.asarray(ep["action"], dtype=np.float32)
             state, action = self.codec.episode(source, eid, state, action)
@@ -182,7 +197,7 @@ class WindowDataset:
         return self.codec.name
 
     def targets(self, indices) -> np.ndarray:
-        """Raw (unnormalised) target chunks (B, K, 8) in this dataset's codec."""
+        """Raw (unnormalised) target chunks (B, K, A) in this dataset's codec."""
         return self.codec.targets(self.actions[self.chunk_rows[indices]], self.states[self.current_rows[indices]])
 
     def fit_normalizer(self) -> Normalizer:
@@ -194,7 +209,7 @@ class WindowDataset:
         else:  # the targets depend on the window (delta): gather them in slices to bound memory
             slices = np.array_split(np.arange(len(self)), max(1, len(self) // 4096))
             targets = np.concatenate([self.targets(i)[self.valid[i]] for i in slices])
-        self.normalizer = Normalizer.fit(self.states, targets, self.action_mode)
+        self.normalizer = Normalizer.fit(self.states, targets, self.action_mode, self.codec.body.closing_dims)
         return self.normalizer
 
     def batch(self, indices) -> dict[str, torch.Tensor]:

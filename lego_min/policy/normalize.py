@@ -3,7 +3,9 @@
 Choice: the 7 arm joints use mean/std (they are unbounded-ish and roughly unimodal over a grasp);
 the gripper (last dimension) uses min/max mapped to [-1, 1], because it is a bounded, nearly binary signal
 (open / closed) whose std says little about its range. Every dimension becomes (x - offset) / scale,
-and a scale floor keeps a dimension that never moves in the data (std = 0) from blowing up.
+and a scale floor keeps a dimension that never moves in the data (std = 0) from blowing up. Another body
+(lego_min.sim.embodiment) names its own closing numbers: a dexterous hand's six drives get min/max, its base
+joints mean/std.
 
 In tcp mode the first seven action numbers are a hand pose (position, quaternion; lego_min.experiments.tcp_actions)
 and get mean/std like the joints. In delta mode the action statistics are those of the delta targets (joint target minus current joint
@@ -20,7 +22,8 @@ import numpy as np
 
 from lego_min.errors import UserError
 
-GRIPPER_DIM = 7  # index of the gripper in the 8-D state and action
+GRIPPER_DIM = 7  # index of the gripper in the Panda's 8-D state and action (the default body's closing number)
+PANDA_ARM_DIMS = tuple(range(GRIPPER_DIM))  # the Panda's joints, which a delta action is relative to
 MIN_SCALE = 1e-3  # radians / metres: below this a dimension is treated as constant
 STAT_NAMES = ("state_offset", "state_scale", "action_offset", "action_scale")
 
@@ -48,10 +51,12 @@ class Normalizer:
     action_mode: str = "absolute"  # or "delta" or "tcp"
 
     @classmethod
-    def fit(cls, states: np.ndarray, actions: np.ndarray, action_mode: str = "absolute") -> "Normalizer":
-        """Fit on all training states (N, 8) and the training targets (N, 8) in the given action mode."""
-        state_offset, state_scale = fit_offset_scale(states)
-        action_offset, action_scale = fit_offset_scale(actions)
+    def fit(cls, states: np.ndarray, actions: np.ndarray, action_mode: str = "absolute",
+            minmax_dims: tuple[int, ...] = (GRIPPER_DIM,)) -> "Normalizer":
+        """Fit on all training states (N, S) and the training targets (N, A) in the given action mode;
+        `minmax_dims` are the body's closing numbers (the Panda's gripper by default)."""
+        state_offset, state_scale = fit_offset_scale(states, minmax_dims)
+        action_offset, action_scale = fit_offset_scale(actions, minmax_dims)
         return cls(state_offset, state_scale, action_offset, action_scale, action_mode)
 
     def normalize_state(self, state):
@@ -96,19 +101,22 @@ class Normalizer:
         return cls.from_dict(json.loads(path.read_text()))
 
 
-def to_delta(actions: np.ndarray, current_state: np.ndarray) -> np.ndarray:
+def to_delta(actions: np.ndarray, current_state: np.ndarray, arm_dims: tuple[int, ...] = PANDA_ARM_DIMS) -> np.ndarray:
     """Delta targets (paper, App. delta vs absolute): joint target minus current joint position; gripper absolute.
 
-    actions (..., K, 8) and current_state (..., 8): every action of a chunk is relative to the state at the
-    chunk's first step, the only state a robot knows when it receives the chunk.
+    actions (..., K, A) and current_state (..., S): every action of a chunk is relative to the state at the
+    chunk's first step, the only state a robot knows when it receives the chunk. `arm_dims` are the numbers
+    made relative (the body's joints; the closing numbers stay absolute).
     """
+    dims = list(arm_dims)
     delta = np.array(actions, dtype=np.float32, copy=True)
-    delta[..., :GRIPPER_DIM] -= np.asarray(current_state)[..., None, :GRIPPER_DIM]
+    delta[..., dims] -= np.asarray(current_state)[..., None, dims]
     return delta
 
 
-def from_delta(delta: np.ndarray, current_state: np.ndarray) -> np.ndarray:
-    """Inverse of to_delta: absolute joint targets from a delta chunk (..., K, 8) and the state (..., 8)."""
+def from_delta(delta: np.ndarray, current_state: np.ndarray, arm_dims: tuple[int, ...] = PANDA_ARM_DIMS) -> np.ndarray:
+    """Inverse of to_delta: absolute joint targets from a delta chunk (..., K, A) and the state (..., S)."""
+    dims = list(arm_dims)
     absolute = np.array(delta, dtype=np.float32, copy=True)
-    absolute[..., :GRIPPER_DIM] += np.asarray(current_state)[..., None, :GRIPPER_DIM]
+    absolute[..., dims] += np.asarray(current_state)[..., None, dims]
     return absolute

@@ -125,8 +125,14 @@ def _write_encoder(vit, folder: Path, dtype: torch.dtype, features: dict) -> Non
 def _largest_action_difference(original, packaged, episodes: int = 2, steps: int = 12) -> float:
     """Feed both runners the same probe observations (smooth random images, a centred target mask, states
     near the rest pose) and compare their action chunks."""
+    from lego_min.sim.embodiment import PANDA
+
     rng = np.random.default_rng(0)
     size = int(original.config["features"].get("image_size") or 128)
+    body = getattr(original, "embodiment", PANDA)
+    # joint targets only: a Panda's gripper command is a sign, a hand's drives are targets like the rest
+    compared = list(body.arm_dims if body.binary_closing else range(body.action_dim))
+    norm = original.normalizer
     worst = 0.0
     for _ in range(episodes):
         original.reset(), packaged.reset()
@@ -137,9 +143,12 @@ def _largest_action_difference(original, packaged, episodes: int = 2, steps: int
             mask = {c: np.zeros((size, size), bool) for c in original.cameras}
             for m in mask.values():
                 m[size // 3: 2 * size // 3, size // 3: 2 * size // 3] = True
-            state = np.concatenate([rng.normal(0, 0.1, 7), [0.04]]).astype(np.float32)
+            if body.name == PANDA.name:
+                state = np.concatenate([rng.normal(0, 0.1, 7), [0.04]]).astype(np.float32)
+            else:  # around the training states
+                state = (norm.state_offset + norm.state_scale * rng.normal(0, 0.1, body.state_dim)).astype(np.float32)
             a, b = original.act(rgb, mask, state), packaged.act(rgb, mask, state)
-            worst = max(worst, float(np.abs(a[:, :7] - b[:, :7]).max()))
+            worst = max(worst, float(np.abs(a[:, compared] - b[:, compared]).max()))
     return worst
 
 

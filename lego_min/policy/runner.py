@@ -82,7 +82,7 @@ def check_encoder_pooling(encoder, features_meta: dict, input_kind: str) -> None
 
 
 class PolicyRunner:
-    """Frozen encoder + trained policy + the observation history; `act` returns absolute actions (K, 8)."""
+    """Frozen encoder + trained policy + the observation history; `act` returns absolute actions (K, A)."""
 
     def __init__(self, checkpoint_dir: str | Path, encoder=None, device: str = "cpu"):
         self.model, self.config, self.normalizer = load_policy(checkpoint_dir)
@@ -105,6 +105,12 @@ class PolicyRunner:
         check_encoder_digest(self.encoder, features_meta)
         check_encoder_pooling(self.encoder, features_meta, self.policy_config.input_kind)
         self.codec = codec_from_checkpoint(self.config, self.normalizer.action_mode)  # what the predictions are
+        self.embodiment = self.codec.body  # whose state the runner takes and whose actions it gives
+        if self.policy_config.action_dim != self.embodiment.action_dim:
+            raise CheckpointMismatchError(
+                f"{checkpoint_dir} predicts {self.policy_config.action_dim} numbers a step, but its body "
+                f"{self.embodiment.name} takes {self.embodiment.action_dim}: config.json's 'embodiment' is wrong."
+            )
         if hasattr(self.encoder, "to"):
             self.encoder.to(self.device).eval()
         self.reset()
@@ -138,7 +144,8 @@ class PolicyRunner:
 
     @torch.no_grad()
     def act(self, rgb: dict, mask: dict, state) -> np.ndarray:
-        """rgb {cam: (H,W,3) uint8}, mask {cam: (H,W) bool}, state (8,) -> (K, 8) absolute actions."""
+        """rgb {cam: (H,W,3) uint8}, mask {cam: (H,W) bool}, state (S,) -> (K, A) absolute actions (the body's
+        layout, `self.embodiment`: 8 and 8 for the Panda)."""
         return self.act_features(self.encode(rgb, mask), state)
 
     @torch.no_grad()
@@ -167,7 +174,8 @@ class PolicyRunner:
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=np.float32)
         if state.shape != (self.state_dim,):
-            raise UserError(f"state must be ({self.state_dim},) joints + gripper, got {state.shape}.")
+            raise UserError(f"state must be ({self.state_dim},): {self.embodiment.state_units or self.embodiment.name}; "
+                            f"got {state.shape}.")
         return state
 
 

@@ -44,7 +44,7 @@ from lego_min.policy.checkpoint import (
     save_checkpoint,
 )
 from lego_min.policy.actions import make_codec
-from lego_min.policy.data import FeatureSource, WindowDataset, open_feature_cache
+from lego_min.policy.data import FeatureSource, WindowDataset, open_feature_cache, source_embodiment
 from lego_min.policy.model import LegoPolicy, PolicyConfig, chunked_l1_loss, with_preset
 from lego_min.policy.normalize import Normalizer
 
@@ -172,10 +172,10 @@ def _policy_config(config: TrainConfig, dataset: WindowDataset) -> PolicyConfig:
     policy = config.policy
     if config.preset is not None:
         policy = with_preset(policy, config.preset)
-    # What the model reads is decided by the data, not by flags.
+    # What the model reads and predicts is decided by the data (its body's layout), not by flags.
     return dataclasses.replace(
         policy, feature_dim=dataset.feature_dim, n_cams=dataset.n_cams, input_kind=dataset.input_kind,
-        state_dim=dataset.states.shape[1],
+        state_dim=dataset.states.shape[1], action_dim=dataset.actions.shape[1],
     )
 
 
@@ -418,7 +418,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     torch.manual_seed(config.seed)
     policy = config.policy
     train_ids, val_source, val_ids = _episodes(config, source)
-    codec = make_codec(config.action_mode)
+    codec = make_codec(config.action_mode, source_embodiment(source))  # the body the demos were collected with
     codec.fit(source, train_ids, val_source, val_ids)
     dataset = WindowDataset(source, policy.history, policy.chunk, codec, episode_ids=train_ids)
     val_set = WindowDataset(val_source, policy.history, policy.chunk, codec, val_ids) if val_ids else None
@@ -440,6 +440,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     windows = windows_tensors(dataset, device) if config.windows_on_device else None
 
     run_config = {
+        "embodiment": codec.body.name,  # the runner, evaluation and server read the state and action layout from it
         "train": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items() if k != "policy"},
         "features": _features_meta(config, source),
         "action_codec": codec.to_dict(),

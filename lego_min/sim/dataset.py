@@ -49,6 +49,14 @@ class DemoDataset:
         return sorted({r["toy_id"] for r in self.records})
 
     @property
+    def embodiment(self) -> str:
+        """The body the demos were collected with (trajectories.json's env kwargs; the Panda when they name none)."""
+        trajectories = self.dataset_dir / "trajectories.json"
+        if not trajectories.exists():
+            return "panda"
+        return read_json(trajectories).get("env_info", {}).get("env_kwargs", {}).get("embodiment", "panda")
+
+    @property
     def observations_path(self) -> Path:
         return self.dataset_dir / f"observations_{self.image_size}.h5"
 

@@ -42,6 +42,11 @@ class Embodiment:
     # at their targets. The base joints are x, y, z along that frame's axes, then turns about its x, y and z axes in
     # turn (each about the axis as the turns before left it); the frame itself sits at `base_pose`.
     root_to_hand: tuple = ()
+    # True when the closing numbers are a command of +1 open / -1 closed (the Panda's gripper), which the
+    # evaluation and the robot send as its sign; False when they are joint targets (a hand's drives)
+    binary_closing: bool = False
+    state_units: str = ""  # what the state's numbers mean, for the server's metadata
+    action_units: str = ""  # what the action's numbers mean, likewise
 
     @property
     def state_dim(self) -> int:
@@ -50,6 +55,12 @@ class Embodiment:
     @property
     def action_dim(self) -> int:
         return len(self.action_joints)
+
+    @property
+    def arm_dims(self) -> tuple[int, ...]:
+        """The action numbers that place the hand (every one but the closing ones): the joints a delta action is
+        relative to. State number d is the same joint's position (the state and action orders agree there)."""
+        return tuple(d for d in range(self.action_dim) if d not in self.closing_dims)
 
 
 PANDA = Embodiment(
@@ -61,6 +72,9 @@ PANDA = Embodiment(
     home_qpos=tuple(REST_QPOS),
     closing_dims=(7,),
     hand_link="panda_hand",
+    binary_closing=True,
+    state_units="7 arm joint positions (rad) + finger opening (m, sum of both fingers)",
+    action_units="7 arm joint targets (rad, absolute) + gripper command (+1 open, -1 closed)",
 )
 
 _ROOT = ("root_x_axis_joint", "root_y_axis_joint", "root_z_axis_joint", "root_x_rot_joint", "root_y_rot_joint",
@@ -85,6 +99,8 @@ INSPIRE_LEFT = Embodiment(
     held_joints={"left_hand_wrist_pitch_joint": 0.0, "left_hand_wrist_yaw_joint": 0.0},
     # the wrist pitch joint's origin (xyz 0, 0, 0.0785; rpy pi/2, 0, pi/2), then the wrist yaw joint's (rpy 0, -pi/2, 0)
     root_to_hand=((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 0.0), (0.0, 1.0, 0.0, 0.0785), (0.0, 0.0, 0.0, 1.0)),
+    state_units="6 base joint positions (m, rad) + 6 drive angles (rad, 0 open, negative closed)",
+    action_units="6 base joint targets (m, rad, absolute) + 6 drive targets (rad, 0 open, negative closed)",
 )
 
 EMBODIMENTS = {e.name: e for e in (PANDA, INSPIRE_LEFT)}

@@ -286,7 +286,9 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
         folder.mkdir(parents=True, exist_ok=True)
         meta = {"spec": spec, "kind": "tokens" if pooling == "attn" else "features", "dim": vit.config.width,
                 "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
-                "encoder_load": report.summary()}
+                "encoder_load": report.summary(),
+                # the body whose states and actions the cache holds: training reads its layout from here
+                "embodiment": getattr(ds, "embodiment", "panda")}
         (folder / META_FILE).write_text(json.dumps(meta, indent=2))
         folders[pooling] = (folder, meta["kind"])
 

@@ -39,7 +39,8 @@ class EvalConfig:
     binarize_gripper: bool = True
     """send the gripper command as +1 (open) or -1 (closed), its sign: the demos only ever command these two,
     and a robot client does the same (chapter 7's safety layer). --no-binarize-gripper sends the regressed
-    value as it is: a value between the two is a partly closed jaw, narrower while it descends"""
+    value as it is: a value between the two is a partly closed jaw, narrower while it descends. A body whose
+    closing numbers are joint targets (a dexterous hand's drives) is never binarised"""
     max_steps: int = 200
     """time limit in control steps"""
     workers: int = 1

@@ -76,11 +76,19 @@ def _env_for(object_id: str):
                             directional_light=base.directional_light * light, distractors=int(config.eval.distractors),
                             distractor_seed=0)
         # the time limit is ours: max_steps, not the registered default
-        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config.eval.max_steps + 1)
+        _WORKER["env"] = make_env(spec, scene, max_episode_steps=config.eval.max_steps + 1,
+                                  embodiment=_body(runner).name)  # the body the policy was trained on
     elif _WORKER["env_object"] != object_id:
         _WORKER["env"].reset(options={"object": spec})
     _WORKER["env_object"] = object_id
     return _WORKER["env"]
+
+
+def _body(runner):
+    """The runner's body (lego_min.sim.embodiment); a runner that names none, such as an ensemble, is a Panda's."""
+    from lego_min.sim.embodiment import PANDA
+
+    return getattr(runner, "embodiment", PANDA)
 
 
 def _run_task(task: dict) -> dict:
@@ -95,7 +103,8 @@ def _run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config.eval.execute_steps, config.eval.max_steps, record,
-        config.eval.video_stride, config.eval.binarize_gripper, mask_source=_WORKER.get("masks"),
+        config.eval.video_stride, config.eval.binarize_gripper and _body(_WORKER["runner"]).binary_closing,
+        mask_source=_WORKER.get("masks"),
     )
     frames = result.pop("frames", None)
     episode = {**task, **result, "placement_pose": placement_dict(placement), "time_s": time.perf_counter() - t0}
