@@ -61,6 +61,10 @@ class Profile:
     descent_steps: int = 0  # demos: the descent to the grasp takes at least this many steps (0: the planner's timing)
     grasp_settle_steps: int | None = None  # demos: steps at the grasp, gripper open, before closing (None: the default)
     val_demos_per_toy: int = 0  # demos of each validation toy (never trained on): the policies' validation L1
+    # the body the demos are collected with (lego_min.sim.embodiment): "panda", or "inspire_left" (chapter 7b: the
+    # hand's scripted grasps; the planner's grasp options above are the Panda's). Training, evaluation and serving
+    # read the body from the data and the checkpoint.
+    embodiment: str = "panda"
     eval_val_toys: bool = False  # also evaluate every policy on the 48 validation toys (one staggered placement each)
     toy_subset: str = "spread"  # "spread": lego_min.toys.toy_set(n), every group scaled; "first": first n of the paper set
     image_size: int = 128
@@ -172,6 +176,9 @@ class PipelineConfig:
     demos_per_toy: int | None = None
     """override the profile's demos per toy (the paper's scaling axis); a profile that tops up to a number of
     demos (course: 500) tops up to n_toys x this instead"""
+    embodiment: Literal["panda", "inspire_left"] = "panda"
+    """the body: panda, or inspire_left (chapter 7b: the H1-2's left Inspire hand, scripted hand grasps; its runs go
+    to runs/<profile>-inspire_left). Training, evaluation and serving read the body from the demos and the checkpoint"""
     n_toys: int | None = None
     """override the profile's number of toys (the other scaling axis: more toys instead of more demos of each;
     toys beyond the paper's 250 come from the same generator and mix); a profile that tops up tops up to
@@ -222,8 +229,9 @@ class Run:
         return self.record("eval") is not None and bool(self.eval_infos())
 
 
-def run_dir(profile: str) -> Path:
-    return data_dir() / "runs" / profile
+def run_dir(profile: str, embodiment: str = "panda") -> Path:
+    """runs/<profile>, or runs/<profile>-<body> for a body other than the Panda (its runs never mix with the Panda's)."""
+    return data_dir() / "runs" / (profile if embodiment == "panda" else f"{profile}-{embodiment}")
 
 
 def find_finished_run(names=("course", "quick", "smoke")) -> Run | None:
@@ -270,15 +278,19 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
     from lego_min.sim.collect import CollectConfig, collect_demos
 
     def collect(out: Path, toys: str, demos_per_toy: int, min_demos: int, reach_noise: float) -> dict:
+        # the planner's grasp options shape the Panda's demos; a hand's scripted grasps take none of them
+        planned = {} if profile.embodiment != "panda" else dict(
+            grasp_choice=profile.grasp_choice, reach_noise=reach_noise, approach_cone_deg=profile.approach_cone_deg,
+            descent_steps=profile.descent_steps, grasp_settle_steps=profile.grasp_settle_steps)
         folder = collect_demos(
             CollectConfig(
-                out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, grasp_choice=profile.grasp_choice,
-                reach_noise=reach_noise, approach_cone_deg=profile.approach_cone_deg,
-                descent_steps=profile.descent_steps, grasp_settle_steps=profile.grasp_settle_steps,
-                workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False,
+                out=out, toys=toys, demos_per_toy=demos_per_toy, min_demos=min_demos, embodiment=profile.embodiment,
+                workers=profile.collect_workers, render=True, image_size=profile.image_size, progress=False, **planned,
             )
         )
         dataset = DemoDataset(folder, image_size=profile.image_size)
+        if not len(dataset):
+            raise UserError(_no_demos_message(folder, profile.embodiment))
         return {"dataset": str(folder), "n_demos": len(dataset), "n_frames": int(sum(r["length"] for r in dataset.records))}
 
     outputs = collect(run.root / "demos", run.outputs("toys")["toys_json"], profile.demos_per_toy, profile.min_demos,
@@ -288,6 +300,16 @@ def step_demos(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
         val = collect(run.root / "val-demos", "val", profile.val_demos_per_toy, 0, 0.0)
         outputs.update({f"val_{k}": v for k, v in val.items()})
     return outputs
+
+
+def _no_demos_message(folder: Path, body: str) -> str:
+    """Why a collection gave no demo, from its stats.json: nothing later can train on it."""
+    totals = (json.loads((folder / "stats.json").read_text()) if (folder / "stats.json").exists() else {}).get("totals", {})
+    failures = ", ".join(f"{n} {why}" for why, n in sorted(totals.get("failures", {}).items())) or "none recorded"
+    hint = (" The hand's scripted grasps rarely lift a toy yet (results/hand/README.md, issue 23 §2)."
+            if body != "panda" else " Try more toys (--n-toys) or another --grasp-choice.")
+    return (f"the demos step collected no demo in {folder}: {totals.get('attempts', 0)} grasp attempts, none lifted "
+            f"the toy (failures: {failures}), so there is nothing to train on.{hint}")
 
 
 def step_pretrain(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
@@ -434,7 +456,7 @@ def _outputs_exist(record: dict) -> bool:
 STEP_FIELDS = {
     "toys": ("n_toys", "toy_subset"),
     "demos": ("demos_per_toy", "min_demos", "grasp_choice", "reach_noise", "approach_cone_deg", "descent_steps",
-              "grasp_settle_steps", "val_demos_per_toy", "image_size"),
+              "grasp_settle_steps", "val_demos_per_toy", "image_size", "embodiment"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
     "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
@@ -445,7 +467,7 @@ STEP_FIELDS = {
 
 
 # What a field meant in runs recorded before it existed (a field not listed here counts as equal).
-LEGACY_VALUES = {"binarize_gripper": False, "descent_steps": 0, "grasp_settle_steps": None}
+LEGACY_VALUES = {"binarize_gripper": False, "descent_steps": 0, "grasp_settle_steps": None, "embodiment": "panda"}
 
 
 def _same_field(recorded: dict, current: dict, key: str) -> bool:
@@ -479,16 +501,20 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
 
     if profile.threads:
         torch.set_num_threads(profile.threads)
-    run = Run(profile.name, (Path(config.root) if config.root else run_dir(profile.name)).resolve())
+    run = Run(profile.name, (Path(config.root) if config.root else run_dir(profile.name, profile.embodiment)).resolve())
     existing = run.root / "profile.json"
     if existing.exists():  # refuse before anything is written: the other run's files must survive
         try:
-            other = json.loads(existing.read_text()).get("name")
+            recorded = json.loads(existing.read_text())
+            other, other_body = recorded.get("name"), recorded.get("embodiment", "panda")
         except (json.JSONDecodeError, AttributeError) as error:
             raise UserError(f"{existing} is not a profile written by the pipeline ({error}); pass another --root") from None
         if other != profile.name:
             raise UserError(f"{run.root} holds a run of the {other!r} profile; pass another --root for the "
                              f"{profile.name!r} profile, or delete that folder to replace it")
+        if other_body != profile.embodiment:
+            raise UserError(f"{run.root} holds a run with the {other_body} body; pass another --root for "
+                            f"--embodiment {profile.embodiment}, or delete that folder to replace it")
     (run.root / "steps").mkdir(parents=True, exist_ok=True)
     (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))
     profile_json = json.loads(json.dumps(dataclasses.asdict(profile)))
@@ -557,7 +583,26 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         profile = dataclasses.replace(profile, demos_per_toy=config.demos_per_toy)
     if config.n_toys is not None or config.demos_per_toy is not None:
         profile = dataclasses.replace(profile, min_demos=profile.n_toys * profile.demos_per_toy if profile.min_demos else 0)
+    if config.embodiment != "panda":
+        profile = _for_body(profile, config)
     return profile
+
+
+def _for_body(profile: Profile, config: PipelineConfig) -> Profile:
+    """The profile for another body than the Panda: its own demos, no Panda-only option."""
+    from lego_min.sim.embodiment import embodiment
+
+    embodiment(config.embodiment)  # an unknown body fails here, naming the known ones
+    panda_only = [f"--{name.replace('_', '-')}" for name in ("grasp_choice", "reach_noise", "approach_cone_deg",
+                                                             "descent_steps", "grasp_settle_steps")
+                  if getattr(config, name) is not None]
+    if panda_only:
+        raise UserError(f"{', '.join(panda_only)} shape the Panda's planned grasps; --embodiment {config.embodiment} "
+                        "collects the hand's scripted grasps: leave them out")
+    if "oracle" in profile.poolings:
+        raise UserError(f"the oracle rung reads a Panda scene's object state; --embodiment {config.embodiment} trains "
+                        f"the camera poolings only: pass --poolings without oracle")
+    return dataclasses.replace(profile, embodiment=config.embodiment)
 
 
 def run(argv: list[str], prog: str) -> int:

@@ -87,6 +87,33 @@ def test_a_root_holding_another_profiles_run_is_refused_before_anything_is_writt
     assert not (tmp_path / "steps").exists()
 
 
+def test_the_hand_body_has_its_own_runs_and_no_panda_options(tmp_path):
+    """Issue 23 §3: `--embodiment inspire_left` collects the hand's demos in runs of their own."""
+    hand = pipeline.PipelineConfig(profile="smoke", embodiment="inspire_left")
+    profile = pipeline.with_overrides(pipeline.PROFILES["smoke"], hand)
+    assert profile.embodiment == "inspire_left" and pipeline.PROFILES["smoke"].embodiment == "panda"
+    assert pipeline.run_dir("course", "inspire_left").name == "course-inspire_left"
+    assert pipeline.run_dir("course").name == "course"
+    with pytest.raises(UserError, match="--grasp-choice, --approach-cone-deg shape the Panda's planned grasps"):
+        pipeline.with_overrides(pipeline.PROFILES["smoke"], dataclasses.replace(hand, grasp_choice="best",
+                                                                                 approach_cone_deg=5.0))
+    with pytest.raises(UserError, match="oracle rung reads a Panda scene"):
+        pipeline.with_overrides(pipeline.PROFILES["smoke"], dataclasses.replace(hand, poolings=("oracle", "detpool")))
+    # a Panda run's folder is refused to the hand (and the other way) before anything is written
+    panda = json.dumps(dataclasses.asdict(pipeline.PROFILES["smoke"]))
+    (tmp_path / "profile.json").write_text(panda)
+    with pytest.raises(UserError, match="holds a run with the panda body"):
+        pipeline.run_profile(profile, dataclasses.replace(hand, root=tmp_path))
+    assert (tmp_path / "profile.json").read_text() == panda and not (tmp_path / "steps").exists()
+
+
+def test_a_collection_without_a_demo_stops_the_pipeline_saying_why(tmp_path):
+    stats = {"totals": {"attempts": 12, "successes": 0, "failures": {"slipped": 9, "missed": 3}}}
+    (tmp_path / "stats.json").write_text(json.dumps(stats))
+    message = pipeline._no_demos_message(tmp_path, "inspire_left")
+    assert "12 grasp attempts" in message and "3 missed, 9 slipped" in message and "results/hand" in message
+
+
 def test_paper_profile_demands_an_encoder_checkpoint(tmp_path):
     run = pipeline.Run("paper", tmp_path)
     with pytest.raises(ValueError, match="--encoder-init"):
