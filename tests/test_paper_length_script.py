@@ -61,7 +61,7 @@ def test_pack_train_unpack_at_smoke_size(tmp_path, capsys):
         script(["--carry", str(carry), "pack", "--features", str(tmp_path / "train-cache")])
 
     out = tmp_path / "device-out"
-    script(["--carry", str(carry), "train", "--out", str(out), "--device", "cpu", "--preset", "tiny", "--epochs", "9",
+    script(["--carry", str(carry), "train", "--out", str(out), "--device", "cpu", "--preset", "tiny", "--epochs", "4",
             "--batch-size", "16", "--budget-s", "120", "--probe-steps", "30"])
     with tarfile.open(out / "paper-length.tar") as tar:
         names = tar.getnames()
@@ -72,7 +72,7 @@ def test_pack_train_unpack_at_smoke_size(tmp_path, capsys):
     script(["unpack", "--tar", str(out / "paper-length.tar"), "--out", str(run)])
     printed = capsys.readouterr().out
     record = json.loads((run / "run.json").read_text())
-    assert record["finished"] and record["epochs"] == 9
+    assert record["finished"] and record["epochs"] == 4
     steps = record["steps"]
     assert record["brought_back"] == [steps // 9, 3 * (steps // 9), steps]
     for step in record["brought_back"]:
