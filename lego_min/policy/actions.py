@@ -1,9 +1,9 @@
 """What the policy's action numbers mean: a codec between the robot's commands and the policy's targets.
 
 Whatever the policy predicts, the robot receives a chunk of K absolute joint targets plus the gripper command
-(8 numbers a step for the Panda; 12 for the Inspire hand, lego_min.sim.embodiment): LegoPick-v1's
-`pd_joint_pos` controller, the safety layer and the wire format never change. A codec knows its body
-(`codec.body`), which the training data names and the checkpoint records.
+(8 numbers a step for the Panda; 12 for the Inspire hand, lego_min.sim.embodiment): what LegoPick-v1's
+`pd_joint_pos` controller, the safety layer and the wire format receive never depends on the codec. A codec
+knows its body (`codec.body`), which the training data names and the checkpoint records.
 A codec says what the policy learns instead and how the runner turns it back:
 
     training   episode(...)  what one episode's states and actions become before its windows are cut
