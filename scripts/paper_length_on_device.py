@@ -136,19 +136,20 @@ def train_config(args, out: Path, steps: int, save_every: int):
     return TrainConfig(
         features=args.carry / "train", val_features=val if val.exists() else None, out=out, preset=args.preset,
         steps=steps, batch_size=args.batch_size, device=args.device, save_every=save_every,
-        eval_every=max(1, steps // 90), windows_on_device=True, progress=False, seed=args.seed,
+        eval_every=max(10, steps // 90), windows_on_device=True, progress=False, seed=args.seed,
     )
 
 
-def seconds_per_step(args, windows: int) -> float:
-    """Time a short run of the same model and batch (its first 20 steps are warm-up and not counted)."""
+def seconds_per_step(args) -> float:
+    """Time a short run of the same model and batch (its first 20 steps are warm-up and not counted), on every
+    tenth episode: a step costs the same with the windows on the device, and building a tenth of them is quicker."""
     import csv
 
     from lego_min.policy import train
 
     probe = Path(tempfile.mkdtemp(prefix="paper-length-probe-"))
-    steps = min(args.probe_steps, max(40, math.ceil(windows / args.batch_size)))
-    train(dataclasses.replace(train_config(args, probe, steps, 0), val_features=None))
+    steps = max(40, args.probe_steps)
+    train(dataclasses.replace(train_config(args, probe, steps, 0), val_features=None, episodes_every=10))
     rows = list(csv.DictReader((probe / "log.csv").open()))
     elapsed = [float(r["elapsed_s"]) for r in rows]
     return (elapsed[-1] - elapsed[19]) / (len(elapsed) - 20)
@@ -163,7 +164,7 @@ def run_train(args) -> None:
     out = Path(args.out)
     windows = n_windows(args.carry / "train")
     per_epoch = windows / args.batch_size
-    per_step = seconds_per_step(args, windows)
+    per_step = seconds_per_step(args)
     left = args.budget_s - (time.perf_counter() - started)
     epochs = args.epochs
     if epochs * per_epoch * per_step > left:
