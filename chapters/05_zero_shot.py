@@ -435,6 +435,12 @@ if __name__ == "__main__":
 # beside the centre of mass instead of 1.2): the closer the fit, the better on the demos and the worse between
 # them (that difference alone is inside the noise). At course scale this points to a generalisation gap, not to
 # a loop that loses its own demos.
+#
+# The paper's own schedule, 900 epochs at batch 512, would take about 11 hours on this CPU. On a GPU it takes
+# minutes, and `scripts/paper_length_on_device.py` prepares that run. It packs the course features in float16
+# (the same validation loss to 0.1 %, `results/ladder/fp16-features-check.json`), trains within a time budget,
+# and brings back checkpoints at 100, 300 and 900 epochs to evaluate here like any rung. Its docstring gives the
+# three commands. It has not run yet: this project has not been lent a GPU.
 
 # %% [markdown]
 # ## What to take away
