@@ -154,13 +154,15 @@ def random_pose(vertices: np.ndarray, com: np.ndarray, setting: dict) -> np.ndar
 class HandTrials:
     """One env with the Inspire hand; `attempt` runs one scripted grasp on the object as it lies."""
 
-    def __init__(self):
+    def __init__(self, sim_freq: int | None = None):
         import torch
 
         from lego_min.sim.env import SceneConfig, make_env
 
         torch.set_num_threads(1)
-        self.env = make_env(None, SceneConfig(cameras=()), embodiment="inspire_left", obs_mode="none")
+        # sim_freq: physics steps a second (ManiSkill's default 100, five per 20 Hz control step)
+        physics = {"sim_config": {"sim_freq": sim_freq}} if sim_freq else {}
+        self.env = make_env(None, SceneConfig(cameras=()), embodiment="inspire_left", obs_mode="none", **physics)
         self.body = self.env.unwrapped.body
         self.robot = self.env.unwrapped.agent.robot
         self.names = [joint.name for joint in self.robot.active_joints]
@@ -299,13 +301,15 @@ def main(argv: list[str] | None = None) -> None:
                         "(side-cage, at a setting that lifted the cube)")
     parser.add_argument("--n-toys", type=int, default=40, help="toys taken evenly spaced through the file (it is "
                         "ordered by the number of primitives)")
+    parser.add_argument("--sim-freq", type=int, default=None, help="physics steps a second (default: ManiSkill's 100); "
+                        "a multiple of the 20 Hz control rate")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
     from lego_min.sim.objects import ObjectSpec
     from lego_min.toys import load_toys
 
-    trials = HandTrials()
+    trials = HandTrials(args.sim_freq)
     if args.toys is not None:
         toys = load_toys(args.toys)
         chosen = [toys[i] for i in np.linspace(0, len(toys) - 1, min(args.n_toys, len(toys))).round().astype(int)]
