@@ -16,11 +16,12 @@ Issue 20, section 4. The paper trains its policy for 900 epochs at batch 512 (ap
 
        PYTHONUNBUFFERED=1 python scripts/paper_length_on_device.py train --out $OUT
 
-   It first times 200 steps. If the full length does not fit in `--budget-s`, it trains the longest run that
-   fits, in whole 50 epochs, and says so in `run.json`. Then it trains with the windows on the GPU
-   (`TrainConfig.windows_on_device`). It stops itself at the budget in any case, and brings back
-   `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the length (weights, config,
-   normalisation; no optimiser state), the loss log and `run.json`.
+   It first times 200 steps. If the full length does not fit in 85 % of `--budget-s` (less 30 s for loading,
+   validation and saves), it trains the longest run that fits, in whole 50 epochs, and says so in `run.json`.
+   Then it trains with the windows on the GPU (`TrainConfig.windows_on_device`). It stops itself at the budget
+   in any case, and brings back `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the
+   length (or the latest one saved, if it was stopped), with weights, config and normalisation but no
+   optimiser state, the loss log and `run.json`.
 
 3. Here: unpack into a run folder, then package and evaluate as for any checkpoint (the commands are printed):
 
@@ -165,7 +166,9 @@ def run_train(args) -> None:
     windows = n_windows(args.carry / "train")
     per_epoch = windows / args.batch_size
     per_step = seconds_per_step(args)
-    left = args.budget_s - (time.perf_counter() - started)
+    # what the steps may take: the budget less what has gone, less a margin for loading the caches, building the
+    # windows, the validation losses and the nine saves, which the probe does not time
+    left = 0.85 * (args.budget_s - (time.perf_counter() - started)) - 30
     epochs = args.epochs
     if epochs * per_epoch * per_step > left:
         epochs = max(50, int(left / (per_epoch * per_step) // 50 * 50))
@@ -200,7 +203,7 @@ def run_train(args) -> None:
 def _bring_back(run_dir: Path, out: Path, keep: list[int], record: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     saved = sorted(int(p.name) for p in (run_dir / "checkpoints").glob("[0-9]*") if (p / KEPT_FILES[1]).exists())
-    record["brought_back"] = [s for s in saved if s in keep] or saved[-1:]
+    record["brought_back"] = sorted({s for s in saved if s in keep} | set(saved[-1:]))  # the latest, if cut short
     (run_dir / "run.json").write_text(json.dumps(record, indent=2))
     with tarfile.open(out / TARBALL, "w") as tar:
         for name in ("run.json", "log.csv", "loss.png"):

@@ -288,7 +288,8 @@ def plot_loss(rows: list[dict], path: Path) -> None:
     lr_ax.plot(steps, [r["lr"] for r in rows], color="tab:orange", lw=1, alpha=0.6)
     lr_ax.set_ylabel("learning rate", color="tab:orange")
     ax.set_title("LEGO policy training")
-    fig.tight_layout()
+    # fixed margins: tight_layout measured every log-scale tick label at each checkpoint (about 1 s a plot)
+    fig.subplots_adjust(left=0.12, right=0.8, bottom=0.14, top=0.9)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
