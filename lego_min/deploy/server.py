@@ -52,9 +52,11 @@ class PolicySession:
     """One robot's episode state: the policy's history lives in the runner, the chunk schedule here."""
 
     def __init__(self, runner, execute_steps: int, segmenter=None):
+        from lego_min.policy.runner import runner_embodiment
+
         self.runner = runner
         self.segmenter = segmenter
-        body = _embodiment(runner)
+        body = runner_embodiment(runner)
         self.spec = wire.ObservationSpec(tuple(runner.cameras), _image_size(runner), masks_required=segmenter is None,
                                          embodiment=body.name, state_dim=body.state_dim)
         self.execute_steps = execute_steps
@@ -100,20 +102,14 @@ def _image_size(runner) -> int:
     return int(runner.config.get("features", {}).get("image_size") or 128)
 
 
-def _embodiment(runner):
-    """The served policy's body (a runner without one, such as an ensemble of Panda policies, is a Panda's)."""
-    from lego_min.sim.embodiment import PANDA
-
-    return getattr(runner, "embodiment", PANDA)
-
-
 def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> dict:
     """What a client learns on connect: enough to build observations and read actions without our code."""
     from lego_min.policy.checkpoint import weights_digest
+    from lego_min.policy.runner import runner_embodiment
 
     cameras = list(runner.cameras)
     size = _image_size(runner)
-    body = _embodiment(runner)
+    body = runner_embodiment(runner)
     return {
         "server": "lego-min", "protocol": 1, "checkpoint": str(checkpoint), "weights": weights_digest(Path(checkpoint)),
         "pooling": runner.config.get("features", {}).get("pooling"),

@@ -125,11 +125,12 @@ def _write_encoder(vit, folder: Path, dtype: torch.dtype, features: dict) -> Non
 def _largest_action_difference(original, packaged, episodes: int = 2, steps: int = 12) -> float:
     """Feed both runners the same probe observations (smooth random images, a centred target mask, states
     near the rest pose) and compare their action chunks."""
+    from lego_min.policy.runner import runner_embodiment
     from lego_min.sim.embodiment import PANDA
 
     rng = np.random.default_rng(0)
     size = int(original.config["features"].get("image_size") or 128)
-    body = getattr(original, "embodiment", PANDA)
+    body = runner_embodiment(original)
     # joint targets only: a Panda's gripper command is a sign, a hand's drives are targets like the rest
     compared = list(body.arm_dims if body.binary_closing else range(body.action_dim))
     norm = original.normalizer

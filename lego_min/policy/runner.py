@@ -179,6 +179,14 @@ class PolicyRunner:
         return state
 
 
+def runner_embodiment(runner):
+    """The body a runner drives (lego_min.sim.embodiment); a runner that names none, such as an ensemble of Panda
+    policies, drives a Panda."""
+    from lego_min.sim.embodiment import PANDA
+
+    return getattr(runner, "embodiment", PANDA)
+
+
 def load_policy_runner(checkpoint_dir: str | Path, encoder_checkpoint: str | Path | None = None, device: str = "cpu"):
     """The runner of a checkpoint folder, with the encoder recorded in it (or the one at `encoder_checkpoint`).
 

@@ -268,6 +268,7 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
     ds = open_dataset(dataset, image_size=image_size or 128)
     image_size = image_size or getattr(ds, "image_size", None) or 128
     vit, report = load_encoder(encoder_checkpoint, image_size=image_size)
+    body = getattr(ds, "embodiment", "panda")  # whose states and actions the caches hold: training reads it from meta
     folders = {}
     for pooling in poolings:
         spec = {
@@ -286,9 +287,7 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
         folder.mkdir(parents=True, exist_ok=True)
         meta = {"spec": spec, "kind": "tokens" if pooling == "attn" else "features", "dim": vit.config.width,
                 "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
-                "encoder_load": report.summary(),
-                # the body whose states and actions the cache holds: training reads its layout from here
-                "embodiment": getattr(ds, "embodiment", "panda")}
+                "encoder_load": report.summary(), "embodiment": body}
         (folder / META_FILE).write_text(json.dumps(meta, indent=2))
         folders[pooling] = (folder, meta["kind"])
 

@@ -63,6 +63,7 @@ def _init_worker(config: WorkerConfig) -> None:
 
 def _env_for(object_id: str):
     """The worker's one env, switched to `object_id` (LegoPick rebuilds its scene on an 'object' option)."""
+    from lego_min.policy.runner import runner_embodiment
     from lego_min.sim.env import SceneConfig, make_env
 
     config: WorkerConfig = _WORKER["config"]
@@ -77,21 +78,15 @@ def _env_for(object_id: str):
                             distractor_seed=0)
         # the time limit is ours: max_steps, not the registered default
         _WORKER["env"] = make_env(spec, scene, max_episode_steps=config.eval.max_steps + 1,
-                                  embodiment=_body(runner).name)  # the body the policy was trained on
+                                  embodiment=runner_embodiment(runner).name)  # the body the policy was trained on
     elif _WORKER["env_object"] != object_id:
         _WORKER["env"].reset(options={"object": spec})
     _WORKER["env_object"] = object_id
     return _WORKER["env"]
 
 
-def _body(runner):
-    """The runner's body (lego_min.sim.embodiment); a runner that names none, such as an ensemble, is a Panda's."""
-    from lego_min.sim.embodiment import PANDA
-
-    return getattr(runner, "embodiment", PANDA)
-
-
 def _run_task(task: dict) -> dict:
+    from lego_min.policy.runner import runner_embodiment
     from lego_min.sim.env import evaluation_grid
 
     config: WorkerConfig = _WORKER["config"]
@@ -103,7 +98,7 @@ def _run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     result = run_episode(
         env, _WORKER["runner"], placement, task["seed"], config.eval.execute_steps, config.eval.max_steps, record,
-        config.eval.video_stride, config.eval.binarize_gripper and _body(_WORKER["runner"]).binary_closing,
+        config.eval.video_stride, config.eval.binarize_gripper and runner_embodiment(_WORKER["runner"]).binary_closing,
         mask_source=_WORKER.get("masks"),
     )
     frames = result.pop("frames", None)
