@@ -18,9 +18,9 @@ Issue 20, section 4. The paper trains its policy for 900 epochs at batch 512 (ap
 
    It first times 200 steps. If the full length does not fit in 85 % of `--budget-s` (less 30 s for loading,
    validation and saves), it trains the longest run that fits, in whole 50 epochs, and says so in `run.json`.
-   Then it trains with the windows on the GPU (`TrainConfig.windows_on_device`). It stops itself at the budget
-   in any case, and brings back `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the
-   length (or the latest one saved, if it was stopped), with weights, config and normalisation but no
+   Then it trains with the windows on the GPU (`TrainConfig.windows_on_device`). It stops itself 15 s before the
+   budget in any case (`TrainConfig.stop_after_s`: at a step boundary, saving there), and brings back `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the
+   length (or the one where it stopped), with weights, config and normalisation but no
    optimiser state, the loss log and `run.json`.
 
 3. Here: unpack into a run folder, then package and evaluate as for any checkpoint (the commands are printed):
@@ -36,7 +36,6 @@ import dataclasses
 import json
 import math
 import shutil
-import signal
 import sys
 import tarfile
 import tempfile
@@ -115,12 +114,7 @@ def run_pack(args) -> None:
 # 2. train (on the device)
 
 
-class OutOfTime(Exception):
-    pass
-
-
-def _raise_out_of_time(signum, frame):
-    raise OutOfTime
+SAVE_MARGIN_S = 15  # the last save and the tar, after training has stopped
 
 
 def n_windows(cache: Path) -> int:
@@ -185,17 +179,13 @@ def run_train(args) -> None:
     }
     print(json.dumps(record, indent=2))
     run_dir = Path(tempfile.mkdtemp(prefix="paper-length-run-"))
-    previous_handler = signal.signal(signal.SIGALRM, _raise_out_of_time)
-    signal.alarm(max(1, int(args.budget_s - (time.perf_counter() - started))))
-    try:
-        train(train_config(args, run_dir, steps, save_every=keep[0]))
-        record["finished"] = True
-    except OutOfTime:
-        record["finished"] = False  # the checkpoints saved so far still come back
-        print(f"out of time after {time.perf_counter() - started:.0f} s: bringing back what was saved")
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous_handler)
+    # training stops itself at a step boundary before the budget (TrainConfig.stop_after_s) and saves there; a
+    # signal raised into the loop could land in a finaliser, where Python swallows it, and the run would go on
+    left = args.budget_s - (time.perf_counter() - started) - SAVE_MARGIN_S
+    last = train(dataclasses.replace(train_config(args, run_dir, steps, save_every=keep[0]), stop_after_s=max(1e-3, left)))
+    record["finished"] = int(last.name) == steps
+    if not record["finished"]:  # the checkpoints saved so far, and the one at the stop, still come back
+        print(f"out of time after {time.perf_counter() - started:.0f} s at step {int(last.name)}: bringing back what was saved")
     record["train_s"] = round(time.perf_counter() - started, 1)
     _bring_back(run_dir, out, keep, record)
 

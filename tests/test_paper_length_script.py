@@ -87,7 +87,7 @@ def test_a_run_stopped_at_its_budget_brings_back_what_it_saved(tmp_path):
     carry = tmp_path / "carry"
     main(["--carry", str(carry), "pack", "--features", str(tmp_path / "train-cache")])
     out = tmp_path / "device-out"
-    # the probe alone outlasts a 1-second budget: the run asks for 50 epochs and is stopped by the alarm
+    # the probe alone outlasts a 1-second budget: the run asks for 50 epochs and stops itself after its first step
     main(["--carry", str(carry), "train", "--out", str(out), "--device", "cpu", "--preset", "tiny", "--epochs", "900",
           "--batch-size", "16", "--budget-s", "1", "--probe-steps", "30"])
     main(["unpack", "--tar", str(out / "paper-length.tar"), "--out", str(tmp_path / "run")])

@@ -264,6 +264,12 @@ def test_resume_continues_exactly_where_the_run_stopped(tmp_path):
     full, resumed = losses(tmp_path / "full"), losses(tmp_path / "resumed")
     assert len(resumed) == 30
     np.testing.assert_allclose(resumed, full, rtol=1e-6)
+    # a run stopped by its clock (--stop-after-s; loading alone outlasts 1 ms) saves the step it stopped at,
+    # and --resume finishes it as if it had never stopped
+    stopped = train(tiny_train_config(tmp_path / "stopped", stop_after_s=1e-3), source=source)
+    assert int(stopped.name) == 1
+    train(tiny_train_config(tmp_path / "stopped", resume=True), source=source)
+    np.testing.assert_allclose(losses(tmp_path / "stopped"), full, rtol=1e-6)
     # --resume continues <out>/checkpoints/last: at the last step already, it only re-saves
     train(tiny_train_config(tmp_path / "resumed", resume=True), source=source)
     assert len(losses(tmp_path / "resumed")) == 30

@@ -92,6 +92,9 @@ class TrainConfig:
     # Build every training window once and keep the lot on the device. A GPU then never waits for numpy to gather a
     # batch (the course cache: 1.7 GB as float32); the batches and their order are the same as without it.
     windows_on_device: bool = False
+    # Stop at the first step that ends this many seconds after train() was called, and save a checkpoint there, so
+    # that a run ends before its session or its lease does; --resume continues it. None: run all the steps.
+    stop_after_s: float | None = None
 
     def resolved_out(self) -> Path:
         if self.out is not None:
@@ -252,6 +255,15 @@ def _barrier(dist_info: Distributed) -> None:
         dist.barrier()
 
 
+def _on_any_rank(flag: bool, dist_info: Distributed, device: torch.device) -> bool:
+    """True on every rank when it is true on one: the ranks must stop at the same step (their clocks differ)."""
+    if dist_info.world_size == 1:
+        return flag
+    value = torch.tensor([float(flag)], device=device)
+    dist.all_reduce(value, op=dist.ReduceOp.MAX)
+    return bool(value.item())
+
+
 def _mean_over_ranks(value: torch.Tensor, dist_info: Distributed) -> float:
     """The loss of the whole global batch (each rank saw a share of it) -- what a single process would log."""
     if dist_info.world_size > 1:
@@ -296,6 +308,7 @@ def plot_loss(rows: list[dict], path: Path) -> None:
 
 def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     """Train a policy; returns the final checkpoint folder. `source` replaces config.features (e.g. in memory)."""
+    called = time.perf_counter()  # the clock of --stop-after-s: loading the data counts too
     make_codec(config.action_mode)  # an unknown mode fails here, before anything is read
     if config.steps < 1 or config.batch_size < 1:
         raise UserError("steps and batch_size must be at least 1.")
@@ -324,7 +337,7 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads or max(1, min(os.cpu_count() or 1, 8) // dist_info.world_size))
     try:
-        return _train(config, source, out, resume_from, dist_info, stale)
+        return _train(config, source, out, resume_from, dist_info, stale, called)
     finally:
         torch.set_num_threads(previous_threads)
         if dist_info.world_size > 1 and dist.is_initialized():
@@ -355,6 +368,8 @@ def _check_numbers(config: TrainConfig) -> None:
         (config.oracle_octaves >= 1, f"--oracle-octaves must be at least 1, got {config.oracle_octaves}"),
         (config.num_threads >= 0, f"--num-threads must be 0 (all cores) or more, got {config.num_threads}"),
         (config.episodes_every >= 1, f"--episodes-every must be at least 1, got {config.episodes_every}"),
+        (config.stop_after_s is None or config.stop_after_s > 0,
+         f"--stop-after-s must be positive, got {config.stop_after_s}"),
     ]
     for ok, message in checks:
         if not ok:
@@ -415,7 +430,7 @@ def _resume(resume_from: Path, model, optimizer, scheduler, policy_config: Polic
 
 
 def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: Path | None,
-           dist_info: Distributed = Distributed(), stale: Path | None = None) -> Path:
+           dist_info: Distributed = Distributed(), stale: Path | None = None, called: float | None = None) -> Path:
     torch.manual_seed(config.seed)
     policy = config.policy
     train_ids, val_source, val_ids = _episodes(config, source)
@@ -489,6 +504,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     out.mkdir(parents=True, exist_ok=True)
     model.train()
     started = time.perf_counter()
+    deadline = None if config.stop_after_s is None else (called or started) + config.stop_after_s
+    last_step = config.steps
     bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps,
                disable=not config.progress or not dist_info.main)
     for step in bar:
@@ -524,12 +541,19 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
             rows[-1]["val_loss"] = validation_loss(model, val_set, device)
         if step % 10 == 0:
             bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
+        if deadline is not None and step + 1 < config.steps and _on_any_rank(time.perf_counter() > deadline, dist_info, device):
+            last_step = step + 1
+            break
         if config.save_every and (step + 1) % config.save_every == 0 and step + 1 < config.steps:
             save(step + 1)
-    path = save(config.steps)
+    path = save(last_step)
     bar.close()
     if not dist_info.main:
         return path
     val = f", held-out {rows[-1]['val_loss']:.4f}" if rows[-1].get("val_loss") not in ("", None) else ""
-    print(f"final loss {rows[-1]['loss']:.4f}{val}; checkpoint {path}")
+    if last_step < config.steps:
+        print(f"stopped after {config.stop_after_s:g} s (--stop-after-s) at step {last_step} of {config.steps}: "
+              f"loss {rows[-1]['loss']:.4f}{val}; checkpoint {path} (--resume continues it)")
+    else:
+        print(f"final loss {rows[-1]['loss']:.4f}{val}; checkpoint {path}")
     return path
