@@ -13,6 +13,10 @@ standing, a 12 x 4 x 3 cm bar) and, for the side cages, on the course's training
 - `side-cage-fit`: the side cage placed per object: of 24 hand yaws and squeeze centres on a 1.5 cm grid over the
   footprint, the placement nearest the centre of mass where no surface point lies where the hand, the thumb peg or
   the fingertips' descent will be and some part stands in the cage (no physics); a trial without one is skipped.
+- `palm-wrap`: a power grasp against the palm. The hand on its side with the thumb up (the pinky lowest, 1.2-2 cm
+  above the table), the palm facing the object from 0.5-1.5 cm; it comes in horizontally along the palm's normal,
+  the fingers curl fully around the object's far side and press it into the palm, and the thumb swings down over
+  its top. The object sits 6-10 cm along the fingers from the hand base.
 - `random`: the hand's orientation (the fingers tilted down 0-80 degrees, rolled about their own axis up to
   +-103 degrees, along or across the short axis), where the object's centre of mass sits in the hand frame, the
   thumb's yaw and pre-pitch, how far fingers and thumb close and in which order, drawn at random; settings whose
@@ -27,6 +31,7 @@ No cameras: about 1.5 s a trial. Writes one JSON with every trial's outcome and 
         --out results/hand/side-cage-toys.json
     python benchmarks/hand_grasp_families.py --family side-cage-fit --toys data/runs/course/toys/toys.json --n-toys 40 \
         --out results/hand/side-cage-fit-toys.json
+    python benchmarks/hand_grasp_families.py --family palm-wrap --out results/hand/palm-wrap.json
     python benchmarks/hand_grasp_families.py --family random --settings 150 --out results/hand/random-search.json
 """
 
@@ -131,6 +136,30 @@ def _side_rotation(yaw: float) -> np.ndarray:
     return palm_down(yaw) @ _ry(math.pi / 2)
 
 
+PALM_WRAP_GRID = {
+    "reach": (0.06, 0.08, 0.10),  # m along the fingers from the hand base to the object's centre
+    "gap": (0.005, 0.015),  # m between the palm's plane and the object's nearest point
+    "pinky_height": (0.012, 0.02),  # m: the lowest finger's line above the table
+    "thumb_close": ((-0.6, -0.2), (-1.0, -0.3), (-1.3, -0.4)),  # thumb yaw, pitch at the end (from 0, 0: beside the index)
+}
+PINKY_OFFSET = 0.033  # m: the pinky lies this far along the hand base's -x axis
+
+
+def palm_wrap_trial(trials: HandTrials, setting: dict) -> dict:
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.hand_demos import grasp_yaw, palm_down
+
+    mesh, com = object_world_mesh(trials.env)
+    rotation = palm_down(grasp_yaw(mesh.vertices)) @ _ry(-math.pi / 2)  # fingers along the yaw, base x up, palm sideways
+    toward_palm = float(((mesh.vertices - com) @ rotation[:, 2]).max())
+    in_hand = np.array([com[2] - (setting["pinky_height"] + PINKY_OFFSET), setting["reach"], -(toward_palm + setting["gap"])])
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, com - rotation @ in_hand
+    thumb_yaw, thumb_pitch = setting["thumb_close"]
+    approach = rotation[:, 2] * 0.06 + np.array([0.0, 0.0, 0.01])  # from behind the back of the hand, a little high
+    return trials.attempt(pose, (0.0, 0.0, 0, 0, 0, 0), (thumb_yaw, thumb_pitch, -1.34, -1.34, -1.34, -1.34), approach)
+
+
 def random_setting(rng: np.random.Generator) -> dict:
     return {"tilt": float(rng.uniform(0, 1.4)), "roll": float(rng.uniform(-1.8, 1.8)),
             "across": bool(rng.integers(2)),
@@ -154,7 +183,7 @@ def random_pose(vertices: np.ndarray, com: np.ndarray, setting: dict) -> np.ndar
 class HandTrials:
     """One env with the Inspire hand; `attempt` runs one scripted grasp on the object as it lies."""
 
-    def __init__(self, sim_freq: int | None = None):
+    def __init__(self, sim_freq: int | None = None, finger_force_limit: float | None = None):
         import torch
 
         from lego_min.sim.env import SceneConfig, make_env
@@ -166,6 +195,10 @@ class HandTrials:
         self.body = self.env.unwrapped.body
         self.robot = self.env.unwrapped.agent.robot
         self.names = [joint.name for joint in self.robot.active_joints]
+        if finger_force_limit is not None:  # the six drives' largest torque (N m; ManiSkill's: 20)
+            drives = self.env.unwrapped.agent.controller.controllers["fingers"]
+            for joint in drives.joints:
+                joint.set_drive_properties(drives.config.stiffness, drives.config.damping, force_limit=finger_force_limit)
 
     def lowest_point(self, pose: np.ndarray, drives: np.ndarray) -> float:
         """The lowest link origin of the hand set kinematically at `pose` with `drives` (the sim state restored)."""
@@ -293,7 +326,7 @@ def random_trial(trials: HandTrials, setting: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", choices=("side-cage", "side-cage-fit", "random"), required=True)
+    parser.add_argument("--family", choices=("side-cage", "side-cage-fit", "palm-wrap", "random"), required=True)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--placements", type=int, default=2, help="placements per object and setting")
     parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
@@ -303,13 +336,15 @@ def main(argv: list[str] | None = None) -> None:
                         "ordered by the number of primitives)")
     parser.add_argument("--sim-freq", type=int, default=None, help="physics steps a second (default: ManiSkill's 100); "
                         "a multiple of the 20 Hz control rate")
+    parser.add_argument("--finger-force-limit", type=float, default=None, help="the six drives' largest torque in "
+                        "N m (default: ManiSkill's 20)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
     from lego_min.sim.objects import ObjectSpec
     from lego_min.toys import load_toys
 
-    trials = HandTrials(args.sim_freq)
+    trials = HandTrials(args.sim_freq, args.finger_force_limit)
     if args.toys is not None:
         toys = load_toys(args.toys)
         chosen = [toys[i] for i in np.linspace(0, len(toys) - 1, min(args.n_toys, len(toys))).round().astype(int)]
@@ -324,6 +359,9 @@ def main(argv: list[str] | None = None) -> None:
     elif args.family == "side-cage-fit":
         grid = [SIDE_CAGE_TOY_SETTING]
         run_trial = side_cage_fit_trial
+    elif args.family == "palm-wrap":
+        grid = [dict(zip(PALM_WRAP_GRID, values)) for values in itertools.product(*PALM_WRAP_GRID.values())]
+        run_trial = palm_wrap_trial
     else:
         rng = np.random.default_rng(7)
         grid = [random_setting(rng) for _ in range(args.settings)]
