@@ -18,10 +18,10 @@ Issue 20, section 4. The paper trains its policy for 900 epochs at batch 512 (ap
 
    It first times 200 steps. If the full length does not fit in 85 % of `--budget-s` (less 30 s for loading,
    validation and saves), it trains the longest run that fits, in whole 50 epochs, and says so in `run.json`.
-   Then it trains with the windows on the GPU (`TrainConfig.windows_on_device`). It stops itself 15 s before the
-   budget in any case (`TrainConfig.stop_after_s`: at a step boundary, saving there), and brings back `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the
-   length (or the one where it stopped), with weights, config and normalisation but no
-   optimiser state, the loss log and `run.json`.
+   Then it trains with the windows on the GPU (`TrainConfig.windows_on_device`). It stops itself 15 s before
+   the budget in any case (`TrainConfig.stop_after_s`: at a step boundary, saving there), and brings back
+   `$OUT/paper-length.tar`: the checkpoints at 1/9, 1/3 and the whole of the length (or the one where it
+   stopped), with weights, config and normalisation but no optimiser state, the loss log and `run.json`.
 
 3. Here: unpack into a run folder, then package and evaluate as for any checkpoint (the commands are printed):
 
