@@ -17,6 +17,10 @@ standing, a 12 x 4 x 3 cm bar) and, for the side cages, on the course's training
   above the table), the palm facing the object from 0.5-1.5 cm; it comes in horizontally along the palm's normal,
   the fingers curl fully around the object's far side and press it into the palm, and the thumb swings down over
   its top. The object sits 6-10 cm along the fingers from the hand base.
+- `tilted-pinch`: `lego_min.sim.hand_demos`' grasp (the collection's): the thumb's tip against the index and middle
+  fingertips, the hand tilted (fingers about 45 degrees down) so that the line along which those tips close is
+  level, at the object's mid-height and across its footprint's short axis, the rest of the hand above it; 18
+  settings of where the object sits on that line, the tilt and how far the drives close.
 - `random`: the hand's orientation (the fingers tilted down 0-80 degrees, rolled about their own axis up to
   +-103 degrees, along or across the short axis), where the object's centre of mass sits in the hand frame, the
   thumb's yaw and pre-pitch, how far fingers and thumb close and in which order, drawn at random; settings whose
@@ -160,6 +164,30 @@ def palm_wrap_trial(trials: HandTrials, setting: dict) -> dict:
     return trials.attempt(pose, (0.0, 0.0, 0, 0, 0, 0), (thumb_yaw, thumb_pitch, -1.34, -1.34, -1.34, -1.34), approach)
 
 
+TILTED_PINCH_GRID = {
+    "shift": (-0.01, 0.0, 0.01),  # m: the object's centre from the tips' meeting point, toward the fingertips
+    "tilt": (-0.15, 0.0, 0.15),  # rad about the hand's x axis from the pinch line lying level (+: fingertips lower)
+    "squeeze": ((-0.35, -0.7), (-0.45, -0.9)),  # thumb pitch and finger curl at the end of the closing
+}
+
+
+def tilted_pinch_trial(trials: HandTrials, setting: dict) -> dict:
+    """`lego_min.sim.hand_demos`' tilted pinch (the collection's grasp) at one setting of its shift, tilt and squeeze."""
+    from dataclasses import replace
+
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.hand_demos import HandGraspConfig, grasp_pose
+
+    mesh, com = object_world_mesh(trials.env)
+    thumb_pitch, finger_curl = setting["squeeze"]
+    config = replace(HandGraspConfig(), shift=setting["shift"], tilt=setting["tilt"],
+                     closed=(-1.3, thumb_pitch, *[finger_curl] * 4))
+    pose = grasp_pose(mesh.vertices, com, config)
+    if trials.lowest_point(pose, config.preshape) < 0.004:
+        return {"skipped": "the open hand reaches into the table"}
+    return trials.attempt(pose, config.preshape, config.closed, np.array([0.0, 0.0, config.above]))
+
+
 def random_setting(rng: np.random.Generator) -> dict:
     return {"tilt": float(rng.uniform(0, 1.4)), "roll": float(rng.uniform(-1.8, 1.8)),
             "across": bool(rng.integers(2)),
@@ -183,22 +211,42 @@ def random_pose(vertices: np.ndarray, com: np.ndarray, setting: dict) -> np.ndar
 class HandTrials:
     """One env with the Inspire hand; `attempt` runs one scripted grasp on the object as it lies."""
 
-    def __init__(self, sim_freq: int | None = None, finger_force_limit: float | None = None):
+    def __init__(self, sim_freq: int | None = None, finger_force_limit: float | None = None,
+                 solver_iterations: tuple[int, int] | None = None, armature: tuple[float, float] | None = None):
         import torch
 
         from lego_min.sim.env import SceneConfig, make_env
 
         torch.set_num_threads(1)
         # sim_freq: physics steps a second (ManiSkill's default 100, five per 20 Hz control step)
-        physics = {"sim_config": {"sim_freq": sim_freq}} if sim_freq else {}
+        sim_config = {"sim_freq": sim_freq} if sim_freq else {}
+        if solver_iterations:  # PhysX's position and velocity iterations (ManiSkill's: 15 and 1)
+            sim_config["scene_config"] = {"solver_position_iterations": solver_iterations[0],
+                                          "solver_velocity_iterations": solver_iterations[1]}
+        physics = {"sim_config": sim_config} if sim_config else {}
         self.env = make_env(None, SceneConfig(cameras=()), embodiment="inspire_left", obs_mode="none", **physics)
         self.body = self.env.unwrapped.body
+        self.armature, self.finger_force_limit = armature, finger_force_limit
+        self._hand_loaded()
+
+    def load(self, spec) -> None:
+        """Put `spec` on the table. A new object rebuilds the scene, and with it the hand's articulation: what is
+        set on the hand's joints is set again, on the new one."""
+        self.env.reset(seed=0, options={"object": spec})
+        self._hand_loaded()
+
+    def _hand_loaded(self) -> None:
         self.robot = self.env.unwrapped.agent.robot
         self.names = [joint.name for joint in self.robot.active_joints]
-        if finger_force_limit is not None:  # the six drives' largest torque (N m; ManiSkill's: 20)
+        if self.armature is not None:  # joint-space inertia added to the base's and the hand's joints (ManiSkill's: 0)
+            for joint in self.robot.active_joints:
+                value = self.armature[0] if joint.name.startswith("root") else self.armature[1]
+                joint._objs[0].set_armature(np.array([value], dtype=np.float32))
+        if self.finger_force_limit is not None:  # the six drives' largest torque (N m; the env sets the embodiment's)
             drives = self.env.unwrapped.agent.controller.controllers["fingers"]
             for joint in drives.joints:
-                joint.set_drive_properties(drives.config.stiffness, drives.config.damping, force_limit=finger_force_limit)
+                joint.set_drive_properties(drives.config.stiffness, drives.config.damping,
+                                           force_limit=self.finger_force_limit)
 
     def lowest_point(self, pose: np.ndarray, drives: np.ndarray) -> float:
         """The lowest link origin of the hand set kinematically at `pose` with `drives` (the sim state restored)."""
@@ -227,6 +275,7 @@ class HandTrials:
         above = pose.copy()
         above[:3, 3] += approach
         here = self.env.unwrapped.hand_pose.sp.to_transformation_matrix()
+        start_xy = np.asarray(self.env.unwrapped.obj.pose.p[0, :2]).copy()
         start, over, at = (floating_base_joints(self.body, m) for m in (here, above, pose))
         info = {}
 
@@ -263,8 +312,10 @@ class HandTrials:
             highest = max(highest, float(np.asarray(info["object_height"]).reshape(-1)[0]))
         for _ in range(8):
             step(lifted, closed)
+        # a solver blow-up throws the object (often with the hand) up or away, a lift brings it 0.34 m up
+        moved = float(np.linalg.norm(np.asarray(self.env.unwrapped.obj.pose.p[0, :2]) - start_xy))
         return {"held_when_closed": held_when_closed, "highest_m": round(highest, 3),
-                "flung": bool(highest > 1.0),  # a solver blow-up threw the object, not a lift
+                "flung": bool(highest > 1.0 or moved > 1.0),
                 "success": bool(np.asarray(info["success"]).reshape(-1)[0])}
 
 
@@ -326,7 +377,7 @@ def random_trial(trials: HandTrials, setting: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", choices=("side-cage", "side-cage-fit", "palm-wrap", "random"), required=True)
+    parser.add_argument("--family", choices=("side-cage", "side-cage-fit", "palm-wrap", "tilted-pinch", "random"), required=True)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--placements", type=int, default=2, help="placements per object and setting")
     parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
@@ -337,14 +388,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sim-freq", type=int, default=None, help="physics steps a second (default: ManiSkill's 100); "
                         "a multiple of the 20 Hz control rate")
     parser.add_argument("--finger-force-limit", type=float, default=None, help="the six drives' largest torque in "
-                        "N m (default: ManiSkill's 20)")
+                        "N m (default: the embodiment's, INSPIRE_LEFT.drive_force_limit; ManiSkill's own is 20)")
+    parser.add_argument("--solver-iterations", type=int, nargs=2, default=None, metavar=("POSITION", "VELOCITY"),
+                        help="PhysX solver iterations per physics step (default: ManiSkill's 15 and 1)")
+    parser.add_argument("--armature", type=float, nargs=2, default=None, metavar=("BASE", "FINGERS"),
+                        help="joint armature of the floating base (kg, kg m^2) and of the hand's joints (kg m^2)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(REPO))
     from lego_min.sim.objects import ObjectSpec
     from lego_min.toys import load_toys
 
-    trials = HandTrials(args.sim_freq, args.finger_force_limit)
+    trials = HandTrials(args.sim_freq, args.finger_force_limit, args.solver_iterations, args.armature)
     if args.toys is not None:
         toys = load_toys(args.toys)
         chosen = [toys[i] for i in np.linspace(0, len(toys) - 1, min(args.n_toys, len(toys))).round().astype(int)]
@@ -359,6 +414,9 @@ def main(argv: list[str] | None = None) -> None:
     elif args.family == "side-cage-fit":
         grid = [SIDE_CAGE_TOY_SETTING]
         run_trial = side_cage_fit_trial
+    elif args.family == "tilted-pinch":
+        grid = [dict(zip(TILTED_PINCH_GRID, values)) for values in itertools.product(*TILTED_PINCH_GRID.values())]
+        run_trial = tilted_pinch_trial
     elif args.family == "palm-wrap":
         grid = [dict(zip(PALM_WRAP_GRID, values)) for values in itertools.product(*PALM_WRAP_GRID.values())]
         run_trial = palm_wrap_trial
@@ -368,7 +426,7 @@ def main(argv: list[str] | None = None) -> None:
         run_trial = random_trial
     rows, t0 = [], time.perf_counter()
     for name, (spec, n_primitives) in objects.items():
-        trials.env.reset(seed=0, options={"object": spec})
+        trials.load(spec)
         for index, setting in enumerate(grid):
             outcomes = []
             for placement in placements(args.placements):

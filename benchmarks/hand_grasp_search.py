@@ -1,6 +1,7 @@
-"""Which scripted hand grasps lift which primitive (issue 23 §2): a grid over the grasp's parameters, in physics.
+"""Which palm-down hand pinches lift which primitive (issue 23 §2): a grid over the grasp's parameters, in physics.
 
-For each setting of `lego_min.sim.hand_demos.HandGraspConfig` on the grid (where the pinch point sits in the hand,
+The collection's first hand grasp (palm down over the object, the pinch point of thumb and fingertips lowered onto
+its grasp point; the collection now uses the tilted pinch of `lego_min.sim.hand_demos`). For each setting on the grid (where the pinch point sits in the hand,
 how far the thumb is pre-pitched, how far the fingers and the thumb close), the Inspire hand picks each of four
 primitives (a 4 cm cube, a 5 cm sphere, a 5 x 8 cm cylinder standing, a 12 x 4 x 3 cm bar) at a few placements,
 and the success (held above 0.3 m, the env's rule) is counted. No cameras: ~1.5 s a trial.
@@ -34,6 +35,19 @@ GRID = {
 }
 
 
+def palm_down_pose(points: np.ndarray, center_of_mass: np.ndarray, config, palm_clearance: float = 0.005) -> np.ndarray:
+    """4x4 hand base pose, palm down with the fingers across the footprint's short axis, that puts the pinch point
+    at the centre of mass, raised where the object is so tall that the palm would meet its top."""
+    from lego_min.sim.hand_demos import grasp_yaw, palm_down
+
+    top = float(points[:, 2].max())
+    point = np.array([*center_of_mass[:2], max(float(center_of_mass[2]), top + palm_clearance + config.pinch_point[2])])
+    rotation = palm_down(grasp_yaw(points))
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, point - rotation @ np.asarray(config.pinch_point)
+    return pose
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results/hand/grasp-search.json"))
@@ -44,7 +58,7 @@ def main() -> None:
 
     from lego_min.sim.demos import object_world_mesh
     from lego_min.sim.env import Placement, SceneConfig, make_env
-    from lego_min.sim.hand_demos import HandGraspConfig, grasp_pose, scripted_hand_actions
+    from lego_min.sim.hand_demos import HandGraspConfig, scripted_hand_actions
     from lego_min.sim.objects import ObjectSpec
     from lego_min.toys import Primitive, Toy
 
@@ -69,7 +83,7 @@ def main() -> None:
                 env.reset(seed=i, options={"placement": placement})
                 mesh, com = object_world_mesh(env)
                 info = None
-                for action in scripted_hand_actions(env, grasp_pose(mesh.vertices, com, config), config):
+                for action in scripted_hand_actions(env, palm_down_pose(mesh.vertices, com, config), config):
                     _, _, _, _, info = env.step(action)
                 wins += bool(np.asarray(info["success"]).reshape(-1)[0])
             rows.append({"shape": name, **setting, "successes": wins, "trials": len(placements)})

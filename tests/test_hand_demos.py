@@ -6,7 +6,8 @@ import pytest
 
 from lego_min.errors import UserError
 from lego_min.sim.embodiment import INSPIRE_LEFT, floating_base_joints, floating_hand_pose
-from lego_min.sim.hand_demos import HandGraspConfig, grasp_point, grasp_pose, grasp_yaw, palm_down
+from lego_min.sim.hand_demos import (FINGERTIPS_OPEN, THUMB_TIP_OPEN, HandGraspConfig, grasp_point, grasp_pose, grasp_yaw,
+                                     palm_down)
 
 
 def _bar(length=0.12, width=0.04, height=0.03, yaw=0.0, z0=0.0):
@@ -32,19 +33,28 @@ def test_the_fingers_close_across_the_short_side():
         assert -np.pi / 2 <= fingers < np.pi / 2  # pointing away from the robot's side
 
 
-def test_the_pinch_point_lands_on_the_object_and_the_palm_above_it():
+def test_the_tilted_pinch_closes_level_across_the_object_with_the_hand_above():
     config = HandGraspConfig()
-    low = _bar()
+    low = _bar(yaw=0.5)
     com = low.mean(0)
     assert np.allclose(grasp_point(low, com, config), com)  # a low bar: at its centre of mass
     tall = _bar(0.05, 0.05, 0.2)
-    point = grasp_point(tall, tall.mean(0), config)
-    assert point[2] > tall.mean(0)[2] and point[2] == pytest.approx(0.2 + config.palm_clearance + config.pinch_point[2])
+    assert grasp_point(tall, tall.mean(0), config)[2] == pytest.approx(0.2 - config.below_top)  # the knuckles clear its top
+    flat = _bar(0.1, 0.05, 0.01)
+    assert grasp_point(flat, flat.mean(0), config)[2] == config.lowest  # the open fingertips clear the table
     pose = grasp_pose(low, com, config)
-    assert np.allclose(pose[:3, :3] @ np.asarray(config.pinch_point) + pose[:3, 3], com)
-    # the floating base reaches that pose, and its turns stay away from the Euler angles' singular middle value
+    assert np.allclose(pose[:3, :3].T @ pose[:3, :3], np.eye(3)) and np.linalg.det(pose[:3, :3]) == pytest.approx(1.0)
+    thumb, fingers, pinch = (pose[:3, :3] @ np.asarray(p) + pose[:3, 3] for p in (THUMB_TIP_OPEN, FINGERTIPS_OPEN, config.pinch_point))
+    line = fingers - thumb
+    assert abs(line[2]) < 0.004 and np.linalg.norm(line) > 0.1  # open, the tips stand level, more than 10 cm apart
+    short_axis = np.array([-np.sin(0.5), np.cos(0.5)])
+    assert abs(abs(line[:2] @ short_axis) / np.linalg.norm(line[:2]) - 1) < 1e-3  # ... across the bar's short side
+    # the pinch point `shift` short of the centre along the line (to 0.5 mm: the tips differ by 3 mm across the hand)
+    assert np.linalg.norm(pinch + config.shift * line / np.linalg.norm(line) - com) < 5e-4
+    assert pose[2, 3] > com[2] + 0.1  # the hand base well above the object
+    # the floating base reaches that pose
     joints = floating_base_joints(INSPIRE_LEFT, pose)
-    assert np.allclose(floating_hand_pose(INSPIRE_LEFT, joints), pose) and abs(joints[4]) < 1.0
+    assert np.allclose(floating_hand_pose(INSPIRE_LEFT, joints), pose)
 
 
 def test_collecting_hand_demos_refuses_the_pandas_grasp_options(tmp_path):

@@ -397,5 +397,12 @@ def test_the_inspire_hand_embodiment_resets_renders_and_closes():
         assert np.all(np.isfinite(state)) and np.allclose(state[6:], action[6:], atol=0.05)  # the drives got there
         assert np.linalg.norm(base.hand_pose.p[0].numpy() - palm) == pytest.approx(0.04 * 3**0.5, abs=0.01)  # the base moved
         assert not bool(info["grasped"][0]) and not bool(info["success"][0])  # closed on air: nothing held
+        # the drives push gently (Embodiment.drive_force_limit), also after a new object has rebuilt the hand
+        cube = ObjectSpec.toy(Toy(toy_id="cube", seed=0, color="red",
+                                  primitives=[Primitive("cuboid", {"length": 0.04, "width": 0.04, "height": 0.04})]))
+        env.reset(seed=0, options={"object": cube})
+        limits = {j.name: float(j.force_limit[0]) for j in base.agent.robot.active_joints}
+        assert [limits[j] for j in INSPIRE_LEFT.action_joints[6:]] == pytest.approx([INSPIRE_LEFT.drive_force_limit] * 6)
+        assert limits["root_x_axis_joint"] > 1  # the base is the agent's own
     finally:
         env.close()

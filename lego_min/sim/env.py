@@ -184,6 +184,12 @@ class LegoPickEnv(BaseEnv):
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, self.base_pose)
+        if self.body.drive_force_limit is not None:  # on every load: a new object rebuilds the articulation
+            closing = {self.body.action_joints[d] for d in self.body.closing_dims}
+            for joint in self.agent.robot.active_joints:
+                if joint.name in closing:
+                    joint.set_drive_properties(float(joint.stiffness[0]), float(joint.damping[0]),
+                                               force_limit=self.body.drive_force_limit)
 
     def _load_lighting(self, options: dict):
         cfg = self.scene_config

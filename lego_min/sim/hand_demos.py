@@ -1,27 +1,21 @@
 """Scripted grasps for the dexterous hand (chapter 7b): one pick of a toy with the Inspire hand, recorded as a demo.
 
-The Panda's demos plan antipodal pinches for a parallel jaw (`lego_min.sim.demos`). A five-fingered hand grasps
-differently: palm down over the object, its fingers across the footprint's short axis, the thumb turned into
-opposition behind the object and the fingers hooking it from the front. Where the thumb's and the fingertips'
-paths cross as the drives close (`benchmarks/hand_geometry.py`: 7 cm below the palm, 12 to 15 cm along it) is the
-pinch point; the hand is lowered until the pinch point sits at the object's grasp point, then the closing synergy
-moves the fingers and the thumb's pitch together, and the hand lifts slowly.
-
-The thumb starts part-pitched: unpitched, it reaches 10 cm below the palm and meets the table before the pinch
-point reaches a small object. The grasp point is the centre of mass, raised for tall objects so that the palm
-stays above the object's top.
+The Panda's demos plan antipodal pinches for a parallel jaw (`lego_min.sim.demos`). The Inspire hand pinches
+between the thumb's tip and the index and middle fingertips. With the thumb turned into opposition, those tips
+meet 12.7 cm along the palm and 6 cm in front of it as the drives close (`benchmarks/hand_geometry.py`); open,
+they lie on one line through that point, the thumb 5 cm to one side and the fingertips 7 cm to the other. The
+*tilted pinch* turns the hand (fingers about 45 degrees down) so that this line is level, at the object's
+mid-height and across its footprint's short axis, with the rest of the hand above it; the hand comes straight
+down around the object, the thumb and the fingers close together, and the hand lifts slowly.
 
 Every action is absolute, as the policy predicts them: the floating base's 6 joints that put the hand at its pose
 (`lego_min.sim.embodiment.floating_base_joints`) and the 6 drive targets.
 
-Status (issue 23 §2, open): this grasp does not lift yet. Over a grid of 162 settings of its parameters on four
-primitives (`benchmarks/hand_grasp_search.py`, `results/hand/grasp-search.json`) it lifted 1 of 1,296 trials: with
-the thumb as a wall 10-12 cm along the palm and the fingertips' arc reaching back only to 13 cm at the object's
-mid-height, a 4-5 cm object has no room between them; the fingers press its top and tilt it. Three more families,
-measured by `benchmarks/hand_grasp_families.py` and not used here, do no better on the toys: the hand on its side
-with the thumb as a peg lifts a 4 cm cube (9 of 32) but only 3 of 80 course-toy trials (1 of 80 when placed per
-object), and a random search over the hand's pose and synergy lifts 3 of 328 trials (`results/hand/README.md`).
-The collection, recording and replay around it are the hand's (`lego-min collect --embodiment inspire_left`).
+How it was chosen (issue 23 §2, `results/hand/README.md`): a palm-down pinch lifted 1 of 1,296 primitive trials
+(`benchmarks/hand_grasp_search.py`), the hand on its side with the thumb as a peg 11 of 128, a power grasp
+against the palm none, all with ManiSkill's drives pushing up to 20 N m. Most of those trials ended with the
+object (and often the hand) thrown away by the solver. With the drives capped (`INSPIRE_LEFT.drive_force_limit`)
+the same grasps hold, and the tilted pinch lifts the most: `results/hand/finger-force.json`.
 """
 
 from __future__ import annotations
@@ -35,15 +29,25 @@ import numpy as np
 from lego_min.sim.embodiment import floating_base_joints
 
 
+# In the hand base frame (x across the fingers, y along them, the palm facing -z; metres): the thumb's tip (yaw -1.3,
+# pitch 0) and the mean of the index and middle fingertips (curl 0) with the hand open, and where they meet at
+# pitch -0.3 and curl -0.6 (benchmarks/hand_geometry.py)
+THUMB_TIP_OPEN = (0.022, 0.098, -0.102)
+FINGERTIPS_OPEN = (0.019, 0.182, -0.0155)
+PINCH_POINT = (0.02, 0.127, -0.062)
+
+
 @dataclass
 class HandGraspConfig:
-    """How one scripted hand grasp is placed and executed (hand base frame: x across the fingers, y along them,
-    the palm facing -z)."""
+    """How one scripted hand grasp is placed and executed."""
 
-    pinch_point: tuple[float, float, float] = (0.015, 0.15, -0.06)  # m: where the object's grasp point goes
-    preshape: tuple[float, ...] = (-1.3, -0.2, 0.0, 0.0, 0.0, 0.0)  # thumb yaw, thumb pitch, index, middle, ring, pinky
-    closed: tuple[float, ...] = (-1.3, -0.45, -1.0, -1.0, -1.0, -1.0)
-    palm_clearance: float = 0.005  # the palm stays this far above the object's top
+    pinch_point: tuple[float, float, float] = PINCH_POINT  # hand frame: where the object's grasp point goes
+    shift: float = 0.01  # m: the object's centre this far from the pinch point toward the fingertips
+    tilt: float = 0.0  # rad about the hand's x axis from the pinch line lying level (+: the fingertips lower)
+    below_top: float = 0.05  # m: the pinch line at most this far below the object's top (the knuckles stay clear)
+    lowest: float = 0.015  # m: and at least this high (the open fingertips stay off the table)
+    preshape: tuple[float, ...] = (-1.3, 0.0, 0.0, 0.0, 0.0, 0.0)  # thumb yaw, thumb pitch, index, middle, ring, pinky
+    closed: tuple[float, ...] = (-1.3, -0.35, -0.7, -0.7, -0.7, -0.7)
     above: float = 0.06  # the pre-grasp: this far above the grasp
     reach_steps: int = 20  # control steps (20 Hz) from the home pose to the pre-grasp
     descent_steps: int = 10
@@ -64,28 +68,45 @@ def palm_down(yaw: float) -> np.ndarray:
 
 
 def grasp_yaw(points: np.ndarray) -> float:
-    """The fingers' direction: across the footprint's short axis (so the hand closes along it), the sign chosen so
-    that the fingers point away from the robot's side (+x) as far as possible."""
+    """The direction across the footprint's short axis, the sign chosen to have +x in it (away from the robot's
+    side) as far as possible: the fingers' direction for a palm-down hand, the pinch line's for the tilted pinch."""
     from lego_min.sim.grasps import footprint_axes
 
     short_axis, _ = footprint_axes(points)
     yaw = math.atan2(short_axis[1], short_axis[0])
-    return (yaw + math.pi / 2) % math.pi - math.pi / 2  # in [-pi/2, pi/2): the fingers have +x in them
+    return (yaw + math.pi / 2) % math.pi - math.pi / 2  # in [-pi/2, pi/2)
+
+
+def tilted_pinch(yaw: float, tilt: float = 0.0) -> np.ndarray:
+    """3x3 orientation of the hand base: the open tips' line level along the world direction `yaw` (from the thumb
+    to the fingertips), the palm and the wrist above it."""
+    line = np.asarray(FINGERTIPS_OPEN) - np.asarray(THUMB_TIP_OPEN)
+    line[0] = 0.0  # the tips differ across the hand by 3 mm: the line is taken in the hand's y-z plane
+    line /= np.linalg.norm(line)
+    up = np.array([0.0, -line[2], line[1]])  # in the y-z plane, at right angles to the line, toward the hand base
+    if up @ -np.asarray(PINCH_POINT) < 0:
+        up = -up
+    in_hand = np.stack([np.cross(line, up), line, up], axis=1)
+    across = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    world = np.stack([np.cross(across, [0.0, 0.0, 1.0]), across, [0.0, 0.0, 1.0]], axis=1)
+    c, s = math.cos(tilt), math.sin(tilt)
+    return world @ in_hand.T @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
 def grasp_point(points: np.ndarray, center_of_mass: np.ndarray, config: HandGraspConfig) -> np.ndarray:
-    """The centre of mass, raised where the object is so tall that the palm would meet its top."""
-    top = float(points[:, 2].max())
-    lowest = top + config.palm_clearance + config.pinch_point[2]  # the pinch point sits 6 cm under the palm
-    return np.array([center_of_mass[0], center_of_mass[1], max(float(center_of_mass[2]), lowest)])
+    """The centre of mass, its height kept within `below_top` of the object's top and above `lowest`."""
+    height = max(float(center_of_mass[2]), float(points[:, 2].max()) - config.below_top, config.lowest)
+    return np.array([center_of_mass[0], center_of_mass[1], height])
 
 
 def grasp_pose(points: np.ndarray, center_of_mass: np.ndarray, config: HandGraspConfig) -> np.ndarray:
-    """4x4 world pose of the hand base that puts the pinch point at the object's grasp point."""
-    rotation = palm_down(grasp_yaw(points))
+    """4x4 world pose of the hand base that puts the pinch point `shift` short of the grasp point, on the line."""
+    yaw = grasp_yaw(points)
+    rotation = tilted_pinch(yaw, config.tilt)
+    target = grasp_point(points, center_of_mass, config) - config.shift * np.array([math.cos(yaw), math.sin(yaw), 0.0])
     pose = np.eye(4)
     pose[:3, :3] = rotation
-    pose[:3, 3] = grasp_point(points, center_of_mass, config) - rotation @ np.asarray(config.pinch_point)
+    pose[:3, 3] = target - rotation @ np.asarray(config.pinch_point)
     return pose
 
 
@@ -114,7 +135,7 @@ def scripted_hand_actions(env, pose: np.ndarray, config: HandGraspConfig):
     for _ in range(config.squeeze_steps):
         yield action(pose, closed)
     top = pose.copy()
-    top[2, 3] += config.lift_to - (pose[2, 3] + config.pinch_point[2])
+    top[2, 3] += config.lift_to - (pose[:3, :3] @ np.asarray(config.pinch_point) + pose[:3, 3])[2]  # the pinch, lifted
     for t in np.linspace(0.0, 1.0, config.lift_steps + 1)[1:]:
         moving = pose.copy()
         moving[2, 3] = pose[2, 3] + t * (top[2, 3] - pose[2, 3])
@@ -188,4 +209,5 @@ def collect_hand_toy_demos(env, toy, toy_index: int, demos_per_toy: int, first_e
     return stats
 
 
-__all__ = ["HandGraspConfig", "collect_hand_toy_demos", "execute_hand_grasp", "grasp_point", "grasp_pose", "grasp_yaw", "palm_down", "scripted_hand_actions"]
+__all__ = ["FINGERTIPS_OPEN", "PINCH_POINT", "THUMB_TIP_OPEN", "HandGraspConfig", "collect_hand_toy_demos", "execute_hand_grasp",
+           "grasp_point", "grasp_pose", "grasp_yaw", "palm_down", "scripted_hand_actions", "tilted_pinch"]
