@@ -6,12 +6,14 @@ list filters; images are read from `observations_<size>.h5` only in `load_episod
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
 import numpy as np
 
 from lego_min.errors import MissingNameError, UserError
+from lego_min.sim.embodiment import embodiment as embodiment_named
 from lego_min.sim.recording import DatasetError, open_h5, read_json
 
 RECORD_KEYS = ("episode_id", "toy_id", "n_primitives", "demo_index", "length")
@@ -56,6 +58,10 @@ class DemoDataset:
             return "panda"
         return read_json(trajectories).get("env_info", {}).get("env_kwargs", {}).get("embodiment", "panda")
 
+    @functools.cached_property
+    def _action_dim(self) -> int:
+        return embodiment_named(self.embodiment).action_dim
+
     @property
     def observations_path(self) -> Path:
         return self.dataset_dir / f"observations_{self.image_size}.h5"
@@ -94,7 +100,8 @@ class DemoDataset:
         return self._handle
 
     def load_episode(self, episode_id: int) -> dict:
-        """dict(rgb={cam: (T,H,W,3) uint8}, mask={cam: (T,H,W) bool}, state=(T,8), action=(T,8))."""
+        """dict(rgb={cam: (T,H,W,3) uint8}, mask={cam: (T,H,W) bool}, state=(T,S), action=(T,A)): S = A = 8 for the
+        Panda, 12 for the hand (`embodiment`)."""
         episode_id = int(episode_id)
         if episode_id not in self._by_id:
             raise MissingNameError(f"episode {episode_id} is not in this dataset view ({len(self)} episodes)")
@@ -117,7 +124,7 @@ class DemoDataset:
         except OSError as error:
             raise DatasetError(f"{self.observations_path}: {key} is truncated or corrupt ({error}); re-run `lego-min render`") from error
         length = self._by_id[episode_id]["length"]
-        if out["action"].shape != (length, 8) or any(v.shape[0] != length for v in out["rgb"].values()):
+        if out["action"].shape != (length, self._action_dim) or any(v.shape[0] != length for v in out["rgb"].values()):
             raise DatasetError(f"{self.observations_path}: {key} has {out['action'].shape[0]} steps, index.json says {length}; re-run `lego-min render`")
         return out
 

@@ -23,6 +23,7 @@ import h5py
 import numpy as np
 
 from lego_min.errors import DatasetError
+from lego_min.sim.embodiment import embodiment
 
 ENV_ID = "LegoPick-v1"
 SOURCE_TYPE = "motionplanning"
@@ -41,7 +42,7 @@ class Episode:
     demo_index: int
     reset_kwargs: dict  # {"seed": int, "options": {"placement": {...}}}: reproduces the initial scene
     env_kwargs: dict  # what make_env needs to rebuild this scene (object spec + scene config)
-    actions: np.ndarray  # (T, 8) float32
+    actions: np.ndarray  # (T, action_dim) float32: 8 for the Panda, 12 for the hand (env_kwargs["embodiment"])
     env_states: dict  # nested dict of (T+1, ...) arrays, as env.get_state_dict() stacked over time
     success: np.ndarray  # (T,) bool
     info: dict = field(default_factory=dict)  # grasp used, attempts, planning time ...
@@ -181,7 +182,8 @@ def read_episode_file(path: Path) -> tuple[dict, dict]:
         except (KeyError, OSError, json.JSONDecodeError) as error:
             raise DatasetError(f"{path} is incomplete or corrupt ({error}); delete it and re-run `lego-min collect`.") from error
     length = record["length"]
-    if data["actions"].shape != (length, 8) or _leading_lengths(data["env_states"]) != {length + 1}:
+    width = embodiment(record.get("env_kwargs", {}).get("embodiment", "panda")).action_dim  # the body it was recorded with
+    if data["actions"].shape != (length, width) or _leading_lengths(data["env_states"]) != {length + 1}:
         raise DatasetError(f"{path} has inconsistent lengths (actions {data['actions'].shape}, T={length}); delete it and re-run `lego-min collect`.")
     return record, data
 
