@@ -114,6 +114,45 @@ def test_a_collection_without_a_demo_stops_the_pipeline_saying_why(tmp_path):
     assert "12 grasp attempts" in message and "3 missed, 9 slipped" in message and "results/hand" in message
 
 
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_hand_smoke_pipeline_runs_end_to_end_and_its_policy_is_served(tmp_path_factory):
+    """Issue 23: demos by the tilted pinch, pretraining, features, training, evaluation and the report with the
+    Inspire hand (~1 min), then the trained policy served the hand's 12 numbers for the demos' own frames."""
+    import subprocess
+    import sys
+
+    from lego_min.deploy import wire
+    from lego_min.deploy.server import PolicySession
+    from lego_min.paths import REPO_ROOT
+    from lego_min.policy.runner import load_policy_runner
+    from lego_min.sim.dataset import DemoDataset
+
+    env = smoke_env(tmp_path_factory)
+    root = Path(env["LEGO_DATA"]) / "runs" / "smoke-inspire_left"
+    run = subprocess.run([sys.executable, "-m", "lego_min.cli", "pipeline", "--profile", "smoke", "--embodiment",
+                          "inspire_left"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    stats = json.loads((root / "demos" / "stats.json").read_text())["totals"]
+    assert stats["successes"] >= 1  # the smoke toys: the first lifts at its first attempt
+    eval_info = json.loads((root / "eval" / "detpool" / "eval_info.json").read_text())
+    assert eval_info["protocol"]["embodiment"] == "inspire_left" and eval_info["aggregated"]["n_episodes"] >= 1
+    assert eval_info["protocol"]["gripper_command"] == "as the policy regressed it" and (root / "report.md").exists()
+    checkpoint = root / "policies" / "detpool" / "checkpoints" / "last"
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["embodiment"] == "inspire_left" and config["policy"]["action_dim"] == 12
+
+    demos = DemoDataset(root / "demos", image_size=64)
+    frame = demos.load_episode(demos.episode_ids[0])
+    obs = {wire.STATE_KEY: frame["state"][0]}
+    for camera in frame["rgb"]:
+        obs[wire.IMAGE_KEY.format(camera=camera)] = frame["rgb"][camera][0]
+        obs[wire.MASK_KEY.format(camera=camera)] = frame["mask"][camera][0]
+    reply = PolicySession(load_policy_runner(checkpoint), 8).infer(obs)
+    chunk = config["policy"]["chunk"]
+    assert np.shape(reply["actions"]) == (chunk, 12) and np.all(np.isfinite(reply["actions"]))
+
+
 def test_paper_profile_demands_an_encoder_checkpoint(tmp_path):
     run = pipeline.Run("paper", tmp_path)
     with pytest.raises(ValueError, match="--encoder-init"):

@@ -10,6 +10,7 @@ import numpy as np
 
 import lego_min.policy.stats as stats
 from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, EvalConfig
+from lego_min.sim.embodiment import PANDA, Embodiment  # imports no simulator
 from lego_min.sim.success import SUCCESS_RULE  # imports no simulator
 
 INFO_FILE = "eval_info.json"
@@ -29,8 +30,10 @@ def write_video(folder: Path, task: dict, success: bool, frames: list[np.ndarray
     return str(Path("videos") / name)
 
 
-def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s: float, n_run: int) -> dict:
-    """eval_info.json: lerobot-eval's per_episode / aggregated, plus per_object, config and seeds."""
+def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s: float, n_run: int,
+               body: Embodiment = PANDA) -> dict:
+    """eval_info.json: lerobot-eval's per_episode / aggregated, plus per_object, config and seeds; `body` is the
+    embodiment the policy was trained on and evaluated with."""
     per_episode = [
         {
             "episode_ix": e["episode_ix"],
@@ -66,12 +69,15 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
         "fingerprint": fingerprint,
         "protocol": {
             "grid": "4x4, x and y in {-0.075, -0.025, 0.025, 0.075} m, yaw from grid_seed",
-            "success": SUCCESS_RULE + ", before max_steps",
+            "embodiment": body.name,
+            "success": SUCCESS_RULE + ", before max_steps"
+            + ("" if not body.contact_links else "; held = the object touches the thumb and a finger"),
             "placements": "validation toys: toy k's first trial at cell GRID_ORDER[k % 16] (staggered)"
             if VALIDATION_OBJECTS in cfg.objects else "each object walks the grid in GRID_ORDER from cell 0",
             "close_offset": "object's centre of mass minus the TCP (world frame, m) at the first closing command",
             "execute_steps": cfg.execute_steps,
-            "gripper_command": "binarised to its sign (+1 open, -1 closed)" if cfg.binarize_gripper else "as the policy regressed it",
+            "gripper_command": "binarised to its sign (+1 open, -1 closed)" if cfg.binarize_gripper and body.binary_closing
+            else "as the policy regressed it",
             "max_steps": cfg.max_steps,
             "per_object_ci": "Wilson score, 95%",
             "mean_ci": aggregated.get("ci_method"),

@@ -207,7 +207,10 @@ def evaluate(cfg: EvalConfig) -> dict:
     eval_s = time.perf_counter() - t0
     wanted = {(t["object_id"], t["episode_ix"]) for t in plan}
     episodes = sorted((e for k, e in done.items() if k in wanted), key=lambda e: e["episode_ix"])
-    info = build_info(episodes, cfg, stamp, eval_s, len(todo))
+    from lego_min.policy.actions import checkpoint_embodiment
+
+    body = checkpoint_embodiment(json.loads((checkpoint / "config.json").read_text()))
+    info = build_info(episodes, cfg, stamp, eval_s, len(todo), body)
     info["video_paths"] = [e["video"] for e in episodes if e.get("video")]
     highlights = write_highlights(out, episodes)
     if highlights:
