@@ -265,10 +265,15 @@ def test_run_episode_succeeds_when_the_chunks_are_the_demo(tmp_path_factory):
                              execute_steps=8, max_steps=len(actions) + 5)
         short = run_episode(env, DemoReplayRunner(actions), placement, demo["reset_kwargs"]["seed"],
                             execute_steps=8, max_steps=len(actions) // 3)
+        broken = actions.copy()
+        broken[10:] = np.nan  # a policy that answers NaN (or a simulation that diverged) from step 10 on
+        nan = run_episode(env, DemoReplayRunner(broken), placement, demo["reset_kwargs"]["seed"],
+                          execute_steps=8, max_steps=len(actions))
     finally:
         env.close()
     assert result["success"] and result["steps"] <= len(actions)
     assert not short["success"] and short["steps"] == len(actions) // 3  # the time limit ends a trial
+    assert not nan["success"] and nan["steps"] == 10 and nan["diverged"] is False  # a failed trial, not a crash
 
 
 def test_a_step_reruns_only_when_a_size_it_depends_on_changes():

@@ -18,7 +18,7 @@ TABLE_FILE = "eval_table.md"
 HIGHLIGHTS_FILE = "highlights.mp4"
 FILMSTRIP_FILE = "filmstrip.png"
 # Per-episode diagnostics beside lerobot-eval's fields (see rollout.GraspTrace)
-DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m")
+DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m", "diverged")
 
 
 def write_video(folder: Path, task: dict, success: bool, frames: list[np.ndarray]) -> str:

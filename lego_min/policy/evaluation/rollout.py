@@ -43,7 +43,7 @@ def run_episode(
     timing = {"env_s": time.perf_counter() - t0, "encoder_s": 0.0, "policy_s": 0.0}
     frames: list[np.ndarray] = []
     chunk = None
-    success, sum_reward, max_reward, steps = False, 0.0, -math.inf, 0
+    success, sum_reward, max_reward, steps, diverged = False, 0.0, -math.inf, 0, None
     trace = GraspTrace(env)
     for t in range(max_steps):
         t0 = time.perf_counter()
@@ -66,6 +66,12 @@ def run_episode(
             runner.observe_features(features, observation.state)
         t2 = time.perf_counter()
         action = executed_action(chunk[action_ix], binarize_gripper)
+        if not np.all(np.isfinite(action)):
+            # the physics diverged (a hand pressed into the table can do it: the state turns NaN) or the policy
+            # answered NaN: the trial ends there, a failure, instead of ending the whole evaluation
+            diverged = not np.all(np.isfinite(observation.state))
+            steps = t
+            break
         if on_step is not None:
             on_step(t, action)
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
@@ -85,6 +91,8 @@ def run_episode(
             break
     result = {"success": success, "steps": steps, "sum_reward": sum_reward,
               "max_reward": max_reward if steps else None, **trace.summary(), **timing}
+    if diverged is not None:  # ended by a non-finite action: True when the simulated state itself was not finite
+        result["diverged"] = diverged
     if record:
         result["frames"] = frames
     return result
