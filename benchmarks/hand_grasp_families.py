@@ -42,6 +42,7 @@ No cameras: about 1.5 s a trial. Writes one JSON with every trial's outcome and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
@@ -224,9 +225,13 @@ class HandTrials:
             sim_config["scene_config"] = {"solver_position_iterations": solver_iterations[0],
                                           "solver_velocity_iterations": solver_iterations[1]}
         physics = {"sim_config": sim_config} if sim_config else {}
-        self.env = make_env(None, SceneConfig(cameras=()), embodiment="inspire_left", obs_mode="none", **physics)
+        from lego_min.sim.embodiment import INSPIRE_LEFT
+
+        # the six drives' largest torque (N m): the env sets the body's cap at every load of the hand
+        body = INSPIRE_LEFT if finger_force_limit is None else dataclasses.replace(INSPIRE_LEFT, drive_force_limit=finger_force_limit)
+        self.env = make_env(None, SceneConfig(cameras=()), embodiment=body, obs_mode="none", **physics)
         self.body = self.env.unwrapped.body
-        self.armature, self.finger_force_limit = armature, finger_force_limit
+        self.armature = armature
         self._hand_loaded()
 
     def load(self, spec) -> None:
@@ -242,11 +247,6 @@ class HandTrials:
             for joint in self.robot.active_joints:
                 value = self.armature[0] if joint.name.startswith("root") else self.armature[1]
                 joint._objs[0].set_armature(np.array([value], dtype=np.float32))
-        if self.finger_force_limit is not None:  # the six drives' largest torque (N m; the env sets the embodiment's)
-            drives = self.env.unwrapped.agent.controller.controllers["fingers"]
-            for joint in drives.joints:
-                joint.set_drive_properties(drives.config.stiffness, drives.config.damping,
-                                           force_limit=self.finger_force_limit)
 
     def lowest_point(self, pose: np.ndarray, drives: np.ndarray) -> float:
         """The lowest link origin of the hand set kinematically at `pose` with `drives` (the sim state restored)."""
