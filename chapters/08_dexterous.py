@@ -1,0 +1,412 @@
+# GENERATED FILE: made by `lego-min course build` from solutions/08_dexterous.py; do not edit it by hand.
+# Fill in the exercises (each raises NotImplementedError) and check them with `lego-min grade 8`.
+# %% [markdown]
+# # Chapter 8 (7b) — A second body: the H1-2's dexterous hand
+#
+# The paper's second real result is a humanoid. A Unitree H1-2 with Inspire RH56DFTP hands (six drives each,
+# twelve joints: every drive moves a pair of linked joints), trained from scratch on 500 teleoperated toy
+# demonstrations with its left arm and hand, picked up 13 everyday objects in 50.77 % of 65 trials (5 per
+# object), where $\pi_0$-FAST finetuned on the same data reached 26.15 % and OpenVLA-OFT 18.46 % (paper, table
+# "Results on H1-2 humanoid robot"). Its point is that the recipe carries over: the same toys, the same DetPool
+# features, the same transformer, only a different state and action.
+#
+# This chapter is the deployment chapter's second part (chapter 7 is the Franka). It makes that claim true in
+# the kit, and measures how far it holds in simulation. ManiSkill ships the Inspire hand but disables its H1
+# humanoid with hands (a simulation bug, noted in its `unitree_h1/h1_dextrous_hand.py`), so the simulated body
+# is ManiSkill's *floating* left hand: six base joints (x, y, z and three turns) stand for the arm's reach, then
+# the hand's six drives. On the real robot (`lego-min deploy --robot h12`) the base's pose becomes the left arm's
+# seven joints by inverse kinematics, and the drives become Unitree's hand commands.
+#
+# What changes between the two bodies, and where the code keeps it:
+#
+# | | Panda (chapters 2-7) | Inspire hand (this chapter) | where |
+# |---|---|---|---|
+# | state | 7 arm joints + finger opening (m): 8 | 6 base joints + 6 drive angles: 12 | `Embodiment.state_joints` |
+# | action | 7 joint targets + gripper command (+1 / -1): 8 | 6 base targets + 6 drive targets (rad): 12 | `Embodiment.action_joints` |
+# | closing | one binary command, sent as its sign | six continuous drives, sent as regressed | `closing_dims`, `binary_closing` |
+# | held | ManiSkill's two-finger grasp check | the object touches the thumb *and* a finger | `contact_links` |
+# | demos | motion planner + antipodal grasps | a scripted tilted pinch from the object's footprint | `lego_min.sim.hand_demos` |
+# | robot | DROID's joint commands | Unitree's arm and hand topics | `lego_min.deploy.h12` |
+#
+# Everything else (toys, cameras, DetPool, the policy, training, the evaluation grid, the success line at 0.3 m)
+# is shared: the policy reads the layout from the checkpoint, never from a Panda constant.
+#
+# **Objectives.** By the end you can describe a body to the kit (its state and action layout), turn a hand pose
+# into a floating base's joints and back, choose a hand grasp from an object's footprint, say why a position
+# drive's torque cap decides whether a small hand can hold anything in simulation, and map the policy's drives
+# onto the real hand's commands.
+#
+# **Prerequisites.** Chapter 2 (demos, grasps from geometry), chapter 4 (the policy's state and action), chapter
+# 7 (the deploy loop and its safety layer); rotation matrices.
+#
+# **What you implement**
+# 1. the policy's state from the simulated agent's joints, for either body (8.1),
+# 2. the env's action from the policy's, the held joints filled in (8.2),
+# 3. a floating base's joints from a hand pose: the inverse of its kinematics (8.3),
+# 4. the grasp direction from an object's footprint (8.4),
+# 5. a position drive's torque and the push it gives a fingertip (8.5),
+# 6. the policy's drive angles as Unitree's hand commands (8.6).
+#
+# Then we run the scripted grasp with ManiSkill's drive torque and with the kit's, and read the measured tables:
+# grasp success by toy complexity, and the hand's course-scale policies on the validation toys and on ycb16.
+# The chapter trains nothing; with `LEGO_QUICK=1` it is the same (about a minute, most of it the two grasps).
+# Outputs go to `data/ch08/`.
+
+# %%
+from __future__ import annotations
+from lego_min.course.reference import exercise  # LEGO_REFERENCE=1 runs the exercises you have not solved yet on the reference answers
+
+import json
+import math
+
+import numpy as np
+
+from lego_min.sim.embodiment import INSPIRE_LEFT, PANDA, Embodiment, floating_hand_pose
+from lego_min.sim.h12 import SIM_DRIVE_CLOSED, SIM_DRIVES, UNITREE_DRIVES
+
+# %% [markdown]
+# ## 8.1 The state: the joints the policy reads, picked by name
+#
+# A simulated agent lists its active joints in its own order (ManiSkill's, from the URDF); the policy reads a
+# state in the body's order (`Embodiment.state_joints`). For the hand that is a pick by name: its 20 active joints
+# include the two wrist joints held still and eight coupled finger joints that ManiSkill moves as mimics of the
+# drives, and the policy sees only the six base joints and six drives. The Panda is the one body with a rule of its
+# own: its state's last number is the gripper's *opening*, the sum of its two finger joints (each moves 0-4 cm),
+# because that is what a real gripper reports.
+
+
+# %%
+@exercise('8.1')
+def policy_state(body: Embodiment, joint_names: list[str], qpos: np.ndarray) -> np.ndarray:
+    """The policy's state (float32, body.state_dim numbers) from the agent's joint positions `qpos`, given in the
+    agent's order `joint_names`. Panda: its first 7 joints, then the sum of joints 7 and 8 (the two fingers).
+    Any other body: the positions of `body.state_joints`, in that order, found by name."""
+    ## Hint: build a name -> index map of the agent's joints once; the body's own list says the order.
+    raise NotImplementedError("Exercise 8.1: the policy's state from the agent's joints, by name (the Panda: the finger opening)")
+
+
+# %% [markdown]
+# ## 8.2 The action: what the policy sends, in the controller's order
+#
+# The other way round. The env's controller takes one target per controlled joint in *its* order, and some of
+# them the policy never commands: the hand's two wrist joints, held at 0 (`Embodiment.held_joints`), because the
+# paper's H1-2 policy commands the arm and the hand's drives only. An action of the wrong width is the classic
+# bug of a second body (a Panda checkpoint served to the hand, a hard-coded 8): refuse it with the body's name and
+# both counts, so the message says what went wrong.
+
+
+# %%
+@exercise('8.2')
+def env_action(body: Embodiment, action: np.ndarray, controller_joints: list[str]) -> np.ndarray:
+    """The env's action (float32) from the policy's `action` (body.action_dim numbers). Panda: unchanged.
+    Any other body: one number per name of `controller_joints`, in that order: the action's number for a joint of
+    `body.action_joints`, `body.held_joints[name]` for the others. Raises ValueError naming the body, the expected
+    and the given count when the action does not have body.action_dim numbers."""
+    ## Hint: check the width first, for both bodies; then a dict from joint name to commanded value fills the rest.
+    raise NotImplementedError("Exercise 8.2: the env's action, held joints filled in, the wrong width refused by name")
+
+
+# %% [markdown]
+# ## 8.3 A floating base: from a hand pose to six joints
+#
+# The demos plan in the world: "put the hand *there*, turned *so*". The floating base moves by six joints: three
+# slides along the axes of its frame (which sits at `body.base_pose`) and then three turns, about x, then about
+# the new y, then about the new z: the rotation $R_x(a)\,R_y(b)\,R_z(c)$. The hand link hangs from the last turn by
+# a fixed transform (`body.root_to_hand`). So, with $B$ the base frame and $H_0$ the fixed transform,
+#
+# $$ T_\text{hand} = B \begin{bmatrix} R_x(a) R_y(b) R_z(c) & (x, y, z)^\top \\ 0 & 1 \end{bmatrix} H_0 , $$
+#
+# and the inverse peels $B$ and $H_0$ off and reads the angles from the rotation left in the middle,
+#
+# $$ R_xR_yR_z = \begin{bmatrix} c_b c_c & -c_b s_c & s_b \\ \cdot & \cdot & -s_a c_b \\ \cdot & \cdot & c_a c_b \end{bmatrix}
+#    \;\Rightarrow\; b = \arcsin r_{02},\quad a = \operatorname{atan2}(-r_{12}, r_{22}),\quad c = \operatorname{atan2}(-r_{01}, r_{00}). $$
+#
+# Three angles can describe one rotation in two ways; taking $b \in [-\pi/2, \pi/2]$ keeps the hand's turns near
+# its home (all zero), so that a demo's joints change smoothly and the policy regresses a smooth signal. Near
+# $b = \pm\pi/2$ the first and last axes line up (gimbal lock): the demos stay far from it.
+# `floating_hand_pose(body, joints)` (given) is the forward direction.
+
+
+# %%
+@exercise('8.3')
+def floating_base_joints(body: Embodiment, hand_pose: np.ndarray) -> np.ndarray:
+    """The six base joints (x, y, z, a, b, c) that put a floating body's hand link at the 4x4 world `hand_pose`:
+    floating_hand_pose(body, result) == hand_pose, with b in [-pi/2, pi/2]."""
+    ## Hint: undo the two fixed transforms first (one on each side), then read the slides from the translation
+    ## Hint: and the three angles from the rotation as the formula above says.
+    raise NotImplementedError("Exercise 8.3: the floating base's six joints from a hand pose (x, y, z, then Rx Ry Rz)")
+
+
+def _pose_matrix(pose) -> np.ndarray:
+    """x, y, z, qw, qx, qy, qz -> 4x4 (given)."""
+    x, y, z, w, i, j, k = pose
+    out = np.eye(4)
+    out[:3, :3] = [[1 - 2 * (j * j + k * k), 2 * (i * j - k * w), 2 * (i * k + j * w)],
+                   [2 * (i * j + k * w), 1 - 2 * (i * i + k * k), 2 * (j * k - i * w)],
+                   [2 * (i * k - j * w), 2 * (j * k + i * w), 1 - 2 * (i * i + j * j)]]
+    out[:3, 3] = x, y, z
+    return out
+
+
+# %% [markdown]
+# ## 8.4 Where to grasp: across the footprint's short side
+#
+# The Panda's demos search antipodal contact pairs on the mesh (chapter 2). A five-fingered hand has no two jaws,
+# and a search over its grasps is a research problem of its own; the kit's scripted grasp is a **tilted pinch**
+# (`lego_min.sim.hand_demos`): the thumb's tip against the index and middle fingertips, the hand tilted so that the
+# line between the open tips lies level, across the object at mid-height. What has to come from the object is the
+# direction of that line: across the footprint's *short* side, where the object is narrowest, so the opening of
+# about 11 cm spans the most objects. The footprint's axes are the principal axes of the object's points seen from
+# above (their x, y only): the eigenvector of the smallest eigenvalue of their 2x2 scatter matrix is the short axis.
+# A line has two directions; the one with +x in it (away from the hand's side of the table) keeps the wrist from
+# turning over, so the angle is wrapped into $[-\pi/2, \pi/2)$.
+
+
+# %%
+@exercise('8.4')
+def grasp_yaw(points: np.ndarray) -> float:
+    """The angle (rad, in [-pi/2, pi/2)) of the footprint's short axis of `points` (N, 3): the eigenvector of the
+    smallest eigenvalue of the centred x-y scatter matrix, as atan2(y, x), wrapped into [-pi/2, pi/2)."""
+    ## Hint: centre the x, y coordinates, form the 2x2 scatter matrix, and take the eigenvector of the smaller eigenvalue.
+    raise NotImplementedError("Exercise 8.4: the pinch line's direction, across the footprint's short axis")
+
+
+# %% [markdown]
+# ## 8.5 Why the first hand threw what it held: a position drive's torque
+#
+# A joint in position control is a spring with a damper toward its target, $\tau = k_p (q^\ast - q) - k_d \dot q$,
+# cut off at the drive's force limit $\tau_\text{max}$. ManiSkill drives the Inspire hand's six joints with
+# $k_p = 1000$ N m/rad up to $\tau_\text{max} = 20$ N m. A finger closing on an object stops well short of its
+# target (a few tenths of a radian), so it pushes with the full 20 N m; on a finger link of 3-8 g, about 4 cm from
+# its joint, that is a push of some 500 N at the tip. A real RH56DFX's fingers push with 6-13 N at full force
+# (the index 7 N, the thumb's bend 13 N, measured with a force meter by the Correll lab's `rh56_controller`). In
+# the simulator the contact solver resolves such pushes by moving the lightest bodies (the object, the fingers)
+# far in one step: the first hand demos closed on the object and then threw it a metre or more away
+# (`results/hand/finger-force.json`, measured below).
+# The kit caps the hand's drives at 0.1 N m (`Embodiment.drive_force_limit`), a 2.5 N push at a 4 cm lever.
+
+
+# %%
+@exercise('8.5')
+def drive_torque(stiffness: float, damping: float, target: float, position: float, velocity: float,
+                 force_limit: float) -> float:
+    """A position drive's torque (N m): stiffness * (target - position) - damping * velocity, clipped to
+    [-force_limit, force_limit]."""
+    ## Hint: the spring and the damper first, then the cut-off on both sides.
+    raise NotImplementedError("Exercise 8.5: a position drive's torque, cut off at its force limit")
+
+
+def fingertip_push(torque: float, lever_arm: float) -> float:
+    """The force (N) a joint torque gives at a fingertip `lever_arm` metres away (given)."""
+    return abs(torque) / lever_arm
+
+
+# %% [markdown]
+# ## 8.6 The real hand: Unitree's drive commands
+#
+# On the H1-2 the hand listens on Unitree's `rt/inspire/cmd` topic: 12 drives (the right hand's ids 0-5, the
+# left's 6-11), each a normalised position in [0, 1], **1 open and 0 closed**, in the order pinky, ring, middle,
+# index, thumb bend, thumb rotation (`UNITREE_DRIVES`). The policy's drives are angles in the simulator's order
+# thumb rotation, thumb bend, index, middle, ring, pinky (`SIM_DRIVES`), 0 open and negative closed, down to
+# `SIM_DRIVE_CLOSED` fully closed. So the mapping is a reorder and a rescale, clipped to the hand's range: a
+# policy that overshoots its closed angle must not send a number the hand cannot take. Getting the order wrong is
+# not a crash but a hand that curls its pinky when asked for the thumb: a test against example messages
+# (`tests/test_h12.py`) is the only place it is caught before the robot.
+
+
+# %%
+@exercise('8.6')
+def drives_to_unitree(drives: np.ndarray) -> np.ndarray:
+    """The policy's 6 drive angles (rad, SIM_DRIVES order) -> Unitree's 6 normalised targets (UNITREE_DRIVES
+    order, 1 open, 0 closed): 1 - angle / closed angle, clipped to [0, 1]. Raises ValueError unless 6 values."""
+    ## Hint: the closed fraction of each drive is its angle over its closed angle (both negative); then reorder by name.
+    raise NotImplementedError("Exercise 8.6: the policy's drive angles as Unitree's normalised hand targets, reordered")
+
+
+# %% [markdown]
+# ## Check your functions on hand cases
+
+# %%
+if __name__ == "__main__":
+    names = ["left_hand_wrist_pitch_joint", *INSPIRE_LEFT.state_joints[::-1], "left_hand_wrist_yaw_joint"]
+    qpos = np.arange(len(names), dtype=float)
+    state = policy_state(INSPIRE_LEFT, names, qpos)
+    print(f"the hand's state: {state.shape[0]} numbers, its first (root_x) at agent index {int(state[0])}")
+    print(f"the Panda's state from 9 joints 0..8: last number (the opening) {policy_state(PANDA, [], np.arange(9.0))[-1]:g}")
+    controller = ["left_hand_wrist_pitch_joint", *INSPIRE_LEFT.action_joints, "left_hand_wrist_yaw_joint"]
+    sent = env_action(INSPIRE_LEFT, np.ones(12), controller)
+    print(f"the env's action: {sent.shape[0]} numbers, the held wrist joints at {sent[0]:g} and {sent[-1]:g}")
+    try:
+        env_action(INSPIRE_LEFT, np.ones(8), controller)
+    except ValueError as error:
+        print(f"a Panda-sized action is refused: {error}")
+    joints = np.array([0.05, -0.02, 0.10, 0.3, -0.4, 1.2])
+    back = floating_base_joints(INSPIRE_LEFT, floating_hand_pose(INSPIRE_LEFT, joints))
+    print(f"base joints -> hand pose -> base joints: largest error {np.abs(back - joints).max():.1e}")
+    bar = np.array([[x, y, z] for x in (-0.06, 0.06) for y in (-0.02, 0.02) for z in (0.0, 0.03)])
+    turned = bar @ np.array([[math.cos(0.5), math.sin(0.5), 0], [-math.sin(0.5), math.cos(0.5), 0], [0, 0, 1]])
+    print(f"a 12 x 4 cm bar turned by 0.5 rad: pinch line at {grasp_yaw(turned):+.3f} rad (across it: {0.5 - math.pi / 2:+.3f})")
+    for limit in (20.0, 0.1):
+        torque = drive_torque(1000.0, 100.0, target=-1.0, position=-0.6, velocity=0.0, force_limit=limit)
+        print(f"a finger stopped 0.4 rad short of its target, drive capped at {limit:g} N m: {torque:+.2f} N m, "
+              f"{fingertip_push(torque, 0.04):.1f} N at a 4 cm fingertip")
+    print("Unitree targets, open:", np.round(drives_to_unitree(np.zeros(6)), 2),
+          "closed:", np.round(drives_to_unitree(SIM_DRIVE_CLOSED), 2),
+          "index half closed:", np.round(drives_to_unitree([0, 0, -0.67, 0, 0, 0]), 2))
+
+# %% [markdown]
+# ## The grasp, with ManiSkill's drive torque and with the kit's
+#
+# The same scripted tilted pinch on a 5 x 8 cm cylinder, twice: once with the drives at ManiSkill's 20 N m, once at
+# the kit's 0.1 N m (`LegoPick-v1` applies `Embodiment.drive_force_limit` every time it loads the hand, since a new
+# object rebuilds the scene and the hand with it). We print where the object is after the lift and whether the
+# env's success rule (above 0.3 m, touching the thumb and a finger, 5 steps in a row) held. The env is the real
+# one: ManiSkill, SAPIEN's physics, no cameras (the grasp needs none).
+
+# %%
+if __name__ == "__main__":
+    import dataclasses
+
+    from lego_min.paths import REPO_ROOT, data_dir
+    from lego_min.sim.env import Placement, SceneConfig, make_env
+    from lego_min.sim.hand_demos import HandGraspConfig, execute_hand_grasp
+    from lego_min.sim.objects import ObjectSpec
+    from lego_min.toys import Primitive, Toy
+
+    out_dir = data_dir() / "ch08"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cylinder = ObjectSpec.toy(Toy(toy_id="cylinder5x8", seed=0, color="red",
+                                  primitives=[Primitive("cylinder", {"diameter": 0.05, "height": 0.08})]))
+    for limit in (20.0, INSPIRE_LEFT.drive_force_limit):
+        body = dataclasses.replace(INSPIRE_LEFT, drive_force_limit=limit)
+        env = make_env(cylinder, SceneConfig(cameras=()), embodiment=body, obs_mode="none")
+        env.reset(seed=0, options={"placement": Placement(0.02, -0.01, 0.4)})
+        actions, states, success, held, point = execute_hand_grasp(env, HandGraspConfig())
+        where = np.asarray(env.unwrapped.obj.pose.p).reshape(-1)
+        print(f"drives capped at {limit:g} N m: {len(actions)} steps, held at {int(held.sum())} of them, "
+              f"success {bool(success.any())}; the object ends at ({where[0]:+.2f}, {where[1]:+.2f}, {where[2]:+.2f}) m")
+        env.close()
+
+# %% [markdown]
+# How often that happens, measured (`python benchmarks/hand_finger_force.py --out results/hand/finger-force.json`,
+# 8 minutes: a 4 cm cube, a 5 cm sphere, the cylinder and a 12 x 4 x 3 cm bar, 32 trials each per setting, two
+# grasp families): lifts, and throws (the object flung more than a metre), per drive torque limit.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.course.figures import pyplot, show
+
+    results = REPO_ROOT / "results" / "hand"
+    force = json.loads((results / "finger-force.json").read_text())
+    print("| grasp | torque limit (N m) | lifted | thrown |")
+    print("|---|---:|---:|---:|")
+    families: dict[str, list] = {}
+    for row in force["rows"]:
+        print(f"| {row['family']} | {row['finger_force_limit_nm']:g} | {row['successes']}/{row['trials']} | {row['flung']} |")
+        families.setdefault(row["family"], []).append((row["finger_force_limit_nm"], 100 * row["successes"] / row["trials"]))
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for family, points in families.items():
+        points.sort()
+        ax.plot([p[0] for p in points], [p[1] for p in points], "o-", label=family)
+    ax.axvline(20.0, color="tab:gray", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("drive torque limit (N m; ManiSkill's: 20)")
+    ax.set_ylabel("lifted (%)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    show(fig, out_dir / "finger_force.png", dpi=120)
+
+# %% [markdown]
+# ## The demos: the pinch by toy complexity
+#
+# Chapter 2 reported the Panda's grasp success per attempt by the number of primitives; here is the hand's, on the
+# same 250 course toys (the course pipeline with `--embodiment inspire_left`; `results/hand/course-demos.json`).
+
+# %%
+if __name__ == "__main__":
+    demos = json.loads((results / "course-demos.json").read_text())
+    totals = demos["totals_main_pass"]
+    print(f"{totals['successes']} of {totals['attempts']} attempts lifted ({100 * totals['successes'] / totals['attempts']:.0f} %); "
+          f"{demos['toys_without_a_demo']} of 250 toys gave no demo; {demos['episodes']} demos in {demos['seconds'] / 60:.0f} min")
+    print("| primitives | toys | attempts | lifted per attempt |")
+    print("|---:|---:|---:|---:|")
+    for n, row in demos["success_per_attempt_by_n_primitives"].items():
+        print(f"| {n} | {row['toys']} | {row['attempts']} | {100 * row['success_rate']:.0f} % |")
+
+# %% [markdown]
+# A fifth of the attempts lift, and the toys of four and five primitives half as often as single primitives:
+# the pinch takes a toy at its centre of mass, which for a branched toy is often between two parts, where there is
+# nothing to pinch. Most failures are slips (the tips close on the object and it slides out as the hand lifts),
+# not misses. The 500 demos therefore come from 149 toys, 176 of them extra demos of toys that lifted: a narrower
+# training set than the Panda's 243 toys.
+#
+# ## The hand's policies, at course scale
+#
+# `lego-min pipeline --profile course --embodiment inspire_left --poolings detpool mean --episodes-per-object 4`:
+# the Panda's course recipe unchanged (MAE 1,000 steps, the mini policy, 10 epochs) on the hand's 500 demos; the 48
+# validation toys, and a ycb16 transversal of 4 placements per object (64 trials). `results/hand/course/`.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.policy.stats import wilson_interval
+
+    print("| pooling | validation toys | ycb16 (64 trials) | 95 % CI | trials whose state became NaN |")
+    print("|---|---:|---:|---:|---:|")
+    for pooling in ("detpool", "mean"):
+        val = json.loads((results / "course" / "eval-val" / pooling / "eval_info.json").read_text())["per_episode"]
+        test = json.loads((results / "course" / "eval" / pooling / "eval_info.json").read_text())["per_episode"]
+        wins = sum(e["success"] for e in test)
+        lo, hi = wilson_interval(wins, len(test))
+        print(f"| {pooling} | {sum(e['success'] for e in val)}/{len(val)} | {wins}/{len(test)} ({100 * wins / len(test):.1f} %) | "
+              f"{100 * lo:.0f}-{100 * hi:.0f} | {sum(bool(e.get('diverged')) for e in test)} |")
+    print("the paper's real H1-2 (13 objects x 5 trials): 50.77 %; pi0-FAST 26.15 %, OpenVLA-OFT 18.46 %")
+
+# %% [markdown]
+# Far from the paper, and for reasons this chapter can name. The hand's demos lift a fifth of their attempts, so
+# the policy learns from grasps that are themselves marginal, on 149 toys; the validation toys are grasped about as
+# often as the demos' own attempts succeed (8 and 7 of 48), and DetPool and mean pooling cannot be told apart. On
+# ycb16 the hand grasps 2 of 64, and in a quarter of the trials the simulation itself diverged (a NaN state: the
+# trial ends there as a failure, `eval_info.json`'s `diverged`), a sign that the policy drives the hand into
+# contacts the small, light fingers do not survive in the solver. The paper's H1-2 policy learnt from 500
+# *teleoperated* demos, each a grasp a person chose and that worked; a scripted pinch is the part of this body
+# the kit has not yet made good.
+
+# %% [markdown]
+# ## What to take away
+#
+# - A body is a layout: which joints make the state and the action, which are held, which close the hand, which
+#   links must touch the object. Written down once (`Embodiment`), it is read everywhere, and a second body costs
+#   an entry, not a fork.
+# - Physics settings that suit a 1 kg gripper can be absurd for a 5 g finger: check forces, not just poses, when
+#   a simulated grasp behaves strangely.
+# - The robot side of a new body is a mapping (order, units, range) that fails silently when wrong: test it
+#   against the robot's own message layout.
+
+# %% [markdown]
+# ## Questions
+#
+# Answer each in a few sentences after *Your answer:* (in a notebook, double-click this cell to edit it).
+# The reference answers are in `solutions/`.
+#
+# **Q1.** The Panda's gripper command is sent as its sign (+1 or -1); the hand's six drives are sent as the policy
+# regressed them. Why not binarise the hand too?
+#
+# *Your answer:*
+#
+#
+# **Q2.** Capping the drive torque at 0.1 N m made the demos lift eight times more often. What does that choice
+# cost, and how would you check that it does not flatter the simulation?
+#
+# *Your answer:*
+#
+#
+# **Q3.** In a quarter of the hand's ycb16 trials the simulated state became NaN; in the Panda's, never. What
+# would you measure first to find out why?
+#
+# *Your answer:*
+#
+#
+# **Going further.** Run `lego-min pipeline --profile smoke --embodiment inspire_left` (a minute) and serve its
+# policy with `lego-min serve`; then change `HandGraspConfig` (the tilt, how far below the top it grasps) and
+# measure the demos' lift rate with `python benchmarks/hand_grasp_families.py --family tilted-pinch`.
