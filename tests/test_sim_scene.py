@@ -406,3 +406,54 @@ def test_the_inspire_hand_embodiment_resets_renders_and_closes():
         assert limits["root_x_axis_joint"] > 1  # the base is the agent's own
     finally:
         env.close()
+
+
+def test_tendons_built_as_sets_the_tendons_inside_and_restores_the_builder():
+    import sapien
+
+    from lego_min.sim.tendons import tendons_built_as
+
+    original = sapien.physx.PhysxArticulation.create_fixed_tendon
+    with tendons_built_as(1000.0, 100.0):
+        assert sapien.physx.PhysxArticulation.create_fixed_tendon is not original
+    assert sapien.physx.PhysxArticulation.create_fixed_tendon is original
+    with pytest.raises(ValueError, match="stiffness and damping"):
+        with tendons_built_as(-1.0, 0.0):
+            pass
+    assert sapien.physx.PhysxArticulation.create_fixed_tendon is original
+
+
+@pytest.mark.sim
+def test_a_finger_pressed_into_the_object_turns_the_hand_nan_only_with_sapiens_tendons():
+    """The course evaluation's NaN trials, reproduced: the scripted pinch on a validation toy with its grasp 4 cm
+    too low (where a cloned policy can land) breaks the simulation with SAPIEN's undamped 1e5 tendons within the
+    closing, and stays finite with the body's (benchmarks/hand_divergence.py measures it on 48 toys)."""
+    import dataclasses
+
+    import torch
+
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.embodiment import INSPIRE_LEFT
+    from lego_min.sim.env import SceneConfig, make_env
+    from lego_min.sim.hand_demos import HandGraspConfig, grasp_pose, scripted_hand_actions
+    from lego_min.toys import validation_toy_set
+
+    toy = next(t for t in validation_toy_set() if t.toy_id == "val_010")
+    finite = {}
+    for name, body in (("sapien", dataclasses.replace(INSPIRE_LEFT, coupling_tendon=None)), ("body", INSPIRE_LEFT)):
+        env = make_env(ObjectSpec.toy(toy), SceneConfig(cameras=()), embodiment=body, obs_mode="none")
+        try:
+            env.reset(seed=0, options={"placement": Placement(0.0474, -0.0404, 2.7819)})
+            mesh, com = object_world_mesh(env)
+            pose = grasp_pose(mesh.vertices, com, HandGraspConfig())
+            pose[2, 3] -= 0.04
+            finite[name] = True
+            for action in scripted_hand_actions(env, pose, HandGraspConfig()):
+                env.step(action)
+                qpos = env.unwrapped.agent.robot.get_qpos()
+                if not bool(torch.isfinite(qpos).all()):
+                    finite[name] = False
+                    break
+        finally:
+            env.close()
+    assert finite == {"sapien": False, "body": True}

@@ -49,6 +49,9 @@ class Embodiment:
     # Inspire hand's drives 20 N m on finger links of a few grams: closed on an object, a finger then pushes with
     # hundreds of newtons and the solver flings hand and object away (results/hand/finger-force.json).
     drive_force_limit: float | None = None
+    # (stiffness, damping) of the tendons that couple the mimic joints (lego_min.sim.tendons); None keeps SAPIEN's
+    # (1e5, undamped), on which the Inspire hand's light fingers turn the simulation NaN when pressed into an object
+    coupling_tendon: tuple[float, float] | None = None
     state_units: str = ""  # what the state's numbers mean, for the server's metadata
     action_units: str = ""  # what the action's numbers mean, likewise
 
@@ -102,6 +105,7 @@ INSPIRE_LEFT = Embodiment(
                     "left_hand_index_proximal", "left_hand_middle_proximal")),
     held_joints={"left_hand_wrist_pitch_joint": 0.0, "left_hand_wrist_yaw_joint": 0.0},
     drive_force_limit=0.1,  # chosen by results/hand/finger-force.json: 0.1 N m lifts the most, 20 N m flings
+    coupling_tendon=(1000.0, 100.0),  # the finger drives' own gains: no NaN in results/hand/divergence.json
     # the wrist pitch joint's origin (xyz 0, 0, 0.0785; rpy pi/2, 0, pi/2), then the wrist yaw joint's (rpy 0, -pi/2, 0)
     root_to_hand=((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 0.0), (0.0, 1.0, 0.0, 0.0785), (0.0, 0.0, 0.0, 1.0)),
     state_units="6 base joint positions (m, rad) + 6 drive angles (rad, 0 open, negative closed)",

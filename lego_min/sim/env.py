@@ -33,6 +33,7 @@ from lego_min.sim import lowpoly  # noqa: E402  (registers the "panda_lowpoly" a
 from lego_min.sim.cameras import ALL_CAMERAS, camera_configs  # noqa: E402
 from lego_min.sim.embodiment import PANDA, Embodiment, embodiment as embodiment_named, env_action  # noqa: E402
 from lego_min.sim.objects import TOY_MASS_MODES, ObjectSpec, build_actor, object_geometry, stable_poses  # noqa: E402
+from lego_min.sim.tendons import tendons_built_as  # noqa: E402
 from lego_min.sim.success import SUCCESS_HOLD_STEPS, SUCCESS_RULE, HoldCounter  # noqa: E402,F401
 
 ENV_ID = "LegoPick-v1"
@@ -183,7 +184,11 @@ class LegoPickEnv(BaseEnv):
         return self.agent.tcp.pose if self.body.name == "panda" else self.agent.robot.links_map[self.body.hand_link].pose
 
     def _load_agent(self, options: dict):
-        super()._load_agent(options, self.base_pose)
+        if self.body.coupling_tendon is None:
+            super()._load_agent(options, self.base_pose)
+        else:  # the mimic joints' tendons are built with the agent, and cannot be changed after
+            with tendons_built_as(*self.body.coupling_tendon):
+                super()._load_agent(options, self.base_pose)
         if self.body.drive_force_limit is not None:  # on every load: a new object rebuilds the articulation
             closing = {self.body.action_joints[d] for d in self.body.closing_dims}
             for joint in self.agent.robot.active_joints:
