@@ -179,12 +179,11 @@ def grasp_yaw(points: np.ndarray) -> float:
 # $k_p = 1000$ N m/rad up to $\tau_\text{max} = 20$ N m. A finger closing on an object stops well short of its
 # target (a few tenths of a radian), so it pushes with the full 20 N m; on a finger link of 3-8 g, about 4 cm from
 # its joint, that is a push of some 500 N at the tip. A real RH56DFX's fingers push with 6-13 N at full force
-# (the index 7 N, the thumb's bend 13 N, measured with a force meter by the Correll lab's `rh56_controller`). In
-# the simulator the contact solver resolves such pushes by moving the lightest bodies (the object, the fingers)
-# far in one step: the first hand demos closed on the object and then threw it a metre or more away
-# (`results/hand/finger-force.json`, measured below).
-# The kit caps the hand's drives at 0.1 N m (`Embodiment.drive_force_limit`), a 2.5 N push at a 4 cm lever.
-
+# (the index 7 N, the thumb's bend 13 N, measured with a force meter by the Correll lab's `rh56_controller`). The
+# first hand demos closed on the object and then threw it a metre or more away: the kit capped the drives at
+# 0.1 N m (`Embodiment.drive_force_limit`, a 2.5 N push at a 4 cm lever), and four times as many grasps held
+# (`results/hand/finger-force.json`). The cap was half the story; the other half, the springs that couple the
+# fingers' joints, comes at the end of this chapter. The cap stays for what it is: forces of the real hand's order.
 
 # %%
 @exercise('8.5')
@@ -255,13 +254,14 @@ if __name__ == "__main__":
           "index half closed:", np.round(drives_to_unitree([0, 0, -0.67, 0, 0, 0]), 2))
 
 # %% [markdown]
-# ## The grasp, with ManiSkill's drive torque and with the kit's
+# ## The grasp, with ManiSkill's hand and with the kit's
 #
-# The same scripted tilted pinch on a 5 x 8 cm cylinder, twice: once with the drives at ManiSkill's 20 N m, once at
-# the kit's 0.1 N m (`LegoPick-v1` applies `Embodiment.drive_force_limit` every time it loads the hand, since a new
-# object rebuilds the scene and the hand with it). We print where the object is after the lift and whether the
-# env's success rule (above 0.3 m, touching the thumb and a finger, 5 steps in a row) held. The env is the real
-# one: ManiSkill, SAPIEN's physics, no cameras (the grasp needs none).
+# The same scripted tilted pinch on a 5 x 8 cm cylinder, three times: the hand as ManiSkill ships it (drives at
+# 20 N m, the mimic joints' tendons as SAPIEN builds them, stiffness $10^5$ and undamped), the same drives with the
+# kit's damped tendons, and the kit's body (0.1 N m and the damped tendons). `LegoPick-v1` applies both settings of
+# the body every time it loads the hand, since a new object rebuilds the scene and the hand with it. We print where
+# the object is after the lift and whether the env's success rule (above 0.3 m, touching the thumb and a finger,
+# 5 steps in a row) held. The env is the real one: ManiSkill, SAPIEN's physics, no cameras (the grasp needs none).
 
 # %%
 if __name__ == "__main__":
@@ -277,20 +277,23 @@ if __name__ == "__main__":
     out_dir.mkdir(parents=True, exist_ok=True)
     cylinder = ObjectSpec.toy(Toy(toy_id="cylinder5x8", seed=0, color="red",
                                   primitives=[Primitive("cylinder", {"diameter": 0.05, "height": 0.08})]))
-    for limit in (20.0, INSPIRE_LEFT.drive_force_limit):
-        body = dataclasses.replace(INSPIRE_LEFT, drive_force_limit=limit)
+    bodies = {"ManiSkill's hand (20 N m, SAPIEN's tendons)": dataclasses.replace(INSPIRE_LEFT, drive_force_limit=20.0, coupling_tendon=None),
+              "20 N m, damped tendons": dataclasses.replace(INSPIRE_LEFT, drive_force_limit=20.0),
+              "the kit's body (0.1 N m, damped tendons)": INSPIRE_LEFT}
+    for name, body in bodies.items():
         env = make_env(cylinder, SceneConfig(cameras=()), embodiment=body, obs_mode="none")
         env.reset(seed=0, options={"placement": Placement(0.02, -0.01, 0.4)})
         actions, states, success, held, point = execute_hand_grasp(env, HandGraspConfig())
         where = np.asarray(env.unwrapped.obj.pose.p).reshape(-1)
-        print(f"drives capped at {limit:g} N m: {len(actions)} steps, held at {int(held.sum())} of them, "
-              f"success {bool(success.any())}; the object ends at ({where[0]:+.2f}, {where[1]:+.2f}, {where[2]:+.2f}) m")
+        print(f"{name}: held at {int(held.sum())} of {len(actions)} steps, success {bool(success.any())}; "
+              f"the object ends at ({where[0]:+.2f}, {where[1]:+.2f}, {where[2]:+.2f}) m")
         env.close()
 
 # %% [markdown]
-# How often that happens, measured (`python benchmarks/hand_finger_force.py --out results/hand/finger-force.json`,
-# 8 minutes: a 4 cm cube, a 5 cm sphere, the cylinder and a 12 x 4 x 3 cm bar, 32 trials each per setting, two
-# grasp families): lifts, and throws (the object flung more than a metre), per drive torque limit.
+# How often that happens, measured: first with SAPIEN's tendons, the way the kit found the cap
+# (`python benchmarks/hand_finger_force.py --out results/hand/finger-force.json`, 8 minutes: a 4 cm cube, a 5 cm
+# sphere, the cylinder and a 12 x 4 x 3 cm bar, 2 placements, two grasp families): lifts, and throws (the object
+# flung more than a metre), per drive torque limit; then the tilted pinch again with the damped tendons.
 
 # %%
 if __name__ == "__main__":
@@ -300,15 +303,26 @@ if __name__ == "__main__":
     force = json.loads((results / "finger-force.json").read_text())
     print("| grasp | torque limit (N m) | lifted | thrown |")
     print("|---|---:|---:|---:|")
-    families: dict[str, list] = {}
-    for row in force["rows"]:
-        print(f"| {row['family']} | {row['finger_force_limit_nm']:g} | {row['successes']}/{row['trials']} | {row['flung']} |")
-        families.setdefault(row["family"], []).append((row["finger_force_limit_nm"], 100 * row["successes"] / row["trials"]))
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.4))
+    families: dict[str, list] = {}
+    for row in force["rows"]:
+        print(f"| {row['family']}, SAPIEN's tendons | {row['finger_force_limit_nm']:g} | {row['successes']}/{row['trials']} | {row['flung']} |")
+        families.setdefault(row["family"], []).append((row["finger_force_limit_nm"], 100 * row["successes"] / row["trials"]))
     for family, points in families.items():
         points.sort()
-        ax.plot([p[0] for p in points], [p[1] for p in points], "o-", label=family)
+        ax.plot([p[0] for p in points], [p[1] for p in points], "o-", label=f"{family}, SAPIEN's tendons")
+    damped = {}
+    for limit in (20.0, 0.1):
+        file = results / f"tilted-pinch-damped-tendons-{limit:g}.json"
+        if file.exists():
+            row = json.loads(file.read_text())
+            damped[limit] = 100 * row["successes"] / row["trials"]
+            print(f"| tilted-pinch, damped tendons | {limit:g} | {row['successes']}/{row['trials']} | "
+                  f"{sum(o['flung'] for o in row['by_object'].values())} |")
+    if damped:
+        ax_points = sorted(damped.items())
+        ax.plot([p[0] for p in ax_points], [p[1] for p in ax_points], "s--", label="tilted-pinch, damped tendons")
     ax.axvline(20.0, color="tab:gray", ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_xlabel("drive torque limit (N m; ManiSkill's: 20)")
@@ -321,7 +335,8 @@ if __name__ == "__main__":
 # ## The demos: the pinch by toy complexity
 #
 # Chapter 2 reported the Panda's grasp success per attempt by the number of primitives; here is the hand's, on the
-# same 250 course toys (the course pipeline with `--embodiment inspire_left`; `results/hand/course-demos.json`).
+# same 250 course toys (the course pipeline with `--embodiment inspire_left`; `results/hand/course-demos.json`),
+# collected at 0.1 N m with SAPIEN's tendons, before the end of this chapter.
 
 # %%
 if __name__ == "__main__":
@@ -366,11 +381,47 @@ if __name__ == "__main__":
 # Far from the paper, and for reasons this chapter can name. The hand's demos lift a fifth of their attempts, so
 # the policy learns from grasps that are themselves marginal, on 149 toys; the validation toys are grasped about as
 # often as the demos' own attempts succeed (8 and 7 of 48), and DetPool and mean pooling cannot be told apart. On
-# ycb16 the hand grasps 2 of 64, and in a quarter of the trials the simulation itself diverged (a NaN state: the
-# trial ends there as a failure, `eval_info.json`'s `diverged`), a sign that the policy drives the hand into
-# contacts the small, light fingers do not survive in the solver. The paper's H1-2 policy learnt from 500
-# *teleoperated* demos, each a grasp a person chose and that worked; a scripted pinch is the part of this body
-# the kit has not yet made good.
+# ycb16 the hand grasps 2 of 64, and in a quarter of the trials the simulation itself broke: the state turned NaN
+# (the trial ends there as a failure, `eval_info.json`'s `diverged`), every time at step 48, the first replan after
+# the closing. The paper's H1-2 policy learnt from 500 *teleoperated* demos, each a grasp a person chose and that
+# worked; a scripted pinch is the part of this body the kit has not yet made good.
+#
+# ## Why the simulation broke: the tendons behind the mimic joints
+#
+# Each of the hand's drives moves two joints: the finger's base joint, driven, and its middle joint, coupled to it
+# in the URDF as a *mimic* joint. SAPIEN builds each mimic pair as a PhysX fixed tendon, a spring between the two
+# joints of stiffness $10^5$ and no damping. Followed step by step on a grasp pressed into the object, the coupled
+# joints of the 3-8 g fingers rattle at PhysX's joint speed limit (100 rad/s) already during the descent, and once
+# a finger is squeezed against the object the velocities grow to $10^9$ and then NaN within five steps.
+# `benchmarks/hand_divergence.py` places the scripted pinch where a cloned policy lands (2-4 cm too low, 2 cm along
+# the pinch line) on the 48 validation toys: with SAPIEN's tendons, and with tendons as stiff and as damped as the
+# finger drives themselves ($10^3$ and $10^2$, `Embodiment.coupling_tendon`, built by `lego_min.sim.tendons`).
+
+# %%
+if __name__ == "__main__":
+    runs = {"SAPIEN's tendons (1e5, undamped)": "divergence-sapien-tendons.json",
+            "the body's tendons (1e3, damped 1e2)": "divergence.json"}
+    loaded = {name: json.loads((results / file).read_text()) for name, file in runs.items() if (results / file).exists()}
+    if len(loaded) == 2:
+        shifts = list(next(iter(loaded.values()))["by_shift"])
+        print("| grasp placed | " + " | ".join(f"{name}: lifted, NaN" for name in loaded) + " |")
+        print("|---|" + "---:|" * len(loaded))
+        for shift in shifts:
+            cells = [f"{r['by_shift'][shift]['successes']}/{r['by_shift'][shift]['trials']}, {r['by_shift'][shift]['diverged']}"
+                     for r in loaded.values()]
+            print(f"| {shift} | " + " | ".join(cells) + " |")
+    else:
+        print(f"not measured yet: `python benchmarks/hand_divergence.py` writes {results / 'divergence.json'}")
+
+# %% [markdown]
+# With SAPIEN's tendons the scripted pinch never breaks where it was scripted to go, and breaks in up to a quarter of
+# the trials where a policy lands; with the damped tendons it never breaks, and lifts as often or more. The same
+# tendons were behind the throws of 8.5: with them damped, the tilted pinch lifts 108 of 108 primitives at
+# ManiSkill's 20 N m (4 of 108 before), 103 at the kit's 0.1 N m (79 before). Neither
+# more damping on the coupled joints, a cap on their speed, a slower depenetration, nor a weaker push of the base
+# helped (`results/hand/divergence-*.json`); the fingers' drive torque at ManiSkill's 20 N m made it twice as bad.
+# The hand's course demos and policies above were collected, trained and evaluated before this fix: with grasps that
+# now hold nearly every primitive, collecting them again is the next measurement.
 
 # %% [markdown]
 # ## What to take away
@@ -395,14 +446,16 @@ if __name__ == "__main__":
 # *Your answer:*
 #
 #
-# **Q2.** Capping the drive torque at 0.1 N m made the demos lift eight times more often. What does that choice
-# cost, and how would you check that it does not flatter the simulation?
+# **Q2.** With SAPIEN's tendons, capping the drive torque at 0.1 N m made the pinch lift 79 of 108 primitives
+# instead of 4; with damped tendons the cap costs 5 of 108. Why keep it, and how would you check that a simulator
+# setting chosen because it lifts the most does not flatter the simulation?
 #
 # *Your answer:*
 #
 #
-# **Q3.** In a quarter of the hand's ycb16 trials the simulated state became NaN; in the Panda's, never. What
-# would you measure first to find out why?
+# **Q3.** In a quarter of the hand's ycb16 trials the simulated state became NaN; in the Panda's, never. Why does a
+# policy's trial break where the demos' scripted grasps did not, and why was raising the coupled joints' damping not
+# the fix?
 #
 # *Your answer:*
 #

@@ -47,7 +47,8 @@ class Embodiment:
     binary_closing: bool = False
     # The largest torque (N m) the closing drives may push with; None keeps the agent's own. ManiSkill gives the
     # Inspire hand's drives 20 N m on finger links of a few grams: closed on an object, a finger then pushes with
-    # hundreds of newtons and the solver flings hand and object away (results/hand/finger-force.json).
+    # hundreds of newtons (with SAPIEN's undamped tendons the solver then flung hand and object away:
+    # results/hand/finger-force.json).
     drive_force_limit: float | None = None
     # (stiffness, damping) of the tendons that couple the mimic joints (lego_min.sim.tendons); None keeps SAPIEN's
     # (1e5, undamped), on which the Inspire hand's light fingers turn the simulation NaN when pressed into an object
@@ -104,7 +105,10 @@ INSPIRE_LEFT = Embodiment(
                     "left_hand_index_tip", "left_hand_middle_tip", "left_hand_ring_tip", "left_hand_pinky_tip",
                     "left_hand_index_proximal", "left_hand_middle_proximal")),
     held_joints={"left_hand_wrist_pitch_joint": 0.0, "left_hand_wrist_yaw_joint": 0.0},
-    drive_force_limit=0.1,  # chosen by results/hand/finger-force.json: 0.1 N m lifts the most, 20 N m flings
+    # 0.1 N m: a fingertip push of about 2.5 N, the real hand's order (6-13 N); chosen by results/hand/finger-force.json
+    # when SAPIEN's tendons threw the object at 20 N m; with the damped tendons 20 N m lifts 108 of 108 primitives and
+    # 0.1 N m 103 (results/hand/tilted-pinch-damped-tendons-*.json): the cap costs little and keeps forces real
+    drive_force_limit=0.1,
     coupling_tendon=(1000.0, 100.0),  # the finger drives' own gains: no NaN in results/hand/divergence.json
     # the wrist pitch joint's origin (xyz 0, 0, 0.0785; rpy pi/2, 0, pi/2), then the wrist yaw joint's (rpy 0, -pi/2, 0)
     root_to_hand=((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 0.0), (0.0, 1.0, 0.0, 0.0785), (0.0, 0.0, 0.0, 1.0)),
