@@ -30,9 +30,9 @@
 # is shared: the policy reads the layout from the checkpoint, never from a Panda constant.
 #
 # **Objectives.** By the end you can describe a body to the kit (its state and action layout), turn a hand pose
-# into a floating base's joints and back, choose a hand grasp from an object's footprint, say why a position
-# drive's torque cap decides whether a small hand can hold anything in simulation, and map the policy's drives
-# onto the real hand's commands.
+# into a floating base's joints and back, choose a hand grasp from an object's footprint, say what a position
+# drive's torque cap and the springs behind a hand's coupled joints do to a small hand in simulation, and map the
+# policy's drives onto the real hand's commands.
 #
 # **Prerequisites.** Chapter 2 (demos, grasps from geometry), chapter 4 (the policy's state and action), chapter
 # 7 (the deploy loop and its safety layer); rotation matrices.
@@ -45,9 +45,10 @@
 # 5. a position drive's torque and the push it gives a fingertip (8.5),
 # 6. the policy's drive angles as Unitree's hand commands (8.6).
 #
-# Then we run the scripted grasp with ManiSkill's drive torque and with the kit's, and read the measured tables:
-# grasp success by toy complexity, and the hand's course-scale policies on the validation toys and on ycb16.
-# The chapter trains nothing; with `LEGO_QUICK=1` it is the same (about a minute, most of it the two grasps).
+# Then we run the scripted grasp with ManiSkill's hand and with the kit's, and read the measured tables: grasp
+# success per torque limit, by toy complexity, the hand's course-scale policies on the validation toys and on
+# ycb16, and why a quarter of their trials broke the simulation. The chapter trains nothing; with `LEGO_QUICK=1`
+# it is the same (about 15 seconds, most of it the three grasps).
 # Outputs go to `data/ch08/`.
 
 # %%
@@ -425,8 +426,9 @@ if __name__ == "__main__":
 #
 # ## Why the simulation broke: the tendons behind the mimic joints
 #
-# Each of the hand's drives moves two joints: the finger's base joint, driven, and its middle joint, coupled to it
-# in the URDF as a *mimic* joint. SAPIEN builds each mimic pair as a PhysX fixed tendon, a spring between the two
+# Five of the hand's drives move more than one joint: each finger's base joint is driven and its middle joint
+# follows it, and the thumb's bend moves two more joints of the thumb; the URDF writes each follower as a *mimic*
+# joint (six in all). SAPIEN builds each mimic pair as a PhysX fixed tendon, a spring between the two
 # joints of stiffness $10^5$ and no damping. Followed step by step on a grasp pressed into the object, the coupled
 # joints of the 3-8 g fingers rattle at PhysX's joint speed limit (100 rad/s) already during the descent, and once
 # a finger is squeezed against the object the velocities grow to $10^9$ and then NaN within five steps.
@@ -466,8 +468,9 @@ if __name__ == "__main__":
 # - A body is a layout: which joints make the state and the action, which are held, which close the hand, which
 #   links must touch the object. Written down once (`Embodiment`), it is read everywhere, and a second body costs
 #   an entry, not a fork.
-# - Physics settings that suit a 1 kg gripper can be absurd for a 5 g finger: check forces, not just poses, when
-#   a simulated grasp behaves strangely.
+# - Physics settings that suit a 1 kg gripper can be absurd for a 5 g finger: check forces and joint speeds, not
+#   just poses, when a simulated grasp behaves strangely; an undamped spring in a coupling can look like a weak
+#   grip, a thrown object or a NaN, and a cap that hides it is not a fix.
 # - The robot side of a new body is a mapping (order, units, range) that fails silently when wrong: test it
 #   against the robot's own message layout.
 
