@@ -15,7 +15,9 @@ How it was chosen (issue 23 §2, `results/hand/README.md`): a palm-down pinch li
 (`benchmarks/hand_grasp_search.py`), the hand on its side with the thumb as a peg 11 of 128, a power grasp
 against the palm none, all with ManiSkill's drives pushing up to 20 N m. Most of those trials ended with the
 object (and often the hand) thrown away by the solver. With the drives capped (`INSPIRE_LEFT.drive_force_limit`)
-the same grasps hold, and the tilted pinch lifts the most: `results/hand/finger-force.json`.
+the same grasps hold, and the tilted pinch lifts the most: `results/hand/finger-force.json`. Most of the throws
+were in fact the undamped tendons behind the fingers' mimic joints; built damped (`INSPIRE_LEFT.coupling_tendon`)
+the tilted pinch lifts 103 of 108 primitive trials at the cap: `results/hand/tilted-pinch-damped-tendons-*.json`.
 """
 
 from __future__ import annotations
