@@ -103,13 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     for toy, placement in zip(toys, placements):
         for name, down, along in shifts:
             env.reset(seed=0, options={"object": ObjectSpec.toy(toy), "placement": placement})
-            if args.root_force_limit is not None:  # reset rebuilds the hand on a new object: cap it every time
-                for joint in env.unwrapped.agent.robot.active_joints:
-                    if joint.name.startswith("root"):
+            for joint in env.unwrapped.agent.robot.active_joints:  # reset rebuilds the hand on a new object: every time
+                if joint.name.startswith("root"):
+                    if args.root_force_limit is not None:
                         joint.set_drive_properties(float(joint.stiffness[0]), float(joint.damping[0]),
                                                    force_limit=args.root_force_limit)
-            for joint in env.unwrapped.agent.robot.active_joints:
-                if joint.name.startswith("root"):
                     continue
                 if args.max_joint_velocity is not None:
                     joint._objs[0].set_max_velocity(args.max_joint_velocity)
@@ -122,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             pose = grasp_pose(mesh.vertices, com, config)
             yaw = grasp_yaw(mesh.vertices)
             pose[:3, 3] += along * np.array([math.cos(yaw), math.sin(yaw), 0.0]) - down * np.array([0.0, 0.0, 1.0])
-            first_nan, success, step = None, False, 0
+            first_nan, success = None, False
             for step, action in enumerate(scripted_hand_actions(env, pose, config), start=1):
                 _, _, _, _, info = env.step(action)
                 if not finite_state(env):

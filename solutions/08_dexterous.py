@@ -60,6 +60,7 @@ import math
 import numpy as np
 
 from lego_min.sim.embodiment import INSPIRE_LEFT, PANDA, Embodiment, floating_hand_pose
+from lego_min.sim.embodiment import _pose_matrix  # x, y, z, qw, qx, qy, qz -> 4x4 (given)
 from lego_min.sim.h12 import SIM_DRIVE_CLOSED, SIM_DRIVES, UNITREE_DRIVES
 
 # %% [markdown]
@@ -157,17 +158,6 @@ def floating_base_joints(body: Embodiment, hand_pose: np.ndarray) -> np.ndarray:
     c = np.arctan2(-r[0, 1], r[0, 0])
     return np.array([*relative[:3, 3], a, b, c])
     ### END SOLUTION
-
-
-def _pose_matrix(pose) -> np.ndarray:
-    """x, y, z, qw, qx, qy, qz -> 4x4 (given)."""
-    x, y, z, w, i, j, k = pose
-    out = np.eye(4)
-    out[:3, :3] = [[1 - 2 * (j * j + k * k), 2 * (i * j - k * w), 2 * (i * k + j * w)],
-                   [2 * (i * j + k * w), 1 - 2 * (i * i + k * k), 2 * (j * k - i * w)],
-                   [2 * (i * k - j * w), 2 * (j * k + i * w), 1 - 2 * (i * i + j * j)]]
-    out[:3, 3] = x, y, z
-    return out
 
 
 # %% [markdown]
