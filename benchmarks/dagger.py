@@ -108,9 +108,15 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"{args.encoder} encodes to {built.path.name}, the demos' cache is {cache.name}: "
                                  "pass the encoder the demos' features were made with")
         stats = json.loads((data / "stats.json").read_text())
-        stats.update(round=r, policy=str(checkpoint), collect_seconds=round(time.perf_counter() - t0, 1),
-                     command="python benchmarks/dagger.py " + " ".join(shlex.quote(a) for a in argv))
+        command = "python benchmarks/dagger.py " + " ".join(shlex.quote(a) for a in argv)
         out = REPO / "results" / "ladder" / f"{args.name}-r{r}.dagger.json"
+        seconds, rollout_seconds = time.perf_counter() - t0, stats.pop("seconds_this_run")
+        recorded = json.loads(out.read_text()) if out.exists() else {}
+        if recorded.get("command") == command and recorded.get("round") == r:  # a resumed round: its earlier runs' time counts
+            seconds += recorded.get("collect_seconds", 0.0)
+            rollout_seconds += recorded.get("rollout_seconds", recorded.get("seconds_this_run", 0.0))
+        stats.update(round=r, policy=str(checkpoint), rollout_seconds=round(rollout_seconds, 1),
+                     collect_seconds=round(seconds, 1), command=command)
         out.write_text(json.dumps(stats, indent=1))
         print(json.dumps(stats))
         rung = f"{args.name}-r{r}"
