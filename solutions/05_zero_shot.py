@@ -477,8 +477,10 @@ if __name__ == "__main__":
 # the step before the policy closed is "not yet", since the expert itself closes later. Labelling that step
 # "close here" wherever closing there lifts (`--close-here`) removes the hesitation and brings back the early
 # close 2.5 cm off (11/48, 13/24), as dropping that takeover does: DAgger moves *when* the policy closes, not
-# how precisely it places the hand. Nor do demos with more forgiving grasps close the gap (`--grasp-choice
-# tolerant`: the oracle 13/48 and 15/24, DetPool 9/48 and 4/24, below its 14/48 and 6/24): the toys' parts are
+# how precisely it places the hand. DetPool's own round with the near expert (250 rollouts) repeats the pattern
+# with the camera policy: 9/48 toys and 11/24 objects against 14/48 and 6/24, the hand 2.4 cm beside the centre
+# of mass instead of 3.2, and 8 toy trials that never close. Nor do demos with more forgiving grasps close the
+# gap (`--grasp-choice tolerant`: the oracle 13/48 and 15/24, DetPool 9/48 and 4/24, below its 14/48 and 6/24): the toys' parts are
 # 4-7 cm wide in an 8 cm jaw, so most grasps forgive a centimetre at most (`benchmarks/grasp_clearance.py`), and
 # the closed loop lands 2-3 cm off. And training ten times longer (100 epochs) grasped less on both sets (8/48,
 # 8/24), yet reproduced more of its own training demos from their starts (18/24 against 15/24, closing 0.7 cm
