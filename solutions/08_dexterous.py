@@ -363,19 +363,25 @@ if __name__ == "__main__":
 # ## The demos: the pinch by toy complexity
 #
 # Chapter 2 reported the Panda's grasp success per attempt by the number of primitives; here is the hand's, on the
-# same 250 course toys (the course pipeline with `--embodiment inspire_left`; `results/hand/course-demos.json`),
-# collected at 0.1 N m with SAPIEN's tendons, before the end of this chapter.
+# same 250 course toys (the course pipeline with `--embodiment inspire_left`), collected at 0.1 N m with SAPIEN's
+# tendons, as the kit first did it (`results/hand/course-demos-sapien-tendons.json`); the end of this chapter
+# collects them again.
 
 # %%
 if __name__ == "__main__":
-    demos = json.loads((results / "course-demos.json").read_text())
-    totals = demos["totals_main_pass"]
-    print(f"{totals['successes']} of {totals['attempts']} attempts lifted ({100 * totals['successes'] / totals['attempts']:.0f} %); "
-          f"{demos['toys_without_a_demo']} of 250 toys gave no demo; {demos['episodes']} demos in {demos['seconds'] / 60:.0f} min")
-    print("| primitives | toys | attempts | lifted per attempt |")
-    print("|---:|---:|---:|---:|")
-    for n, row in demos["success_per_attempt_by_n_primitives"].items():
-        print(f"| {n} | {row['toys']} | {row['attempts']} | {100 * row['success_rate']:.0f} % |")
+    def print_hand_demos(runs: dict[str, str]) -> None:
+        """One row per collection of the hand's course demos (a results/hand/course-demos*.json file each)."""
+        print("| tendons | attempts lifted | toys with no demo | demos (extra) | minutes | lifted per attempt, 1-5 primitives |")
+        print("|---|---:|---:|---:|---:|---|")
+        for name, file in runs.items():
+            demos = json.loads((results / file).read_text())
+            totals = demos["totals_main_pass"]
+            rates = " / ".join(f"{100 * row['success_rate']:.0f}" for row in demos["success_per_attempt_by_n_primitives"].values())
+            print(f"| {name} | {totals['successes']}/{totals['attempts']} ({100 * totals['successes'] / totals['attempts']:.0f} %) | "
+                  f"{demos['toys_without_a_demo']} of 250 | {demos['episodes']} ({demos['extra_episodes']}) | "
+                  f"{demos['seconds'] / 60:.0f} | {rates} % |")
+
+    print_hand_demos({"SAPIEN's": "course-demos-sapien-tendons.json"})
 
 # %% [markdown]
 # A fifth of the attempts lift, and the toys of four and five primitives half as often as single primitives:
@@ -388,21 +394,27 @@ if __name__ == "__main__":
 #
 # `lego-min pipeline --profile course --embodiment inspire_left --poolings detpool mean --episodes-per-object 4`:
 # the Panda's course recipe unchanged (MAE 1,000 steps, the mini policy, 10 epochs) on the hand's 500 demos; the 48
-# validation toys, and a ycb16 transversal of 4 placements per object (64 trials). `results/hand/course/`.
+# validation toys, and a ycb16 transversal of 4 placements per object (64 trials).
+# `results/hand/course-sapien-tendons/`.
 
 # %%
 if __name__ == "__main__":
     from lego_min.policy.stats import wilson_interval
 
-    print("| pooling | validation toys | ycb16 (64 trials) | 95 % CI | trials whose state became NaN |")
-    print("|---|---:|---:|---:|---:|")
-    for pooling in ("detpool", "mean"):
-        val = json.loads((results / "course" / "eval-val" / pooling / "eval_info.json").read_text())["per_episode"]
-        test = json.loads((results / "course" / "eval" / pooling / "eval_info.json").read_text())["per_episode"]
-        wins = sum(e["success"] for e in test)
-        lo, hi = wilson_interval(wins, len(test))
-        print(f"| {pooling} | {sum(e['success'] for e in val)}/{len(val)} | {wins}/{len(test)} ({100 * wins / len(test):.1f} %) | "
-              f"{100 * lo:.0f}-{100 * hi:.0f} | {sum(bool(e.get('diverged')) for e in test)} |")
+    def print_hand_policies(runs: dict[str, str]) -> None:
+        """One row per course run (a folder under results/hand/) and pooling: both test sets and the NaN trials."""
+        print("| tendons | pooling | validation toys | ycb16 (64 trials) | 95 % CI | trials whose state became NaN |")
+        print("|---|---|---:|---:|---:|---:|")
+        for name, folder in runs.items():
+            for pooling in ("detpool", "mean"):
+                val = json.loads((results / folder / "eval-val" / pooling / "eval_info.json").read_text())["per_episode"]
+                test = json.loads((results / folder / "eval" / pooling / "eval_info.json").read_text())["per_episode"]
+                wins = sum(e["success"] for e in test)
+                lo, hi = wilson_interval(wins, len(test))
+                print(f"| {name} | {pooling} | {sum(e['success'] for e in val)}/{len(val)} | {wins}/{len(test)} "
+                      f"({100 * wins / len(test):.1f} %) | {100 * lo:.0f}-{100 * hi:.0f} | {sum(bool(e.get('diverged')) for e in test)} |")
+
+    print_hand_policies({"SAPIEN's": "course-sapien-tendons"})
     print("the paper's real H1-2 (13 objects x 5 trials): 50.77 %; pi0-FAST 26.15 %, OpenVLA-OFT 18.46 %")
 
 # %% [markdown]
@@ -451,6 +463,29 @@ if __name__ == "__main__":
 # helped (`results/hand/divergence-*.json`); the fingers' drive torque at ManiSkill's 20 N m made it twice as bad.
 # The hand's course demos and policies above were collected, trained and evaluated before this fix: with grasps that
 # now hold nearly every primitive, collecting them again is the next measurement.
+#
+# ## The course demos again, with damped tendons
+#
+# The same command, the same 250 toys and seeds, the body's tendons (`results/hand/course-demos.json`):
+
+# %%
+if __name__ == "__main__":
+    print_hand_demos({"SAPIEN's": "course-demos-sapien-tendons.json", "damped": "course-demos.json"})
+    pinch = {cap: json.loads((results / f"tilted-pinch-toys-{cap}.json").read_text()) for cap in ("0.1", "0.25", "0.5", "20")}
+    print("the collection's pinch on 40 course toys x 2 placements, by torque cap (N m): "
+          + ", ".join(f"{cap}: {r['successes']}/{r['trials']}" for cap, r in pinch.items()))
+
+# %% [markdown]
+# The fix that made the primitives lift barely moves the toys: 155 toys give a demo instead of 149, and fewer
+# attempts lift than before (18 % against 20 %). Per attempt is the wrong unit to read it in, though: the 155 toys
+# that lift at all lift at 57 % of their attempts, and the 95 that never lift spend 12 attempts each, two thirds of
+# all attempts. What decides is the toy, not the attempt, and not the force either: on 40 of these toys the
+# collection's pinch lifts the same 39 of 80 at every torque cap from 0.1 N m to ManiSkill's 20
+# (`benchmarks/hand_grasp_families.py --family tilted-pinch --toys ...`), the object held when the hand has closed
+# in nine trials of ten and slipping out as it rises; a deeper squeeze lifts 43. One-primitive toys lift 26 of 34,
+# toys of two to five primitives 13 of 46: a pinch placed at the centre of mass of a branched toy holds the edge of
+# one part, and the toy turns out of it as it is lifted. The hand's demos now wait on a grasp that chooses *where*
+# to pinch a toy (a part it can close around, as the Panda's antipodal sampler does), not on the physics.
 
 # %% [markdown]
 # ## What to take away

@@ -21,6 +21,8 @@ def test_chapter08_throws_with_sapiens_tendons_lifts_with_the_kits_and_reads_the
     assert "| tilted-pinch, SAPIEN's tendons | 0.1 | 79/108 | 11 |" in out  # results/hand/finger-force.json
     assert "| tilted-pinch, damped tendons | 20 | 108/108 | 0 |" in out  # results/hand/tilted-pinch-damped-tendons-20.json
     assert "| 4 cm down | 6/48, 12 | 15/48, 0 |" in out  # results/hand/divergence*.json
-    assert "324 of 1592 attempts lifted (20 %)" in out  # results/hand/course-demos.json
-    assert "| detpool | 8/48 | 2/64 (3.1 %) | 1-11 | 17 |" in out  # results/hand/course/
+    assert "| SAPIEN's | 324/1592 (20 %) | 101 of 250 |" in out  # results/hand/course-demos-sapien-tendons.json
+    assert "| damped | 299/1662 (18 %) | 95 of 250 |" in out  # results/hand/course-demos.json
+    assert "0.1: 39/80, 0.25: 39/80, 0.5: 39/80, 20: 39/80" in out  # results/hand/tilted-pinch-toys-*.json
+    assert "| SAPIEN's | detpool | 8/48 | 2/64 (3.1 %) | 1-11 | 17 |" in out  # results/hand/course-sapien-tendons/
     assert (Path(tmp_path) / "ch08" / "finger_force.png").stat().st_size > 10_000
