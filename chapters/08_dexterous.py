@@ -449,6 +449,20 @@ if __name__ == "__main__":
 # toys of two to five primitives 13 of 46: a pinch placed at the centre of mass of a branched toy holds the edge of
 # one part, and the toy turns out of it as it is lifted. The hand's demos now wait on a grasp that chooses *where*
 # to pinch a toy (a part it can close around, as the Panda's antipodal sampler does), not on the physics.
+#
+# And the policies trained on these demos, the same recipe and evaluation as before:
+
+# %%
+if __name__ == "__main__":
+    print_hand_policies({"SAPIEN's": "course-sapien-tendons", "damped": "course"})
+
+# %% [markdown]
+# With the same kind of demos, the closed loop changed: no trial breaks the simulation any more, DetPool grasps 14
+# of 48 validation toys (8 before) and 13 of 64 ycb16 trials (2 before), and on the validation toys it is well above
+# mean pooling (2 of 48), though on ycb16 the two are close (11 of 64; 5 trials grasped by DetPool alone, 3 by
+# mean pooling alone). The NaN states had cost
+# the old policies most of their grasps. The paper's real H1-2 reaches 51 %, and the kit's target is 40 %: where the
+# rest is lost, the demos say first (a pinch that holds branched toys 13 times in 46).
 
 # %% [markdown]
 # ## What to take away

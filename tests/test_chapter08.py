@@ -25,4 +25,5 @@ def test_chapter08_throws_with_sapiens_tendons_lifts_with_the_kits_and_reads_the
     assert "| damped | 299/1662 (18 %) | 95 of 250 |" in out  # results/hand/course-demos.json
     assert "0.1: 39/80, 0.25: 39/80, 0.5: 39/80, 20: 39/80" in out  # results/hand/tilted-pinch-toys-*.json
     assert "| SAPIEN's | detpool | 8/48 | 2/64 (3.1 %) | 1-11 | 17 |" in out  # results/hand/course-sapien-tendons/
+    assert "| damped | detpool | 14/48 | 13/64 (20.3 %) | 12-32 | 0 |" in out  # results/hand/course/
     assert (Path(tmp_path) / "ch08" / "finger_force.png").stat().st_size > 10_000
