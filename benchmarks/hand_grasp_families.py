@@ -170,8 +170,6 @@ TILTED_PINCH_GRID = {
     "tilt": (-0.15, 0.0, 0.15),  # rad about the hand's x axis from the pinch line lying level (+: fingertips lower)
     "squeeze": ((-0.35, -0.7), (-0.45, -0.9)),  # thumb pitch and finger curl at the end of the closing
 }
-# the collection's own setting (HandGraspConfig's defaults): what the demos of a toy execute
-TILTED_PINCH_DEMO_SETTING = {"shift": 0.01, "tilt": 0.0, "squeeze": (-0.35, -0.7)}
 
 
 def tilted_pinch_trial(trials: HandTrials, setting: dict) -> dict:
@@ -387,7 +385,7 @@ def main(argv: list[str] | None = None) -> None:
                         "(side-cage: at a setting that lifted the cube; tilted-pinch: at the collection's own setting)")
     parser.add_argument("--squeeze", type=float, nargs=2, metavar=("THUMB_PITCH", "FINGER_CURL"), default=None,
                         help="tilted-pinch on --toys: the drives' targets at the end of the closing (default: the "
-                             "collection's, -0.35 and -0.7 rad)")
+                             "collection's, HandGraspConfig.closed)")
     parser.add_argument("--n-toys", type=int, default=40, help="toys taken evenly spaced through the file (it is "
                         "ordered by the number of primitives)")
     parser.add_argument("--sim-freq", type=int, default=None, help="physics steps a second (default: ManiSkill's 100); "
@@ -422,7 +420,11 @@ def main(argv: list[str] | None = None) -> None:
     elif args.family == "tilted-pinch":
         grid = [dict(zip(TILTED_PINCH_GRID, values)) for values in itertools.product(*TILTED_PINCH_GRID.values())]
         if args.toys is not None:
-            grid = [{**TILTED_PINCH_DEMO_SETTING, **({"squeeze": tuple(args.squeeze)} if args.squeeze else {})}]
+            from lego_min.sim.hand_demos import HandGraspConfig
+
+            demo = HandGraspConfig()  # the collection's own setting: what the demos of a toy execute
+            grid = [{"shift": demo.shift, "tilt": demo.tilt,
+                     "squeeze": tuple(args.squeeze) if args.squeeze else (demo.closed[1], demo.closed[2])}]
         run_trial = tilted_pinch_trial
     elif args.family == "palm-wrap":
         grid = [dict(zip(PALM_WRAP_GRID, values)) for values in itertools.product(*PALM_WRAP_GRID.values())]
