@@ -62,3 +62,115 @@ def test_committed_robustness_cells_count_as_done_for_the_shipped_policy_on_any_
     config = StudyConfig(name="robustness", scale="cpu")
     assert all(_finished(c, config) for c in cells)
     assert not _finished(cells[0], StudyConfig(name="robustness", scale="cpu", checkpoint=RESULTS))  # another policy
+
+
+def _collection_records(n_toys: int, demos_per_toy: int, kinds=("cuboid", "sphere", "ring", "cylinder")):
+    """Demo records and toys like a collection's index.json and toys.json: toy i has i % 5 + 1 primitives."""
+    toys, records = {}, []
+    for i in range(n_toys):
+        toy_id = f"toy_{i:03d}"
+        toys[toy_id] = {"toy_id": toy_id, "primitives": [{"kind": kinds[(i + j) % len(kinds)]} for j in range(i % 5 + 1)]}
+        records += [{"episode_id": i * demos_per_toy + d, "toy_id": toy_id, "n_primitives": i % 5 + 1, "demo_index": d,
+                     "length": 80} for d in range(demos_per_toy)]
+    return records, toys
+
+
+def test_training_cells_pick_nested_subsets_of_one_collection():
+    from lego_min.studies.training import Cell, select_episodes
+
+    records, toys = _collection_records(250, 2)
+    full = select_episodes(records, toys, Cell("all"))
+    assert len(full) == 500
+    half = select_episodes(records, toys, Cell("d250", n_demos=250))  # every toy's first demo before any second one
+    assert len(half) == 250 and {records[e]["demo_index"] for e in half} == {0}
+    quarter = select_episodes(records, toys, Cell("d125", n_demos=125))
+    assert set(quarter) < set(half)  # nested in the number of demos
+    few = select_episodes(records, toys, Cell("t63-d125", n_toys=63, n_demos=125))
+    more = select_episodes(records, toys, Cell("t125-d125", n_toys=125, n_demos=125))
+    toys_of = lambda ids: {records[e]["toy_id"] for e in ids}  # noqa: E731
+    assert len(toys_of(few)) == 63 and len(few) == 125 and toys_of(few) < toys_of(more)  # nested in the toys
+    assert len(toys_of(more)) == 125 and {records[e]["demo_index"] for e in more} == {0}
+    no_sphere = select_episodes(records, toys, Cell("no-sphere", n_demos=40, without="sphere"))
+    assert len(no_sphere) == 40
+    assert all(p["kind"] != "sphere" for e in no_sphere for p in toys[records[e]["toy_id"]]["primitives"])
+    two = select_episodes(records, toys, Cell("only2", n_demos=50, n_primitives=2))
+    assert {records[e]["n_primitives"] for e in two} == {2}
+
+
+def test_a_training_cell_that_the_collection_cannot_fill_says_how_to_fix_it():
+    from lego_min.errors import UserError
+    from lego_min.studies.training import Cell, select_episodes
+
+    records, toys = _collection_records(10, 2)
+    with pytest.raises(UserError, match="--demos-per-toy"):
+        select_episodes(records, toys, Cell("d100", n_toys=5, n_demos=100))
+    with pytest.raises(UserError, match="--n-toys"):
+        select_episodes(records, toys, Cell("t50", n_toys=50))
+    with pytest.raises(UserError, match="not a primitive kind"):
+        select_episodes(records, toys, Cell("bad", without="pyramid"))
+
+
+@pytest.mark.parametrize("scale", ["cpu", "paper"])
+def test_every_training_study_fits_the_collection_its_scale_names(scale):
+    """cpu: the course collection (250 toys x 2 demos, topped up to 500); paper: 250 toys x 10 demos. Every cell
+    of every study can be filled, and the reference (first) cell of a study is its paper-recipe setting."""
+    from lego_min.studies.training import TRAINING_STUDIES, select_episodes, study_cells
+    import lego_min.toys as toys_module
+
+    per_toy = {"cpu": 2, "paper": 10}[scale]
+    records, _ = _collection_records(250, per_toy)
+    toys = {t.toy_id: {"toy_id": t.toy_id, "primitives": [{"kind": p.kind} for p in t.primitives]}
+            for t in toys_module.toy_set(n=250)}
+    ids = sorted(toys)
+    records = [{**r, "toy_id": ids[int(r["toy_id"][4:])]} for r in records]  # the course's real toy mix
+    for study in TRAINING_STUDIES:
+        cells = study_cells(study, scale)
+        assert len({c.name for c in cells}) == len(cells) >= 2
+        for cell in cells:
+            assert len(select_episodes(records, toys, cell)) == (cell.n_demos or len(records))
+        assert (cells[0].history, cells[0].chunk, cells[0].action_mode) == (16, 16, "absolute")
+
+
+def test_train_reads_a_list_of_episodes_and_rejects_a_bad_one(tmp_path):
+    from lego_min.errors import UserError
+    from lego_min.policy.train import listed_episodes
+
+    (tmp_path / "ok.json").write_text("[3, 1]")
+    assert listed_episodes([0, 1, 2, 3], tmp_path / "ok.json") == [1, 3]
+    for text, match in (("[9]", "not training episodes"), ("{}", "non-empty JSON list"), ("[1,", "not JSON")):
+        (tmp_path / "bad.json").write_text(text)
+        with pytest.raises(UserError, match=match):
+            listed_episodes([0, 1, 2, 3], tmp_path / "bad.json")
+    with pytest.raises(UserError, match="no such file"):
+        listed_episodes([0], tmp_path / "missing.json")
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_a_training_study_at_smoke_scale_trains_evaluates_skips_and_summarises(tmp_path_factory, tmp_path):
+    """The smoke run's collection (2 toys x 1 demo): each cell trains on its subset, is evaluated, and is skipped
+    when run again; a cell the collection cannot fill is refused before anything trains."""
+    import subprocess
+    import sys
+
+    from _smoke_run import run_smoke_pipeline, smoke_env
+    from lego_min.paths import REPO_ROOT
+
+    env = smoke_env(tmp_path_factory)
+    assert run_smoke_pipeline(env).returncode == 0
+    argv = [sys.executable, "-m", "lego_min.cli", "study", "toys-demos", "--scale", "smoke", "--out", str(tmp_path / "results"),
+            "--work", str(tmp_path / "work")]
+    done = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    cells = tmp_path / "results" / "toys-demos" / "smoke" / "cells"
+    big, small = (json.loads((cells / f"{name}.json").read_text()) for name in ("t2-d2", "t1-d1"))
+    assert (big["n_demos"], big["n_toys"], small["n_demos"], small["n_toys"]) == (2, 2, 1, 1)
+    assert big["collection"] == "runs/smoke" and big["steps"] == 20 and big["ycb16"]["n_trials"] == 1
+    assert json.loads((tmp_path / "work" / "toys-demos" / "smoke" / "t1-d1" / "episodes.json").read_text()) in ([0], [1])
+    table = (cells.parent / "toys-demos.md").read_text()
+    assert "| t1-d1 | 1 | 1 | 20 |" in table and (cells.parent / "toys-demos.png").exists()
+    again = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and again.stdout.count("done already") == 2
+    bad = subprocess.run([*argv[:4], "primitives", *argv[5:], "--cells", "nope"], cwd=REPO_ROOT, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "unknown cell" in bad.stderr

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import os
 import shutil
@@ -89,6 +90,9 @@ class TrainConfig:
     # Train on every n-th episode of the cache (by episode id): 2 keeps one demo per toy of a collection with two
     # per toy (toy i's demos are episodes 2i and 2i + 1), for a data-scaling study. 1 = every episode.
     episodes_every: int = 1
+    # Train only on these episodes: a JSON file holding a list of the cache's episode ids (a study cell's subset of
+    # one collection, lego_min.studies.training). None = every episode (after --episodes-every).
+    episodes: Path | None = None
     # Build every training window once and keep the lot on the device. A GPU then never waits for numpy to gather a
     # batch (the course cache: 1.7 GB as float32); the batches and their order are the same as without it.
     windows_on_device: bool = False
@@ -352,6 +356,25 @@ def every_nth_episode(ids: list, n: int) -> list:
         return list(ids)[::n]
 
 
+def listed_episodes(ids: list, path: Path) -> list:
+    """The episodes of `ids` that the JSON list in `path` names, in the cache's order; a clear error for a bad list."""
+    try:
+        wanted = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"--episodes {path}: no such file (it should hold a JSON list of episode ids)") from None
+    except ValueError as error:
+        raise UserError(f"--episodes {path}: not JSON ({error}); it should hold a list of episode ids like [0, 1, 5]") from None
+    if not isinstance(wanted, list) or not wanted:
+        raise UserError(f"--episodes {path}: expected a non-empty JSON list of episode ids, got {str(wanted)[:60]}")
+    by_name = {str(e): e for e in ids}
+    unknown = [w for w in wanted if str(w) not in by_name]
+    if unknown:
+        raise UserError(f"--episodes {path}: {len(unknown)} id(s) are not training episodes of the cache (e.g. {unknown[:3]}; "
+                        f"it has {len(ids)}, e.g. {list(ids)[:3]})")
+    keep = {str(w) for w in wanted}
+    return [e for e in ids if str(e) in keep]
+
+
 def _check_numbers(config: TrainConfig) -> None:
     """Every numeric option in range, before anything is read or written."""
     checks = [
@@ -396,6 +419,8 @@ def _episodes(config: TrainConfig, source: FeatureSource) -> tuple[list, Feature
     train_ids, val_ids = split_episodes(list(source.episode_ids), config.val_episodes)
     if config.episodes_every > 1:
         train_ids = every_nth_episode(train_ids, config.episodes_every)
+    if config.episodes is not None:
+        train_ids = listed_episodes(train_ids, Path(config.episodes))
     if config.val_features is None:
         return train_ids, (source if val_ids else None), val_ids
     if val_ids:

@@ -16,10 +16,12 @@ Cells are independent: `--workers N` runs N at once, and on a cluster one job pe
 (a Slurm array, say: `lego-min study robustness --cells $(sed -n ${SLURM_ARRAY_TASK_ID}p cells.txt)`), since a
 cell reads only its settings and writes only its own files.
 
-The training studies of the paper (toys x demos, poolings x demos, primitives, complexity, colour, policy size,
-C and K, absolute against delta) train a policy per cell; they are built on the recipe of chapter 5 once it
-grasps (issue "The policy loses its demos in closed loop"), since a study over a policy that barely grasps
-measures noise.
+The training studies of the paper (toys x demos, poolings x demos, primitives, complexity, policy size, C and K,
+absolute against delta) train a policy per cell on nested subsets of one collection, with chapter 5's recipe
+(`lego_min.studies.training`):
+
+    lego-min study toys-demos --scale cpu            # cells of the course collection (runs/course, past features)
+    lego-min study c-k --cells c16-k16-d500 c4-k16-d500
 """
 
 from __future__ import annotations
@@ -58,13 +60,20 @@ SCALES = {  # ycb16 objects, episodes per object, validation toys evaluated, tim
 class StudyConfig:
     """`lego-min study NAME`."""
 
-    name: tyro.conf.Positional[Literal["robustness", "similarity"]]
-    """the study: robustness (lighting, distractors, mask noise; evaluation only) or similarity (Chamfer distance)"""
+    name: tyro.conf.Positional[Literal["robustness", "similarity", "toys-demos", "pooling-demos", "primitives",
+                                       "complexity", "policy-size", "c-k", "control"]]
+    """the study: robustness (lighting, distractors, mask noise; evaluation only), similarity (Chamfer distance), or a
+    training study (a policy per cell: toys-demos, pooling-demos, primitives, complexity, policy-size, c-k, control)"""
     cells: tuple[str, ...] = ()
     """run only these cells (default: all)"""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"
     checkpoint: Path = SHIPPED_POLICY
     """the policy the evaluation-only studies test (default: the shipped course policy)"""
+    run: Path | None = None
+    """training studies: the collection, a pipeline run past its features step (default: runs/course at the cpu
+    scale, runs/smoke at smoke, runs/paper at paper)"""
+    device: str = "cpu"
+    """training studies: torch device for training (cuda on a GPU machine)"""
     eval_info: Path | None = None
     """similarity: the ycb16 evaluation whose per-object success is compared (default: the shipped policy's)"""
     workers: int = 1
@@ -75,30 +84,37 @@ class StudyConfig:
     """folder for the evaluations' episodes and videos; default <LEGO_DATA>/studies"""
 
 
-def robustness_cell(config: StudyConfig, cell: str) -> dict:
-    """Evaluate one robustness cell (resuming its evaluation); returns and writes its JSON."""
+def evaluate_sets(checkpoint: Path, scale: str, work: Path, workers: int = 1, **settings) -> dict:
+    """A policy on the scale's ycb16 trials and (cpu, paper) the 48 validation toys, resuming each evaluation in
+    `work`: {"ycb16": ..., "val_toys": ...}, each with its successes, Wilson interval and every trial's outcome."""
     from lego_min.policy.evaluation import VALIDATION_OBJECTS, EvalConfig, evaluate
     from lego_min.policy.stats import wilson_interval
 
-    settings, paper = ROBUSTNESS_CELLS[cell]
-    scale = SCALES[config.scale]
-    work = (config.work or data_dir() / "studies") / "robustness" / config.scale / cell
-    workers = 2 if config.workers == 1 else 1
-    t0 = time.perf_counter()
-    result = {"study": "robustness", "cell": cell, "scale": config.scale, "settings": settings,
-              "checkpoint": checkpoint_label(config.checkpoint), "paper_pc_success_250_demos": paper}
-    sets = [("ycb16", scale["objects"], scale["episodes_per_object"])]
-    if scale["val_toys"]:
+    sizes = SCALES[scale]
+    sets = [("ycb16", sizes["objects"], sizes["episodes_per_object"])]
+    if sizes["val_toys"]:
         sets.append(("val_toys", (VALIDATION_OBJECTS,), 1))
+    result = {}
     for key, objects, episodes in sets:
-        info = evaluate(EvalConfig(checkpoint=Path(config.checkpoint), objects=objects, episodes_per_object=episodes,
-                                   max_steps=scale["max_steps"], workers=workers, record_per_object=0,
+        info = evaluate(EvalConfig(checkpoint=Path(checkpoint), objects=objects, episodes_per_object=episodes,
+                                   max_steps=sizes["max_steps"], workers=workers, record_per_object=0,
                                    out=work / key, **settings))
         wins, n = sum(bool(e["success"]) for e in info["per_episode"]), len(info["per_episode"])
         low, high = wilson_interval(wins, n)
         result[key] = {"n_success": wins, "n_trials": n, "pc_success": 100.0 * wins / n, "ci_low": 100 * low,
                        "ci_high": 100 * high,
                        "per_trial": {f"{e['object_id']}#{e['episode_ix']}": bool(e["success"]) for e in info["per_episode"]}}
+    return result
+
+
+def robustness_cell(config: StudyConfig, cell: str) -> dict:
+    """Evaluate one robustness cell (resuming its evaluation); returns and writes its JSON."""
+    settings, paper = ROBUSTNESS_CELLS[cell]
+    work = (config.work or data_dir() / "studies") / "robustness" / config.scale / cell
+    t0 = time.perf_counter()
+    result = {"study": "robustness", "cell": cell, "scale": config.scale, "settings": settings,
+              "checkpoint": checkpoint_label(config.checkpoint), "paper_pc_success_250_demos": paper}
+    result.update(evaluate_sets(config.checkpoint, config.scale, work, workers=2 if config.workers == 1 else 1, **settings))
     result["seconds"] = round(time.perf_counter() - t0, 1)
     path = config.out / "robustness" / config.scale / "cells" / f"{cell}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -218,6 +234,11 @@ def run(argv: list[str], prog: str) -> int:
     configure_vulkan()
     if config.name == "similarity":
         run_similarity(config)
-    else:
+    elif config.name == "robustness":
         run_robustness(config)
+    else:
+        from lego_min.studies.training import run_training_study
+
+        run_training_study(config.name, config.cells, config.scale, config.run, config.out,
+                           config.work or data_dir() / "studies", workers=config.workers, device=config.device)
     return 0
