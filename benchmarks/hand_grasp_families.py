@@ -176,14 +176,12 @@ def tilted_pinch_trial(trials: HandTrials, setting: dict) -> dict:
     """`lego_min.sim.hand_demos`' tilted pinch (the collection's grasp) at one setting of its shift, tilt and squeeze."""
     from dataclasses import replace
 
-    from lego_min.sim.demos import object_world_mesh
-    from lego_min.sim.hand_demos import HandGraspConfig, grasp_pose
+    from lego_min.sim.hand_demos import HandGraspConfig, hand_grasp_pose
 
-    mesh, com = object_world_mesh(trials.env)
     thumb_pitch, finger_curl = setting["squeeze"]
     config = replace(HandGraspConfig(), shift=setting["shift"], tilt=setting["tilt"],
-                     closed=(-1.3, thumb_pitch, *[finger_curl] * 4))
-    pose = grasp_pose(mesh.vertices, com, config)
+                     closed=(-1.3, thumb_pitch, *[finger_curl] * 4), target=setting.get("target", "com"))
+    pose, _ = hand_grasp_pose(trials.env, config)
     if trials.lowest_point(pose, config.preshape) < 0.004:
         return {"skipped": "the open hand reaches into the table"}
     return trials.attempt(pose, config.preshape, config.closed, np.array([0.0, 0.0, config.above]))
@@ -383,6 +381,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--settings", type=int, default=150, help="random settings drawn (--family random)")
     parser.add_argument("--toys", type=Path, default=None, help="a toys.json: grasp its toys instead of the primitives "
                         "(side-cage: at a setting that lifted the cube; tilted-pinch: at the collection's own setting)")
+    parser.add_argument("--target", choices=("com", "part"), default=None,
+                        help="tilted-pinch on --toys: pinch at the whole toy's centre of mass (com) or on the primitive "
+                        "nearest it that fits the pinch (part) (default: the collection's HandGraspConfig.target)")
     parser.add_argument("--squeeze", type=float, nargs=2, metavar=("THUMB_PITCH", "FINGER_CURL"), default=None,
                         help="tilted-pinch on --toys: the drives' targets at the end of the closing (default: the "
                              "collection's, HandGraspConfig.closed)")
@@ -424,7 +425,8 @@ def main(argv: list[str] | None = None) -> None:
 
             demo = HandGraspConfig()  # the collection's own setting: what the demos of a toy execute
             grid = [{"shift": demo.shift, "tilt": demo.tilt,
-                     "squeeze": tuple(args.squeeze) if args.squeeze else (demo.closed[1], demo.closed[2])}]
+                     "squeeze": tuple(args.squeeze) if args.squeeze else (demo.closed[1], demo.closed[2]),
+                     "target": args.target or demo.target}]
         run_trial = tilted_pinch_trial
     elif args.family == "palm-wrap":
         grid = [dict(zip(PALM_WRAP_GRID, values)) for values in itertools.product(*PALM_WRAP_GRID.values())]

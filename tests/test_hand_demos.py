@@ -95,3 +95,19 @@ def test_a_scripted_hand_attempt_is_recorded_like_a_demo():
             assert episode.env_kwargs["embodiment"] == "inspire_left" and episode.actions.shape[1] == 12
     finally:
         env.close()
+
+
+def test_the_part_pinch_takes_the_narrow_part_nearest_the_centre_of_mass():
+    from lego_min.sim.hand_demos import pinched_part
+
+    def block(center, size):
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float) / 2
+        return np.asarray(center) + corners * np.asarray(size)
+
+    wide = block((0.0, 0.0, 0.03), (0.12, 0.10, 0.06))  # 10 cm across its short axis: too wide for the pinch
+    near, far = block((0.05, 0.0, 0.02), (0.03, 0.08, 0.04)), block((0.2, 0.0, 0.02), (0.03, 0.08, 0.04))
+    config = HandGraspConfig(target="part")
+    points, centre = pinched_part([wide, far, near], np.array([0.0, 0.0, 0.03]), config)
+    assert points is near and np.allclose(centre, (0.05, 0.0, 0.02))
+    points, _ = pinched_part([wide], np.zeros(3), config)  # nothing narrow enough: the nearest part all the same
+    assert points is wide
