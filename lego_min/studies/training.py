@@ -16,8 +16,10 @@ A cell trains for the collection's profile recipe (the course: the `mini` policy
 16, absolute joint targets; the paper: 900 epochs at batch 512), with `epochs` counted over the cell's own demos,
 then is evaluated on a ycb16 transversal and the 48 validation toys. Its JSON (settings, the subset's size, both
 success rates with Wilson intervals, every trial's outcome, the time) lands in results/studies/<study>/<scale>/cells;
-its policy and episodes under <LEGO_DATA>/studies. A finished cell is skipped; a killed one resumes its training
-from the last checkpoint (every 2,000 steps) and its evaluation from the last finished trial.
+its policy, episodes and evaluation under <LEGO_DATA>/studies/policies, in a folder named by what the policy
+depends on (`policy_key`): cells of different studies that train the same policy (every study's reference cell)
+share it. A finished cell is skipped; a killed one resumes its training from the last checkpoint (every 2,000
+steps) and its evaluation from the last finished trial.
 """
 
 from __future__ import annotations
@@ -275,24 +277,43 @@ def train_cell(study: str, cell: Cell, collection: Collection, scale: str, work:
     return Path(checkpoint), {**data, "train_seconds": seconds}
 
 
+def policy_key(cell: Cell, episodes: list[int], collection: Collection, scale: str) -> str:
+    """What a cell's policy depends on, hashed: the same episodes of the same collection with the same training
+    options give the same policy, so cells of different studies that coincide (every study's reference: 500
+    demos, C = K = 16, mini, absolute) train and evaluate it once."""
+    import hashlib
+
+    options = {k: v for k, v in cell.settings().items() if k in ("pooling", "preset", "history", "chunk", "action_mode")}
+    text = json.dumps({"collection": collection.label, "scale": scale, "recipe": dataclasses.asdict(RECIPES[scale]),
+                       "episodes": episodes, **options}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
 def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, work: Path, workers: int = 1,
                   device: str = "cpu") -> dict:
     """Train and evaluate one cell; returns and writes its JSON."""
     from lego_min.studies import evaluate_sets
 
     collection = Collection(root)
-    cell_work = work / study / scale / cell.name
+    episodes = select_episodes(collection.demos.records, collection.toys, cell)
+    cell_work = work / "policies" / scale / policy_key(cell, episodes, collection, scale)
     threads = max(1, RECIPES[scale].threads // workers)
     checkpoint, data = train_cell(study, cell, collection, scale, cell_work, device=device, threads=threads)
     t0 = time.perf_counter()
     sets = evaluate_sets(checkpoint, scale, cell_work / "eval", workers=2 if workers == 1 else 1)
     result = {"study": study, "cell": cell.name, "scale": scale, "collection": collection.label,
               "settings": cell.settings(), **data, **sets, "paper": [list(p) for p in cell.paper],
-              "eval_seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(checkpoint)}
+              "eval_seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(checkpoint),
+              "policy_key": cell_work.name}
     path = out / study / scale / "cells" / f"{cell.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1))
     return result
+
+
+def _cells_in_turn(study: str, cells: list[Cell], *args) -> None:
+    for cell in cells:
+        training_cell(study, cell, *args)
 
 
 def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Path | None, out: Path, work: Path,
@@ -317,11 +338,18 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
     if workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(min(workers, len(todo))) as pool:
-            futures = [pool.submit(training_cell, study, c, root, scale, out, work, workers, device) for c in todo]
-            for cell, future in zip(todo, futures):
+        # cells that train the same policy go to the same worker, one after the other (the second reuses it)
+        groups: dict[str, list[Cell]] = {}
+        for cell in todo:
+            episodes = select_episodes(collection.demos.records, collection.toys, cell)
+            groups.setdefault(policy_key(cell, episodes, collection, scale), []).append(cell)
+        with ProcessPoolExecutor(min(workers, len(groups))) as pool:
+            futures = [pool.submit(_cells_in_turn, study, group, root, scale, out, work, workers, device)
+                       for group in groups.values()]
+            for group, future in zip(groups.values(), futures):
                 future.result()
-                print(f"{study}/{cell.name}: written", flush=True)
+                for cell in group:
+                    print(f"{study}/{cell.name}: written", flush=True)
     else:
         for cell in todo:
             training_cell(study, cell, root, scale, out, work, 1, device)
