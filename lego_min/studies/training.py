@@ -95,8 +95,18 @@ def study_cells(study: str, scale: str) -> list[Cell]:
     """The cells of a study at a scale; the first is the reference the others are compared with, pair by pair.
 
     cpu: nested subsets of the course collection (250 toys x 2 demos, 500 demos); paper: of a 250 x 10 collection
-    (2,500 demos, the paper's largest); smoke: of the smoke run's 2 toys x 1 demo, to exercise the machinery.
+    (2,500 demos, the paper's largest), with the paper's ViT-B policy; smoke: of the smoke run's 2 toys x 1 demo,
+    to exercise the machinery.
     """
+    if scale not in RECIPES:
+        raise UserError(f"unknown scale {scale!r}; the scales are {list(RECIPES)}")
+    cells = _cells(study, scale)
+    if scale == "paper":  # the paper's policy transformer wherever a cell does not choose the size itself
+        cells = [dataclasses.replace(c, preset="vit-b") if study != "policy-size" else c for c in cells]
+    return cells
+
+
+def _cells(study: str, scale: str) -> list[Cell]:
     detpool = PAPER_SIM_TABLE["detpool"]
     if study == "toys-demos":
         grid = {"smoke": ((2, 2), (1, 1)),
