@@ -426,14 +426,47 @@ if __name__ == "__main__":
 # robustness rests on an encoder and a token grid this course does not have; it is a claim about MVP's ViT-L as
 # much as about DetPool.
 #
-# ## The training studies: not yet
+# ## The training studies
 #
-# The paper's other studies (toys x demos in full, poolings x demos, leaving a primitive out, toy complexity,
-# colour, policy size, C and K, absolute against delta actions) train one policy per cell. On this machine a
-# cell costs 10-40 minutes, and at the course policy's level (a third of the validation toys, a fifth of ycb16)
-# the retraining noise alone moves a cell by 6 points (chapter 5's ladder): most cells would be
-# indistinguishable. They wait for the recipe of chapter 5's open issue (the policy that loses its demos in
-# closed loop); `lego-min study` is built so that they are one more list of cells when it lands.
+# The paper's other studies train one policy per cell. `lego-min study NAME --scale cpu` runs them on nested
+# subsets of the course collection (`lego_min.studies.training`: the first n toys of one fixed shuffled order,
+# their demos round-robin, 6.1's rule), each cell with chapter 5's recipe (the `mini` policy, 10 epochs over the
+# cell's own demos), evaluated on a ycb16 transversal (64 trials) and the 48 validation toys, and compared trial
+# by trial with the study's first cell. On this machine a cell costs 5-20 minutes; at the course policy's level
+# (a third of the validation toys, a fifth of ycb16) retraining alone moves a cell by about 6 points (chapter 5's
+# ladder), so read every difference against its interval. The cells committed so far:
+
+# %%
+if __name__ == "__main__":
+    from lego_min.studies.training import STUDY_QUESTIONS, study_cells
+
+    for study, question in STUDY_QUESTIONS.items():
+        cells_dir = results / "studies" / study / "cpu" / "cells"
+        found = sorted(cells_dir.glob("*.json")) if cells_dir.exists() else []
+        if not found:
+            print(f"{study}: not run yet (`lego-min study {study} --scale cpu`)")
+            continue
+        order = [c.name for c in study_cells(study, "cpu")]
+        cells = sorted((json.loads(f.read_text()) for f in found), key=lambda c: order.index(c["cell"]))
+        reference = cells[0] if cells[0]["cell"] == order[0] else None
+        print(f"\n{study}: {question}")
+        print("| cell | toys | demos | validation toys | vs first cell | ycb16 | vs first cell | paper (demos: %) |")
+        print("|---|---:|---:|---:|---:|---:|---:|---|")
+        for cell in cells:
+            row = f"| {cell['cell']} | {cell['n_toys']} | {cell['n_demos']} |"
+            for key in ("val_toys", "ycb16"):
+                r = cell[key]
+                row += f" {r['n_success']}/{r['n_trials']} ({r['pc_success']:.0f} %) |"
+                if reference is None or cell is reference:
+                    row += " - |"
+                else:
+                    diff, low, high = paired_bootstrap(r["per_trial"], reference[key]["per_trial"])
+                    row += f" {diff:+.1f} ({low:+.1f} to {high:+.1f}) |"
+            paper = ", ".join(f"{d}: {v:.1f}" for d, v in cell["paper"]) or "-"
+            print(row + f" {paper} |")
+
+# %% [markdown]
+# STUDY_FINDINGS
 
 # %% [markdown]
 # ## What to take away

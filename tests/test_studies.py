@@ -163,7 +163,7 @@ def test_a_training_study_at_smoke_scale_trains_evaluates_skips_and_summarises(t
     done = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     cells = tmp_path / "results" / "toys-demos" / "smoke" / "cells"
-    big, small = (json.loads((cells / f"{name}.json").read_text()) for name in ("t2-d2", "t1-d1"))
+    big, small = (json.loads((cells / f"{name}.json").read_text()) for name in ("tall-d2", "t1-d1"))
     assert (big["n_demos"], big["n_toys"], small["n_demos"], small["n_toys"]) == (2, 2, 1, 1)
     assert big["collection"] == "runs/smoke" and big["steps"] == 20 and big["ycb16"]["n_trials"] == 1
     assert json.loads((tmp_path / "work" / "policies" / "smoke" / small["policy_key"] / "episodes.json").read_text()) in ([0], [1])
@@ -188,6 +188,6 @@ def test_cells_that_train_the_same_policy_share_it_across_studies():
         cell = next(c for c in study_cells(study, "cpu") if c.name == name)
         return policy_key(cell, select_episodes(records, toys, cell), Course(), "cpu")
 
-    reference = key("toys-demos", "t250-d500")
+    reference = key("toys-demos", "tall-d500")
     assert reference == key("policy-size", "mini-d500") == key("c-k", "c16-k16-d500") == key("control", "absolute-d500")
-    assert len({reference, key("control", "delta-d500"), key("c-k", "c4-k16-d500"), key("toys-demos", "t250-d250")}) == 4
+    assert len({reference, key("control", "delta-d500"), key("c-k", "c4-k16-d500"), key("toys-demos", "tall-d250")}) == 4

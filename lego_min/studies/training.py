@@ -109,10 +109,11 @@ def study_cells(study: str, scale: str) -> list[Cell]:
 def _cells(study: str, scale: str) -> list[Cell]:
     detpool = PAPER_SIM_TABLE["detpool"]
     if study == "toys-demos":
-        grid = {"smoke": ((2, 2), (1, 1)),
-                "cpu": ((250, 500), (250, 250), (125, 250), (125, 125), (63, 125)),
-                "paper": ((250, 2500), (250, 1000), (125, 1000), (250, 250), (125, 250), (25, 250))}[scale]
-        return [Cell(f"t{t}-d{d}", n_toys=t, n_demos=d, paper=_row(detpool) if t == 250 else ()) for t, d in grid]
+        # None: every toy of the collection that gave a demo (the course's: 242 of its 250)
+        grid = {"smoke": ((None, 2), (1, 1)),
+                "cpu": ((None, 500), (None, 250), (125, 250), (125, 120), (60, 120)),
+                "paper": ((None, 2500), (None, 1000), (125, 1000), (None, 250), (125, 250), (25, 250))}[scale]
+        return [Cell(f"t{t or 'all'}-d{d}", n_toys=t, n_demos=d, paper=_row(detpool) if t is None else ()) for t, d in grid]
     if study == "pooling-demos":
         poolings = ("detpool", "mean") if scale != "paper" else ("detpool", "mean", "cls", "attn")
         demos = {"smoke": (2, 1), "cpu": (500, 250), "paper": (2500, 1000, 250)}[scale]
