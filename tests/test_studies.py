@@ -191,3 +191,12 @@ def test_cells_that_train_the_same_policy_share_it_across_studies():
     reference = key("toys-demos", "tall-d500")
     assert reference == key("policy-size", "mini-d500") == key("c-k", "c16-k16-d500") == key("control", "absolute-d500")
     assert len({reference, key("control", "delta-d500"), key("c-k", "c4-k16-d500"), key("toys-demos", "tall-d250")}) == 4
+
+
+def test_a_study_lists_its_cells_for_one_cluster_job_each(capsys):
+    from lego_min.cli import main
+
+    assert main(["study", "c-k", "--scale", "paper", "--list-cells"]) == 0
+    assert capsys.readouterr().out.split() == ["c16-k16-d2500", "c16-k8-d2500", "c16-k4-d2500", "c8-k16-d2500", "c4-k16-d2500"]
+    assert main(["study", "robustness", "--list-cells"]) == 0
+    assert "light40" in capsys.readouterr().out.split()

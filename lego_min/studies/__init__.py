@@ -13,8 +13,9 @@ and its plot (PNG). `--scale` sets the sizes: `smoke` (tests: one object, a few 
 ycb16 at 4 placements a object and the 48 validation toys), `paper` (all 16 placements: for a bigger machine).
 
 Cells are independent: `--workers N` runs N at once, and on a cluster one job per cell works the same way
-(a Slurm array, say: `lego-min study robustness --cells $(sed -n ${SLURM_ARRAY_TASK_ID}p cells.txt)`), since a
-cell reads only its settings and writes only its own files.
+(`lego-min study NAME --list-cells > cells.txt`, then a Slurm array whose task i runs
+`lego-min study NAME --cells $(sed -n ${SLURM_ARRAY_TASK_ID}p cells.txt)`; the README shows it), since a cell reads
+only its settings and writes only its own files.
 
 The training studies of the paper (toys x demos, poolings x demos, primitives, complexity, policy size, C and K,
 absolute against delta) train a policy per cell on nested subsets of one collection, with chapter 5's recipe
@@ -78,6 +79,8 @@ class StudyConfig:
     """similarity: the ycb16 evaluation whose per-object success is compared (default: the shipped policy's)"""
     workers: int = 1
     """cells at once (each evaluates with 2 workers when alone, 1 when several run)"""
+    list_cells: bool = False
+    """print the study's cells at this scale, one a line, and stop (for one cluster job per cell)"""
     out: Path = RESULTS
     """where the study's small results go (committed); the evaluations' own files go under <LEGO_DATA>/studies"""
     work: Path | None = None
@@ -231,6 +234,15 @@ def run(argv: list[str], prog: str) -> int:
     config = tyro.cli(StudyConfig, args=argv, prog=prog)
     if config.workers < 1:
         raise UserError(f"--workers must be at least 1, got {config.workers}")
+    if config.list_cells:
+        from lego_min.studies.training import TRAINING_STUDIES, study_cells
+
+        if config.name in TRAINING_STUDIES:
+            names = [c.name for c in study_cells(config.name, config.scale)]
+        else:
+            names = list(ROBUSTNESS_CELLS) if config.name == "robustness" else []
+        print("\n".join(names))
+        return 0
     configure_vulkan()
     if config.name == "similarity":
         run_similarity(config)
