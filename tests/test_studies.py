@@ -171,6 +171,10 @@ def test_a_training_study_at_smoke_scale_trains_evaluates_skips_and_summarises(t
     assert "| t1-d1 | 1 | 1 | 20 |" in table and (cells.parent / "toys-demos.png").exists()
     again = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout.count("done already") == 2
+    (cells / "t1-d1.json").write_text('{"cut by a kill')  # killed while writing: the policy is kept, the eval resumes
+    resumed = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0 and "training LegoPolicy" not in resumed.stdout and "resuming" in resumed.stdout
+    assert json.loads((cells / "t1-d1.json").read_text())["ycb16"] == small["ycb16"]
     bad = subprocess.run([*argv[:4], "primitives", *argv[5:], "--cells", "nope"], cwd=REPO_ROOT, env=env,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown cell" in bad.stderr
