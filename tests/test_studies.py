@@ -175,6 +175,11 @@ def test_a_training_study_at_smoke_scale_trains_evaluates_skips_and_summarises(t
     resumed = subprocess.run(argv, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0 and "training LegoPolicy" not in resumed.stdout and "resuming" in resumed.stdout
     assert json.loads((cells / "t1-d1.json").read_text())["ycb16"] == small["ycb16"]
+    short = subprocess.run([*argv[:4], "c-k", *argv[5:], "--cells", "c4-k4-d2"], cwd=REPO_ROOT, env=env,
+                           capture_output=True, text=True, timeout=600)  # K = 4 < the 8 steps executed per chunk
+    assert short.returncode == 0, short.stderr[-2000:]
+    k4 = json.loads((tmp_path / "results" / "c-k" / "smoke" / "cells" / "c4-k4-d2.json").read_text())
+    assert (k4["settings"]["history"], k4["settings"]["chunk"], k4["execute_steps"]) == (4, 4, 4)
     bad = subprocess.run([*argv[:4], "primitives", *argv[5:], "--cells", "nope"], cwd=REPO_ROOT, env=env,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown cell" in bad.stderr

@@ -38,6 +38,7 @@ from lego_min.paper import PAPER_DEMOS, PAPER_SIM_TABLE
 from lego_min.paths import data_dir
 
 PRIMITIVE_KINDS = ("cuboid", "sphere", "ring", "cylinder")
+EXECUTE_STEPS = 8  # actions executed per chunk in evaluation, as in chapter 5 (EvalConfig.execute_steps)
 
 
 @dataclass(frozen=True)
@@ -311,10 +312,13 @@ def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, wor
     threads = max(1, RECIPES[scale].threads // workers)
     checkpoint, data = train_cell(study, cell, collection, scale, cell_work, device=device, threads=threads)
     t0 = time.perf_counter()
-    sets = evaluate_sets(checkpoint, scale, cell_work / "eval", workers=2 if workers == 1 else 1)
+    # the evaluation's 8 executed steps per chunk, or all of a shorter chunk (K = 4 replans every 4 steps)
+    execute_steps = min(EXECUTE_STEPS, cell.chunk)
+    sets = evaluate_sets(checkpoint, scale, cell_work / "eval", workers=2 if workers == 1 else 1,
+                         execute_steps=execute_steps)
     result = {"study": study, "cell": cell.name, "scale": scale, "collection": collection.label,
               "settings": cell.settings(), **data, **sets, "paper": [list(p) for p in cell.paper],
-              "eval_seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(checkpoint),
+              "execute_steps": execute_steps, "eval_seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(checkpoint),
               "policy_key": cell_work.name}
     path = out / study / scale / "cells" / f"{cell.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
