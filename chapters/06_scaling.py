@@ -371,14 +371,71 @@ if __name__ == "__main__":
 # robustness rests on an encoder and a token grid this course does not have; it is a claim about MVP's ViT-L as
 # much as about DetPool.
 #
-# ## The training studies: not yet
+# ## The training studies
 #
-# The paper's other studies (toys x demos in full, poolings x demos, leaving a primitive out, toy complexity,
-# colour, policy size, C and K, absolute against delta actions) train one policy per cell. On this machine a
-# cell costs 10-40 minutes, and at the course policy's level (a third of the validation toys, a fifth of ycb16)
-# the retraining noise alone moves a cell by 6 points (chapter 5's ladder): most cells would be
-# indistinguishable. They wait for the recipe of chapter 5's open issue (the policy that loses its demos in
-# closed loop); `lego-min study` is built so that they are one more list of cells when it lands.
+# The paper's other studies train one policy per cell. `lego-min study NAME --scale cpu` runs them on nested
+# subsets of the course collection (`lego_min.studies.training`: the first n toys of one fixed shuffled order,
+# their demos round-robin, 6.1's rule), each cell with chapter 5's recipe (the `mini` policy, 10 epochs over the
+# cell's own demos), evaluated on a ycb16 transversal (64 trials) and the 48 validation toys, and compared trial
+# by trial with the study's first cell. On this machine a cell costs 5-20 minutes; at the course policy's level
+# (a third of the validation toys, a fifth of ycb16) retraining alone moves a cell by about 6 points (chapter 5's
+# ladder), so read every difference against its interval. The cells committed so far:
+
+# %%
+if __name__ == "__main__":
+    from lego_min.studies.training import STUDY_QUESTIONS, study_cells
+
+    for study, question in STUDY_QUESTIONS.items():
+        cells_dir = results / "studies" / study / "cpu" / "cells"
+        found = sorted(cells_dir.glob("*.json")) if cells_dir.exists() else []
+        if not found:
+            print(f"{study}: not run yet (`lego-min study {study} --scale cpu`)")
+            continue
+        order = [c.name for c in study_cells(study, "cpu")]
+        cells = sorted((json.loads(f.read_text()) for f in found), key=lambda c: order.index(c["cell"]))
+        reference = cells[0] if cells[0]["cell"] == order[0] else None
+        print(f"\n{study}: {question}")
+        print("| cell | toys | demos | validation toys | vs first cell | ycb16 | vs first cell | paper (demos: %) |")
+        print("|---|---:|---:|---:|---:|---:|---:|---|")
+        for cell in cells:
+            row = f"| {cell['cell']} | {cell['n_toys']} | {cell['n_demos']} |"
+            for key in ("val_toys", "ycb16"):
+                r = cell[key]
+                row += f" {r['n_success']}/{r['n_trials']} ({r['pc_success']:.0f} %) |"
+                if reference is None or cell is reference:
+                    row += " - |"
+                else:
+                    diff, low, high = paired_bootstrap(r["per_trial"], reference[key]["per_trial"])
+                    row += f" {diff:+.1f} ({low:+.1f} to {high:+.1f}) |"
+            paper = ", ".join(f"{d}: {v:.1f}" for d, v in cell["paper"]) or "-"
+            print(row + f" {paper} |")
+
+# %% [markdown]
+# What the committed cells say (`results/studies/<study>/cpu/`, each with its command in `results/studies/README.md`;
+# the intervals above are your 6.5 bootstrap over the trials, the studies' own tables stratify it by object and
+# come out a little narrower on ycb16):
+# - *Toys x demos* (5 cells, 0.8 h). Against every toy at 500 demos, every smaller cell grasps fewer ycb16 trials
+#   (5-7 of 64 against 11; -6.2 to -9.4 points, every interval containing zero), while on the validation toys the
+#   cells scatter between 7 and 15 of 48 in no order. Twice the demos from every toy (250 -> 500) gains on both
+#   sets, +12.5 points on the toys and +6.2 on ycb16, inside the noise; chapter 5's ladder measured the same
+#   doubling at +16.7 on the toys. Half the toys with two demos each do no worse than every toy with one (7 of 64
+#   both at 250 demos), which is the paper's finding (demos matter more than distinct toys); its figure has no
+#   numbers in the text to set beside ours.
+# - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
+#   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
+#   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
+#   2-3 cm off (chapter 5), and that error, not the action space, is what both modes share at this level.
+# - *Condition and prediction length* (3 of the paper's 5 cells, 0.5 h). C = 4 (10 of 48, 9 of 64) and K = 4 (7 of
+#   48, 9 of 64) both sit below C = K = 16 (13, 11), every interval containing zero. The paper's C = 4 loses 38
+#   points at 500 demos and its K = 4 gains 4. K = 4 also replans every 4 steps instead of 8 (a chunk of 4 cannot
+#   run 8 steps), which chapter 5's ladder found costly on its own (16.7 % against 27.1 % with K = 16): that cell
+#   changes two things, the C cell one.
+#
+# So at CPU scale the training studies do not reproduce the paper's large effects: absolute against delta and a
+# long history, 38 points each in the paper, are within a few points of each other here, and only the direction of
+# the data scaling agrees, inside its noise. Those effects belong to a policy that already grasps most objects; at
+# a fifth of the trials every setting here lands the hand the same 2-3 cm off, and 64 trials cannot show a
+# difference of a few points.
 
 # %% [markdown]
 # ## What to take away

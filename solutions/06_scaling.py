@@ -466,7 +466,31 @@ if __name__ == "__main__":
             print(row + f" {paper} |")
 
 # %% [markdown]
-# STUDY_FINDINGS
+# What the committed cells say (`results/studies/<study>/cpu/`, each with its command in `results/studies/README.md`;
+# the intervals above are your 6.5 bootstrap over the trials, the studies' own tables stratify it by object and
+# come out a little narrower on ycb16):
+# - *Toys x demos* (5 cells, 0.8 h). Against every toy at 500 demos, every smaller cell grasps fewer ycb16 trials
+#   (5-7 of 64 against 11; -6.2 to -9.4 points, every interval containing zero), while on the validation toys the
+#   cells scatter between 7 and 15 of 48 in no order. Twice the demos from every toy (250 -> 500) gains on both
+#   sets, +12.5 points on the toys and +6.2 on ycb16, inside the noise; chapter 5's ladder measured the same
+#   doubling at +16.7 on the toys. Half the toys with two demos each do no worse than every toy with one (7 of 64
+#   both at 250 demos), which is the paper's finding (demos matter more than distinct toys); its figure has no
+#   numbers in the text to set beside ours.
+# - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
+#   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
+#   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
+#   2-3 cm off (chapter 5), and that error, not the action space, is what both modes share at this level.
+# - *Condition and prediction length* (3 of the paper's 5 cells, 0.5 h). C = 4 (10 of 48, 9 of 64) and K = 4 (7 of
+#   48, 9 of 64) both sit below C = K = 16 (13, 11), every interval containing zero. The paper's C = 4 loses 38
+#   points at 500 demos and its K = 4 gains 4. K = 4 also replans every 4 steps instead of 8 (a chunk of 4 cannot
+#   run 8 steps), which chapter 5's ladder found costly on its own (16.7 % against 27.1 % with K = 16): that cell
+#   changes two things, the C cell one.
+#
+# So at CPU scale the training studies do not reproduce the paper's large effects: absolute against delta and a
+# long history, 38 points each in the paper, are within a few points of each other here, and only the direction of
+# the data scaling agrees, inside its noise. Those effects belong to a policy that already grasps most objects; at
+# a fifth of the trials every setting here lands the hand the same 2-3 cm off, and 64 trials cannot show a
+# difference of a few points.
 
 # %% [markdown]
 # ## What to take away

@@ -13,5 +13,9 @@ def test_chapter06_reads_the_committed_studies_and_draws_the_plots(tmp_path):
     assert "the paper's DetPool curve: s(n) = 89.8" in out
     assert "Spearman rho of distance and success over 16 objects: -0.27" in out  # the committed similarity study
     assert "| light40 | 5/64 | -14.1 (-26.6 to -1.6) | 2/48 | -25.0 (-39.6 to -10.4) | 55.0 |" in out  # and robustness
+    # the committed training studies, each cell paired with its study's first cell
+    assert "| tall-d250 | 242 | 250 | 7/48 (15 %) | -12.5 (-29.2 to +4.2) | 7/64 (11 %) |" in out
+    assert "| delta-d500 | 242 | 500 | 14/48 (29 %) | +2.1 (-12.5 to +16.7) | 12/64 (19 %) |" in out
+    assert "pooling-demos: not run yet" in out
     for png in ("demo_scaling.png", "similarity.png"):
         assert (Path(tmp_path) / "ch06" / png).stat().st_size > 10_000
