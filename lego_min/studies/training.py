@@ -268,10 +268,12 @@ def train_cell(study: str, cell: Cell, collection: Collection, scale: str, work:
     episodes_file = work / "episodes.json"
     episodes_file.write_text(json.dumps(episodes))
     out, done = work / "policy", work / "trained.json"
-    if done.exists():
-        recorded = json.loads(done.read_text())
-        if recorded.get("data") == data and Path(recorded["checkpoint"]).exists():
-            return Path(recorded["checkpoint"]), {**data, "train_seconds": recorded["train_seconds"]}
+    try:
+        recorded = json.loads(done.read_text()) if done.exists() else {}
+    except ValueError:
+        recorded = {}  # cut by a kill while it was written: the training resumes from its last checkpoint
+    if recorded.get("data") == data and recorded.get("checkpoint") and Path(recorded["checkpoint"]).exists():
+        return Path(recorded["checkpoint"]), {**data, "train_seconds": recorded["train_seconds"]}
     resume = (out / "checkpoints").exists()
     val = collection.val_caches.get(cell.pooling)
     t0 = time.perf_counter()
