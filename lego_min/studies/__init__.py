@@ -37,6 +37,7 @@ import tyro
 
 from lego_min.errors import UserError
 from lego_min.paths import REPO_ROOT, SHIPPED_POLICY, data_dir
+from lego_min.studies.evaluation import evaluate_sets
 
 RESULTS = REPO_ROOT / "results" / "studies"
 
@@ -50,13 +51,6 @@ ROBUSTNESS_CELLS = {
     "iou80": ({"mask_source": "noisy-box:0.8"}, 55.83),
     "iou60": ({"mask_source": "noisy-box:0.6"}, 53.19),
 }
-SCALES = {  # ycb16 objects, episodes per object, validation toys evaluated, time limit
-    "smoke": {"objects": ("061_foam_brick",), "episodes_per_object": 1, "val_toys": False, "max_steps": 8},
-    "cpu": {"objects": ("ycb16",), "episodes_per_object": 4, "val_toys": True, "max_steps": 160},
-    "paper": {"objects": ("ycb16",), "episodes_per_object": 16, "val_toys": True, "max_steps": 160},
-}
-
-
 @dataclass
 class StudyConfig:
     """`lego-min study NAME`."""
@@ -85,29 +79,6 @@ class StudyConfig:
     """where the study's small results go (committed); the evaluations' own files go under <LEGO_DATA>/studies"""
     work: Path | None = None
     """folder for the evaluations' episodes and videos; default <LEGO_DATA>/studies"""
-
-
-def evaluate_sets(checkpoint: Path, scale: str, work: Path, workers: int = 1, **settings) -> dict:
-    """A policy on the scale's ycb16 trials and (cpu, paper) the 48 validation toys, resuming each evaluation in
-    `work`: {"ycb16": ..., "val_toys": ...}, each with its successes, Wilson interval and every trial's outcome."""
-    from lego_min.policy.evaluation import VALIDATION_OBJECTS, EvalConfig, evaluate
-    from lego_min.policy.stats import wilson_interval
-
-    sizes = SCALES[scale]
-    sets = [("ycb16", sizes["objects"], sizes["episodes_per_object"])]
-    if sizes["val_toys"]:
-        sets.append(("val_toys", (VALIDATION_OBJECTS,), 1))
-    result = {}
-    for key, objects, episodes in sets:
-        info = evaluate(EvalConfig(checkpoint=Path(checkpoint), objects=objects, episodes_per_object=episodes,
-                                   max_steps=sizes["max_steps"], workers=workers, record_per_object=0,
-                                   out=work / key, **settings))
-        wins, n = sum(bool(e["success"]) for e in info["per_episode"]), len(info["per_episode"])
-        low, high = wilson_interval(wins, n)
-        result[key] = {"n_success": wins, "n_trials": n, "pc_success": 100.0 * wins / n, "ci_low": 100 * low,
-                       "ci_high": 100 * high,
-                       "per_trial": {f"{e['object_id']}#{e['episode_ix']}": bool(e["success"]) for e in info["per_episode"]}}
-    return result
 
 
 def robustness_cell(config: StudyConfig, cell: str) -> dict:

@@ -306,7 +306,7 @@ def policy_key(cell: Cell, episodes: list[int], collection: Collection, scale: s
 def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, work: Path, workers: int = 1,
                   device: str = "cpu") -> dict:
     """Train and evaluate one cell; returns and writes its JSON."""
-    from lego_min.studies import evaluate_sets
+    from lego_min.studies.evaluation import evaluate_sets
 
     collection = Collection(root)
     episodes = select_episodes(collection.demos.records, collection.toys, cell)
