@@ -51,6 +51,8 @@ ROBUSTNESS_CELLS = {
     "iou80": ({"mask_source": "noisy-box:0.8"}, 55.83),
     "iou60": ({"mask_source": "noisy-box:0.6"}, 53.19),
 }
+
+
 @dataclass
 class StudyConfig:
     """`lego-min study NAME`."""
