@@ -430,6 +430,8 @@ if __name__ == "__main__":
 #   points at 500 demos and its K = 4 gains 4. K = 4 also replans every 4 steps instead of 8 (a chunk of 4 cannot
 #   run 8 steps), which chapter 5's ladder found costly on its own (16.7 % against 27.1 % with K = 16): that cell
 #   changes two things, the C cell one.
+# - *Policy size* (2 of 3 cells, 0.15 h). The `tiny` policy (0.14M parameters) grasps 11 of 48 and 9 of 64 against
+#   `mini`'s (0.88M) 13 and 11, inside the noise, as chapter 5's ladder found for the oracle.
 #
 # So at CPU scale the training studies do not reproduce the paper's large effects: absolute against delta and a
 # long history, 38 points each in the paper, are within a few points of each other here, and only the direction of
