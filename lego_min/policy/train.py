@@ -366,8 +366,8 @@ def listed_episodes(ids: list, path: Path) -> list:
         raise UserError(f"--episodes {path}: not JSON ({error}); it should hold a list of episode ids like [0, 1, 5]") from None
     if not isinstance(wanted, list) or not wanted:
         raise UserError(f"--episodes {path}: expected a non-empty JSON list of episode ids, got {str(wanted)[:60]}")
-    by_name = {str(e): e for e in ids}
-    unknown = [w for w in wanted if str(w) not in by_name]
+    names = {str(e) for e in ids}
+    unknown = [w for w in wanted if str(w) not in names]
     if unknown:
         raise UserError(f"--episodes {path}: {len(unknown)} id(s) are not training episodes of the cache (e.g. {unknown[:3]}; "
                         f"it has {len(ids)}, e.g. {list(ids)[:3]})")

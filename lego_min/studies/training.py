@@ -252,13 +252,12 @@ def _finished(path: Path, cell: Cell, collection: Collection, scale: str) -> boo
             and recorded.get("scale") == scale)
 
 
-def train_cell(study: str, cell: Cell, collection: Collection, scale: str, work: Path, device: str = "cpu",
-               threads: int | None = None) -> tuple[Path, dict]:
-    """Train a cell's policy (resuming a cut run); returns (checkpoint, what it trained on)."""
+def train_cell(study: str, cell: Cell, episodes: list[int], collection: Collection, scale: str, work: Path,
+               device: str = "cpu", threads: int | None = None) -> tuple[Path, dict]:
+    """Train a cell's policy on its `episodes` (resuming a cut run); returns (checkpoint, what it trained on)."""
     from lego_min.policy import PolicyConfig, TrainConfig, train
 
     recipe = RECIPES[scale]
-    episodes = select_episodes(collection.demos.records, collection.toys, cell)
     records = {int(r["episode_id"]): r for r in collection.demos.records}
     n_frames = sum(int(records[e]["length"]) for e in episodes)
     steps = recipe.steps if recipe.epochs is None else max(1, math.ceil(recipe.epochs * n_frames / recipe.batch))
@@ -312,7 +311,7 @@ def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, wor
     episodes = select_episodes(collection.demos.records, collection.toys, cell)
     cell_work = work / "policies" / scale / policy_key(cell, episodes, collection, scale)
     threads = max(1, RECIPES[scale].threads // workers)
-    checkpoint, data = train_cell(study, cell, collection, scale, cell_work, device=device, threads=threads)
+    checkpoint, data = train_cell(study, cell, episodes, collection, scale, cell_work, device=device, threads=threads)
     t0 = time.perf_counter()
     # the evaluation's 8 executed steps per chunk, or all of a shorter chunk (K = 4 replans every 4 steps)
     execute_steps = min(EXECUTE_STEPS, cell.chunk)
@@ -344,8 +343,9 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
     chosen = [c for c in every if not cells or c.name in cells]
     root = Path(root) if root is not None else data_dir() / "runs" / DEFAULT_RUNS[scale]
     collection = Collection(root)  # checks the collection before any cell starts
+    # every cell fits the collection, checked before any trains
+    episodes = {c.name: select_episodes(collection.demos.records, collection.toys, c) for c in chosen}
     for cell in chosen:
-        select_episodes(collection.demos.records, collection.toys, cell)  # every cell fits it, before any trains
         collection.cache(cell.pooling)
     folder = out / study / scale / "cells"
     todo = [c for c in chosen if not _finished(folder / f"{c.name}.json", c, collection, scale)]
@@ -358,8 +358,7 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
         # cells that train the same policy go to the same worker, one after the other (the second reuses it)
         groups: dict[str, list[Cell]] = {}
         for cell in todo:
-            episodes = select_episodes(collection.demos.records, collection.toys, cell)
-            groups.setdefault(policy_key(cell, episodes, collection, scale), []).append(cell)
+            groups.setdefault(policy_key(cell, episodes[cell.name], collection, scale), []).append(cell)
         with ProcessPoolExecutor(min(workers, len(groups))) as pool:
             futures = [pool.submit(_cells_in_turn, study, group, root, scale, out, work, workers, device)
                        for group in groups.values()]
