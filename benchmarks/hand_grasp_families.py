@@ -172,16 +172,57 @@ TILTED_PINCH_GRID = {
 }
 
 
+MAX_PART_WIDTH = 0.07  # m: --target part takes a part wider than this across its short axis only if none is narrower
+
+
+def object_parts(env) -> list[np.ndarray]:
+    """The target's parts as world points: each primitive's surface for a toy, the whole surface otherwise."""
+    import trimesh
+
+    from lego_min.sim.demos import object_pose_matrix, object_world_mesh
+    from lego_min.toys import Toy
+    from lego_min.toys.meshes import COARSE, primitive_mesh
+
+    spec = env.unwrapped.obj_spec
+    if spec.source != "toy":
+        return [object_world_mesh(env)[0].vertices]
+    pose = object_pose_matrix(env)
+    return [trimesh.transform_points(primitive_mesh(p, COARSE).vertices, pose) for p in Toy.from_dict(spec.toy_dict).primitives]
+
+
+def pinched_part(parts: list[np.ndarray], center_of_mass: np.ndarray,
+                 max_width: float = MAX_PART_WIDTH) -> tuple[np.ndarray, np.ndarray]:
+    """(points, centre) of the part `--target part` pinches: of the parts narrow enough across their footprint's
+    short axis (all of them if none is), the one whose centre lies nearest the centre of mass in the table's plane."""
+    from lego_min.sim.grasps import footprint_axes
+
+    def width(points):
+        axis, _ = footprint_axes(points)
+        return float(np.ptp(points[:, :2] @ axis[:2]))
+
+    def centre(points):
+        return (points.min(axis=0) + points.max(axis=0)) / 2
+
+    narrow = [p for p in parts if width(p) <= max_width] or list(parts)
+    best = min(narrow, key=lambda p: float(np.linalg.norm((centre(p) - center_of_mass)[:2])))
+    return best, centre(best)
+
+
 def tilted_pinch_trial(trials: HandTrials, setting: dict) -> dict:
     """`lego_min.sim.hand_demos`' tilted pinch (the collection's grasp) at one setting of its shift, tilt and squeeze."""
     from dataclasses import replace
 
-    from lego_min.sim.hand_demos import HandGraspConfig, hand_grasp_pose
+    from lego_min.sim.demos import object_world_mesh
+    from lego_min.sim.hand_demos import HandGraspConfig, grasp_pose
 
+    mesh, com = object_world_mesh(trials.env)
     thumb_pitch, finger_curl = setting["squeeze"]
     config = replace(HandGraspConfig(), shift=setting["shift"], tilt=setting["tilt"],
-                     closed=(-1.3, thumb_pitch, *[finger_curl] * 4), target=setting.get("target", "com"))
-    pose, _ = hand_grasp_pose(trials.env, config)
+                     closed=(-1.3, thumb_pitch, *[finger_curl] * 4))
+    points, centre = mesh.vertices, com
+    if setting.get("target", "com") == "part":
+        points, centre = pinched_part(object_parts(trials.env), com)
+    pose = grasp_pose(points, centre, config)
     if trials.lowest_point(pose, config.preshape) < 0.004:
         return {"skipped": "the open hand reaches into the table"}
     return trials.attempt(pose, config.preshape, config.closed, np.array([0.0, 0.0, config.above]))
@@ -383,7 +424,7 @@ def main(argv: list[str] | None = None) -> None:
                         "(side-cage: at a setting that lifted the cube; tilted-pinch: at the collection's own setting)")
     parser.add_argument("--target", choices=("com", "part"), default=None,
                         help="tilted-pinch on --toys: pinch at the whole toy's centre of mass (com) or on the primitive "
-                        "nearest it that fits the pinch (part) (default: the collection's HandGraspConfig.target)")
+                        "nearest it that fits the pinch (part; measured, not adopted by the collection) (default: com)")
     parser.add_argument("--squeeze", type=float, nargs=2, metavar=("THUMB_PITCH", "FINGER_CURL"), default=None,
                         help="tilted-pinch on --toys: the drives' targets at the end of the closing (default: the "
                              "collection's, HandGraspConfig.closed)")
@@ -426,7 +467,7 @@ def main(argv: list[str] | None = None) -> None:
             demo = HandGraspConfig()  # the collection's own setting: what the demos of a toy execute
             grid = [{"shift": demo.shift, "tilt": demo.tilt,
                      "squeeze": tuple(args.squeeze) if args.squeeze else (demo.closed[1], demo.closed[2]),
-                     "target": args.target or demo.target}]
+                     "target": args.target or "com"}]
         run_trial = tilted_pinch_trial
     elif args.family == "palm-wrap":
         grid = [dict(zip(PALM_WRAP_GRID, values)) for values in itertools.product(*PALM_WRAP_GRID.values())]

@@ -98,7 +98,12 @@ def test_a_scripted_hand_attempt_is_recorded_like_a_demo():
 
 
 def test_the_part_pinch_takes_the_narrow_part_nearest_the_centre_of_mass():
-    from lego_min.sim.hand_demos import pinched_part
+    import sys
+
+    from lego_min.paths import REPO_ROOT
+
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from hand_grasp_families import pinched_part  # the benchmark's measured, not adopted, variant of the pinch
 
     def block(center, size):
         corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float) / 2
@@ -106,8 +111,7 @@ def test_the_part_pinch_takes_the_narrow_part_nearest_the_centre_of_mass():
 
     wide = block((0.0, 0.0, 0.03), (0.12, 0.10, 0.06))  # 10 cm across its short axis: too wide for the pinch
     near, far = block((0.05, 0.0, 0.02), (0.03, 0.08, 0.04)), block((0.2, 0.0, 0.02), (0.03, 0.08, 0.04))
-    config = HandGraspConfig(target="part")
-    points, centre = pinched_part([wide, far, near], np.array([0.0, 0.0, 0.03]), config)
+    points, centre = pinched_part([wide, far, near], np.array([0.0, 0.0, 0.03]))
     assert points is near and np.allclose(centre, (0.05, 0.0, 0.02))
-    points, _ = pinched_part([wide], np.zeros(3), config)  # nothing narrow enough: the nearest part all the same
+    points, _ = pinched_part([wide], np.zeros(3))  # nothing narrow enough: the nearest part all the same
     assert points is wide

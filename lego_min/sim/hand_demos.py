@@ -59,11 +59,6 @@ class HandGraspConfig:
     lift_steps: int = 40
     lift_to: float = 0.36  # m: the grasp point's height at the top (the success line is 0.3 m)
     hold_steps: int = 8  # at the top: the success rule needs 5 held steps in a row
-    # where the pinch goes: "com", the whole object's centre of mass across its footprint's short axis; "part", one
-    # primitive of a toy (the one nearest the centre of mass among those narrow enough for the pinch), its centre
-    # across its own footprint's short axis (other objects: as "com")
-    target: str = "com"
-    max_part_width: float = 0.07  # m: a part wider than this across its short axis is taken only if none is narrower
 
 
 def palm_down(yaw: float) -> np.ndarray:
@@ -104,49 +99,6 @@ def grasp_point(points: np.ndarray, center_of_mass: np.ndarray, config: HandGras
     """The centre of mass, its height kept within `below_top` of the object's top and above `lowest`."""
     height = max(float(center_of_mass[2]), float(points[:, 2].max()) - config.below_top, config.lowest)
     return np.array([center_of_mass[0], center_of_mass[1], height])
-
-
-def object_parts(env) -> list[np.ndarray]:
-    """The target's parts as world points: each primitive's surface for a toy, the whole surface otherwise."""
-    import trimesh
-
-    from lego_min.sim.demos import object_pose_matrix, object_world_mesh
-    from lego_min.toys import Toy
-    from lego_min.toys.meshes import COARSE, primitive_mesh
-
-    spec = env.unwrapped.obj_spec
-    if spec.source != "toy":
-        return [object_world_mesh(env)[0].vertices]
-    pose = object_pose_matrix(env)
-    return [trimesh.transform_points(primitive_mesh(p, COARSE).vertices, pose) for p in Toy.from_dict(spec.toy_dict).primitives]
-
-
-def pinched_part(parts: list[np.ndarray], center_of_mass: np.ndarray, config: HandGraspConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(points, centre) of the part the pinch closes on: of the parts narrow enough across their footprint's short
-    axis (all of them if none is), the one whose centre lies nearest the centre of mass in the table's plane."""
-    from lego_min.sim.grasps import footprint_axes
-
-    def width(points):
-        axis, _ = footprint_axes(points)
-        return float(np.ptp(points[:, :2] @ axis[:2]))
-
-    def centre(points):
-        return (points.min(axis=0) + points.max(axis=0)) / 2
-
-    narrow = [p for p in parts if width(p) <= config.max_part_width] or list(parts)
-    best = min(narrow, key=lambda p: float(np.linalg.norm((centre(p) - center_of_mass)[:2])))
-    return best, centre(best)
-
-
-def hand_grasp_pose(env, config: HandGraspConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(4x4 hand pose, grasp point) of the scripted grasp of the env's object as it lies now, for `config.target`."""
-    from lego_min.sim.demos import object_world_mesh
-
-    if config.target not in ("com", "part"):
-        raise ValueError(f"HandGraspConfig.target must be 'com' or 'part', got {config.target!r}")
-    mesh, com = object_world_mesh(env)
-    points, centre = (mesh.vertices, com) if config.target == "com" else pinched_part(object_parts(env), com, config)
-    return grasp_pose(points, centre, config), grasp_point(points, centre, config)
 
 
 def grasp_pose(points: np.ndarray, center_of_mass: np.ndarray, config: HandGraspConfig) -> np.ndarray:
@@ -197,7 +149,10 @@ def scripted_hand_actions(env, pose: np.ndarray, config: HandGraspConfig):
 def execute_hand_grasp(env, config: HandGraspConfig):
     """Run one scripted grasp on the env's object as it lies now. Returns (actions (T, 12), env states (T+1),
     success per step, held per step, the grasp point in the world)."""
-    pose, point = hand_grasp_pose(env, config)
+    from lego_min.sim.demos import object_world_mesh
+
+    mesh, com = object_world_mesh(env)
+    pose = grasp_pose(mesh.vertices, com, config)
     actions, states, success, held = [], [env.unwrapped.get_state_dict()], [], []
     for action in scripted_hand_actions(env, pose, config):
         _, _, _, _, info = env.step(action)
@@ -205,7 +160,7 @@ def execute_hand_grasp(env, config: HandGraspConfig):
         states.append(env.unwrapped.get_state_dict())
         success.append(bool(np.asarray(info["success"]).reshape(-1)[0]))
         held.append(bool(np.asarray(info["grasped"]).reshape(-1)[0]))
-    return np.stack(actions), states, np.asarray(success), np.asarray(held), point
+    return np.stack(actions), states, np.asarray(success), np.asarray(held), grasp_point(mesh.vertices, com, config)
 
 
 def collect_hand_toy_demos(env, toy, toy_index: int, demos_per_toy: int, first_episode_id: int, config: HandGraspConfig,
@@ -257,4 +212,4 @@ def collect_hand_toy_demos(env, toy, toy_index: int, demos_per_toy: int, first_e
 
 
 __all__ = ["FINGERTIPS_OPEN", "PINCH_POINT", "THUMB_TIP_OPEN", "HandGraspConfig", "collect_hand_toy_demos", "execute_hand_grasp",
-           "grasp_point", "grasp_pose", "grasp_yaw", "hand_grasp_pose", "object_parts", "pinched_part", "palm_down", "scripted_hand_actions", "tilted_pinch"]
+           "grasp_point", "grasp_pose", "grasp_yaw", "palm_down", "scripted_hand_actions", "tilted_pinch"]
