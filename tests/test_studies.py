@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,6 +181,18 @@ def test_a_training_study_at_smoke_scale_trains_evaluates_skips_and_summarises(t
     assert short.returncode == 0, short.stderr[-2000:]
     k4 = json.loads((tmp_path / "results" / "c-k" / "smoke" / "cells" / "c4-k4-d2.json").read_text())
     assert (k4["settings"]["history"], k4["settings"]["chunk"], k4["execute_steps"]) == (4, 4, 4)
+    source_json = (Path(env["LEGO_DATA"]) / "runs" / "smoke" / "demos" / "trajectories.json").read_text()
+    red = subprocess.run([*argv[:4], "colour", *argv[5:], "--cells", "red-d2"], cwd=REPO_ROOT, env=env,
+                         capture_output=True, text=True, timeout=600)  # the same demos, rendered again in red
+    assert red.returncode == 0, red.stderr[-2000:]
+    recoloured = Path(env["LEGO_DATA"]) / "runs" / "smoke-red"
+    episodes = json.loads((recoloured / "demos" / "trajectories.json").read_text())["episodes"]
+    assert {e["env_kwargs"]["obj"]["toy"]["color"] for e in episodes} == {"red"}
+    assert (recoloured / "demos" / "observations_64.h5").exists()
+    assert (Path(env["LEGO_DATA"]) / "runs" / "smoke" / "demos" / "trajectories.json").read_text() == source_json
+    red_cell = json.loads((tmp_path / "results" / "colour" / "smoke" / "cells" / "red-d2.json").read_text())
+    assert red_cell["settings"]["color"] == "red" and red_cell["collection"] == "runs/smoke"
+    assert red_cell["policy_key"] != big["policy_key"] and red_cell["ycb16"]["n_trials"] == 1
     bad = subprocess.run([*argv[:4], "primitives", *argv[5:], "--cells", "nope"], cwd=REPO_ROOT, env=env,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown cell" in bad.stderr
@@ -200,6 +213,20 @@ def test_cells_that_train_the_same_policy_share_it_across_studies():
     reference = key("toys-demos", "tall-d500")
     assert reference == key("policy-size", "mini-d500") == key("c-k", "c16-k16-d500") == key("control", "absolute-d500")
     assert len({reference, key("control", "delta-d500"), key("c-k", "c4-k16-d500"), key("toys-demos", "tall-d250")}) == 4
+
+
+def test_a_colour_cell_recolours_every_toy_and_the_other_cells_record_what_they_did_before():
+    from lego_min.studies.recolour import recoloured_trajectories
+    from lego_min.studies.training import Cell
+
+    toy = {"toy_id": "toy_000", "color": "blue", "primitives": []}
+    trajectories = {"episodes": [{"env_kwargs": {"obj": {"source": "toy", "toy": toy}}},
+                                 {"env_kwargs": {"obj": {"source": "ycb", "toy": None}}}]}
+    red = recoloured_trajectories(trajectories, "red")
+    assert red["episodes"][0]["env_kwargs"]["obj"]["toy"]["color"] == "red" and toy["color"] == "blue"
+    assert red["episodes"][1]["env_kwargs"]["obj"] == {"source": "ycb", "toy": None}
+    assert "color" not in Cell("any").settings()  # committed cells of the other studies still count as done
+    assert Cell("red", color="red").settings()["color"] == "red"
 
 
 def test_a_study_lists_its_cells_for_one_cluster_job_each(capsys):

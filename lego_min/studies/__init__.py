@@ -58,9 +58,10 @@ class StudyConfig:
     """`lego-min study NAME`."""
 
     name: tyro.conf.Positional[Literal["robustness", "similarity", "toys-demos", "pooling-demos", "primitives",
-                                       "complexity", "policy-size", "c-k", "control"]]
+                                       "complexity", "policy-size", "c-k", "control", "colour"]]
     """the study: robustness (lighting, distractors, mask noise; evaluation only), similarity (Chamfer distance), or a
-    training study (a policy per cell: toys-demos, pooling-demos, primitives, complexity, policy-size, c-k, control)"""
+    training study (a policy per cell: toys-demos, pooling-demos, primitives, complexity, policy-size, c-k, control,
+    colour)"""
     cells: tuple[str, ...] = ()
     """run only these cells (default: all)"""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"

@@ -55,12 +55,16 @@ class Cell:
     history: int = 16  # C: the steps of features and joint positions the policy reads
     chunk: int = 16  # K: the actions it predicts
     action_mode: str = "absolute"  # absolute joint targets (the paper's) or "delta"
+    color: str | None = None  # every toy in this colour: the collection rendered again (lego_min.studies.recolour)
     # the paper's row for the same setting: ((demos, success % on YCB), ...), from the table named in the study
     paper: tuple[tuple[int, float], ...] = ()
 
     def settings(self) -> dict:
         """What the cell trains with, as recorded in its JSON (and compared to decide whether it is done)."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in ("name", "paper")}
+        settings = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("name", "paper")}
+        if settings["color"] is None:  # the toys' own colours, as every cell recorded before the colour study
+            del settings["color"]
+        return settings
 
 
 def _row(values) -> tuple[tuple[int, float], ...]:
@@ -77,6 +81,7 @@ PAPER_C_K = {(16, 4): (63.65, 71.92, 63.94, 69.85, 69.42, 70.67), (16, 8): (59.0
              (16, 16): PAPER_SIM_TABLE["detpool"], (8, 16): (38.94, 54.71, 57.60, 62.31, 70.00, 71.15),
              (4, 16): (22.12, 30.38, 38.46, 52.07, 52.88, 54.30)}
 PAPER_DELTA = (29.71, 30.19, 31.63, 34.90, 36.44, 37.02)
+PAPER_RED = (50.1, 66.44, 68.94, 72.6, 75.48, 76.35)  # table "Effect of toy colors": red toys only
 
 # What each study tests, and the paper's finding it is read against (chapter 6 prints these)
 STUDY_QUESTIONS = {
@@ -89,6 +94,8 @@ STUDY_QUESTIONS = {
     "policy-size": "the policy transformer's width (the scaling figure, right): success grows with size until 86M",
     "c-k": "condition length C and prediction length K (the table of c and k): a short C hurts far more than K",
     "control": "absolute against delta joint targets (table 'control mode'): absolute far ahead",
+    "colour": "every toy red against the four colours (table 'Effect of toy colors'): four colours ahead by 1.3 to 6.5 "
+              "points, and red toys alone still generalise",
 }
 
 
@@ -145,6 +152,10 @@ def _cells(study: str, scale: str) -> list[Cell]:
         demos = {"smoke": 2, "cpu": 500, "paper": 2500}[scale]
         return [Cell(f"absolute-d{demos}", n_demos=demos, paper=_row(detpool)),
                 Cell(f"delta-d{demos}", n_demos=demos, action_mode="delta", paper=_row(PAPER_DELTA))]
+    if study == "colour":
+        demos = {"smoke": 2, "cpu": 500, "paper": 2500}[scale]
+        return [Cell(f"four-d{demos}", n_demos=demos, paper=_row(detpool)),
+                Cell(f"red-d{demos}", n_demos=demos, color="red", paper=_row(PAPER_RED))]
     raise UserError(f"unknown training study {study!r}; the training studies are {list(STUDY_QUESTIONS)}")
 
 
@@ -296,7 +307,7 @@ def policy_key(cell: Cell, episodes: list[int], collection: Collection, scale: s
     demos, C = K = 16, mini, absolute) train and evaluate it once."""
     import hashlib
 
-    options = {k: v for k, v in cell.settings().items() if k in ("pooling", "preset", "history", "chunk", "action_mode")}
+    options = {k: v for k, v in cell.settings().items() if k in ("pooling", "preset", "history", "chunk", "action_mode", "color")}
     text = json.dumps({"collection": collection.label, "scale": scale, "recipe": dataclasses.asdict(RECIPES[scale]),
                        "episodes": episodes, **options}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
@@ -306,8 +317,11 @@ def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, wor
                   device: str = "cpu") -> dict:
     """Train and evaluate one cell; returns and writes its JSON."""
     from lego_min.studies.evaluation import evaluate_sets
+    from lego_min.studies.recolour import recoloured_collection
 
-    collection = Collection(root)
+    source = Collection(root)
+    # a colour cell trains on the same demos rendered again with every toy in its colour (the same episode ids)
+    collection = source if cell.color is None else Collection(recoloured_collection(root, cell.color, (cell.pooling,)))
     episodes = select_episodes(collection.demos.records, collection.toys, cell)
     cell_work = work / "policies" / scale / policy_key(cell, episodes, collection, scale)
     threads = max(1, RECIPES[scale].threads // workers)
@@ -317,7 +331,7 @@ def training_cell(study: str, cell: Cell, root: Path, scale: str, out: Path, wor
     execute_steps = min(EXECUTE_STEPS, cell.chunk)
     sets = evaluate_sets(checkpoint, scale, cell_work / "eval", workers=2 if workers == 1 else 1,
                          execute_steps=execute_steps)
-    result = {"study": study, "cell": cell.name, "scale": scale, "collection": collection.label,
+    result = {"study": study, "cell": cell.name, "scale": scale, "collection": source.label,
               "settings": cell.settings(), **data, **sets, "paper": [list(p) for p in cell.paper],
               "execute_steps": execute_steps, "eval_seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(checkpoint),
               "policy_key": cell_work.name}
