@@ -229,6 +229,26 @@ def test_a_colour_cell_recolours_every_toy_and_the_other_cells_record_what_they_
     assert Cell("red", color="red").settings()["color"] == "red"
 
 
+def test_a_training_study_whose_cells_are_all_committed_rewrites_its_table_without_the_collection(
+        tmp_path, monkeypatch, capsys):
+    """A fresh clone has the committed cells but not the course collection (28 min to rebuild): the study only
+    summarises; a cell still to run asks for the collection."""
+    import shutil
+
+    from lego_min.cli import main
+    from lego_min.paths import REPO_ROOT
+
+    monkeypatch.setenv("LEGO_DATA", str(tmp_path / "data"))  # no runs/course here
+    shutil.copytree(REPO_ROOT / "results" / "studies" / "control" / "cpu" / "cells", tmp_path / "out" / "control" / "cpu" / "cells")
+    assert main(["study", "control", "--scale", "cpu", "--out", str(tmp_path / "out")]) == 0
+    assert capsys.readouterr().out.count("done already") == 2
+    table = (tmp_path / "out" / "control" / "cpu" / "control.md").read_text()
+    assert "| absolute-d500 |" in table and "| delta-d500 |" in table
+    (tmp_path / "out" / "control" / "cpu" / "cells" / "delta-d500.json").unlink()
+    assert main(["study", "control", "--scale", "cpu", "--out", str(tmp_path / "out")]) == 2
+    assert "not a pipeline run past its features step" in capsys.readouterr().err
+
+
 def test_a_study_lists_its_cells_for_one_cluster_job_each(capsys):
     from lego_min.cli import main
 

@@ -252,14 +252,15 @@ class Collection:
         return Path(self.caches[pooling])
 
 
-def _finished(path: Path, cell: Cell, collection: Collection, scale: str) -> bool:
+def _finished(path: Path, cell: Cell, label: str, scale: str) -> bool:
+    """Whether a cell's JSON holds this cell's result on the collection `label` (collection_label) at `scale`."""
     if not path.exists():
         return False
     try:
         recorded = json.loads(path.read_text())
     except ValueError:
         return False  # cut by a kill while it was written: run the cell again (training and evaluation resume)
-    return (recorded.get("settings") == cell.settings() and recorded.get("collection") == collection.label
+    return (recorded.get("settings") == cell.settings() and recorded.get("collection") == label
             and recorded.get("scale") == scale)
 
 
@@ -356,13 +357,18 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
         raise UserError(f"unknown cell(s) {unknown} of study {study} at scale {scale}; its cells are {names}")
     chosen = [c for c in every if not cells or c.name in cells]
     root = Path(root) if root is not None else data_dir() / "runs" / DEFAULT_RUNS[scale]
+    folder = out / study / scale / "cells"
+    if all(_finished(folder / f"{c.name}.json", c, collection_label(root), scale) for c in chosen):
+        # every cell is done (committed, on a fresh clone): the table and plot need no collection
+        for cell in chosen:
+            print(f"{study}/{cell.name}: done already ({folder / (cell.name + '.json')})")
+        return _summarise(study, every, folder)
     collection = Collection(root)  # checks the collection before any cell starts
     # every cell fits the collection, checked before any trains
     episodes = {c.name: select_episodes(collection.demos.records, collection.toys, c) for c in chosen}
     for cell in chosen:
         collection.cache(cell.pooling)
-    folder = out / study / scale / "cells"
-    todo = [c for c in chosen if not _finished(folder / f"{c.name}.json", c, collection, scale)]
+    todo = [c for c in chosen if not _finished(folder / f"{c.name}.json", c, collection.label, scale)]
     for cell in chosen:
         if cell not in todo:
             print(f"{study}/{cell.name}: done already ({folder / (cell.name + '.json')})")
@@ -384,6 +390,11 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
         for cell in todo:
             training_cell(study, cell, root, scale, out, work, 1, device)
             print(f"{study}/{cell.name}: written", flush=True)
+    return _summarise(study, every, folder)
+
+
+def _summarise(study: str, every: list[Cell], folder: Path) -> list[dict]:
+    """The study's table and plot from every finished cell in `folder`; returns the cells' results."""
     results = [json.loads(p.read_text()) for c in every if (p := folder / f"{c.name}.json").exists()]
     write_training_summary(study, results, folder.parent)
     return results
