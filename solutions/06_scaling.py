@@ -476,6 +476,12 @@ if __name__ == "__main__":
 #   doubling at +16.7 on the toys. Half the toys with two demos each do no worse than every toy with one (7 of 64
 #   both at 250 demos), which is the paper's finding (demos matter more than distinct toys); its figure has no
 #   numbers in the text to set beside ours.
+# - *Pooling x demos* (4 cells, 0.7 h; DetPool and mean pooling, the two that one collection's caches give at
+#   CPU cost). At 500 demos DetPool grasps 13 of 48 validation toys against mean pooling's 5 (-16.7 points for
+#   mean, an interval that excludes zero), but on ycb16 11 against 10 of 64; at 250 demos mean pooling is ahead
+#   on both, inside the noise (10 against 7 of 48, 8 against 7 of 64). The paper's gap (68.2 against 30.4 at 500
+#   demos) needs more trials to show at our level: chapter 5's table, 256 ycb16 trials of another training of
+#   each, found DetPool ahead by 12.1 points (CI +7.0 to +17.2); a 64-trial transversal cannot resolve that.
 # - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand

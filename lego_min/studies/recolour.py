@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from lego_min.errors import UserError
+from lego_min.sim.recording import atomic_write_text
 
 COPIED = ("trajectories.h5", "index.json", "run.json", "stats.json")  # what rendering does not change
 
@@ -35,7 +36,7 @@ def recoloured_root(source: Path, colour: str) -> Path:
 
 
 def _record(run, step: str, outputs: dict, seconds: float, profile: dict) -> None:
-    run.step_file(step).write_text(json.dumps(
+    atomic_write_text(run.step_file(step), json.dumps(
         {"step": step, "seconds": seconds, "seconds_this_run": seconds, "outputs": outputs, "profile": profile,
          "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"), "recoloured_from": str(run.root)}, indent=2))
 
@@ -54,7 +55,6 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     """Build (or resume, or find finished) the one-colour copy of a collection; returns its run folder."""
     from lego_min.pipeline import Run
     from lego_min.sim.replay import render_observations
-    from lego_min.sim.recording import atomic_write_text
     from lego_min.toys.primitives import TOY_COLORS
     from lego_min.vision import build_feature_caches
 
@@ -73,7 +73,7 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     profile = src.record("features")["profile"]
     (root / "steps").mkdir(parents=True, exist_ok=True)
     if not (root / "profile.json").exists():
-        shutil.copyfile(source / "profile.json", root / "profile.json")
+        atomic_write_text(root / "profile.json", (source / "profile.json").read_text())
 
     toys = [{**t, "color": colour} for t in json.loads(Path(src.outputs("toys")["toys_json"]).read_text())]
     (root / "toys").mkdir(exist_ok=True)
@@ -84,7 +84,9 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     demos.mkdir(exist_ok=True)
     for name in COPIED:
         if (source_demos / name).exists() and not (demos / name).exists():
-            shutil.copyfile(source_demos / name, demos / name)
+            partial = demos / f"{name}.partial"  # a kill during the copy leaves no file that looks complete
+            shutil.copyfile(source_demos / name, partial)
+            os.replace(partial, demos / name)
     trajectories = json.loads((source_demos / "trajectories.json").read_text())
     atomic_write_text(demos / "trajectories.json", json.dumps(recoloured_trajectories(trajectories, colour)))
     rendered = json.loads(next(source_demos.glob("render_*.json")).read_text())
