@@ -35,10 +35,12 @@ def recoloured_root(source: Path, colour: str) -> Path:
     return Path(source).with_name(f"{Path(source).name}-{colour}")
 
 
-def _record(run, step: str, outputs: dict, seconds: float, profile: dict) -> None:
+def _record(run, step: str, outputs: dict, seconds: float, source) -> None:
+    """A step record in the pipeline's format, with the source run it was made from."""
     atomic_write_text(run.step_file(step), json.dumps(
-        {"step": step, "seconds": seconds, "seconds_this_run": seconds, "outputs": outputs, "profile": profile,
-         "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"), "recoloured_from": str(run.root)}, indent=2))
+        {"step": step, "seconds": seconds, "seconds_this_run": seconds, "outputs": outputs,
+         "profile": source.record("features")["profile"], "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+         "recoloured_from": str(source.root)}, indent=2))
 
 
 def recoloured_trajectories(trajectories: dict, colour: str) -> dict:
@@ -78,7 +80,7 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     toys = [{**t, "color": colour} for t in json.loads(Path(src.outputs("toys")["toys_json"]).read_text())]
     (root / "toys").mkdir(exist_ok=True)
     atomic_write_text(root / "toys" / "toys.json", json.dumps(toys, indent=1))
-    _record(run, "toys", {"toys_json": str(root / "toys" / "toys.json"), "n_toys": len(toys)}, 0.0, profile)
+    _record(run, "toys", {"toys_json": str(root / "toys" / "toys.json"), "n_toys": len(toys)}, 0.0, src)
 
     source_demos, demos = Path(src.outputs("demos")["dataset"]), root / "demos"
     demos.mkdir(exist_ok=True)
@@ -96,8 +98,8 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     demo_outputs = {k: v for k, v in src.outputs("demos").items() if k.startswith("val_")}  # the source's, four colours
     demo_outputs.update(dataset=str(demos), n_demos=src.outputs("demos")["n_demos"],
                         n_frames=src.outputs("demos")["n_frames"])
-    _record(run, "demos", demo_outputs, time.perf_counter() - t0, profile)
-    _record(run, "pretrain", src.outputs("pretrain"), 0.0, profile)
+    _record(run, "demos", demo_outputs, time.perf_counter() - t0, src)
+    _record(run, "pretrain", src.outputs("pretrain"), 0.0, src)
 
     t0 = time.perf_counter()
     caches = build_feature_caches(demos, src.outputs("pretrain")["encoder"], poolings=tuple(poolings),
@@ -105,5 +107,5 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     source_val = src.outputs("features").get("val_caches", {})
     _record(run, "features", {"caches": {p: os.fspath(c) for p, c in caches.items()},
                               "val_caches": {p: source_val[p] for p in poolings if p in source_val}},
-            time.perf_counter() - t0, profile)
+            time.perf_counter() - t0, src)
     return root
