@@ -466,6 +466,29 @@ if __name__ == "__main__":
             print(row + f" {paper} |")
 
 # %% [markdown]
+# The colour study's validation toys come in the four colours, so a policy trained on red toys meets three colours it
+# never saw. Its trials split by the toy's colour:
+
+# %%
+if __name__ == "__main__":
+    from lego_min.toys import validation_toy_set
+
+    colour_of = {toy.toy_id: toy.color for toy in validation_toy_set()}
+    for name in ("four-d500", "red-d500"):
+        path = results / "studies" / "colour" / "cpu" / "cells" / f"{name}.json"
+        if not path.exists():
+            print(f"colour/{name}: not run yet (`lego-min study colour --scale cpu`)")
+            continue
+        by_colour: dict[str, list[int]] = {}
+        for trial, success in json.loads(path.read_text())["val_toys"]["per_trial"].items():
+            toy_id = trial.rsplit("#", 1)[0].split(":", 1)[1]  # "toy:val_007#3" -> "val_007"
+            counts = by_colour.setdefault(colour_of[toy_id], [0, 0])
+            counts[0] += int(success)
+            counts[1] += 1
+        print(f"colour/{name}, validation toys by colour: "
+              + ", ".join(f"{colour} {n}/{total}" for colour, (n, total) in sorted(by_colour.items())))
+
+# %% [markdown]
 # What the committed cells say (`results/studies/<study>/cpu/`, each with its command in `results/studies/README.md`;
 # the intervals above are your 6.5 bootstrap over the trials, the studies' own tables stratify it by object and
 # come out a little narrower on ycb16):
@@ -482,6 +505,13 @@ if __name__ == "__main__":
 #   on both, inside the noise (10 against 7 of 48, 8 against 7 of 64). The paper's gap (68.2 against 30.4 at 500
 #   demos) needs more trials to show at our level: chapter 5's table, 256 ycb16 trials of another training of
 #   each, found DetPool ahead by 12.1 points (CI +7.0 to +17.2); a 64-trial transversal cannot resolve that.
+# - *Colour* (2 cells, 0.4 h with the re-rendering). The same 500 demos rendered again with every toy red
+#   (`lego_min.studies.recolour`: colour changes no physics, so only the pixels differ) grasp 5 of 48 validation
+#   toys against the four colours' 13 (-16.7 points, an interval that excludes zero) and 9 against 11 of 64 on
+#   ycb16. Split by the toy's colour (above), the red policy grasps none of the 20 green and blue validation toys
+#   (the four-colour policy: 6) and 5 of the 28 red and yellow ones (7): what it learnt is tied to the colour it
+#   saw. The paper finds the same sign, smaller (1.3 to 6.5 points at every demo count), with an encoder
+#   pretrained on other images; ours was pretrained on the four-colour frames and is shared by both cells.
 # - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
