@@ -512,6 +512,16 @@ if __name__ == "__main__":
 #   (the four-colour policy: 6) and 5 of the 28 red and yellow ones (7): what it learnt is tied to the colour it
 #   saw. The paper finds the same sign, smaller (1.3 to 6.5 points at every demo count), with an encoder
 #   pretrained on other images; ours was pretrained on the four-colour frames and is shared by both cells.
+# - *Leave one primitive out* (5 cells at 200 demos, 0.8 h). Every toy: 6 of 48 validation toys and 8 of 64 on
+#   ycb16. **Without rings: 16 of 48 and 21 of 64** (+20.8 points, CI +6.2 to +37.5; +20.3, CI +9.4 to +31.2),
+#   the most ycb16 trials any policy of this kit has grasped (chapter 5's course policy: 14 of the same 64), and
+#   it does better on the validation toys that have a ring too (7 of 21 against 3 of 21). Without cuboids +14.6
+#   and +1.6, without spheres +10.4 and +7.8, without cylinders -4.2 and +4.7, all inside the noise. The paper at
+#   200 demos also finds the ring-less set best (67.5 against 56.4-57.6) and the sphere-less set worst (47.3);
+#   we agree on the ring, not on the sphere. 91 of the 200 demos of every toy grasp a toy with a ring, often on a
+#   thin wall, a grasp no solid object asks for; that is a guess to test, and so is the lead itself: one training
+#   per cell, where retraining alone moves a cell by about 6 points. A second training of the two cells, and the
+#   ring-less toys at 286 demos (all the course collection has), validated on the validation objects, come next.
 # - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
