@@ -411,6 +411,29 @@ if __name__ == "__main__":
             print(row + f" {paper} |")
 
 # %% [markdown]
+# The colour study's validation toys come in the four colours, so a policy trained on red toys meets three colours it
+# never saw. Its trials split by the toy's colour:
+
+# %%
+if __name__ == "__main__":
+    from lego_min.toys import validation_toy_set
+
+    colour_of = {toy.toy_id: toy.color for toy in validation_toy_set()}
+    for name in ("four-d500", "red-d500"):
+        path = results / "studies" / "colour" / "cpu" / "cells" / f"{name}.json"
+        if not path.exists():
+            print(f"colour/{name}: not run yet (`lego-min study colour --scale cpu`)")
+            continue
+        by_colour: dict[str, list[int]] = {}
+        for trial, success in json.loads(path.read_text())["val_toys"]["per_trial"].items():
+            toy_id = trial.rsplit("#", 1)[0].split(":", 1)[1]  # "toy:val_007#3" -> "val_007"
+            counts = by_colour.setdefault(colour_of[toy_id], [0, 0])
+            counts[0] += int(success)
+            counts[1] += 1
+        print(f"colour/{name}, validation toys by colour: "
+              + ", ".join(f"{colour} {n}/{total}" for colour, (n, total) in sorted(by_colour.items())))
+
+# %% [markdown]
 # What the committed cells say (`results/studies/<study>/cpu/`, each with its command in `results/studies/README.md`;
 # the intervals above are your 6.5 bootstrap over the trials, the studies' own tables stratify it by object and
 # come out a little narrower on ycb16):
@@ -421,6 +444,29 @@ if __name__ == "__main__":
 #   doubling at +16.7 on the toys. Half the toys with two demos each do no worse than every toy with one (7 of 64
 #   both at 250 demos), which is the paper's finding (demos matter more than distinct toys); its figure has no
 #   numbers in the text to set beside ours.
+# - *Pooling x demos* (4 cells, 0.7 h; DetPool and mean pooling, the two that one collection's caches give at
+#   CPU cost). At 500 demos DetPool grasps 13 of 48 validation toys against mean pooling's 5 (-16.7 points for
+#   mean, an interval that excludes zero), but on ycb16 11 against 10 of 64; at 250 demos mean pooling is ahead
+#   on both, inside the noise (10 against 7 of 48, 8 against 7 of 64). The paper's gap (68.2 against 30.4 at 500
+#   demos) needs more trials to show at our level: chapter 5's table, 256 ycb16 trials of another training of
+#   each, found DetPool ahead by 12.1 points (CI +7.0 to +17.2); a 64-trial transversal cannot resolve that.
+# - *Colour* (2 cells, 0.4 h with the re-rendering). The same 500 demos rendered again with every toy red
+#   (`lego_min.studies.recolour`: colour changes no physics, so only the pixels differ) grasp 5 of 48 validation
+#   toys against the four colours' 13 (-16.7 points, an interval that excludes zero) and 9 against 11 of 64 on
+#   ycb16. Split by the toy's colour (above), the red policy grasps none of the 20 green and blue validation toys
+#   (the four-colour policy: 6) and 5 of the 28 red and yellow ones (7): what it learnt is tied to the colour it
+#   saw. The paper finds the same sign, smaller (1.3 to 6.5 points at every demo count), with an encoder
+#   pretrained on other images; ours was pretrained on the four-colour frames and is shared by both cells.
+# - *Leave one primitive out* (5 cells at 200 demos, 0.8 h). Every toy: 6 of 48 validation toys and 8 of 64 on
+#   ycb16. **Without rings: 16 of 48 and 21 of 64** (+20.8 points, CI +6.2 to +37.5; +20.3, CI +9.4 to +31.2),
+#   the most ycb16 trials any policy of this kit has grasped (chapter 5's course policy: 14 of the same 64), and
+#   it does better on the validation toys that have a ring too (7 of 21 against 3 of 21). Without cuboids +14.6
+#   and +1.6, without spheres +10.4 and +7.8, without cylinders -4.2 and +4.7, all inside the noise. The paper at
+#   200 demos also finds the ring-less set best (67.5 against 56.4-57.6) and the sphere-less set worst (47.3);
+#   we agree on the ring, not on the sphere. 91 of the 200 demos of every toy grasp a toy with a ring, often on a
+#   thin wall, a grasp no solid object asks for; that is a guess to test, and so is the lead itself: one training
+#   per cell, where retraining alone moves a cell by about 6 points. A second training of the two cells, and the
+#   ring-less toys at 286 demos (all the course collection has), validated on the validation objects, come next.
 # - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand

@@ -18,6 +18,7 @@ def test_chapter06_reads_the_committed_studies_and_draws_the_plots(tmp_path):
     assert "| delta-d500 | 242 | 500 | 14/48 (29 %) | +2.1 (-12.5 to +16.7) | 12/64 (19 %) |" in out
     assert "| mean-d500 | 242 | 500 | 5/48 (10 %) | -16.7 (-31.2 to -4.2) | 10/64 (16 %) |" in out
     assert "| red-d500 | 242 | 500 | 5/48 (10 %) | -16.7 (-31.2 to -2.1) | 9/64 (14 %) |" in out
+    assert "| no-ring-d200 | 135 | 200 | 16/48 (33 %) | +20.8 (+6.2 to +35.4) | 21/64 (33 %) |" in out
     assert "colour/red-d500, validation toys by colour: blue 0/9, green 0/11, red 2/12, yellow 3/16" in out
     for png in ("demo_scaling.png", "similarity.png"):
         assert (Path(tmp_path) / "ch06" / png).stat().st_size > 10_000
