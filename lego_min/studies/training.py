@@ -8,7 +8,8 @@ changed, and evaluates it as the robustness cells do.
 The collection is a pipeline run that has finished its `features` step (`--run`; by default runs/course at the cpu
 scale, runs/paper at the paper scale, runs/smoke at the smoke scale). Its demos, its encoder and its feature caches
 are shared by every cell: a cell only chooses episodes and training options, so no cell collects, renders or
-encodes anything. The subsets are nested: the first n toys of one fixed shuffled order of the collection's toys
+encodes anything (but the colour study's, which render the same demos again with the toys in one colour, once per
+colour: lego_min.studies.recolour). The subsets are nested: the first n toys of one fixed shuffled order of the collection's toys
 (which keeps the collection's mix of kinds and sizes), and of those toys every toy's first demo, then every toy's
 second, and so on, so a smaller cell's demos are part of every larger cell's with the same toys.
 
