@@ -467,12 +467,11 @@ if __name__ == "__main__":
 #   thin wall, a grasp no solid object asks for; that is a guess to test, and so is the lead itself: one training
 #   per cell, where retraining alone moves a cell by about 6 points. A second training of the two cells, and the
 #   ring-less toys at 286 demos (all the course collection has), validated on the validation objects, come next.
-# - *Toy complexity* (4 of 5 cells at 50 demos, 0.5 h; the 5-primitive cell was still running). Only single
-#   primitives: 13 of 48 and 7 of 64; two: 8 and 9; three: 6 and 3; four: 8 and 0 (-10.9 points on ycb16, CI
-#   -17.2 to -4.7). On ycb16 success falls with complexity beyond two primitives and the two-primitive cell grasps
+# - *Toy complexity* (5 cells at 50 demos, 0.6 h). Only single primitives: 13 of 48 and 7 of 64; two: 8 and 9;
+#   three: 6 and 3; four: 8 and 0 (-10.9 points on ycb16, CI -17.2 to -4.7); five: 11 and 1 (-9.4, CI -15.6 to -1.6). On ycb16 success falls with complexity beyond two primitives and the two-primitive cell grasps
 #   the most (+3.1, inside the noise), the paper's order (at 125 demos 32.6 / 15.8 / 12.4 / 10.9 for 2-5); the
 #   validation toys favour single primitives instead. At 50 demos a cell trains about 620 steps, so these
-#   policies sit near the floor, and only the four-primitive cell's drop is outside the noise.
+#   policies sit near the floor; only the four- and five-primitive cells' drops are outside the noise.
 # - *Absolute against delta joint targets* (2 cells, 0.3 h). Delta 14 of 48 and 12 of 64, absolute 13 and 11: no
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
