@@ -91,8 +91,8 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
             os.replace(partial, demos / name)
     trajectories = json.loads((source_demos / "trajectories.json").read_text())
     atomic_write_text(demos / "trajectories.json", json.dumps(recoloured_trajectories(trajectories, colour)))
-    rendered = json.loads(next(source_demos.glob("render_*.json")).read_text())
     image_size = int(profile["image_size"])
+    rendered = json.loads((source_demos / f"render_{image_size}.json").read_text())  # the source's cameras
     t0 = time.perf_counter()
     render_observations(demos, image_size=image_size, cameras=tuple(rendered["cameras"]), workers=workers, progress=False)
     demo_outputs = {k: v for k, v in src.outputs("demos").items() if k.startswith("val_")}  # the source's, four colours

@@ -359,20 +359,17 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
     chosen = [c for c in every if not cells or c.name in cells]
     root = Path(root) if root is not None else data_dir() / "runs" / DEFAULT_RUNS[scale]
     folder = out / study / scale / "cells"
-    if all(_finished(folder / f"{c.name}.json", c, collection_label(root), scale) for c in chosen):
-        # every cell is done (committed, on a fresh clone): the table and plot need no collection
-        for cell in chosen:
+    todo = [c for c in chosen if not _finished(folder / f"{c.name}.json", c, collection_label(root), scale)]
+    for cell in chosen:
+        if cell not in todo:
             print(f"{study}/{cell.name}: done already ({folder / (cell.name + '.json')})")
+    if not todo:  # every cell is done (committed, on a fresh clone): the table and plot need no collection
         return _summarise(study, every, folder)
     collection = Collection(root)  # checks the collection before any cell starts
     # every cell fits the collection, checked before any trains
     episodes = {c.name: select_episodes(collection.demos.records, collection.toys, c) for c in chosen}
     for cell in chosen:
         collection.cache(cell.pooling)
-    todo = [c for c in chosen if not _finished(folder / f"{c.name}.json", c, collection.label, scale)]
-    for cell in chosen:
-        if cell not in todo:
-            print(f"{study}/{cell.name}: done already ({folder / (cell.name + '.json')})")
     if workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
