@@ -204,15 +204,23 @@ def test_cells_that_train_the_same_policy_share_it_across_studies():
     records, toys = _collection_records(250, 2)
 
     class Course:
-        label = "runs/course"
+        label, demos_digest = "runs/course", "0123456789ab"
 
-    def key(study, name):
+        def cache(self, pooling):
+            return Path(f"runs/course/demos/features/{pooling}-59906259ea5d8337")
+
+    def key(study, name, collection=Course()):
         cell = next(c for c in study_cells(study, "cpu") if c.name == name)
-        return policy_key(cell, select_episodes(records, toys, cell), Course(), "cpu")
+        return policy_key(cell, select_episodes(records, toys, cell), collection, "cpu")
 
     reference = key("toys-demos", "tall-d500")
     assert reference == key("policy-size", "mini-d500") == key("c-k", "c16-k16-d500") == key("control", "absolute-d500")
     assert len({reference, key("control", "delta-d500"), key("c-k", "c4-k16-d500"), key("toys-demos", "tall-d250")}) == 4
+
+    class Rebuilt(Course):  # the same folder collected again: other demos, another encoder
+        demos_digest = "ba9876543210"
+
+    assert key("c-k", "c16-k16-d500", Rebuilt()) != reference
 
 
 def test_a_colour_cell_recolours_every_toy_and_the_other_cells_record_what_they_did_before():

@@ -26,6 +26,7 @@ steps) and its evaluation from the last finished trial.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -244,6 +245,10 @@ class Collection:
         features = run.outputs("features")
         self.caches, self.val_caches = features["caches"], features.get("val_caches", {})
         self.label = collection_label(self.root)
+        # what tells this collection from one rebuilt in the same place (demo collection is not bit-for-bit
+        # repeatable): its demos, episode by episode
+        demos = sorted((int(r["episode_id"]), r["toy_id"], int(r["length"])) for r in self.demos.records)
+        self.demos_digest = hashlib.sha1(json.dumps(demos).encode()).hexdigest()[:12]
 
     def cache(self, pooling: str) -> Path:
         if pooling not in self.caches:
@@ -306,12 +311,13 @@ def train_cell(study: str, cell: Cell, episodes: list[int], collection: Collecti
 def policy_key(cell: Cell, episodes: list[int], collection: Collection, scale: str) -> str:
     """What a cell's policy depends on, hashed: the same episodes of the same collection with the same training
     options give the same policy, so cells of different studies that coincide (every study's reference: 500
-    demos, C = K = 16, mini, absolute) train and evaluate it once."""
-    import hashlib
-
+    demos, C = K = 16, mini, absolute) train and evaluate it once. The collection counts by its demos and its
+    feature cache (whose name carries the encoder's digest), so a collection rebuilt in the same folder trains
+    its own policies instead of reusing those of the one it replaced."""
     options = {k: v for k, v in cell.settings().items() if k in ("pooling", "preset", "history", "chunk", "action_mode", "color")}
-    text = json.dumps({"collection": collection.label, "scale": scale, "recipe": dataclasses.asdict(RECIPES[scale]),
-                       "episodes": episodes, **options}, sort_keys=True)
+    text = json.dumps({"collection": collection.label, "demos": collection.demos_digest,
+                       "cache": collection.cache(cell.pooling).name, "scale": scale,
+                       "recipe": dataclasses.asdict(RECIPES[scale]), "episodes": episodes, **options}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
