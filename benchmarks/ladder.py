@@ -75,6 +75,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="also train on this DAgger dataset (lego_min.experiments.dagger; repeat for rounds): with --demos "
                              "(the oracle) its states, with --features its feature cache of the same name, DAGGER/features/<name> "
                              "(lego-min render, then lego-min features with the same encoder)")
+    parser.add_argument("--without", default=None,
+                        help="train only on the run's toys with no primitive of this kind (the primitive study's cells, "
+                             "lego_min.studies.training.select_episodes); with --n-demos, a subset of their demos")
+    parser.add_argument("--n-demos", type=int, default=None,
+                        help="train on this many demos, round-robin over the toys in the studies' fixed toy order")
     parser.add_argument("--val-objects-episodes", type=int, default=8,
                         help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
@@ -123,8 +128,14 @@ def main(argv: list[str] | None = None) -> int:
         cache_of = lambda caches: caches[args.pooling] if args.pooling in caches else next(iter(caches.values()))  # noqa: E731
         cache, val_cache = Path(cache_of(features["caches"])), Path(cache_of(features["val_caches"]))
         n_frames = run.outputs("demos")["n_frames"]
-    steps = max(1, math.ceil(args.epochs * n_frames / args.episodes_every / args.batch_size))
     folder = run.root / "ladder" / args.name
+    episodes_file = None
+    if args.without is not None or args.n_demos is not None:
+        if args.features is not None or args.demos is not None or args.dagger or args.episodes_every != 1:
+            raise SystemExit("--without / --n-demos choose episodes of the run's own demos and feature cache: "
+                             "drop --features, --demos, --dagger and --episodes-every")
+        episodes_file, n_frames = _study_subset(run, args.without, args.n_demos, folder)
+    steps = max(1, math.ceil(args.epochs * n_frames / args.episodes_every / args.batch_size))
     t0 = time.perf_counter()
     checkpoint = folder / "policy" / "checkpoints" / "last"
     finished = (checkpoint / "config.json").exists() and json.loads((checkpoint / "config.json").read_text()).get("step") == steps
@@ -138,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                 action_mode=args.action_mode, seed=args.seed,
                 batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=saved, overwrite=not saved,
-                progress=False,
+                progress=False, episodes=episodes_file,
             ),
             source=source,
         )
@@ -169,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
                      "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
                      "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every,
-                     "action_mode": args.action_mode, "seed": args.seed,
+                     "action_mode": args.action_mode, "seed": args.seed, "without": args.without,
+                     "n_demos": args.n_demos,
                      "dagger": [str(d) for d in args.dagger]},
         "train_l1_final": _last(log, "loss"),
         "val_l1_final": _last(log, "val_loss"),
@@ -193,6 +205,24 @@ def main(argv: list[str] | None = None) -> int:
     if objects_info is not None:
         print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
+
+
+def _study_subset(run, without: str | None, n_demos: int | None, folder: Path) -> tuple[Path, int]:
+    """(a JSON file of the episodes a study cell with these settings trains on, their frames): the same subset
+    `lego-min study` would take from this run (lego_min.studies.training.select_episodes)."""
+    from lego_min.studies.training import Cell, Collection, select_episodes
+
+    collection = Collection(run.root)
+    episodes = select_episodes(collection.demos.records, collection.toys,
+                               Cell("ladder", without=without, n_demos=n_demos))
+    lengths = {int(r["episode_id"]): int(r["length"]) for r in collection.demos.records}
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "episodes.json"
+    path.write_text(json.dumps(episodes))
+    chosen = set(episodes)
+    toys = {r["toy_id"] for r in collection.demos.records if int(r["episode_id"]) in chosen}
+    print(f"training on {len(episodes)} demos of {len(toys)} toys", flush=True)
+    return path, sum(lengths[e] for e in episodes)
 
 
 def _frames_of_cache(cache: Path, source) -> int:
