@@ -2,6 +2,7 @@
 
     python benchmarks/ladder.py --run data/runs/course --name oracle-c16 --pooling oracle --history 16 --epochs 10
     python benchmarks/ladder.py --run data/runs/course --name detpool-c16 --pooling detpool --history 16 --epochs 10
+    python benchmarks/ladder.py --run data/runs/course --name detpool-c16-noring-s0 --without ring --seed 0
 
 The runs they read: `lego-min pipeline --profile course --root data/runs/course --grasp-choice diverse
 --until features` (the diverse-grasp demos), `--root data/runs/course-best` (the course profile's best-grasp

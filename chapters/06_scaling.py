@@ -476,13 +476,24 @@ if __name__ == "__main__":
 #   difference (+2.1 and +1.6 points, both intervals about +-15), where the paper finds absolute ahead by 38
 #   points at 500 demos. The paper's absolute policy grasps two thirds of YCB; ours, in either mode, closes the hand
 #   2-3 cm off (chapter 5), and that error, not the action space, is what both modes share at this level.
-# - *Condition and prediction length* (3 of the paper's 5 cells, 0.5 h). C = 4 (10 of 48, 9 of 64) and K = 4 (7 of
-#   48, 9 of 64) both sit below C = K = 16 (13, 11), every interval containing zero. The paper's C = 4 loses 38
-#   points at 500 demos and its K = 4 gains 4. K = 4 also replans every 4 steps instead of 8 (a chunk of 4 cannot
-#   run 8 steps), which chapter 5's ladder found costly on its own (16.7 % against 27.1 % with K = 16): that cell
-#   changes two things, the C cell one.
-# - *Policy size* (2 of 3 cells, 0.15 h). The `tiny` policy (0.14M parameters) grasps 11 of 48 and 9 of 64 against
-#   `mini`'s (0.88M) 13 and 11, inside the noise, as chapter 5's ladder found for the oracle.
+# - *Condition and prediction length* (the paper's 5 cells, 1.0 h). C = 8 (12 of 48, 10 of 64), C = 4 (10, 9) and
+#   K = 4 (7, 9) all sit a little below C = K = 16 (13, 11), every interval containing zero; K = 8 grasps 16 of 64
+#   on ycb16 (+7.8 points, CI 0.0 to +15.6, the edge of the noise) and 11 of 48 toys. The paper's C = 4 loses 38
+#   points at 500 demos and C = 8 loses 13, while its K = 8 and K = 4 gain 2 and 4: the order of its C cells holds
+#   here only in the loss on held-out demos (L1 0.079 for C = K = 16, 0.095 for C = 8, both on the rebuilt
+#   collection), not in closed loop. K = 4 also replans every 4 steps instead of 8 (a chunk of 4 cannot run 8
+#   steps), which chapter 5's ladder found costly on its own (16.7 % against 27.1 % with K = 16): that cell changes
+#   two things. The C = 8 and K = 8 cells were trained on a rebuilt course collection (243 toys against 242: the
+#   demo collection is not bit-for-bit repeatable), so they differ from the reference by the collection too. The
+#   reference trained again on the rebuilt collection (`results/studies/rebuilt-collection/`) grasps 16 of 48 and
+#   8 of 64 against 13 and 11: +6.2 and -4.7 points, the noise this section assumes. Against that same-collection
+#   reference K = 8 gains 12.5 points on ycb16 (CI +3.1 to +23.4) while losing 10.4 on the toys (CI -27.1 to +4.2):
+#   a K = 8 lead seen on the test set, with the validation toys against it, so not a choice to make from here.
+# - *Policy size* (3 cells, 0.7 h). The `tiny` policy (0.14M parameters) grasps 11 of 48 and 9 of 64, `mini`
+#   (0.88M) 13 and 11, `small` (3.36M, trained on the rebuilt collection) 16 and 12: the paper's direction, each
+#   step inside the noise (+6.2 points on the toys for `small`, CI -10.4 to +22.9; against the rebuilt reference
+#   0.0 and +6.2), and chapter 5's ladder found no gain from a four times wider oracle policy either. Capacity is
+#   not what holds the course policy back.
 #
 # So at CPU scale the training studies do not reproduce the paper's large effects: absolute against delta and a
 # long history, 38 points each in the paper, are within a few points of each other here, and only the direction of

@@ -19,6 +19,9 @@ def test_chapter06_reads_the_committed_studies_and_draws_the_plots(tmp_path):
     assert "| mean-d500 | 242 | 500 | 5/48 (10 %) | -16.7 (-31.2 to -4.2) | 10/64 (16 %) |" in out
     assert "| red-d500 | 242 | 500 | 5/48 (10 %) | -16.7 (-31.2 to -2.1) | 9/64 (14 %) |" in out
     assert "| no-ring-d200 | 135 | 200 | 16/48 (33 %) | +20.8 (+6.2 to +35.4) | 21/64 (33 %) |" in out
+    assert "| c16-k8-d500 | 243 | 500 | 11/48 (23 %) | -4.2 (-16.7 to +6.2) | 16/64 (25 %) |" in out  # c-k's 5 cells
+    assert "| small-d500 | 243 | 500 | 16/48 (33 %) | +6.2 (-10.4 to +22.9) | 12/64 (19 %) |" in out  # policy size's 3
+    assert "not run yet" not in out  # every study of the chapter has its cells
     assert "colour/red-d500, validation toys by colour: blue 0/9, green 0/11, red 2/12, yellow 3/16" in out
     for png in ("demo_scaling.png", "similarity.png"):
         assert (Path(tmp_path) / "ch06" / png).stat().st_size > 10_000
