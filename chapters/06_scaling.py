@@ -465,8 +465,11 @@ if __name__ == "__main__":
 #   200 demos also finds the ring-less set best (67.5 against 56.4-57.6) and the sphere-less set worst (47.3);
 #   we agree on the ring, not on the sphere. 91 of the 200 demos of every toy grasp a toy with a ring, often on a
 #   thin wall, a grasp no solid object asks for; that is a guess to test, and so is the lead itself: one training
-#   per cell, where retraining alone moves a cell by about 6 points. A second training of the two cells, and the
-#   ring-less toys at 286 demos (all the course collection has), validated on the validation objects, come next.
+#   per cell, where retraining alone moves a cell by about 6 points. So the lead was taken to the validation sets,
+#   where a recipe may be chosen (chapter 5's ladder, `results/ladder/README.md`, "The ring-less lead"): the 286
+#   demos of every ring-less toy against 286 demos of every toy, on the rebuilt collection. The ring-less policy
+#   grasps 18 of 48 validation-object trials against 5 (+27.1 points, CI +10.4 to +43.8), ahead on five of the six
+#   objects, and 15 against 14 of the 48 validation toys (+2.1, CI -16.7 to +20.8).
 # - *Toy complexity* (5 cells at 50 demos, 0.6 h). Only single primitives: 13 of 48 and 7 of 64; two: 8 and 9;
 #   three: 6 and 3; four: 8 and 0 (-10.9 points on ycb16, CI -17.2 to -4.7); five: 11 and 1 (-9.4, CI -15.6 to -1.6). On ycb16 success falls with complexity beyond two primitives and the two-primitive cell grasps
 #   the most (+3.1, inside the noise), the paper's order (at 125 demos 32.6 / 15.8 / 12.4 / 10.9 for 2-5); the
