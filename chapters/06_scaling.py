@@ -469,7 +469,9 @@ if __name__ == "__main__":
 #   where a recipe may be chosen (chapter 5's ladder, `results/ladder/README.md`, "The ring-less lead"): the 286
 #   demos of every ring-less toy against 286 demos of every toy, on the rebuilt collection. The ring-less policy
 #   grasps 18 of 48 validation-object trials against 5 (+27.1 points, CI +10.4 to +43.8), ahead on five of the six
-#   objects, and 15 against 14 of the 48 validation toys (+2.1, CI -16.7 to +20.8).
+#   objects, and 15 against 14 of the 48 validation toys (+2.1, CI -16.7 to +20.8); a second training of the
+#   ring-less set grasps 16 of 48 objects and 18 of 48 toys, so the lead holds on retraining. A lead to test at
+#   course scale (a ring-less course profile, both validation sets, then ycb16 once), not yet the recipe.
 # - *Toy complexity* (5 cells at 50 demos, 0.6 h). Only single primitives: 13 of 48 and 7 of 64; two: 8 and 9;
 #   three: 6 and 3; four: 8 and 0 (-10.9 points on ycb16, CI -17.2 to -4.7); five: 11 and 1 (-9.4, CI -15.6 to -1.6). On ycb16 success falls with complexity beyond two primitives and the two-primitive cell grasps
 #   the most (+3.1, inside the noise), the paper's order (at 125 demos 32.6 / 15.8 / 12.4 / 10.9 for 2-5); the
