@@ -216,14 +216,12 @@ def _study_subset(run, without: str | None, n_demos: int | None, folder: Path) -
     collection = Collection(run.root)
     episodes = select_episodes(collection.demos.records, collection.toys,
                                Cell("ladder", without=without, n_demos=n_demos))
-    lengths = {int(r["episode_id"]): int(r["length"]) for r in collection.demos.records}
+    records = {int(r["episode_id"]): r for r in collection.demos.records}
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "episodes.json"
     path.write_text(json.dumps(episodes))
-    chosen = set(episodes)
-    toys = {r["toy_id"] for r in collection.demos.records if int(r["episode_id"]) in chosen}
-    print(f"training on {len(episodes)} demos of {len(toys)} toys", flush=True)
-    return path, sum(lengths[e] for e in episodes)
+    print(f"training on {len(episodes)} demos of {len({records[e]['toy_id'] for e in episodes})} toys", flush=True)
+    return path, sum(int(records[e]["length"]) for e in episodes)
 
 
 def _frames_of_cache(cache: Path, source) -> int:
