@@ -403,7 +403,7 @@ if __name__ == "__main__":
 
     def print_hand_policies(runs: dict[str, str]) -> None:
         """One row per course run (a folder under results/hand/) and pooling: both test sets and the NaN trials."""
-        print("| tendons | pooling | validation toys | ycb16 (64 trials) | 95 % CI | trials whose state became NaN |")
+        print("| run | pooling | validation toys | ycb16 | 95 % CI | trials whose state became NaN |")
         print("|---|---|---:|---:|---:|---:|")
         for name, folder in runs.items():
             for pooling in ("detpool", "mean"):
@@ -500,6 +500,49 @@ if __name__ == "__main__":
 # mean pooling alone). The NaN states had cost
 # the old policies most of their grasps. The paper's real H1-2 reaches 51 %, and the kit's target is 40 %: where the
 # rest is lost, the demos say first (a pinch that holds branched toys 13 times in 46).
+#
+# ## The whole grid, and the demonstrator on the same trials
+#
+# The transversal is a quarter of the grid. The same command without `--episodes-per-object 4` collects the demos
+# again (the collection is not repeatable bit for bit), trains again and evaluates every ycb16 object at all 16
+# placements: `lego-min pipeline --profile course --embodiment inspire_left --poolings detpool mean`,
+# `results/hand/course-grid/`. Beside it, the demonstrator itself: `benchmarks/hand_scripted_ceiling.py` runs the
+# collection's tilted pinch, placed from the object's true pose, once on each of the evaluation's trials (the same
+# placements, yaws and reset seeds). A policy cloned from these demos has only ever seen this grasp lift an object.
+
+# %%
+if __name__ == "__main__":
+    print_hand_policies({"damped, full grid": "course-grid"})
+
+    def trials_by_placement(path) -> dict:
+        """(object, placement) -> success, for an eval_info.json or a hand_scripted_ceiling.py file (one grid round)."""
+        data = json.loads(path.read_text())
+        rows = data.get("per_episode") or data["trials"]
+        return {(r["object_id"], r["placement"]): bool(r.get("success", r.get("scripted_success"))) for r in rows}
+
+    def print_demonstrator_beside_policies(sets: dict[str, tuple[str, str]]) -> None:
+        """One row per test set and pooling: the scripted grasp and the policy on the very same trials."""
+        print("| test set | pooling | trials | demonstrator lifts | policy lifts | both | policy alone |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for label, (scripted_file, eval_folder) in sets.items():
+            scripted = trials_by_placement(results / scripted_file)
+            for pooling in ("detpool", "mean"):
+                policy = trials_by_placement(results / "course-grid" / eval_folder / pooling / "eval_info.json")
+                demo = sum(scripted[k] for k in policy)
+                wins = sum(policy.values())
+                both = sum(policy[k] and scripted[k] for k in policy)
+                print(f"| {label} | {pooling} | {len(policy)} | {demo} | {wins} | {both} | {wins - both} |")
+
+    print_demonstrator_beside_policies({"validation toys": ("scripted-val-toys.json", "eval-val"),
+                                        "ycb16": ("scripted-ycb16.json", "eval")})
+    scripted = json.loads((results / "scripted-ycb16.json").read_text())["per_object"]
+    policies = {p: json.loads((results / "course-grid" / "eval" / p / "eval_info.json").read_text())["per_object"]
+                for p in ("detpool", "mean")}
+    print("| ycb16 object | demonstrator | DetPool | mean pooling |")
+    print("|---|---:|---:|---:|")
+    for name, row in scripted.items():
+        print(f"| {name} | {row['scripted']}/{row['trials']} | {policies['detpool'][name]['n_success']}/16 "
+              f"| {policies['mean'][name]['n_success']}/16 |")
 
 # %% [markdown]
 # ## What to take away
