@@ -49,8 +49,8 @@
 #
 # Then we run the scripted grasp with ManiSkill's hand and with the kit's, and read the measured tables: grasp
 # success per torque limit, by toy complexity, the hand's course-scale policies on the validation toys and on
-# ycb16, and why a quarter of their trials broke the simulation. The chapter trains nothing; with `LEGO_QUICK=1`
-# it is the same (about 15 seconds, most of it the three grasps).
+# ycb16, why a quarter of their trials broke the simulation, and the demonstrator on the policies' own trials.
+# The chapter trains nothing; with `LEGO_QUICK=1` it is the same (about 15 seconds, most of it the three grasps).
 # Outputs go to `data/ch08/`.
 
 # %%
@@ -366,7 +366,7 @@ if __name__ == "__main__":
 
     def print_hand_policies(runs: dict[str, str]) -> None:
         """One row per course run (a folder under results/hand/) and pooling: both test sets and the NaN trials."""
-        print("| tendons | pooling | validation toys | ycb16 (64 trials) | 95 % CI | trials whose state became NaN |")
+        print("| run | pooling | validation toys | ycb16 | 95 % CI | trials whose state became NaN |")
         print("|---|---|---:|---:|---:|---:|")
         for name, folder in runs.items():
             for pooling in ("detpool", "mean"):
@@ -463,6 +463,71 @@ if __name__ == "__main__":
 # mean pooling alone). The NaN states had cost
 # the old policies most of their grasps. The paper's real H1-2 reaches 51 %, and the kit's target is 40 %: where the
 # rest is lost, the demos say first (a pinch that holds branched toys 13 times in 46).
+#
+# ## The whole grid, and the demonstrator on the same trials
+#
+# The transversal is a quarter of the grid. The same command without `--episodes-per-object 4` collects the demos
+# again (the collection is not repeatable bit for bit), trains again and evaluates every ycb16 object at all 16
+# placements: `lego-min pipeline --profile course --embodiment inspire_left --poolings detpool mean`,
+# `results/hand/course-grid/`. Beside it, the demonstrator itself: `benchmarks/hand_scripted_ceiling.py` runs the
+# collection's tilted pinch, placed from the object's true pose, once on each of the evaluation's trials (the same
+# placements, yaws and reset seeds). A policy cloned from these demos has only ever seen this grasp lift an object.
+
+# %%
+if __name__ == "__main__":
+    print_hand_policies({"damped, full grid": "course-grid"})
+
+    def trials_by_placement(path) -> dict:
+        """(object, placement) -> success, for an eval_info.json or a hand_scripted_ceiling.py file (one grid round)."""
+        data = json.loads(path.read_text())
+        rows = data.get("per_episode") or data["trials"]
+        return {(r["object_id"], r["placement"]): bool(r.get("success", r.get("scripted_success"))) for r in rows}
+
+    def print_demonstrator_beside_policies(sets: dict[str, tuple[str, str]]) -> None:
+        """One row per test set and pooling: the scripted grasp and the policy on the very same trials."""
+        print("| test set | pooling | trials | demonstrator lifts | policy lifts | both | policy alone |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for label, (scripted_file, eval_folder) in sets.items():
+            scripted = trials_by_placement(results / scripted_file)
+            for pooling in ("detpool", "mean"):
+                policy = trials_by_placement(results / "course-grid" / eval_folder / pooling / "eval_info.json")
+                demo = sum(scripted[k] for k in policy)
+                wins = sum(policy.values())
+                both = sum(policy[k] and scripted[k] for k in policy)
+                print(f"| {label} | {pooling} | {len(policy)} | {demo} | {wins} | {both} | {wins - both} |")
+
+    print_demonstrator_beside_policies({"validation toys": ("scripted-val-toys.json", "eval-val"),
+                                        "ycb16": ("scripted-ycb16.json", "eval")})
+    scripted = json.loads((results / "scripted-ycb16.json").read_text())["per_object"]
+    policies = {p: json.loads((results / "course-grid" / "eval" / p / "eval_info.json").read_text())["per_object"]
+                for p in ("detpool", "mean")}
+    print("| ycb16 object | demonstrator | DetPool | mean pooling |")
+    print("|---|---:|---:|---:|")
+    for name, row in scripted.items():
+        print(f"| {name} | {row['scripted']}/{row['trials']} | {policies['detpool'][name]['n_success']}/16 "
+              f"| {policies['mean'][name]['n_success']}/16 |")
+
+# %% [markdown]
+# On the whole grid DetPool grasps 55 of 256 ycb16 trials (21.5 %, 95 % CI 17-27) and mean pooling 37 (14.5 %,
+# 11-19): DetPool ahead by 7.0 points on the same trials (paired 95 % CI +2.7 to +11.7; 32 trials grasped by
+# DetPool alone, 14 by mean pooling alone), the paper's ordering. The level is another matter: the target of 40 %
+# is missed by half. (The collection again gives 500 demos of 154 toys; retrained on it, DetPool grasps 8 of 48
+# validation toys where the first run grasped 14: the noise of collecting and training once more.) The demonstrator beside it says where: **the scripted pinch itself lifts 82 of the 256
+# trials (32 %)**, every trial of the strawberry, the pear, the tennis ball and the foam brick, some of the potted
+# meat can and the gelatin box, and not one of the other ten objects (the cans, the boxes, the bottle, the drill,
+# the hammer, the clamp, the banana, the scissors), though it holds 242 of 256 when the hand has closed: they slip
+# out as the hand rises. A policy cloned from its demos cannot be expected to pass 40 % when the grasp it learns
+# from stops at 32. Two losses stack: the demonstrator's (68 % of the trials), and the cloning's (DetPool keeps 40
+# of the demonstrator's 82 lifts, half of them). The policy is not only a worse copy, though: 15 of its 55 lifts
+# are trials the script fails (the banana 9 times, the scissors 3), where it closes somewhere the script does not.
+# On the validation toys the same reading: the script lifts 21 of 48, DetPool 8, all eight among the script's.
+#
+# Nor is the drives' force what the script lacks: on the validation objects (never ycb16, which only measures) it
+# lifts the same 10 of 48 trials at the kit's 0.1 N m, at the real hand's 0.5 N m and at ManiSkill's 20 N m
+# (`results/hand/scripted-val-objects*.json`), each object held when closed and lost in the lift. What the hand
+# needs first is a demonstrator that lifts wide, long and heavy objects: a grasp of more than two fingertips,
+# chosen per object from its shape. The two tried here (the palm wrap, the side cage) do not give it
+# (`results/hand/README.md`).
 
 # %% [markdown]
 # ## What to take away
@@ -473,6 +538,8 @@ if __name__ == "__main__":
 # - Physics settings that suit a 1 kg gripper can be absurd for a 5 g finger: check forces and joint speeds, not
 #   just poses, when a simulated grasp behaves strangely; an undamped spring in a coupling can look like a weak
 #   grip, a thrown object or a NaN, and a cap that hides it is not a fix.
+# - Before tuning a cloned policy, run its demonstrator on the evaluation's own trials: the hand's scripted pinch
+#   lifts 32 % of ycb16, so no recipe change of the policy reaches 40 %; the demos have to change first.
 # - The robot side of a new body is a mapping (order, units, range) that fails silently when wrong: test it
 #   against the robot's own message layout.
 
@@ -498,6 +565,13 @@ if __name__ == "__main__":
 # **Q3.** In a quarter of the hand's ycb16 trials the simulated state became NaN; in the Panda's, never. Why does a
 # policy's trial break where the demos' scripted grasps did not, and why was raising the coupled joints' damping not
 # the fix?
+#
+# *Your answer:*
+#
+#
+# **Q4.** The hand's scripted pinch lifts 32 % of the ycb16 trials and its DetPool policy 21.5 %, 15 of those on
+# trials the script fails. Can a policy cloned from demos do better than its demonstrator, and what does that
+# mean for where to work next?
 #
 # *Your answer:*
 #

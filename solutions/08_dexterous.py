@@ -47,8 +47,8 @@
 #
 # Then we run the scripted grasp with ManiSkill's hand and with the kit's, and read the measured tables: grasp
 # success per torque limit, by toy complexity, the hand's course-scale policies on the validation toys and on
-# ycb16, and why a quarter of their trials broke the simulation. The chapter trains nothing; with `LEGO_QUICK=1`
-# it is the same (about 15 seconds, most of it the three grasps).
+# ycb16, why a quarter of their trials broke the simulation, and the demonstrator on the policies' own trials.
+# The chapter trains nothing; with `LEGO_QUICK=1` it is the same (about 15 seconds, most of it the three grasps).
 # Outputs go to `data/ch08/`.
 
 # %%
@@ -545,6 +545,28 @@ if __name__ == "__main__":
               f"| {policies['mean'][name]['n_success']}/16 |")
 
 # %% [markdown]
+# On the whole grid DetPool grasps 55 of 256 ycb16 trials (21.5 %, 95 % CI 17-27) and mean pooling 37 (14.5 %,
+# 11-19): DetPool ahead by 7.0 points on the same trials (paired 95 % CI +2.7 to +11.7; 32 trials grasped by
+# DetPool alone, 14 by mean pooling alone), the paper's ordering. The level is another matter: the target of 40 %
+# is missed by half. (The collection again gives 500 demos of 154 toys; retrained on it, DetPool grasps 8 of 48
+# validation toys where the first run grasped 14: the noise of collecting and training once more.) The demonstrator beside it says where: **the scripted pinch itself lifts 82 of the 256
+# trials (32 %)**, every trial of the strawberry, the pear, the tennis ball and the foam brick, some of the potted
+# meat can and the gelatin box, and not one of the other ten objects (the cans, the boxes, the bottle, the drill,
+# the hammer, the clamp, the banana, the scissors), though it holds 242 of 256 when the hand has closed: they slip
+# out as the hand rises. A policy cloned from its demos cannot be expected to pass 40 % when the grasp it learns
+# from stops at 32. Two losses stack: the demonstrator's (68 % of the trials), and the cloning's (DetPool keeps 40
+# of the demonstrator's 82 lifts, half of them). The policy is not only a worse copy, though: 15 of its 55 lifts
+# are trials the script fails (the banana 9 times, the scissors 3), where it closes somewhere the script does not.
+# On the validation toys the same reading: the script lifts 21 of 48, DetPool 8, all eight among the script's.
+#
+# Nor is the drives' force what the script lacks: on the validation objects (never ycb16, which only measures) it
+# lifts the same 10 of 48 trials at the kit's 0.1 N m, at the real hand's 0.5 N m and at ManiSkill's 20 N m
+# (`results/hand/scripted-val-objects*.json`), each object held when closed and lost in the lift. What the hand
+# needs first is a demonstrator that lifts wide, long and heavy objects: a grasp of more than two fingertips,
+# chosen per object from its shape. The two tried here (the palm wrap, the side cage) do not give it
+# (`results/hand/README.md`).
+
+# %% [markdown]
 # ## What to take away
 #
 # - A body is a layout: which joints make the state and the action, which are held, which close the hand, which
@@ -553,6 +575,8 @@ if __name__ == "__main__":
 # - Physics settings that suit a 1 kg gripper can be absurd for a 5 g finger: check forces and joint speeds, not
 #   just poses, when a simulated grasp behaves strangely; an undamped spring in a coupling can look like a weak
 #   grip, a thrown object or a NaN, and a cap that hides it is not a fix.
+# - Before tuning a cloned policy, run its demonstrator on the evaluation's own trials: the hand's scripted pinch
+#   lifts 32 % of ycb16, so no recipe change of the policy reaches 40 %; the demos have to change first.
 # - The robot side of a new body is a mapping (order, units, range) that fails silently when wrong: test it
 #   against the robot's own message layout.
 
@@ -599,6 +623,21 @@ if __name__ == "__main__":
 # fault is the undamped spring, not the joints: extra damping on the joints themselves changes what PhysX integrates
 # per joint but leaves the tendon as stiff as before (and at 0.05 made every trial diverge during the reach), while
 # a tendon with the finger drives' own stiffness and damping keeps the coupling and stays finite.
+# ### END ANSWER
+#
+# **Q4.** The hand's scripted pinch lifts 32 % of the ycb16 trials and its DetPool policy 21.5 %, 15 of those on
+# trials the script fails. Can a policy cloned from demos do better than its demonstrator, and what does that
+# mean for where to work next?
+#
+# ### BEGIN ANSWER
+# It can, here and there: the policy does not replay the script, it regresses an average of many demos and closes
+# where its features put the hand, which on a long banana or flat scissors is sometimes a place the script's
+# centre-of-mass rule does not choose. But it has only ever seen this one grasp succeed, on toys, so on the whole it
+# is bounded by it: an object the pinch cannot hold (a can wider than the pinch, a heavy bottle turning out of two
+# fingertips) is one it has no example of lifting. With the script at 32 % and the target at 40 %, training longer
+# or a larger policy cannot close the gap; the demonstrator has to change first (a grasp with more contacts, chosen
+# per object), measured on the validation objects, and only then the policy again. A check like the one in this
+# chapter (the demonstrator on the evaluation's own trials) is cheap, and tells a recipe problem from a data problem.
 # ### END ANSWER
 #
 # **Going further.** Run `lego-min pipeline --profile smoke --embodiment inspire_left` (a minute) and serve its

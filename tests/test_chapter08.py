@@ -26,4 +26,10 @@ def test_chapter08_throws_with_sapiens_tendons_lifts_with_the_kits_and_reads_the
     assert "0.1: 39/80, 0.25: 39/80, 0.5: 39/80, 20: 39/80" in out  # results/hand/tilted-pinch-toys-*.json
     assert "| SAPIEN's | detpool | 8/48 | 2/64 (3.1 %) | 1-11 | 17 |" in out  # results/hand/course-sapien-tendons/
     assert "| damped | detpool | 14/48 | 13/64 (20.3 %) | 12-32 | 0 |" in out  # results/hand/course/
+    assert "| damped, full grid | detpool | 8/48 | 55/256 (21.5 %) | 17-27 | 0 |" in out  # results/hand/course-grid/
+    assert "| damped, full grid | mean | 7/48 | 37/256 (14.5 %) | 11-19 | 0 |" in out
+    # the demonstrator (results/hand/scripted-*.json) beside the policy on the very same trials
+    assert "| validation toys | detpool | 48 | 21 | 8 | 8 | 0 |" in out
+    assert "| ycb16 | detpool | 256 | 82 | 55 | 40 | 15 |" in out
+    assert "| 011_banana | 0/16 | 9/16 |" in out
     assert (Path(tmp_path) / "ch08" / "finger_force.png").stat().st_size > 10_000
