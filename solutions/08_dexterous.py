@@ -549,9 +549,11 @@ if __name__ == "__main__":
 # 11-19): DetPool ahead by 7.0 points on the same trials (paired 95 % CI +2.7 to +11.7; 32 trials grasped by
 # DetPool alone, 14 by mean pooling alone), the paper's ordering. The level is another matter: the target of 40 %
 # is missed by half. (The collection again gives 500 demos of 154 toys; retrained on it, DetPool grasps 8 of 48
-# validation toys where the first run grasped 14: the noise of collecting and training once more.) The demonstrator beside it says where: **the scripted pinch itself lifts 82 of the 256
-# trials (32 %)**, every trial of the strawberry, the pear, the tennis ball and the foam brick, some of the potted
-# meat can and the gelatin box, and not one of the other ten objects (the cans, the boxes, the bottle, the drill,
+# validation toys where the first run grasped 14: the noise of collecting and training once more.)
+#
+# The demonstrator beside it says where: **the scripted pinch itself lifts 82 of the 256 trials (32 %)**, every
+# trial of the strawberry, the pear, the tennis ball and the foam brick, some of the potted meat can and the
+# gelatin box, and not one of the other ten objects (the cans, the boxes, the bottle, the drill,
 # the hammer, the clamp, the banana, the scissors), though it holds 242 of 256 when the hand has closed: they slip
 # out as the hand rises. A policy cloned from its demos cannot be expected to pass 40 % when the grasp it learns
 # from stops at 32. Two losses stack: the demonstrator's (68 % of the trials), and the cloning's (DetPool keeps 40
@@ -560,7 +562,7 @@ if __name__ == "__main__":
 # On the validation toys the same reading: the script lifts 21 of 48, DetPool 8, all eight among the script's.
 #
 # Nor is the drives' force what the script lacks: on the validation objects (never ycb16, which only measures) it
-# lifts the same 10 of 48 trials at the kit's 0.1 N m, at the real hand's 0.5 N m and at ManiSkill's 20 N m
+# lifts 10 of 48 trials at each of the kit's 0.1 N m, the real hand's 0.5 N m and ManiSkill's 20 N m
 # (`results/hand/scripted-val-objects*.json`), each object held when closed and lost in the lift. What the hand
 # needs first is a demonstrator that lifts wide, long and heavy objects: a grasp of more than two fingertips,
 # chosen per object from its shape. The two tried here (the palm wrap, the side cage) do not give it
