@@ -26,12 +26,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 
-def _policy_trials(path: Path) -> dict[tuple[str, int], bool]:
-    """(object id, episode_ix) -> success, from a policy's eval_info.json."""
-    info = json.loads(path.read_text())
-    return {(e["object_id"], e["episode_ix"]): bool(e["success"]) for e in info["per_episode"]}
-
-
 def _table(trials: list[dict], paired: bool) -> dict:
     by_object: dict[str, dict] = defaultdict(lambda: defaultdict(int))
     for t in trials:
@@ -46,10 +40,10 @@ def _table(trials: list[dict], paired: bool) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lego_min.policy.evaluation.objects import object_spec, resolve_objects
-    from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, episode_plan
     import dataclasses
 
+    from lego_min.policy.evaluation.objects import object_spec, resolve_objects
+    from lego_min.policy.evaluation.protocol import VALIDATION_OBJECTS, episode_plan
     from lego_min.sim.embodiment import INSPIRE_LEFT
     from lego_min.sim.env import SceneConfig, evaluation_grid, make_env
     from lego_min.sim.hand_demos import HandGraspConfig, execute_hand_grasp
@@ -68,9 +62,10 @@ def main(argv: list[str] | None = None) -> None:
 
     stagger = VALIDATION_OBJECTS in args.objects
     per_object = args.episodes_per_object or (1 if stagger else 16)
-    policy = _policy_trials(args.pair) if args.pair else None
-    if policy is not None:
+    policy = None
+    if args.pair is not None:  # (object id, episode_ix) -> success
         info = json.loads(args.pair.read_text())
+        policy = {(e["object_id"], e["episode_ix"]): bool(e["success"]) for e in info["per_episode"]}
         per_object = args.episodes_per_object or info["config"]["episodes_per_object"]
         args.seed = info["config"].get("seed", args.seed)
     plan = episode_plan(resolve_objects(args.objects), per_object, args.seed, stagger=stagger)
@@ -84,6 +79,8 @@ def main(argv: list[str] | None = None) -> None:
         INSPIRE_LEFT, drive_force_limit=args.finger_force_limit)  # the env sets the body's cap at every load
     env = make_env(None, SceneConfig(cameras=()), obs_mode="none", render_mode=None, embodiment=body)  # as the demos
     config = HandGraspConfig()
+    last_squeeze = (config.reach_steps + config.descent_steps + config.settle_steps + config.close_steps
+                    + config.squeeze_steps - 1)  # the step before the lift: held when closed?
     trials, current, t0 = [], None, time.perf_counter()
     for task in plan:
         if task["object_id"] != current:
@@ -92,9 +89,8 @@ def main(argv: list[str] | None = None) -> None:
         placement = evaluation_grid(task["grid_seed"])[task["placement"]]
         env.reset(seed=task["seed"], options={"placement": placement})
         _, _, success, held, _ = execute_hand_grasp(env, config)
-        close_end = config.reach_steps + config.descent_steps + config.settle_steps + config.close_steps
         trial = {"object_id": task["object_id"], "episode_ix": task["episode_ix"], "placement": task["placement"],
-                 "scripted_success": bool(success[-1]), "held_when_closed": bool(held[close_end + config.squeeze_steps - 1])}
+                 "scripted_success": bool(success[-1]), "held_when_closed": bool(held[last_squeeze])}
         if policy is not None:
             trial["policy_success"] = policy[(task["object_id"], task["episode_ix"])]
         trials.append(trial)
@@ -102,12 +98,9 @@ def main(argv: list[str] | None = None) -> None:
               f"{'lifted' if trial['scripted_success'] else 'failed'}"
               + (f", policy {'lifted' if trial['policy_success'] else 'failed'}" if policy is not None else ""), flush=True)
 
-    n = len(trials)
-    summary = {"trials": n, "scripted": sum(t["scripted_success"] for t in trials),
-               "scripted_held_when_closed": sum(t["held_when_closed"] for t in trials)}
+    per_object_table = _table(trials, policy is not None)
+    summary = {key: sum(row[key] for row in per_object_table.values()) for key in next(iter(per_object_table.values()))}
     if policy is not None:
-        summary["policy"] = sum(t["policy_success"] for t in trials)
-        summary["both"] = sum(t["policy_success"] and t["scripted_success"] for t in trials)
         summary["policy_only"] = summary["policy"] - summary["both"]
     result = {
         "what": "the hand's scripted tilted pinch (HandGraspConfig defaults, the collection's grasp) on the evaluation "
@@ -116,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
         "finger_force_limit": body.drive_force_limit, "objects": args.objects, "episodes_per_object": per_object, "seed": args.seed,
         "paired_with": str(args.pair) if args.pair else None,
         "seconds": round(time.perf_counter() - t0, 1),
-        "summary": summary, "per_object": _table(trials, policy is not None), "trials": trials,
+        "summary": summary, "per_object": per_object_table, "trials": trials,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
