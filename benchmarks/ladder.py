@@ -81,6 +81,11 @@ def main(argv: list[str] | None = None) -> int:
                              "lego_min.studies.training.select_episodes); with --n-demos, a subset of their demos")
     parser.add_argument("--n-demos", type=int, default=None,
                         help="train on this many demos, round-robin over the toys in the studies' fixed toy order")
+    parser.add_argument("--val-toys-episodes", type=int, default=1,
+                        help="trials per validation toy (2: the 96 trials a rung needs before it is called a gain)")
+    parser.add_argument("--demonstrator", type=Path, default=None,
+                        help="a folder with <choice>-val-toys/ and <choice>-val-objects/ of `lego-min demonstrator` on "
+                             "these trials, e.g. data/demonstrator/rule: what the rung keeps of its demonstrator's lifts")
     parser.add_argument("--val-objects-episodes", type=int, default=8,
                         help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
@@ -157,9 +162,10 @@ def main(argv: list[str] | None = None) -> int:
     train_s = time.perf_counter() - t0
     log = [row for row in _read_log(folder / "policy" / "log.csv")]
     info = evaluate(
-        EvalConfig(checkpoint=checkpoint, objects=(VALIDATION_OBJECTS,), episodes_per_object=1,
+        EvalConfig(checkpoint=checkpoint, objects=(VALIDATION_OBJECTS,), episodes_per_object=args.val_toys_episodes,
                    execute_steps=args.execute_steps, max_steps=args.max_steps, workers=args.workers,
-                   threads_per_worker=max(1, args.threads // args.workers), out=folder / "eval-val",
+                   threads_per_worker=max(1, args.threads // args.workers),
+                   out=folder / ("eval-val" if args.val_toys_episodes == 1 else f"eval-val-x{args.val_toys_episodes}"),
                    record_per_object=0, binarize_gripper=not args.raw_gripper)
     )
     agg = info["aggregated"]
@@ -197,7 +203,9 @@ def main(argv: list[str] | None = None) -> int:
         "how_trials_ended": closing_summary(info["per_episode"]),
         "success_rule": info["protocol"]["success"],
         "seconds": {"train_and_setup": round(train_s, 1), "eval": round(agg.get("eval_s") or 0.0, 1)},
-        "per_trial_success": {e["object_id"]: e["success"] for e in info["per_episode"]},
+        "per_trial_success": {f'{e["object_id"]}#{e["episode_ix"]}' if args.val_toys_episodes > 1 else e["object_id"]:
+                              e["success"] for e in info["per_episode"]},
+        "demonstrator": None if args.demonstrator is None else _kept(args.demonstrator, info, objects_info),
     }
     out = REPO / "results" / "ladder" / f"{args.name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -206,6 +214,24 @@ def main(argv: list[str] | None = None) -> int:
     if objects_info is not None:
         print(json.dumps({k: v for k, v in result["val_objects"].items() if k != "per_trial_success"}))
     return 0
+
+
+def _kept(demonstrator: Path, info: dict, objects_info: dict | None) -> dict:
+    """What the rung keeps of its demonstrator's lifts on the same trials (lego_min.policy.evaluation.demonstrator)."""
+    from lego_min.policy.evaluation.demonstrator import INFO_FILE, summarize
+
+    out = {}
+    for name, evaluation in (("val_toys", info), ("val_objects", objects_info)):
+        path = Path(f"{demonstrator}-{name.replace('_', '-')}") / INFO_FILE
+        if evaluation is None or not path.exists():
+            continue
+        trials = json.loads(path.read_text())["trials"]
+        policy = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in evaluation["per_episode"]}
+        if {(t["object_id"], int(t["episode_ix"])) for t in trials} != set(policy):
+            raise SystemExit(f"{path} is not over this rung's {name} trials: run `lego-min demonstrator` with the same "
+                             "--objects and --episodes-per-object")
+        out[name] = {"demonstrator": str(path), **summarize(trials, policy)["summary"]}
+    return out
 
 
 def _study_subset(run, without: str | None, n_demos: int | None, folder: Path) -> tuple[Path, int]:

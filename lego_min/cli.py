@@ -52,6 +52,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "features": ("lego_min.vision.cli:run_features", "build the frozen-encoder feature cache (chapter 3)"),
     "train": ("lego_min.policy.cli:run_train", "train the LEGO policy (chapter 4)"),
     "eval": ("lego_min.policy.cli:run_eval", "closed-loop zero-shot evaluation on ycb16 (chapter 5)"),
+    "demonstrator": ("lego_min.policy.evaluation.demonstrator:run", "the demos' grasp choice and planner on the trials of `lego-min eval`: the ceiling a policy is held to (chapter 5)"),
     "package": ("lego_min.policy.package:run", "a trained policy and its encoder in one small folder you can move, commit or serve"),
     "ensemble": ("lego_min.experiments.ensemble:run", "combine policy checkpoints into one that averages their action chunks"),
     "serve": ("lego_min.deploy.server:run_serve", "serve a policy checkpoint over a websocket, openpi's wire format (chapter 7)"),

@@ -51,7 +51,7 @@ class Profile:
     n_toys: int  # 250: the paper's set; fewer: a subset keeping the paper's mix of kinds and primitive counts
     demos_per_toy: int
     min_demos: int = 0  # collect extra demos of the graspable toys until there are this many (some toys cannot be grasped)
-    grasp_choice: str = "diverse"  # demos: "diverse" (draws among the best grasps), "best", "canonical" or "tolerant" (lego_min.sim.demos)
+    grasp_choice: str = "diverse"  # demos: "diverse" (draws among the best grasps), "best", "canonical", "tolerant" or "rule" (lego_min.sim.demos)
     binarize_gripper: bool = True  # evaluation sends the gripper command's sign (+1 / -1), as the demos and a robot do
     reach_noise: float = 0.0  # DART: std (rad) of the smooth joint offset executed during each demo's reach (lego_min.sim.demos)
     # demos: largest tilt of a grasp's approach from straight down (5: top-down only). The value is the simulator's
@@ -161,7 +161,7 @@ class PipelineConfig:
     'oracle' adds the policy that reads the object's true state instead of the cameras (the ladder's first rung)"""
     device: str = "cpu"
     """torch device for pretraining, features and training"""
-    grasp_choice: Literal["diverse", "best", "canonical", "tolerant"] | None = None
+    grasp_choice: Literal["diverse", "best", "canonical", "tolerant", "rule"] | None = None
     """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state;
     canonical: best, with the closing axis fixed by the object's footprint; tolerant: the grasp that forgives the most
     sideways error)"""

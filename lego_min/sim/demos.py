@@ -20,8 +20,9 @@ from lego_min.sim.grasps import (GraspConfig, Grasp, canonical_order, diverse_or
                                  tolerant_order)
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
+from lego_min.errors import UserError
 
-GRASP_CHOICES = ("diverse", "best", "canonical", "tolerant")
+GRASP_CHOICES = ("diverse", "best", "canonical", "tolerant", "rule")
 MIN_PREGRASP_DISTANCE = 0.01  # m: the shortest descent a plan from near the object still makes (plan_and_execute)
 FAILURE_REASONS = ("no_grasp", "ik_fail", "plan_fail", "approach_fail", "lift_plan_fail", "missed", "slipped")
 
@@ -50,7 +51,9 @@ class DemoConfig:
     # object state has one grasp to imitate (a deterministic function a small policy can learn); "canonical":
     # the best candidate after a bonus for closing along the footprint's short axis (round objects: the rest
     # pose's closing axis), so that the wrist angle, too, follows from how the object looks (canonical_order);
-    # "tolerant": of the 48 best, the grasp the hand may land furthest beside and still hold (tolerant_order)
+    # "tolerant": of the 48 best, the grasp the hand may land furthest beside and still hold (tolerant_order);
+    # "rule": no sampling at all, the top-down grasp nearest the footprint's centre by one deterministic cost,
+    # ties toward the robot (lego_min.sim.grasp_rule): a label that is a function of what the cameras see
     grasp_choice: str = "diverse"
     # DART (Laskey et al. 2017): during the reach, execute the plan plus a smooth random joint offset of this
     # size (rad, std) that fades to zero before the pre-grasp, while the recorded actions stay the plan's. The
@@ -148,6 +151,32 @@ class _Recorder:
         for _ in range(settle):
             info = self.step(positions[-1], gripper)
         return info
+
+
+def ordered_candidates(choice: str, mesh, com, grasp: GraspConfig = GraspConfig(), rng: np.random.Generator | None = None,
+                       seed: int = 0, used_local: list[np.ndarray] | None = None,
+                       world_from_object: np.ndarray | None = None) -> list[Grasp]:
+    """The grasp candidates of one object state (world-frame mesh and centre of mass) in the order a demo tries them.
+
+    `choice` is one of GRASP_CHOICES. "rule" draws nothing (lego_min.sim.grasp_rule); the others rank the
+    candidates `sample_grasps` draws with `rng`. "diverse" also needs the earlier demos' grasp centres
+    (`used_local`, object frame) and the object's pose; "tolerant" seeds its surface sample with `seed`.
+    """
+    if choice not in GRASP_CHOICES:
+        raise UserError(f"grasp choice {choice!r} is not one of {GRASP_CHOICES}")
+    if choice == "rule":
+        from lego_min.sim.grasp_rule import rule_grasps
+
+        return rule_grasps(mesh, com, table_z=0.0, config=grasp)
+    rng = np.random.default_rng(seed) if rng is None else rng
+    grasps = sample_grasps(mesh, com, table_z=0.0, config=grasp, rng=rng)
+    if choice == "diverse":
+        return diverse_order(grasps, used_local or [], np.eye(4) if world_from_object is None else world_from_object, rng)
+    if choice == "canonical":
+        return canonical_order(grasps, mesh.vertices, grasp)
+    if choice == "tolerant":
+        return tolerant_order(grasps, mesh, grasp, seed=seed)
+    return grasps
 
 
 def reach_offsets(n_steps: int, std: float, rng: np.random.Generator, correlation: float = 0.9) -> np.ndarray:
@@ -347,20 +376,13 @@ def collect_toy_demos(env, planner: ArmPlanner, toy, toy_index: int, demos_per_t
             rng = np.random.default_rng(seed)
             t0 = time.perf_counter()
             mesh, com = object_world_mesh(env)
-            grasps = sample_grasps(mesh, com, table_z=0.0, config=config.grasp, rng=rng)
             world_from_object = object_pose_matrix(env)
-            if config.grasp_choice == "diverse":
-                ordered = diverse_order(grasps, used_local, world_from_object, rng)
-            elif config.grasp_choice == "canonical":
-                ordered = canonical_order(grasps, mesh.vertices, config.grasp)
-            elif config.grasp_choice == "tolerant":
-                ordered = tolerant_order(grasps, mesh, config.grasp, seed=seed)
-            else:
-                ordered = grasps
+            ordered = ordered_candidates(config.grasp_choice, mesh, com, config.grasp, rng, seed, used_local,
+                                         world_from_object)
             grasp_seconds = time.perf_counter() - t0
             result = plan_and_execute(env, planner, ordered, config, rng) if ordered else DemoResult(False, "no_grasp", failures={"no_grasp": 1})
             result.plan_seconds += grasp_seconds
-            if not grasps:
+            if not ordered:
                 ungraspable_poses.add(placement["pose_index"])
             stats.add(result)
             if not result.success:
