@@ -149,3 +149,22 @@ def test_anchored_policy_estimates_the_anchor_once_per_episode(tmp_path):
     np.testing.assert_allclose(runner.codec.anchor, anchor)  # the first frame's estimate holds for the episode
     runner.reset()
     assert runner.codec.anchor is None
+
+
+def test_the_true_anchor_is_the_object_the_oracle_encodes():
+    from lego_min.experiments.anchor import TrueAnchoredCodec, oracle_com
+    from lego_min.policy.actions import make_codec
+    from lego_min.policy.oracle import encode_state_vector
+    from lego_min.sim.env import ROBOT_BASE_XYZ
+
+    values = np.array([0.031, -0.072, 0.043, 0.05, 0.06, 0.02, 0.3, 0.1])
+    vision = encode_state_vector(values, 4)[None]  # one stand-in camera
+    np.testing.assert_allclose(oracle_com(vision, 4), values[:3], atol=1e-6)
+    codec = make_codec("tcp-anchored-true")
+    codec = type(codec).from_config({"action_codec": json.loads(json.dumps(TrueAnchoredCodec(4).to_dict()))})
+    assert codec.octaves == 4
+    codec.start_episode()
+    state = np.zeros(8, np.float32)
+    policy_state = codec.policy_state(state, torch.as_tensor(vision))
+    np.testing.assert_allclose(codec.anchor, values[:3] - np.asarray(ROBOT_BASE_XYZ), atol=1e-6)
+    np.testing.assert_allclose(policy_state[8:], panda_tcp_poses(state[None, :7])[0, :3, 3] - codec.anchor, atol=1e-5)

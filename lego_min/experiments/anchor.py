@@ -214,3 +214,50 @@ class AnchoredCodec(ActionCodec):
 
     def decode(self, chunk, state):
         return tcp_to_joints(shift_positions(chunk, self.anchor), state[:7])
+
+
+TRUE_ANCHORED_MODE = "tcp-anchored-true"
+
+
+def oracle_com(vision, octaves: int) -> np.ndarray:
+    """The centre of mass (world, m) the oracle's encoding holds: its first octave's (sin, cos) of pi * v / SCALE_M."""
+    from lego_min.policy.oracle import SCALE_M
+
+    code = np.asarray(vision, np.float64).reshape(-1)[: 3 * 2 * octaves].reshape(3, 2 * octaves)
+    return np.arctan2(code[:, 0], code[:, octaves]) / np.pi * SCALE_M
+
+
+@register_codec
+class TrueAnchoredCodec(AnchoredCodec):
+    """The oracle's anchored hand poses with the object's *true* position as the anchor (issue 39 §4), for training
+    and running alike: no probe between the state and the frame. The decisive check of the action frame: if the
+    oracle keeps its demonstrator's lifts in this frame where it does not in joint space, the frame is the lever
+    and a camera policy needs an anchor as good. Oracle features only (it decodes the anchor from them)."""
+
+    name = TRUE_ANCHORED_MODE
+
+    def __init__(self, octaves: int | None = None):
+        super().__init__(None)
+        self.octaves = octaves
+
+    def fit(self, source, train_ids, held_out_source=None, held_out_ids=()):
+        self.octaves = int(getattr(source, "octaves", None) or source.meta.get("oracle_octaves"))
+        self.set_anchors(source, object_positions(source, train_ids))
+        if held_out_ids:
+            self.set_anchors(held_out_source, object_positions(held_out_source, list(held_out_ids)))
+
+    def to_dict(self):
+        return {**ActionCodec.to_dict(self), "octaves": self.octaves}
+
+    @classmethod
+    def from_config(cls, config):
+        return cls(int((config.get("action_codec") or {}).get("octaves") or 6))
+
+    def policy_state(self, state, vision):
+        if self.anchor is None:
+            import torch
+
+            from lego_min.sim.env import ROBOT_BASE_XYZ
+
+            self.anchor = oracle_com(torch.as_tensor(vision).cpu().numpy(), self.octaves) - np.asarray(ROBOT_BASE_XYZ)
+        return anchored_states(state, self.anchor)[0]
