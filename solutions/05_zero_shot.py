@@ -344,6 +344,48 @@ if __name__ == "__main__":
             print(f"DetPool - {POOLING_NAMES[p]}: {diff:+.1f} points  (DetPool-only successes {a_only}, {p}-only {b_only})")
 
 # %% [markdown]
+# ## The demonstrator on the same trials
+#
+# A cloned policy can at best do what its demonstrator does. So before asking why a policy misses, ask how often
+# the demonstrator itself lifts the object *on the very trials the policy was given*: `lego-min demonstrator` runs
+# the demos' own grasp choice and planner from the object's true pose on exactly the trials of `lego-min eval`
+# (the same objects, grid placements, yaws and reset seeds), and `--pair eval_info.json` sets a policy beside it,
+# trial for trial. The number to read is the share of the demonstrator's lifts the policy keeps: the part of the
+# gap that is the cloning, not the demonstrator.
+#
+# The demos' grasp choice matters as much as how often it lifts. The `best` grasp is the argmax of a score over
+# randomly sampled surface points: where many grasps score alike (every point of a ring's wall) the choice jumps
+# with the generator's seed, and a regression of such labels lands between the answers
+# (`benchmarks/grasp_divergence.py`). The `rule` grasp (`lego_min.sim.grasp_rule`) draws nothing: top-down, nearest
+# the footprint's centre, across its short axis, ties toward the robot, a label that is a function of what the
+# cameras see. The lab book with every measurement is `results/labels/README.md`.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.paths import REPO_ROOT
+
+    labels_dir = REPO_ROOT / "results" / "labels"
+    divergence_file = labels_dir / "grasp-divergence.json"
+    if divergence_file.exists():
+        print("| grasp choice | toys | centre moves between generator seeds (median / mean cm) | ring toys | toys without a ring |")
+        print("|---|---:|---:|---:|---:|")
+        for choice, rows in json.loads(divergence_file.read_text())["choices"].items():
+            classes = rows["classes"]
+            cells = [f"{classes[c]['seed_cm']['median']:.2f} / {classes[c]['seed_cm']['mean']:.2f}"
+                     for c in ("all", "ring", "no ring")]
+            print(f"| {choice} | {classes['all']['toys']} | " + " | ".join(cells) + " |")
+    paired_files = sorted(labels_dir.glob("paired-*.json"))
+    if paired_files:
+        print("\n| policy | trials | demonstrator | its lifts | policy lifts | kept | share kept | policy alone |")
+        print("|---|---|---|---:|---:|---:|---:|---:|")
+    for path in paired_files:
+        paired = json.loads(path.read_text())
+        s, objects = paired["summary"], ", ".join(paired["config"]["objects"])
+        print(f"| {paired['policy']} | {objects} x {s['trials']} | {paired['config']['grasp_choice']} | "
+              f"{s['demonstrator_first']} | {s['policy']} | {s['kept']} | {100 * (s['kept_share'] or 0):.0f} % | "
+              f"{s['policy_only']} |")
+
+# %% [markdown]
 # ## A figure: success per pooling with intervals
 
 # %%

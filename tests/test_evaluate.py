@@ -256,3 +256,17 @@ def test_failure_table_sorts_trials_by_how_they_ended():
     row = failure_table({"detpool": {"per_episode": episodes}}).splitlines()[-1]
     assert row == "| Det Pooling | 4 | 25% | 25% | 25% | 25% | 2.0 | +0.0 |"
     assert failure_table({"mean": {"per_episode": [{"success": True}]}}) == ""  # an older eval without diagnostics
+
+
+def test_a_second_evaluation_into_a_folder_being_written_is_refused(tmp_path):
+    """Issue 40 §1: two writers into one --out never share it."""
+    from lego_min.errors import FolderBusyError
+    from lego_min.locks import FolderLock
+    from lego_min.policy.evaluation import evaluate
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "run")
+    out = tmp_path / "eval"
+    with FolderLock(out, "lego-min eval"):  # this process holds it: flock refuses a second open file, even here
+        with pytest.raises(FolderBusyError, match="is being written by"):
+            evaluate(EvalConfig(checkpoint=checkpoint, objects=("056_tennis_ball",), out=out))
+    assert not (out / "eval_config.json").exists() and not (out / "episodes.jsonl").exists()

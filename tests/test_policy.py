@@ -463,3 +463,36 @@ def test_episodes_every_trains_on_a_subset_of_the_demos(tmp_path):
     assert every_nth_episode(["a", "b", "c"], 2) == ["a", "c"]
     with pytest.raises(ValueError, match="--episodes-every"):
         train(tiny_train_config(tmp_path / "bad", episodes_every=0), source=source)
+
+
+def test_a_second_train_into_a_folder_being_trained_is_refused_and_deletes_nothing(tmp_path):
+    """Issue 40 §1: two `lego-min train` on one --out both ran and mixed their checkpoints; `--overwrite`
+    deleted the first run's while it was still training."""
+    import multiprocessing as mp
+
+    from lego_min.errors import FolderBusyError
+    from lego_min.locks import FolderLock
+
+    source = synthetic_features(n_episodes=2, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path, save_every=10), source=source)
+    before = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    started, release = mp.get_context("fork").Event(), mp.get_context("fork").Event()
+
+    def hold() -> None:  # another process in the middle of its run: it holds the folder's lock
+        with FolderLock(tmp_path, "lego-min train"):
+            started.set()
+            release.wait(30)
+
+    holder = mp.get_context("fork").Process(target=hold)
+    holder.start()
+    try:
+        assert started.wait(30)
+        for extra in ({}, {"overwrite": True}, {"resume": True}):
+            with pytest.raises(FolderBusyError, match=r"is being written by pid \d+"):
+                train(tiny_train_config(tmp_path, **extra), source=source)
+            assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == before  # nothing removed
+    finally:
+        release.set()
+        holder.join(30)
+    train(tiny_train_config(tmp_path, overwrite=True, steps=5), source=source)  # free again: the overwrite runs
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["000005", "last"]

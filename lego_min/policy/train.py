@@ -19,6 +19,7 @@ Output folder:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -322,6 +323,18 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
             raise UserError("no training data: pass --features DIR (a feature cache from `lego-min features`).")
         source = _open_source(config.features, config)
     out = config.resolved_out()
+    dist_info = Distributed.from_env()
+    # one writer per --out for the whole run, taken before anything there is read or removed: a second `train`
+    # into the same folder (or one with --overwrite) is refused instead of mixing or deleting the first's checkpoints
+    with contextlib.ExitStack() as held:
+        if dist_info.main:
+            from lego_min.locks import FolderLock
+
+            held.enter_context(FolderLock(out, "lego-min train"))
+        return _train_locked(config, source, out, dist_info, called)
+
+
+def _train_locked(config: TrainConfig, source: FeatureSource, out: Path, dist_info: Distributed, called: float) -> Path:
     resume_from = _resume_checkpoint(config, out)
     if resume_from is None and (out / "checkpoints").exists() and not config.overwrite:
         if not _finished_checkpoints(out):
@@ -332,7 +345,6 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
     # else has been checked and loaded (a bad option must not cost the old run)
     stale = out / "checkpoints" if resume_from is None and config.overwrite and (out / "checkpoints").exists() else None
 
-    dist_info = Distributed.from_env()
     if config.batch_size % dist_info.world_size:
         raise UserError(
             f"--batch-size {config.batch_size} is the global batch and must split evenly over the "

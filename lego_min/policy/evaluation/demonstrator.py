@@ -153,11 +153,13 @@ def _read_trials(path: Path) -> dict[tuple[str, int], dict]:
     return done
 
 
-def read_policy(path: Path, plan: list[dict]) -> dict[tuple[str, int], bool]:
-    """A policy's per-trial success from its eval_info.json, checked to cover exactly these trials."""
+def read_policy(path: Path, plan: list[dict]) -> tuple[dict[tuple[str, int], bool], str]:
+    """A policy's per-trial success from its eval_info.json, checked to cover exactly these trials, and its name
+    (the checkpoint its evaluation ran)."""
     try:
         info = json.loads(Path(path).read_text())
         policy = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in info["per_episode"]}
+        name = str((info.get("config") or {}).get("checkpoint") or path)
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
         raise UserError(f"--pair {path}: not a readable eval_info.json ({error}); pass the eval_info.json "
                         "`lego-min eval` wrote") from None
@@ -165,7 +167,7 @@ def read_policy(path: Path, plan: list[dict]) -> dict[tuple[str, int], bool]:
     if missing:
         raise UserError(f"--pair {path} lacks {len(missing)} of these {len(plan)} trials (first: {missing[0]}): pass "
                         "the --objects, --episodes-per-object and --seed of its evaluation")
-    return policy
+    return policy, name
 
 
 def summarize(trials: list[dict], policy: dict[tuple[str, int], bool] | None) -> dict:
@@ -209,7 +211,7 @@ def run_demonstrator(config: DemonstratorConfig) -> dict:
         raise UserError("--executions, --episodes-per-object, --workers and --max-candidates must all be >= 1")
     object_ids = resolve_objects(config.objects, config.toys_path)
     plan = episode_plan(object_ids, config.episodes_per_object, config.seed, stagger=VALIDATION_OBJECTS in config.objects)
-    policy = read_policy(config.pair, plan) if config.pair is not None else None  # before anything is written
+    policy, policy_name = read_policy(config.pair, plan) if config.pair is not None else (None, None)  # before anything is written
     out = Path(config.out)
     stamp = fingerprint(config, object_ids)
     config_path = out / CONFIG_FILE
@@ -245,6 +247,7 @@ def run_demonstrator(config: DemonstratorConfig) -> dict:
             "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
             "fingerprint": stamp,
             "paired_with": str(config.pair) if config.pair else None,
+            "policy": policy_name,
             "seconds": round(time.perf_counter() - t0, 1),
             **summarize(trials, policy),
             "trials": [{**t, **({"policy_success": policy[(t["object_id"], t["episode_ix"])]} if policy else {})}

@@ -160,7 +160,14 @@ def evaluate(cfg: EvalConfig) -> dict:
 
     mask_source_from_name(cfg.mask_source)  # an unknown mask source fails here, before any worker starts
     out = Path(cfg.out) if cfg.out else default_out(cfg)
-    out.mkdir(parents=True, exist_ok=True)
+    from lego_min.locks import FolderLock
+
+    # one evaluation per folder: two appending to one episodes.jsonl would run every trial twice and mix the copies
+    with FolderLock(out, "lego-min eval"):
+        return _evaluate_into(cfg, checkpoint, out)
+
+
+def _evaluate_into(cfg: EvalConfig, checkpoint: Path, out: Path) -> dict:
     toys_path = cfg.toys_path
     if toys_path is None and may_name_training_toys(cfg.objects):
         toys = training_toys(checkpoint)  # 'toys' means the ones this policy was trained on
