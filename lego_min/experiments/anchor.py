@@ -261,3 +261,78 @@ class TrueAnchoredCodec(AnchoredCodec):
 
             self.anchor = oracle_com(torch.as_tensor(vision).cpu().numpy(), self.octaves) - np.asarray(ROBOT_BASE_XYZ)
         return anchored_states(state, self.anchor)[0]
+
+
+MASK_ANCHORED_MODE = "tcp-anchored-mask"
+
+
+def first_frame_mask_anchors(source, episode_ids, image_size: int) -> dict:
+    """{episode_id: the target's triangulated silhouette centroid at its first frame, robot base frame (3,)}, read
+    from the masks the demo dataset recorded (observations_<size>.h5 beside the feature cache's dataset)."""
+    import h5py
+
+    from lego_min.sim.env import ROBOT_BASE_XYZ
+    from lego_min.sim.stereo import mask_anchor
+
+    dataset = getattr(source, "dataset_dir", None) or (Path(source.path).parent.parent if getattr(source, "path", None) else None)
+    path = Path(dataset or ".") / f"observations_{image_size}.h5"
+    if not path.exists():
+        raise UserError(f"tcp-anchored-mask actions read the demos' first-frame masks from {path}, which does not "
+                        f"exist: train from a feature cache of a rendered demo dataset (`lego-min render`)")
+    anchors = {}
+    with h5py.File(path, "r") as handle:
+        for e in episode_ids:
+            masks = handle[f"traj_{int(str(e))}"]["mask"]
+            for t in range(len(masks["left"])):  # the first frame in which both cameras see the target
+                anchor = mask_anchor({c: masks[c][t] for c in masks}, image_size)
+                if anchor is not None:
+                    break
+            if anchor is None:
+                raise UserError(f"episode {e} of {path}: no frame where both cameras see the target")
+            anchors[e] = anchor - np.asarray(ROBOT_BASE_XYZ)
+    return anchors
+
+
+@register_codec
+class MaskAnchoredCodec(AnchoredCodec):
+    """Hand poses relative to where the cameras' masks put the target (issue 39 §4): the anchor is the triangulated
+    centroid of its silhouettes in the two tabletop cameras at the episode's first frame (lego_min.sim.stereo), the
+    same function of the masks in training (the recorded ones) and in the closed loop (the live ones). No probe:
+    the camera policy gets an anchor as exact as the masks, which the oracle's true anchor showed to be the lever."""
+
+    name = MASK_ANCHORED_MODE
+
+    def __init__(self, image_size: int | None = None):
+        super().__init__(None)
+        self.image_size = image_size
+
+    def fit(self, source, train_ids, held_out_source=None, held_out_ids=()):
+        meta = getattr(source, "meta", None) or {}
+        self.image_size = int((meta.get("spec") or meta).get("image_size") or 128)
+        self.set_anchors(source, first_frame_mask_anchors(source, train_ids, self.image_size))
+        if held_out_ids:
+            self.set_anchors(held_out_source, first_frame_mask_anchors(held_out_source, list(held_out_ids), self.image_size))
+
+    def to_dict(self):
+        return {**ActionCodec.to_dict(self), "image_size": self.image_size}
+
+    @classmethod
+    def from_config(cls, config):
+        return cls(int((config.get("action_codec") or {}).get("image_size") or 128))
+
+    def see_masks(self, mask: dict) -> None:
+        if self.anchor is None:
+            from lego_min.sim.env import ROBOT_BASE_XYZ
+            from lego_min.sim.stereo import mask_anchor
+
+            anchor = mask_anchor(mask, self.image_size)
+            if anchor is not None:  # not yet seen by both cameras: the next step tries again
+                self.anchor = anchor - np.asarray(ROBOT_BASE_XYZ)
+
+    def policy_state(self, state, vision):
+        if self.anchor is None:  # neither camera pair saw the target yet: the cameras' aim point until they do
+            from lego_min.sim.env import ROBOT_BASE_XYZ
+            from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT
+
+            return anchored_states(state, np.array([0.0, 0.0, CAMERA_TARGET_HEIGHT]) - np.asarray(ROBOT_BASE_XYZ))[0]
+        return anchored_states(state, self.anchor)[0]

@@ -69,6 +69,9 @@ class ActionCodec:
     def start_episode(self) -> None:
         """Forget anything the codec learned about the previous episode."""
 
+    def see_masks(self, mask: dict) -> None:
+        """This step's target masks {camera: (H, W) bool}, before policy_state (a codec anchored on them reads them)."""
+
     def policy_state(self, state: np.ndarray, vision) -> np.ndarray:
         """The robot's (8,) state -> the state the model reads (vision: this step's encoded features)."""
         return state

@@ -138,6 +138,7 @@ class PolicyRunner:
             raise MissingNameError(f"observation lacks camera(s) {missing}; the policy needs rgb and mask for {self.cameras}.")
         images = np.stack([np.asarray(rgb[c]) for c in self.cameras])
         masks = torch.from_numpy(np.stack([np.asarray(mask[c], dtype=bool) for c in self.cameras]))
+        self.codec.see_masks(mask)
         if self.policy_config.input_kind == "tokens":
             return self.encoder.tokens(images, masks)
         return self.encoder(images, masks)
