@@ -362,6 +362,8 @@ if __name__ == "__main__":
 
 # %%
 if __name__ == "__main__":
+    from pathlib import Path
+
     from lego_min.paths import REPO_ROOT
 
     labels_dir = REPO_ROOT / "results" / "labels"
@@ -378,12 +380,21 @@ if __name__ == "__main__":
     if paired_files:
         print("\n| policy | trials | demonstrator | its lifts | policy lifts | kept | share kept | policy alone |")
         print("|---|---|---|---:|---:|---:|---:|---:|")
-    for path in paired_files:
+    for path in paired_files:  # the shipped policy beside its demonstrator (`lego-min demonstrator --pair`)
         paired = json.loads(path.read_text())
         s, objects = paired["summary"], ", ".join(paired["config"]["objects"])
-        print(f"| {paired['policy']} | {objects} x {s['trials']} | {paired['config']['grasp_choice']} | "
+        print(f"| {str(paired['policy']).split('data/runs/')[-1]} | {objects} x {s['trials']} | {paired['config']['grasp_choice']} | "
               f"{s['demonstrator_first']} | {s['policy']} | {s['kept']} | {100 * (s['kept_share'] or 0):.0f} % | "
               f"{s['policy_only']} |")
+    # the ladder's rungs on the rule's demos, each beside the same demonstrator on the same trials
+    for rung_file in sorted((REPO_ROOT / "results" / "ladder").glob("*.json")):
+        rung = json.loads(rung_file.read_text())
+        if not isinstance(rung, dict) or not rung.get("demonstrator"):
+            continue
+        for set_name, s in rung["demonstrator"].items():
+            choice = Path(s["file"]).parent.name.split("-val")[0]  # data/demonstrator/<choice>-val-toys/...
+            print(f"| {rung['rung']} | {set_name.replace('_', ' ')} x {s['trials']} | {choice} | {s['demonstrator_first']} | "
+                  f"{s['policy']} | {s['kept']} | {100 * (s['kept_share'] or 0):.0f} % | {s['policy_only']} |")
 
 # %% [markdown]
 # ## A figure: success per pooling with intervals
