@@ -81,6 +81,10 @@ class Profile:
     policy_steps: int = 2000
     policy_epochs: float | None = None  # if set, steps = epochs * training windows / batch (the paper: 900)
     policy_batch: int = 64
+    # what the policy predicts (lego_min.policy.actions): "absolute" joint targets (the paper's), or, beyond the paper,
+    # "tcp-anchored-mask": hand poses relative to where the two cameras' masks put the target (issue 39 §4,
+    # lego_min.experiments.anchor; results/labels/README.md)
+    action_mode: str = "absolute"
     save_every: int = 0  # also checkpoint every N training steps, so an interrupted long run loses little
     poolings: tuple[str, ...] = POOLINGS_ALL
     # evaluation
@@ -164,7 +168,10 @@ class PipelineConfig:
     grasp_choice: Literal["diverse", "best", "canonical", "tolerant", "rule"] | None = None
     """override the profile's grasp choice for the demos (diverse: the paper's varied grasps; best: one per state;
     canonical: best, with the closing axis fixed by the object's footprint; tolerant: the grasp that forgives the most
-    sideways error)"""
+    sideways error; rule: no sampling, top-down nearest the footprint's centre, ties toward the robot)"""
+    action_mode: Literal["absolute", "tcp-anchored-mask"] | None = None
+    """override what the policies predict: absolute joint targets (the paper's), or hand poses relative to where the
+    two cameras' masks put the target (beyond the paper: results/labels/README.md)"""
     reach_noise: float | None = None
     """override the profile's DART noise (rad) on the training demos' reach; the validation demos stay clean"""
     approach_cone_deg: float | None = None
@@ -371,6 +378,7 @@ def policy_steps(profile: Profile, n_frames: int) -> int:
 
 
 def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
+    import lego_min.experiments  # noqa: F401  (registers the hand-pose action modes beyond the paper's)
     from lego_min.policy import PolicyConfig, TrainConfig, train
 
     steps = policy_steps(profile, run.outputs("demos")["n_frames"])
@@ -388,7 +396,7 @@ def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) 
                     batch_size=profile.policy_batch, num_threads=profile.threads, device=config.device, resume=resume,
                     overwrite=not resume, save_every=profile.save_every, progress=False,
                     oracle=pooling == ORACLE, val_features=Path(val_caches[pooling]) if pooling in val_caches else None,
-                    eval_every=500,
+                    eval_every=500, action_mode=profile.action_mode,
                 )
             )
         )
@@ -459,7 +467,8 @@ STEP_FIELDS = {
               "grasp_settle_steps", "val_demos_per_toy", "image_size", "embodiment"),
     "pretrain": ("vit_preset", "mae_steps", "mae_batch", "encoder_init"),
     "features": ("poolings",),
-    "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings"),
+    "train": ("policy_preset", "history", "chunk", "policy_steps", "policy_epochs", "policy_batch", "poolings",
+              "action_mode"),
     "eval": ("eval_objects", "episodes_per_object", "execute_steps", "max_steps", "eval_val_toys", "poolings",
              "binarize_gripper"),
     "report": (),
@@ -467,7 +476,8 @@ STEP_FIELDS = {
 
 
 # What a field meant in runs recorded before it existed (a field not listed here counts as equal).
-LEGACY_VALUES = {"binarize_gripper": False, "descent_steps": 0, "grasp_settle_steps": None, "embodiment": "panda"}
+LEGACY_VALUES = {"binarize_gripper": False, "descent_steps": 0, "grasp_settle_steps": None, "embodiment": "panda",
+                 "action_mode": "absolute"}
 
 
 def _same_field(recorded: dict, current: dict, key: str) -> bool:
@@ -559,6 +569,8 @@ def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
         profile = dataclasses.replace(profile, poolings=tuple(dict.fromkeys(config.poolings)))
     if config.grasp_choice:
         profile = dataclasses.replace(profile, grasp_choice=config.grasp_choice)
+    if config.action_mode:
+        profile = dataclasses.replace(profile, action_mode=config.action_mode)
     if config.reach_noise is not None:
         if config.reach_noise < 0:
             raise UserError(f"--reach-noise must be >= 0 (rad), got {config.reach_noise}")
@@ -593,7 +605,7 @@ def _for_body(profile: Profile, config: PipelineConfig) -> Profile:
     from lego_min.sim.embodiment import embodiment
 
     embodiment(config.embodiment)  # an unknown body fails here, naming the known ones
-    panda_only = [f"--{name.replace('_', '-')}" for name in ("grasp_choice", "reach_noise", "approach_cone_deg",
+    panda_only = [f"--{name.replace('_', '-')}" for name in ("grasp_choice", "action_mode", "reach_noise", "approach_cone_deg",
                                                              "descent_steps", "grasp_settle_steps")
                   if getattr(config, name) is not None]
     if panda_only:

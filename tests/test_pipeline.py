@@ -66,6 +66,13 @@ def test_command_line_overrides_of_a_profile():
     assert not pipeline._same_sizes(older, dataclasses.asdict(slow), "demos")
     with pytest.raises(UserError, match="--grasp-settle-steps"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_settle_steps=-1))
+    anchored = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_choice="rule",
+                                                                       action_mode="tcp-anchored-mask"))
+    assert (anchored.grasp_choice, anchored.action_mode, course.action_mode) == ("rule", "tcp-anchored-mask", "absolute")
+    assert pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(anchored), "pretrain")
+    assert not pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(anchored), "train")  # retrained
+    older = {k: v for k, v in dataclasses.asdict(course).items() if k != "action_mode"}
+    assert pipeline._same_sizes(older, dataclasses.asdict(course), "train")  # a run from before the field existed
 
 
 def test_the_profiles_default_approach_cone_is_the_grasp_samplers():
