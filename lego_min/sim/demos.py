@@ -16,11 +16,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from lego_min.errors import UserError
 from lego_min.sim.grasps import (GraspConfig, Grasp, canonical_order, diverse_order, offset_pose, outside_jaw, sample_grasps,
                                  tolerant_order)
 from lego_min.sim.planner import ArmPlanner, PlannerConfig
 from lego_min.sim import recording
-from lego_min.errors import UserError
 
 GRASP_CHOICES = ("diverse", "best", "canonical", "tolerant", "rule")
 MIN_PREGRASP_DISTANCE = 0.01  # m: the shortest descent a plan from near the object still makes (plan_and_execute)
