@@ -48,3 +48,29 @@ def test_the_shipped_policy_grasps_a_quickstart_trial(tmp_path):
                                                out=tmp_path / object_id))
         grasped += bool(info["per_episode"][trial]["success"])
     assert grasped >= 1
+
+
+ANCHORED_POLICY = SHIPPED_POLICY.parent / "course-detpool-anchored"
+
+
+def test_the_anchored_policy_beside_it_is_small_and_names_its_action_frame():
+    """Issue 39: the recipe beyond the paper (rule demos, hand poses relative to the masks' triangulated anchor) ships
+    beside the paper's policy, with its ycb16 table."""
+    import numpy as np
+
+    from lego_min.policy.runner import load_policy_runner
+
+    files = [p for p in ANCHORED_POLICY.rglob("*") if p.is_file()]
+    assert sum(p.stat().st_size for p in files) < MAX_PACKAGE_MB * 1e6
+    runner = load_policy_runner(ANCHORED_POLICY)
+    assert runner.codec.name == "tcp-anchored-mask" and runner.state_dim == 8
+    info = json.loads((ANCHORED_POLICY / "eval_info.json").read_text())
+    assert len(info["per_episode"]) == 256 and info["config"]["objects"] == ["ycb16"]
+    runner.reset()
+    assert runner.codec.anchor is None  # each episode takes its own anchor from its first masks
+    masks = {c: np.zeros((128, 128), bool) for c in runner.cameras}
+    for c in masks:
+        masks[c][60:70, 60:70] = True
+    rgb = {c: np.zeros((128, 128, 3), np.uint8) for c in runner.cameras}
+    chunk = runner.act(rgb, masks, np.zeros(8, np.float32))
+    assert chunk.shape == (16, 8) and np.all(np.isfinite(chunk)) and runner.codec.anchor is not None
