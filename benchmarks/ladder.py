@@ -230,7 +230,7 @@ def _kept(demonstrator: Path, info: dict, objects_info: dict | None) -> dict:
         if {(t["object_id"], int(t["episode_ix"])) for t in trials} != set(policy):
             raise SystemExit(f"{path} is not over this rung's {name} trials: run `lego-min demonstrator` with the same "
                              "--objects and --episodes-per-object")
-        out[name] = {"demonstrator": str(path), **summarize(trials, policy)["summary"]}
+        out[name] = {"file": str(path), **summarize(trials, policy)["summary"]}
     return out
 
 
