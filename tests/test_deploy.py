@@ -681,3 +681,23 @@ def test_the_arm_returns_to_rest_through_the_safety_layer_between_episodes():
         assert robot.observe().gripper_opening > 0.07  # open again
     finally:
         robot.close()
+
+
+def test_a_policy_anchored_on_the_simulators_cameras_runs_only_in_the_simulator():
+    """Issue 39: the anchored policy triangulates the target with the simulator's camera placement; a real robot's
+    cameras are elsewhere, so deploy refuses it there instead of sending the hand to the wrong place."""
+    from lego_min.deploy.loop import DeployConfig, _check_body
+    from lego_min.deploy.server import server_metadata
+    from lego_min.errors import UserError
+    from lego_min.paths import REPO_ROOT
+    from lego_min.policy.runner import load_policy_runner
+
+    anchored = REPO_ROOT / "checkpoints" / "course-detpool-anchored"
+    meta = server_metadata(load_policy_runner(anchored), anchored, 8, None)
+    assert meta["needs_simulator_cameras"] is True
+    _check_body(DeployConfig(robot="sim"), meta)
+    with pytest.raises(UserError, match="--robot droid has cameras of its own"):
+        _check_body(DeployConfig(robot="droid"), meta)
+    plain = REPO_ROOT / "checkpoints" / "course-detpool"
+    assert server_metadata(load_policy_runner(plain), plain, 8, None)["needs_simulator_cameras"] is False
+    _check_body(DeployConfig(robot="droid"), {"embodiment": "panda"})

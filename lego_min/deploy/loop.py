@@ -293,6 +293,11 @@ def _check_body(config: DeployConfig, meta: dict) -> None:
     if body != wanted:
         raise UserError(f"the server serves a policy of the {body} body; --robot {config.robot} runs {wanted} policies: "
                         f"serve a checkpoint trained on {wanted} demos")
+    if meta.get("needs_simulator_cameras") and config.robot != "sim":
+        raise UserError(f"the server's policy anchors its actions on the simulator's two tabletop cameras (hand poses "
+                        f"relative to the target's triangulated masks); --robot {config.robot} has cameras of its own, "
+                        "whose calibration the deploy path does not pass yet: deploy it with --robot sim, or serve a "
+                        "policy with joint targets (e.g. checkpoints/course-detpool)")
 
 
 def _check_same_policy(out: Path, meta: dict) -> None:

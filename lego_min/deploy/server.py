@@ -125,6 +125,7 @@ def server_metadata(runner, checkpoint: Path, execute_steps: int, segmenter) -> 
         },
         "embodiment": body.name, "state_dim": body.state_dim, "action_dim": body.action_dim,
         "state": body.state_units, "action": body.action_units,
+        "needs_simulator_cameras": bool(getattr(getattr(runner, "codec", None), "needs_simulator_cameras", False)),
     }
 
 

@@ -301,6 +301,7 @@ class MaskAnchoredCodec(AnchoredCodec):
     the camera policy gets an anchor as exact as the masks, which the oracle's true anchor showed to be the lever."""
 
     name = MASK_ANCHORED_MODE
+    needs_simulator_cameras = True  # the triangulation assumes lego_min.sim.cameras' placement
 
     def __init__(self, image_size: int | None = None):
         super().__init__(None)

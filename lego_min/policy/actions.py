@@ -40,6 +40,9 @@ class ActionCodec:
     name = "absolute"
     window_dependent = False  # True when targets() depends on the window's own state (its statistics then too)
     body: Embodiment = PANDA  # whose actions these are; make_codec and codec_from_checkpoint set it
+    # True when decoding needs the simulator's fixed camera placement (an anchor triangulated from the masks):
+    # the policy server says so, and a real robot refuses such a policy until its own calibration is passed
+    needs_simulator_cameras = False
 
     # ---- training --------------------------------------------------------------------------------------
     def fit(self, source, train_ids: list, held_out_source=None, held_out_ids: list = ()) -> None:
