@@ -28,7 +28,7 @@ def episodes(folder: Path) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lego_min.policy.evaluation.demonstrator import summarize
+    from lego_min.policy.evaluation.demonstrator import successes, summarize
     from lego_min.policy.stats import paired_difference
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -45,8 +45,7 @@ def main(argv: list[str] | None = None) -> None:
         for key, runs in evals.items():
             trials = json.loads((args.demonstrators / f"{choice}-{key.replace('_', '-')}" / "demonstrator_info.json")
                                 .read_text())["trials"]
-            policy = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in runs}
-            entry = {k: v for k, v in summarize(trials, policy)["summary"].items() if k != "first_failures"}
+            entry = {k: v for k, v in summarize(trials, successes(runs))["summary"].items() if k != "first_failures"}
             if base is not None:
                 d = paired_difference(runs, base[key])
                 entry["minus_baseline"] = {k: round(v, 1) if isinstance(v, float) else v for k, v in d.items()}

@@ -26,7 +26,7 @@ def read_eval(path: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lego_min.policy.evaluation.demonstrator import INFO_FILE, summarize
+    from lego_min.policy.evaluation.demonstrator import INFO_FILE, successes, summarize
     from lego_min.policy.stats import paired_difference, wilson_interval
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -43,8 +43,7 @@ def main(argv: list[str] | None = None) -> None:
         episodes = read_eval(Path(evaluation))["per_episode"]
         policies[name] = episodes
         trials = json.loads((Path(demonstrator) / INFO_FILE).read_text())["trials"]
-        success = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in episodes}
-        summary = {k: v for k, v in summarize(trials, success)["summary"].items() if k != "first_failures"}
+        summary = {k: v for k, v in summarize(trials, successes(episodes))["summary"].items() if k != "first_failures"}
         low, high = wilson_interval(summary["policy"], summary["trials"])
         rows.append({"name": name, "eval": evaluation, "demonstrator": demonstrator, **summary,
                      "pc_success": round(100 * summary["policy"] / summary["trials"], 1),

@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _kept(demonstrator: Path, info: dict, objects_info: dict | None) -> dict:
     """What the rung keeps of its demonstrator's lifts on the same trials (lego_min.policy.evaluation.demonstrator)."""
-    from lego_min.policy.evaluation.demonstrator import INFO_FILE, summarize
+    from lego_min.policy.evaluation.demonstrator import INFO_FILE, successes, summarize
 
     out = {}
     for name, evaluation in (("val_toys", info), ("val_objects", objects_info)):
@@ -226,7 +226,7 @@ def _kept(demonstrator: Path, info: dict, objects_info: dict | None) -> dict:
         if evaluation is None or not path.exists():
             continue
         trials = json.loads(path.read_text())["trials"]
-        policy = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in evaluation["per_episode"]}
+        policy = successes(evaluation["per_episode"])
         if {(t["object_id"], int(t["episode_ix"])) for t in trials} != set(policy):
             raise SystemExit(f"{path} is not over this rung's {name} trials: run `lego-min demonstrator` with the same "
                              "--objects and --episodes-per-object")

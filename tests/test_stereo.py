@@ -67,3 +67,26 @@ def test_the_camera_model_is_maniskills_and_a_ball_is_found_where_it_lies():
     anchor = mask_anchor(observation.mask, 64)
     env.close()
     assert np.linalg.norm(anchor[:2] - [0.05, -0.03]) < 0.005 and 0.015 < anchor[2] < 0.045
+
+
+def test_until_both_cameras_see_the_target_the_anchor_is_where_they_aim():
+    from lego_min.experiments.anchor import MaskAnchoredCodec
+    from lego_min.sim.env import ROBOT_BASE_XYZ
+    from lego_min.sim.panda import REST_QPOS
+    from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT
+
+    codec = MaskAnchoredCodec(64)
+    codec.start_episode()
+    codec.see_masks({"left": np.zeros((64, 64), bool), "right": np.zeros((64, 64), bool)})
+    assert codec.anchor is None
+    state = np.append(np.asarray(REST_QPOS[:7], np.float32), np.float32(0.08))
+    aim = np.array([0.0, 0.0, CAMERA_TARGET_HEIGHT]) - np.asarray(ROBOT_BASE_XYZ)
+    from lego_min.sim.panda import panda_tcp_poses
+
+    hand = panda_tcp_poses(state[None, :7])[0, :3, 3]
+    np.testing.assert_allclose(codec.policy_state(state, None)[8:], hand - aim, atol=1e-5)  # the hand from the aim point
+    chunk = np.zeros((2, 8), np.float32)
+    chunk[:, :3] = [0.0, 0.0, 0.2]  # 20 cm above the aim point
+    chunk[:, 3:7] = [0.0, 1.0, 0.0, 0.0]
+    joints = codec.decode(chunk, state)  # no anchor yet: decoded around the aim point instead of failing
+    assert joints.shape == (2, 8) and np.all(np.isfinite(joints)) and np.allclose(aim[:2], [0.615, 0.0])

@@ -109,6 +109,13 @@ def shift_positions(tcp_actions, offset) -> np.ndarray:
     return shifted
 
 
+def dataset_of(source) -> Path | None:
+    """The demo dataset a feature source was built from: its own `dataset_dir`, or two folders above a cache."""
+    if getattr(source, "dataset_dir", None):
+        return Path(source.dataset_dir)
+    return Path(source.path).parent.parent if getattr(source, "path", None) else None
+
+
 def object_positions(source, episode_ids) -> dict:
     """{episode_id: the target object's centre of mass at the first frame, robot base frame (3,)}.
 
@@ -123,7 +130,7 @@ def object_positions(source, episode_ids) -> dict:
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.recording import read_json, read_trajectory
 
-    dataset = getattr(source, "dataset_dir", None) or (Path(source.path).parent.parent if getattr(source, "path", None) else None)
+    dataset = dataset_of(source)
     if dataset is None or not (Path(dataset) / "trajectories.json").exists():
         raise UserError("tcp-anchored actions need the objects' positions: train from a feature cache built from a "
                         "demo dataset (its trajectories.json), or give each episode an 'object_position'.")
@@ -274,8 +281,7 @@ def first_frame_mask_anchors(source, episode_ids, image_size: int) -> dict:
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.stereo import mask_anchor
 
-    dataset = getattr(source, "dataset_dir", None) or (Path(source.path).parent.parent if getattr(source, "path", None) else None)
-    path = Path(dataset or ".") / f"observations_{image_size}.h5"
+    path = Path(dataset_of(source) or ".") / f"observations_{image_size}.h5"
     if not path.exists():
         raise UserError(f"tcp-anchored-mask actions read the demos' first-frame masks from {path}, which does not "
                         f"exist: train from a feature cache of a rendered demo dataset (`lego-min render`)")
@@ -330,10 +336,17 @@ class MaskAnchoredCodec(AnchoredCodec):
             if anchor is not None:  # not yet seen by both cameras: the next step tries again
                 self.anchor = anchor - np.asarray(ROBOT_BASE_XYZ)
 
-    def policy_state(self, state, vision):
-        if self.anchor is None:  # neither camera pair saw the target yet: the cameras' aim point until they do
-            from lego_min.sim.env import ROBOT_BASE_XYZ
-            from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT
+    def _anchor_now(self) -> np.ndarray:
+        """The episode's anchor; until both cameras have seen the target, the point they aim at."""
+        if self.anchor is not None:
+            return self.anchor
+        from lego_min.sim.env import ROBOT_BASE_XYZ
+        from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT
 
-            return anchored_states(state, np.array([0.0, 0.0, CAMERA_TARGET_HEIGHT]) - np.asarray(ROBOT_BASE_XYZ))[0]
-        return anchored_states(state, self.anchor)[0]
+        return np.array([0.0, 0.0, CAMERA_TARGET_HEIGHT]) - np.asarray(ROBOT_BASE_XYZ)
+
+    def policy_state(self, state, vision):
+        return anchored_states(state, self._anchor_now())[0]
+
+    def decode(self, chunk, state):
+        return tcp_to_joints(shift_positions(chunk, self._anchor_now()), state[:7])

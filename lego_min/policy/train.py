@@ -324,6 +324,11 @@ def train(config: TrainConfig, source: FeatureSource | None = None) -> Path:
         source = _open_source(config.features, config)
     out = config.resolved_out()
     dist_info = Distributed.from_env()
+    if config.batch_size % dist_info.world_size:
+        raise UserError(
+            f"--batch-size {config.batch_size} is the global batch and must split evenly over the "
+            f"{dist_info.world_size} torchrun processes."
+        )
     # one writer per --out for the whole run, taken before anything there is read or removed: a second `train`
     # into the same folder (or one with --overwrite) is refused instead of mixing or deleting the first's checkpoints
     with contextlib.ExitStack() as held:
@@ -345,11 +350,6 @@ def _train_locked(config: TrainConfig, source: FeatureSource, out: Path, dist_in
     # else has been checked and loaded (a bad option must not cost the old run)
     stale = out / "checkpoints" if resume_from is None and config.overwrite and (out / "checkpoints").exists() else None
 
-    if config.batch_size % dist_info.world_size:
-        raise UserError(
-            f"--batch-size {config.batch_size} is the global batch and must split evenly over the "
-            f"{dist_info.world_size} torchrun processes."
-        )
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads or max(1, min(os.cpu_count() or 1, 8) // dist_info.world_size))
     try:

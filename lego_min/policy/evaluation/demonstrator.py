@@ -121,7 +121,8 @@ def _run_trial(task: dict) -> dict:
         outcomes.append(result.reason)
         if result.grasp is None:  # nothing planned among these candidates: none further will be executed
             break
-        first = first or result
+        if first is None:  # the first executed grasp: what the trial records
+            first = result
         if result.success:
             break
         used = next(i for i, g in enumerate(candidates) if g is result.grasp)
@@ -141,16 +142,9 @@ def _run_trial(task: dict) -> dict:
     }
 
 
-def _read_trials(path: Path) -> dict[tuple[str, int], dict]:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                trial = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut by a kill: that trial runs again
-            done[(trial["object_id"], int(trial["episode_ix"]))] = trial
-    return done
+def successes(per_episode: list[dict]) -> dict[tuple[str, int], bool]:
+    """(object_id, episode_ix) -> success, from an eval_info.json's per_episode: the key trials are paired on."""
+    return {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in per_episode}
 
 
 def read_policy(path: Path, plan: list[dict]) -> tuple[dict[tuple[str, int], bool], str]:
@@ -158,7 +152,7 @@ def read_policy(path: Path, plan: list[dict]) -> tuple[dict[tuple[str, int], boo
     (the checkpoint its evaluation ran)."""
     try:
         info = json.loads(Path(path).read_text())
-        policy = {(e["object_id"], int(e["episode_ix"])): bool(e["success"]) for e in info["per_episode"]}
+        policy = successes(info["per_episode"])
         name = str((info.get("config") or {}).get("checkpoint") or path)
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
         raise UserError(f"--pair {path}: not a readable eval_info.json ({error}); pass the eval_info.json "
@@ -202,6 +196,7 @@ def run_demonstrator(config: DemonstratorConfig) -> dict:
     """Run (or resume) the demonstrator on the evaluation's trials; writes and returns demonstrator_info.json."""
     from lego_min.locks import FolderLock
     from lego_min.policy.evaluation.objects import resolve_objects
+    from lego_min.policy.evaluation.run import read_finished_trials
     from lego_min.sim.demos import GRASP_CHOICES
     from lego_min.workers import run_tasks
 
@@ -224,7 +219,7 @@ def run_demonstrator(config: DemonstratorConfig) -> dict:
     with FolderLock(out, "demonstrator"):
         config_path.write_text(json.dumps({"fingerprint": stamp}, indent=2))
         trials_path = out / TRIALS_FILE
-        done = _read_trials(trials_path)
+        done = read_finished_trials(trials_path)
         todo = [t for t in plan if (t["object_id"], t["episode_ix"]) not in done]
         if done:
             print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} trials already done")

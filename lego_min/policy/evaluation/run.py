@@ -127,7 +127,9 @@ def fingerprint(cfg: EvalConfig, object_ids: list[str]) -> dict:
     }
 
 
-def _read_done(path: Path) -> dict[tuple[str, int], dict]:
+def read_finished_trials(path: Path) -> dict[tuple[str, int], dict]:
+    """(object_id, episode_ix) -> record of a JSON-lines file of finished trials; a line cut by a kill is skipped
+    (that trial runs again). Evaluations and `lego-min demonstrator` resume from it."""
     done = {}
     if path.exists():
         for line in path.read_text().splitlines():
@@ -191,7 +193,7 @@ def _evaluate_into(cfg: EvalConfig, checkpoint: Path, out: Path) -> dict:
 
     plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed, stagger=VALIDATION_OBJECTS in cfg.objects)
     episodes_path = out / EPISODES_FILE
-    done = _read_done(episodes_path)
+    done = read_finished_trials(episodes_path)
     todo = [task for task in plan if (task["object_id"], task["episode_ix"]) not in done]
     if done:
         print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} episodes already done")
