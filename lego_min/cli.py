@@ -67,6 +67,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# what to do after Ctrl-C: every long command writes its units of work as it finishes them and resumes from them
+RESUME_HINT = "what was finished is kept; run the same command again to continue where it stopped"
+RESUME_HINTS = {
+    "train": "run the same command with --resume to continue from its last checkpoint",
+    "pretrain": "an encoder is saved every --save-every steps; run it again with --overwrite to start over",
+    "serve": "the server stopped",
+}
+
+
 def _usage() -> str:
     width = max(len(name) for name in COMMANDS)
     lines = ["usage: lego-min <command> [options]", "", "commands:"]
@@ -86,9 +95,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     target, _ = COMMANDS[name]
     module_name, function_name = target.split(":")
+    from lego_min.interrupts import Interrupted, raise_on_sigterm
+
+    raise_on_sigterm()
     function = getattr(importlib.import_module(module_name), function_name)
     try:
         result = function(rest, prog=f"lego-min {name}")
+    except (KeyboardInterrupt, Interrupted) as stop:
+        stop = stop if isinstance(stop, Interrupted) else Interrupted()
+        if os.environ.get("LEGO_DEBUG"):
+            raise
+        print(f"lego-min {name}: interrupted ({stop.signal_name}): {str(stop) or RESUME_HINTS.get(name, RESUME_HINT)}",
+              file=sys.stderr)
+        return stop.exit_status
     except Exception as error:
         message = user_error_message(error)
         if message is None or os.environ.get("LEGO_DEBUG"):  # a bug: the traceback is what a report needs

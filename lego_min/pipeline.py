@@ -13,9 +13,11 @@ Profiles (sizes, and the time measured on this project's 2-core CPU machine):
   quick   8 toys x 2 demos, DetPool and mean, 4 YCB objects x 4 placements (`make quickstart`): 333 s from a
           fresh clone at load 3-5 (demos 44 s, MAE 51 s, features 22 s, training 12 s, evaluation 202 s);
           12 min at load 6-10
-  course  the paper's 250 toys x 2 demos (topped up to 500, the best-scoring grasp each), 48 validation toys
-          x 1 demo, four poolings, each policy on the validation toys then on ycb16 x 16 placements; the
-          `mini` policy for 10 epochs. Measured with `--poolings detpool mean` on this 2-core machine: demos
+  course  the paper's 250 toys x 2 demos (topped up to 500, each grasp chosen by the rule of
+          lego_min.sim.grasp_rule), 48 validation toys x 1 demo, four poolings, each policy on the validation toys
+          then on ycb16 x 16 placements; the `mini` policy for 10 epochs, predicting hand poses relative to the
+          target's triangulated masks (`tcp-anchored-mask`, adopted in issue 39: results/labels/README.md;
+          `--action-mode absolute` trains the paper's joint targets). Measured with `--poolings detpool mean` on this 2-core machine: demos
           23 min (shared with another job), MAE 11 min, features ~10 min, training 20 min, evaluation ~28 min.
           The attention policy on tokens trains about 3x longer than a pooled one (last measured: 2226 s at
           20 epochs); all four poolings took about 2 h at 20 epochs.
@@ -83,7 +85,7 @@ class Profile:
     policy_batch: int = 64
     # what the policy predicts (lego_min.policy.actions): "absolute" joint targets (the paper's), or, beyond the paper,
     # "tcp-anchored-mask": hand poses relative to where the two cameras' masks put the target (issue 39 §4,
-    # lego_min.experiments.anchor; results/labels/README.md)
+    # lego_min.policy.anchored_actions; results/labels/README.md); the course profile predicts those
     action_mode: str = "absolute"
     save_every: int = 0  # also checkpoint every N training steps, so an interrupted long run loses little
     poolings: tuple[str, ...] = POOLINGS_ALL
@@ -116,9 +118,10 @@ PROFILES: dict[str, Profile] = {
         notes="make quickstart: every step at toy scale in under 20 minutes; success is expected to be near 0",
     ),
     "course": Profile(
-        name="course", n_toys=250, demos_per_toy=2, min_demos=500, grasp_choice="best", val_demos_per_toy=1,
+        name="course", n_toys=250, demos_per_toy=2, min_demos=500, grasp_choice="rule", val_demos_per_toy=1,
         eval_val_toys=True, collect_workers=2, mae_steps=1000, mae_batch=64,
         policy_preset="mini", policy_epochs=10, policy_batch=64, save_every=2000, poolings=POOLINGS_ALL,
+        action_mode="tcp-anchored-mask",
         eval_objects=("ycb16",), episodes_per_object=16, max_steps=160, eval_workers=2, threads=2,
         notes=(
             "the paper's 250 toys x 2 demos, four poolings, ycb16 x the 16 grid placements; "
@@ -378,7 +381,6 @@ def policy_steps(profile: Profile, n_frames: int) -> int:
 
 
 def step_train(profile: Profile, run: Run, config: PipelineConfig, fresh: bool) -> dict:
-    import lego_min.experiments  # noqa: F401  (registers the hand-pose action modes beyond the paper's)
     from lego_min.policy import PolicyConfig, TrainConfig, train
 
     steps = policy_steps(profile, run.outputs("demos")["n_frames"])
@@ -525,6 +527,14 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
         if other_body != profile.embodiment:
             raise UserError(f"{run.root} holds a run with the {other_body} body; pass another --root for "
                             f"--embodiment {profile.embodiment}, or delete that folder to replace it")
+    from lego_min.locks import FolderLock
+
+    # one pipeline per run folder for the whole run: two would both redo a step and delete each other's outputs
+    with FolderLock(run.root, "lego-min pipeline"):
+        return _run_steps(profile, config, run)
+
+
+def _run_steps(profile: Profile, config: PipelineConfig, run: Run) -> Run:
     (run.root / "steps").mkdir(parents=True, exist_ok=True)
     (run.root / "profile.json").write_text(json.dumps(dataclasses.asdict(profile), indent=2))
     profile_json = json.loads(json.dumps(dataclasses.asdict(profile)))
@@ -557,6 +567,17 @@ def run_profile(profile: Profile, config: PipelineConfig | None = None) -> Run:
         if step == config.until:
             break
     return run
+
+
+def pipeline_until_features(root: Path, poolings: str = "detpool mean") -> str:
+    """The command that makes `root` a run past its features step: its own profile (recorded, else its folder's
+    name, else course) into that very folder."""
+    profile = Path(root).name if Path(root).name in PROFILES else "course"
+    try:
+        profile = json.loads((Path(root) / "profile.json").read_text()).get("name", profile)
+    except (OSError, ValueError):
+        pass
+    return f"`lego-min pipeline --profile {profile} --root {root} --poolings {poolings} --until features`"
 
 
 def with_overrides(profile: Profile, config: PipelineConfig) -> Profile:
@@ -614,7 +635,9 @@ def _for_body(profile: Profile, config: PipelineConfig) -> Profile:
     if "oracle" in profile.poolings:
         raise UserError(f"the oracle rung reads a Panda scene's object state; --embodiment {config.embodiment} trains "
                         f"the camera poolings only: pass --poolings without oracle")
-    return dataclasses.replace(profile, embodiment=config.embodiment)
+    # the Panda's action frame (hand poses from its TCP) is not the hand's: its policies predict joint targets.
+    # The hand's collector reads no grasp choice; "best" is what its committed runs recorded (results/hand/)
+    return dataclasses.replace(profile, embodiment=config.embodiment, action_mode="absolute", grasp_choice="best")
 
 
 def run(argv: list[str], prog: str) -> int:
@@ -628,7 +651,13 @@ def run(argv: list[str], prog: str) -> int:
     profile = with_overrides(PROFILES[config.profile], config)
     print(f"pipeline profile {profile.name!r}: {profile.notes}")
     t0 = time.perf_counter()
-    result = run_profile(profile, config)
+    from lego_min.interrupts import Interrupted
+
+    try:
+        result = run_profile(profile, config)
+    except Interrupted as stop:  # a step's own advice (train's --resume) is the pipeline's to follow: it resumes itself
+        raise Interrupted("every finished step and the unit of work of the step under way are kept; run the same "
+                          "`lego-min pipeline` command again to continue", stop.signum) from None
     print(f"\nfinished in {time.perf_counter() - t0:.0f} s. Outputs under {result.root}")
     report = result.record("report")
     if report:

@@ -52,9 +52,84 @@ def main() -> None:
         message = hide(lines[-1] if lines else "").replace("|", "\\|")
         rows.append(f"| {case} | `lego-min {' '.join(hide(a) for a in argv)}` | {code} | {message[:300]} |")
     print("# Bad inputs and what lego-min prints\n")
-    print("Made by `.venv/bin/python scripts/bad_inputs_report.py > results/bad_inputs.md` (issue 10).\n")
+    print("Made by `.venv/bin/python scripts/bad_inputs_report.py > results/bad_inputs.md` (issues 10 and 40).\n")
     print("| input | command | exit | what it prints (stderr, last line) |\n|---|---|---:|---|")
     print("\n".join(rows))
+    print("\n## Faults beyond one command line (issue 40)\n")
+    print("Each is run here as described; the test named beside it pins the behaviour.\n")
+    print("| fault | what happens | exit | what it prints (stderr, last line) | test |\n|---|---|---:|---|---|")
+    print("\n".join(fault_rows(checkpoint)))
+
+
+def _last_line(text: str, *hide: tuple[str, str]) -> str:
+    lines = [m for m in text.strip().splitlines() if m.strip()]
+    line = lines[-1] if lines else ""
+    for old, new in hide:
+        line = line.replace(old, new)
+    return line.replace("|", "\\|")[:300]
+
+
+def fault_rows(checkpoint: Path) -> list[str]:
+    """The classes of issue 40 that need a second process, a signal or a file made just so."""
+    import signal
+
+    from lego_min.cli import main as lego_min
+    from lego_min.locks import FolderLock
+
+    rows = []
+    tmp = Path(tempfile.mkdtemp())
+    hide = ((str(tmp), "<tmp>"), (str(checkpoint), "<checkpoint>"))
+
+    def run(argv) -> tuple[int, str]:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = lego_min([str(a) for a in argv])
+        return code, err.getvalue()
+
+    # §1: a second writer of one output folder (here the lock is held by this process: flock refuses a second
+    # open file of the same lock even in one process, as it does between two)
+    for command, argv in (("pretrain", ["pretrain", "--data", "synthetic", "--out", tmp / "m", "--steps", "1",
+                                        "--synthetic-frames", "8", "--batch-size", "4", "--no-progress"]),
+                          ("eval", ["eval", "--checkpoint", checkpoint, "--objects", "011_banana", "--out", tmp / "e"]),
+                          ("pipeline", ["pipeline", "--profile", "smoke", "--root", tmp / "p"])):
+        folder = Path(argv[argv.index("--out" if "--out" in argv else "--root") + 1])
+        with FolderLock(folder, f"lego-min {command}"):
+            code, err = run(argv)
+        before = "nothing of the first run's removed or written"
+        rows.append(f"| a second `{command}` into a folder another run is writing | refused; {before} | {code} | "
+                    f"{_last_line(err, *hide)} | tests/test_locks.py, test_evaluate.py (train: test_policy.py) |")
+    # §2: an evaluation refused before its first trial leaves nothing, so its corrected rerun is not refused
+    code, err = run(["eval", "--checkpoint", checkpoint, "--objects", "012_pineapple", "--out", tmp / "refused"])
+    left = sorted(p.name for p in (tmp / "refused").iterdir()) if (tmp / "refused").exists() else []
+    rows.append(f"| a refused `eval` | files left in its --out: {left or 'none'} | {code} | {_last_line(err, *hide)} | "
+                "tests/test_evaluate.py |")
+    # §4: a checkpoint edited to read other features than it was trained on (the test cases' edited_ckpt)
+    import test_bad_inputs as cases
+
+    cases._prepare(tmp, checkpoint)
+    code, err = run(["eval", "--checkpoint", tmp / "edited_ckpt", "--objects", "011_banana", "--out", tmp / "e2"])
+    rows.append(f"| a DetPool checkpoint whose config.json says `cls` | refused before any trial | {code} | "
+                f"{_last_line(err, *hide)} | tests/test_policy.py |")
+    # §5: Ctrl-C and SIGTERM while deploy waits for its server
+    from helpers import interrupt_deploy_waiting_for_a_server
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        status, err = interrupt_deploy_waiting_for_a_server(signum, tmp / "d", objects="011_banana")
+        name = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
+        rows.append(f"| {name} while `deploy` waits for a server | one line, {len(err.strip().splitlines())} in all | "
+                    f"{status} | {_last_line(err, *hide)} | tests/test_interrupts.py |")
+    # §6: a file the user gives to a script
+    sys.path.insert(0, str(TESTS.parent / "scripts"))
+    import prepare_val_objects
+
+    (tmp / "not_a.whl").write_text("not a wheel")
+    for what, wheel in (("a missing --wheel", tmp / "missing.whl"), ("a --wheel that is not a zip", tmp / "not_a.whl")):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = prepare_val_objects.main(["--wheel", str(wheel), "--out", str(tmp / "objects")])
+        rows.append(f"| {what} to scripts/prepare_val_objects.py | refused, nothing written | {code} | "
+                    f"{_last_line(err.getvalue(), *hide)} | tests/test_val_objects.py |")
+    return rows
 
 
 if __name__ == "__main__":

@@ -71,3 +71,36 @@ def write_demo_folder(root: Path, lengths=(3, 2)) -> Path:
             records.append({"episode_id": i, "toy_id": f"toy{i}", "n_primitives": 1, "demo_index": 0, "length": n})
     (root / "index.json").write_text(json.dumps(records))
     return root
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def interrupt_deploy_waiting_for_a_server(signum: int, out: Path, objects: str = "061_foam_brick") -> tuple[int, str]:
+    """`lego-min deploy` against an address where no server answers, stopped by `signum` while it retries the
+    connection: (exit status, stderr). Issue 40 §5's case, for tests/test_interrupts.py and the bad-inputs report."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-m", "lego_min.cli", "deploy", "--server", f"ws://127.0.0.1:{free_port()}",
+               "--objects", objects, "--connect-timeout", "120", "--out", str(out)]
+    # as from a terminal: a job started in the background by a non-interactive shell (CI's) inherits an ignored SIGINT
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(4)  # importing, then retrying the connection
+    for _ in range(10):  # a signal that lands inside a third-party import's bare `except:` is lost: press again
+        process.send_signal(signum)
+        try:
+            process.wait(timeout=4)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    _, err = process.communicate(timeout=60)
+    return process.returncode, err

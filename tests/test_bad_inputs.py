@@ -46,6 +46,14 @@ def _prepare(tmp: Path, checkpoint: Path) -> None:
     (tmp / "garbage.pth").write_bytes(bytes(range(256)) * 8)  # not a torch file at all
     shutil.copytree(checkpoint, tmp / "cut_ckpt")
     (tmp / "cut_ckpt" / "model.safetensors").write_bytes(weights[: len(weights) // 2])
+    # a DetPool policy whose config.json was edited to read CLS features (issue 40 §4)
+    shutil.copytree(checkpoint, tmp / "edited_ckpt")
+    cache = tmp / "edited_demos" / "features" / "detpool-0123456789abcdef"
+    cache.mkdir(parents=True)
+    (cache / "meta.json").write_text(json.dumps({"spec": {"pooling": "detpool"}}))
+    config = json.loads((tmp / "edited_ckpt" / "config.json").read_text())
+    config["features"] |= {"cache": str(cache), "pooling": "cls"}
+    (tmp / "edited_ckpt" / "config.json").write_text(json.dumps(config))
     from helpers import write_demo_folder
 
     write_demo_folder(tmp / "demos")
@@ -93,6 +101,8 @@ def _cases(tmp: Path, checkpoint: Path) -> dict:
         "a truncated --init weights file": (["pretrain", "--data", "synthetic", "--init", tmp / "cut.safetensors",
                                              "--out", tmp / "m2", "--steps", "1"], "cut.safetensors is not a checkpoint lego-min can read"),
         "a checkpoint with truncated weights": (["serve", "--checkpoint", tmp / "cut_ckpt"], "model.safetensors cannot be read"),
+        "a checkpoint edited to read other features": (["serve", "--checkpoint", tmp / "edited_ckpt"],
+                                                       "says pooling 'cls', but the policy was trained on the 'detpool'"),
         "an unknown camera": (["features", "--data", tmp / "demos", "--encoder", tmp / "encoder_for_features", "--cameras", "top"],
                               "--cameras: ['top'] not in episode"),
         "pretraining on a camera the demos lack": (["pretrain", "--data", tmp / "demos", "--cameras", "top", "--out", tmp / "m3",

@@ -528,3 +528,43 @@ def test_closing_here_lifts_at_the_demos_grasp_and_misses_from_its_pregrasp(cubo
     above = close_from(max(0, first_close - 12))  # the hand still on its way down, a few centimetres above
     assert not above.success and above.reason in ("missed", "slipped")
     env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_render_and_collect_hints_fix_what_they_name(cuboid_dataset):
+    """Issue 40 §3: a hint is a promise. Each error below names a command; running it makes the error go away."""
+    import json
+
+    import h5py
+
+    from lego_min.errors import UserError
+    from lego_min.sim.collect import CollectConfig, collect_demos
+    from lego_min.sim.dataset import DemoDataset
+    from lego_min.sim.replay import render_observations
+    from lego_min.vision.data import sample_frames
+
+    # (at a size of its own: the other tests of this dataset render 32 px with both cameras)
+    # rendered without a camera: the hint names render with it, and render renders such a file anew
+    render_observations(cuboid_dataset, image_size=24, cameras=("left",), progress=False)
+    with pytest.raises(UserError, match=r"lego-min render .* --image-size 24 --cameras left right"):
+        sample_frames(DemoDataset(cuboid_dataset, image_size=24), cameras=("left", "right"))
+    render_observations(cuboid_dataset, image_size=24, cameras=("left", "right"), progress=False)
+    assert sample_frames(DemoDataset(cuboid_dataset, image_size=24), cameras=("left", "right")).shape[1:] == (24, 24, 3)
+
+    # a mask lost from the observations: the hint (features) names render --replace, which renders every episode again
+    path = cuboid_dataset / "observations_24.h5"
+    with h5py.File(path, "a") as handle:
+        del handle["traj_0/mask/left"]
+    render_observations(cuboid_dataset, image_size=24, cameras=("left", "right"), progress=False, replace=True)
+    assert DemoDataset(cuboid_dataset, image_size=24).load_episode(0)["mask"]["left"].shape[1:] == (24, 24)
+
+    # an index that disagrees with the recording: the hint names collect, which rewrites the index
+    index = json.loads((cuboid_dataset / "index.json").read_text())
+    broken = [dict(r, length=r["length"] + 27) if r["episode_id"] == index[0]["episode_id"] else r for r in index]
+    (cuboid_dataset / "index.json").write_text(json.dumps(broken))
+    with pytest.raises(UserError, match=rf"lego-min collect --out {cuboid_dataset}"):
+        DemoDataset(cuboid_dataset, image_size=24).load_episode(index[0]["episode_id"])
+    collect_demos(CollectConfig(out=cuboid_dataset, toys=str(cuboid_dataset.parent / "toys.json"), demos_per_toy=2,
+                                workers=1, progress=False))
+    DemoDataset(cuboid_dataset, image_size=24).load_episode(index[0]["episode_id"])

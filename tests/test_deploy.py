@@ -328,26 +328,49 @@ def test_an_internal_error_ends_the_session_instead_of_serving_from_a_broken_his
         shutdown()
 
 
-def test_deploy_never_mixes_two_policies_in_one_folder(tmp_path, served):
-    from lego_min.deploy.loop import POLICY_FILE, _check_same_policy, _check_writable
+def test_deploy_never_mixes_two_policies_or_two_settings_in_one_folder(tmp_path, served):
+    from lego_min.deploy.loop import POLICY_FILE, DeployConfig, _check_same_run, _check_writable, _run_record
     from lego_min.errors import UserError
 
     url, server = served
     assert server.metadata["weights"] and len(server.metadata["weights"]) == 64  # the server says which weights it runs
+    record = _run_record(DeployConfig(server=url), server.metadata)
     (tmp_path / "episodes").mkdir()
-    _check_same_policy(tmp_path, server.metadata)  # first use: recorded
-    assert json.loads((tmp_path / POLICY_FILE).read_text())["weights"] == server.metadata["weights"]
-    _check_same_policy(tmp_path, server.metadata)  # the same policy resumes
+    _check_same_run(tmp_path, record)  # first use: nothing recorded yet, and the check itself writes nothing
+    assert not (tmp_path / POLICY_FILE).exists()
+    (tmp_path / POLICY_FILE).write_text(json.dumps(record))
+    _check_same_run(tmp_path, record)  # the same policy and settings resume
     with pytest.raises(UserError, match="holds episodes of another policy"):
-        _check_same_policy(tmp_path, {**server.metadata, "weights": "0" * 64, "checkpoint": "other"})
+        _check_same_run(tmp_path, _run_record(DeployConfig(server=url), {**server.metadata, "weights": "0" * 64}))
+    for change in (dict(seed=1), dict(max_steps=50), dict(execute_steps=4)):  # each changes a trial's outcome
+        with pytest.raises(UserError, match=f"other settings: {next(iter(change))}"):
+            _check_same_run(tmp_path, _run_record(DeployConfig(server=url, **change), server.metadata))
     older = tmp_path / "older"
     (older / "episodes").mkdir(parents=True)
     (older / "episodes.jsonl").write_text("")
     with pytest.raises(UserError, match="no policy.json"):
-        _check_same_policy(older, server.metadata)
+        _check_same_run(older, record)
     (tmp_path / "blocked").write_text("a file where the episodes folder should be")
     with pytest.raises(UserError, match="cannot write episodes into"):
         _check_writable(tmp_path / "blocked")
+
+
+def test_a_refused_deploy_writes_nothing_and_a_second_deploy_into_one_folder_is_refused(tmp_path, served):
+    from lego_min.deploy.loop import DeployConfig, deploy
+    from lego_min.errors import FolderBusyError, UserError
+    from lego_min.locks import FolderLock
+
+    url, _ = served
+    out = tmp_path / "run"
+    with pytest.raises(UserError, match="runs inspire_left policies"):  # the server serves a Panda policy
+        deploy(DeployConfig(server=url, robot="h12", h12_cameras=("0", "1"), h12_calibration=(0.3, 0.2, -0.2, 0.0),
+                            out=out, objects=("061_foam_brick",), episodes_per_object=1))
+    assert not out.exists()
+    out.mkdir()
+    with FolderLock(out, "lego-min deploy"):  # another deploy is writing there
+        with pytest.raises(FolderBusyError, match="is being written by"):
+            deploy(DeployConfig(server=url, out=out, objects=("061_foam_brick",), episodes_per_object=1, max_steps=2))
+    assert not (out / "policy.json").exists()
 
 
 def test_serve_refuses_bad_options_before_loading(tmp_path):
@@ -698,6 +721,6 @@ def test_a_policy_anchored_on_the_simulators_cameras_runs_only_in_the_simulator(
     _check_body(DeployConfig(robot="sim"), meta)
     with pytest.raises(UserError, match="--robot droid has cameras of its own"):
         _check_body(DeployConfig(robot="droid"), meta)
-    plain = REPO_ROOT / "checkpoints" / "course-detpool"
+    plain = REPO_ROOT / "checkpoints" / "course-detpool-paper"  # the paper's joint targets
     assert server_metadata(load_policy_runner(plain), plain, 8, None)["needs_simulator_cameras"] is False
     _check_body(DeployConfig(robot="droid"), {"embodiment": "panda"})

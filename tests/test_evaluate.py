@@ -270,3 +270,28 @@ def test_a_second_evaluation_into_a_folder_being_written_is_refused(tmp_path):
         with pytest.raises(FolderBusyError, match="is being written by"):
             evaluate(EvalConfig(checkpoint=checkpoint, objects=("056_tennis_ball",), out=out))
     assert not (out / "eval_config.json").exists() and not (out / "episodes.jsonl").exists()
+
+
+def test_an_evaluation_refused_before_its_first_trial_writes_nothing(tmp_path, monkeypatch):
+    """Issue 40 §2: a refused `eval` left eval_config.json and an empty episodes.jsonl, and its corrected rerun was
+    then refused as "a different execute_steps". A failure in the workers before the first trial (a mask source
+    the episodes cannot serve, the case of the issue) leaves no file and no folder."""
+    from lego_min.errors import UserError
+    from lego_min.policy.evaluation import evaluate, run
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "run")
+    out = tmp_path / "eval"
+
+    def refused(*args, **kwargs):
+        raise UserError("episode 0 has no mask for camera 'left'")
+        yield  # a generator, as the real one
+
+    monkeypatch.setattr(run, "_run_all", refused)
+    with pytest.raises(UserError, match="no mask"):
+        evaluate(EvalConfig(checkpoint=checkpoint, objects=("056_tennis_ball",), episodes_per_object=1, out=out))
+    assert not out.exists()
+    out.mkdir()  # an existing folder (the user's) is kept, and stays as it was
+    with pytest.raises(UserError, match="no mask"):
+        evaluate(EvalConfig(checkpoint=checkpoint, objects=("056_tennis_ball",), episodes_per_object=1, out=out,
+                            execute_steps=4))
+    assert out.is_dir() and list(out.iterdir()) == []

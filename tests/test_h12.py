@@ -152,10 +152,22 @@ def _table_pose(x, y, z):
 def test_the_robot_needs_unitrees_sdk_and_the_deploy_loop_a_hand_policy():
     from lego_min.deploy.loop import DeployConfig, _check_body
 
-    with pytest.raises(UserError, match="unitree_sdk2py"):
+    with pytest.raises(UserError, match="unitree_sdk2py.*`lego-min eval --checkpoint"):
         deploy_h12.H12Robot(deploy_h12.H12Cameras("0", "1"), deploy_h12.H12Calibration(0.3, 0.2, -0.2))
     with pytest.raises(UserError, match="serves a policy of the panda body"):
         _check_body(DeployConfig(robot="h12"), {"checkpoint": "x"})
     _check_body(DeployConfig(robot="h12"), {"embodiment": "inspire_left"})
     with pytest.raises(UserError, match="inspire_left body"):
         _check_body(DeployConfig(robot="sim"), {"embodiment": "inspire_left"})
+
+
+@pytest.mark.sim
+def test_the_hint_without_unitrees_sdk_runs_the_hand_policy(tmp_path):
+    """Issue 40 §3: the hint said `--robot sim`, which refuses a hand policy; the evaluation it names now runs one."""
+    from helpers import make_tiny_checkpoint
+    from lego_min.policy.evaluation import EvalConfig, evaluate
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "hand", body="inspire_left")
+    info = evaluate(EvalConfig(checkpoint=checkpoint, objects=("061_foam_brick",), episodes_per_object=1, max_steps=4,
+                               workers=1, out=tmp_path / "eval"))
+    assert len(info["per_episode"]) == 1 and info["protocol"]["embodiment"] == "inspire_left"

@@ -18,7 +18,11 @@ def test_profiles_name_the_requested_sizes():
     assert course.n_toys == 250 and course.n_demos >= 500 and set(course.poolings) == set(pipeline.POOLINGS_ALL)
     assert course.eval_objects == ("ycb16",) and course.episodes_per_object == 16
     # choices are made on the validation toys: their demos give the validation L1, their trials the success
-    assert course.val_demos_per_toy >= 1 and course.eval_val_toys and course.grasp_choice in ("best", "diverse")
+    assert course.val_demos_per_toy >= 1 and course.eval_val_toys
+    # issue 39: the course adopts the labels and the action frame its rungs measured (results/labels/README.md);
+    # the paper's profile keeps the paper's joint targets
+    assert course.grasp_choice == "rule" and course.action_mode == "tcp-anchored-mask"
+    assert paper.action_mode == "absolute"
     assert paper.n_demos == 2500 and paper.policy_preset == "vit-b" and paper.policy_batch == 512
     assert paper.vit_preset == "vit-l" and paper.policy_epochs == 900
     # 900 epochs of 2500 demos x ~150 frames at batch 512
@@ -66,13 +70,14 @@ def test_command_line_overrides_of_a_profile():
     assert not pipeline._same_sizes(older, dataclasses.asdict(slow), "demos")
     with pytest.raises(UserError, match="--grasp-settle-steps"):
         pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_settle_steps=-1))
-    anchored = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", grasp_choice="rule",
-                                                                       action_mode="tcp-anchored-mask"))
-    assert (anchored.grasp_choice, anchored.action_mode, course.action_mode) == ("rule", "tcp-anchored-mask", "absolute")
-    assert pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(anchored), "pretrain")
-    assert not pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(anchored), "train")  # retrained
-    older = {k: v for k, v in dataclasses.asdict(course).items() if k != "action_mode"}
-    assert pipeline._same_sizes(older, dataclasses.asdict(course), "train")  # a run from before the field existed
+    # the paper's policy on the course's demos: joint targets instead of the adopted anchored hand poses
+    joints = pipeline.with_overrides(course, pipeline.PipelineConfig(profile="course", action_mode="absolute"))
+    assert (joints.grasp_choice, joints.action_mode, course.action_mode) == ("rule", "absolute", "tcp-anchored-mask")
+    assert pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(joints), "pretrain")
+    assert not pipeline._same_sizes(dataclasses.asdict(course), dataclasses.asdict(joints), "train")  # retrained
+    older = {k: v for k, v in dataclasses.asdict(joints).items() if k != "action_mode"}
+    assert pipeline._same_sizes(older, dataclasses.asdict(joints), "train")  # a run from before the field existed
+    assert not pipeline._same_sizes(older, dataclasses.asdict(course), "train")
 
 
 def test_the_profiles_default_approach_cone_is_the_grasp_samplers():

@@ -304,6 +304,30 @@ def test_mismatched_checkpoints_name_what_differs(tmp_path):
         load_policy(tmp_path)
 
 
+def test_a_checkpoint_told_it_reads_other_features_than_it_was_trained_on_is_refused(tmp_path):
+    """Issue 40 §4: a DetPool policy whose config.json was edited to `cls` ran on CLS features and wrote a table."""
+    from helpers import make_tiny_checkpoint
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "run")
+    cache = tmp_path / "demos" / "features" / "detpool-0123456789abcdef"  # where training read its features
+    cache.mkdir(parents=True)
+    spec = {"pooling": "detpool", "patch_threshold": 0.1, "image_size": 64, "cameras": ["left", "right"], "mask_source": "gt"}
+    (cache / "meta.json").write_text(json.dumps({"spec": spec}))
+    config = json.loads((checkpoint / "config.json").read_text())
+    config["features"] |= {**spec, "cache": str(cache)}
+    (checkpoint / "config.json").write_text(json.dumps(config))
+    PolicyRunner(checkpoint)  # as trained: it loads
+    for edit, expect in (({"pooling": "cls"}, "says pooling 'cls', but the policy was trained on the 'detpool' features"),
+                         ({"mask_source": "box"}, "mask_source 'box' \\(trained on 'gt'\\)")):
+        (checkpoint / "config.json").write_text(json.dumps({**config, "features": {**config["features"], **edit}}))
+        with pytest.raises(CheckpointMismatchError, match=expect):
+            PolicyRunner(checkpoint)
+    (cache / "meta.json").unlink()  # a package on another machine: its cache stayed behind, the name still speaks
+    (checkpoint / "config.json").write_text(json.dumps({**config, "features": {**config["features"], "pooling": "mean"}}))
+    with pytest.raises(CheckpointMismatchError, match="trained on the 'detpool' features"):
+        PolicyRunner(checkpoint)
+
+
 # --- runner ----------------------------------------------------------------------------------------------
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -51,18 +52,26 @@ def test_a_robustness_study_at_smoke_scale_writes_skips_and_resumes(tmp_path, ca
     assert main([*argv[:5], "nope", *argv[6:]]) == 2
 
 
-def test_committed_robustness_cells_count_as_done_for_the_shipped_policy_on_any_clone():
-    """The cells record the shipped checkpoint relative to the repository, so a fresh clone resumes the study
-    with the cells left instead of re-running the committed ones."""
-    from lego_min.paths import SHIPPED_POLICY
+def test_committed_robustness_cells_count_as_done_for_the_paper_policy_on_any_clone(tmp_path):
+    """The cells record the checkpoint relative to the repository and its weights, so a fresh clone resumes the
+    study with the cells left instead of re-running the committed ones, and other weights in the same folder (a
+    re-shipped policy) run them again."""
+    import shutil
+
+    from lego_min.paths import PAPER_POLICY, SHIPPED_POLICY
     from lego_min.studies import RESULTS, StudyConfig, _finished, checkpoint_label
 
-    assert checkpoint_label(SHIPPED_POLICY) == "checkpoints/course-detpool"
+    assert checkpoint_label(PAPER_POLICY) == "checkpoints/course-detpool-paper"
     cells = sorted((RESULTS / "robustness" / "cpu" / "cells").glob("*.json"))
     assert {c.stem for c in cells} >= {"baseline", "light40", "distractor3", "iou60"}
     config = StudyConfig(name="robustness", scale="cpu")
-    assert all(_finished(c, config) for c in cells)
-    assert not _finished(cells[0], StudyConfig(name="robustness", scale="cpu", checkpoint=RESULTS))  # another policy
+    assert config.checkpoint == PAPER_POLICY and all(_finished(c, config) for c in cells)
+    assert not _finished(cells[0], StudyConfig(name="robustness", scale="cpu", checkpoint=SHIPPED_POLICY))  # another
+    moved = tmp_path / "cell.json"  # the same folder name holding other weights
+    recorded = json.loads(cells[0].read_text())
+    moved.write_text(json.dumps({**recorded, "checkpoint": checkpoint_label(tmp_path / "policy")}))
+    shutil.copytree(SHIPPED_POLICY, tmp_path / "policy")
+    assert not _finished(moved, StudyConfig(name="robustness", scale="cpu", checkpoint=tmp_path / "policy"))
 
 
 def _collection_records(n_toys: int, demos_per_toy: int, kinds=("cuboid", "sphere", "ring", "cylinder")):
@@ -264,3 +273,29 @@ def test_a_study_lists_its_cells_for_one_cluster_job_each(capsys):
     assert capsys.readouterr().out.split() == ["c16-k16-d2500", "c16-k8-d2500", "c16-k4-d2500", "c8-k16-d2500", "c4-k16-d2500"]
     assert main(["study", "robustness", "--list-cells"]) == 0
     assert "light40" in capsys.readouterr().out.split()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_hint_of_a_study_without_a_collection_names_its_scale_and_folder_and_works(tmp_path, capsys, monkeypatch):
+    """Issue 40 §3: the hint named the course profile (hours) without --root, even at --scale smoke."""
+    import shlex
+    import subprocess
+    import sys
+
+    from lego_min.cli import main
+    from lego_min.paths import REPO_ROOT
+    from lego_min.studies.training import Collection
+
+    monkeypatch.setenv("LEGO_DATA", str(tmp_path / "data"))
+    assert main(["study", "toys-demos", "--scale", "smoke", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    root = tmp_path / "data" / "runs" / "smoke"
+    assert f"--profile smoke --root {root}" in err, err
+    hinted = shlex.split(err.split("`")[1])
+    assert hinted[0] == "lego-min"
+    env = {**os.environ, "LEGO_DATA": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-m", "lego_min.cli", *hinted[1:]], cwd=REPO_ROOT, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    Collection(root)  # the study's collection now exists

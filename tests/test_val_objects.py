@@ -118,3 +118,23 @@ def test_a_prepared_set_is_kept_unless_overwrite(pybullet_data, tmp_path):
     assert (out / "duck" / "collision.obj").read_text() == "edited"
     prepare_val_objects(out, source=pybullet_data, overwrite=True)
     assert "piece_a" in (out / "duck" / "collision.obj").read_text()
+
+
+def test_the_script_names_a_missing_or_broken_wheel_in_one_line(tmp_path, capsys):
+    """Issue 40 §6: a missing --wheel and a file that is not a zip ended in tracebacks."""
+    import importlib.util
+
+    from lego_min.paths import REPO_ROOT
+
+    spec = importlib.util.spec_from_file_location("prepare_val_objects", REPO_ROOT / "scripts" / "prepare_val_objects.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    not_a_zip = tmp_path / "pybullet.whl"
+    not_a_zip.write_text("not a wheel")
+    for args, expect in ((["--wheel", str(tmp_path / "missing.whl")], "no such file"),
+                         (["--wheel", str(not_a_zip)], "is not a wheel"),
+                         (["--source", str(tmp_path / "nowhere")], "no such folder")):
+        assert script.main([*args, "--out", str(tmp_path / "objects")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert expect in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+        assert not (tmp_path / "objects").exists()

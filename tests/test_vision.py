@@ -527,3 +527,19 @@ def test_training_refuses_a_feature_cache_cut_short(tmp_path, encoder_dir):
     assert cache.missing_episodes() == ["7"]
     with pytest.raises(UserError, match="holds 2 of its dataset's 3 episodes"):
         train(TrainConfig(features=cache.path, out=tmp_path / "policy", steps=1, progress=False))
+
+
+def test_a_refused_feature_build_leaves_no_cache_behind(tmp_path, encoder_dir):
+    """Issue 40 §2: a refused `features` left its cache folder and meta.json; now the first episode writes them."""
+    import h5py
+
+    from lego_min.errors import UserError
+
+    demos = write_demo_folder(tmp_path / "demos")
+    with h5py.File(demos / "observations_128.h5", "a") as handle:
+        for name in list(handle):
+            del handle[f"{name}/mask/left"]  # observations rendered without their masks
+    with pytest.raises(UserError, match="no ground-truth mask for camera 'left'.*--replace"):
+        build_feature_cache(demos, encoder_dir, "detpool")
+    assert not (demos / "features").exists()
+    assert sorted(p.name for p in demos.iterdir()) == ["index.json", "observations_128.h5"]

@@ -269,7 +269,9 @@ class H12Robot(Robot):
             from unitree_sdk2py.utils.crc import CRC
         except ImportError as error:
             raise UserError("--robot h12 needs Unitree's Python SDK (`unitree_sdk2py`, github.com/unitreerobotics/"
-                            "unitree_sdk2_python) on the robot's computer; here use --robot sim") from error
+                            "unitree_sdk2_python) on the robot's computer; without the robot, run the hand policy in "
+                            "the simulator: `lego-min eval --checkpoint <the served checkpoint> --objects val-toys` "
+                            "(the deploy loop's --robot sim drives the Panda)") from error
         import cv2
 
         ChannelFactoryInitialize(0, network_interface) if network_interface else ChannelFactoryInitialize(0)

@@ -19,6 +19,7 @@ and <out>/deploy_info.json. A rerun with the same --out skips the episodes alrea
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import time
@@ -256,7 +257,6 @@ def deploy(config: DeployConfig) -> dict:
     if config.connect_timeout < 0:
         raise UserError(f"--connect-timeout must be >= 0 seconds, got {config.connect_timeout}")
     out = output_folder(config)
-    (out / "episodes").mkdir(parents=True, exist_ok=True)
     plan = _plan(config)
     # connect before the stop handler: Ctrl-C or SIGTERM while waiting for a server just ends the command
     client = PolicyClient(config.server, connect_timeout=config.connect_timeout)
@@ -265,21 +265,31 @@ def deploy(config: DeployConfig) -> dict:
         client.close()
         raise UserError("--masks server: this server takes masks from the client; start it with --segmenter "
                          "color:<colour> or deploy with --masks gt / color:<colour>")
-    try:
-        _check_body(config, meta)
-        _check_same_policy(out, meta)
-        _check_writable(out / "episodes")
-    except Exception:
-        client.close()
-        raise
-    with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
-        robot = _make_robot(config, meta)
+    from lego_min.locks import FolderLock
+
+    # every check before the first byte is written (a refused deploy leaves nothing behind), and one deploy per
+    # --out for the whole run: two loops appending to one episodes file would mix their trials
+    with contextlib.ExitStack() as held:
         try:
-            info = _run_plan(config, plan, client, robot, meta, stop, out, segmenter)
-        finally:
-            robot.close()
+            _check_body(config, meta)
+            record = _run_record(config, meta)
+            _check_same_run(out, record)
+            held.enter_context(FolderLock(out, "lego-min deploy"))
+            _check_same_run(out, record)  # again under the lock: a run that finished meanwhile may have written one
+            (out / "episodes").mkdir(exist_ok=True)
+            _check_writable(out / "episodes")
+            (out / POLICY_FILE).write_text(json.dumps(record, indent=2))
+        except Exception:
             client.close()
-    (out / INFO_FILE).write_text(json.dumps(info, indent=2))
+            raise
+        with _StopRequested() as stop:  # from here on, Ctrl-C stops cleanly instead of raising mid-step
+            robot = _make_robot(config, meta)
+            try:
+                info = _run_plan(config, plan, client, robot, meta, stop, out, segmenter)
+            finally:
+                robot.close()
+                client.close()
+        (out / INFO_FILE).write_text(json.dumps(info, indent=2))
     if info.get("server_lost"):
         raise UserError(f"{info['server_lost']}. The robot was held and the episode is recorded as interrupted in "
                         f"{out / EPISODES_FILE}; start the server again and rerun with the same --out to continue")
@@ -297,23 +307,40 @@ def _check_body(config: DeployConfig, meta: dict) -> None:
         raise UserError(f"the server's policy anchors its actions on the simulator's two tabletop cameras (hand poses "
                         f"relative to the target's triangulated masks); --robot {config.robot} has cameras of its own, "
                         "whose calibration the deploy path does not pass yet: deploy it with --robot sim, or serve a "
-                        "policy with joint targets (e.g. checkpoints/course-detpool)")
+                        "policy with joint targets (e.g. checkpoints/course-detpool-paper, the paper's)")
 
 
-def _check_same_policy(out: Path, meta: dict) -> None:
-    """A folder's episodes come from one policy: refuse to resume them with another (record it on first use)."""
-    policy = {"checkpoint": meta.get("checkpoint"), "weights": meta.get("weights")}
+# the settings that change a trial's outcome: a folder's episodes are resumed only under the same ones (more objects
+# or trials per object only add trials, and stay allowed)
+OUTCOME_SETTINGS = ("robot", "seed", "max_steps", "execute_steps", "masks", "control_hz")
+
+
+def _run_record(config: DeployConfig, meta: dict) -> dict:
+    """Which policy ran a folder's episodes and under which settings (policy.json)."""
+    settings = {name: getattr(config, name) for name in OUTCOME_SETTINGS}
+    settings["limits"] = asdict(config.limits)
+    return {"checkpoint": meta.get("checkpoint"), "weights": meta.get("weights"), "settings": settings}
+
+
+def _check_same_run(out: Path, record: dict) -> None:
+    """A folder's episodes come from one policy under one set of settings: refuse to resume them otherwise.
+    Reads only; the record is written by the caller once every check has passed."""
     path = out / POLICY_FILE
     if path.exists():
         recorded = json.loads(path.read_text())
-        if recorded.get("weights") != policy["weights"]:
+        if recorded.get("weights") != record["weights"]:
             raise UserError(f"{out} holds episodes of another policy ({recorded.get('checkpoint')}, weights "
-                            f"{str(recorded.get('weights'))[:12]}) than the server's ({policy['checkpoint']}, weights "
-                            f"{str(policy['weights'])[:12]}): pass another --out, or serve that policy again")
+                            f"{str(recorded.get('weights'))[:12]}) than the server's ({record['checkpoint']}, weights "
+                            f"{str(record['weights'])[:12]}): pass another --out, or serve that policy again")
+        before = recorded.get("settings")
+        if before is not None:  # a folder written before the settings were recorded resumes as it did
+            changed = [k for k in record["settings"] if json.dumps(before.get(k)) != json.dumps(record["settings"][k])]
+            if changed:
+                was = ", ".join(f"{k} {before.get(k)!r} (now {record['settings'][k]!r})" for k in changed)
+                raise UserError(f"{out} holds episodes run with other settings: {was}. Rerun with the same settings "
+                                "to continue them, or pass another --out")
     elif any((out / "episodes").glob("*.h5")) or (out / EPISODES_FILE).exists():
         raise UserError(f"{out} holds episodes but no {POLICY_FILE} saying which policy ran them: pass another --out")
-    else:
-        path.write_text(json.dumps(policy, indent=2))
 
 
 def _check_writable(folder: Path) -> None:

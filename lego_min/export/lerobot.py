@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lego_min.errors import UserError
-from lego_min.staging import publish, start_staging
+from lego_min.staging import publish, staged
 
 CODEBASE_VERSION = "v3.0"
 FPS = 20  # LegoPick's control rate
@@ -75,8 +75,14 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
     first = demos.load_episode(demos.episode_ids[0])
     cameras = sorted(first["rgb"])
     height, width = first["rgb"][cameras[0]].shape[1:3]
-    partial = start_staging(out, "lego-min export lerobot")
+    with staged(out, "lego-min export lerobot") as partial:  # one export per --out; an error removes the staging
+        _write_dataset(config, demos, first, cameras, height, width, partial, pa, pq)
+        return publish(partial, out)  # _check_out made sure out is empty or an export of ours
 
+
+def _write_dataset(config: LeRobotExportConfig, demos, first: dict, cameras: list[str], height: int, width: int,
+                   partial: Path, pa, pq) -> None:
+    """Every episode's rows and videos, the episodes' table, the statistics and info.json, into `partial`."""
     features = _features(cameras, height, width)
     episodes, stats = [], _RunningStats()
     files = _Files(partial, cameras, pa, pq)
@@ -139,7 +145,6 @@ def export_lerobot(config: LeRobotExportConfig) -> Path:
                      "repo_id": config.repo_id, "data_files": n_files},
     }
     (meta / "info.json").write_text(json.dumps(info, indent=4))
-    return publish(partial, out)  # _check_out made sure out is empty or an export of ours
 
 
 def _is_our_export(folder: Path) -> bool:

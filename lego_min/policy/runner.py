@@ -81,6 +81,37 @@ def check_encoder_pooling(encoder, features_meta: dict, input_kind: str) -> None
         )
 
 
+# what a feature cache's key depends on (lego_min.vision.features), but the encoder's weights, which
+# check_encoder_digest compares themselves (a package re-saves them in float16): a policy is fed features made the same way
+FEATURE_SPEC = ("pooling", "patch_threshold", "image_size", "cameras", "mask_source")
+
+
+def check_features_block(features_meta: dict, checkpoint_dir: Path) -> None:
+    """config.json's "features" block is the one the weights were trained on: the cache it names is called after
+    its pooling (`<pooling>-<key>`), and where that cache is on this machine its own record agrees field by field.
+    An edited block (a DetPool policy told it reads CLS features) would otherwise run on inputs it never saw."""
+    cache = features_meta.get("cache")
+    if not cache or features_meta.get("pooling") in (None, "oracle"):
+        return
+    trained_on = Path(cache).name.split("-")[0]
+    fix = (f"restore the \"features\" block of {checkpoint_dir / 'config.json'} as training wrote it, or retrain on "
+           "the features you want")
+    if trained_on != features_meta["pooling"]:
+        raise CheckpointMismatchError(f"{checkpoint_dir / 'config.json'} says pooling {features_meta['pooling']!r}, but "
+                                      f"the policy was trained on the {trained_on!r} features of {cache}: {fix}")
+    meta_path = Path(cache) / "meta.json"
+    if not meta_path.is_file():
+        return  # a package moved to another machine: its cache stayed behind
+    import json
+
+    spec = json.loads(meta_path.read_text()).get("spec", {})
+    changed = [k for k in FEATURE_SPEC if k in spec and k in features_meta and spec[k] != features_meta[k]]
+    if changed:
+        was = ", ".join(f"{k} {features_meta[k]!r} (trained on {spec[k]!r})" for k in changed)
+        raise CheckpointMismatchError(f"{checkpoint_dir / 'config.json'} differs from the features the policy was trained "
+                                      f"on ({meta_path}): {was}: {fix}")
+
+
 class PolicyRunner:
     """Frozen encoder + trained policy + the observation history; `act` returns absolute actions (K, A)."""
 
@@ -90,6 +121,7 @@ class PolicyRunner:
         self.model.to(self.device)
         self.policy_config = self.model.config
         features_meta = resolve_encoder_path(self.config.get("features", {}), Path(checkpoint_dir))
+        check_features_block(features_meta, Path(checkpoint_dir))
         self.cameras = tuple(features_meta.get("cameras") or DEFAULT_CAMERAS)
         if len(self.cameras) != self.policy_config.n_cams:
             raise CheckpointMismatchError(

@@ -36,6 +36,7 @@ import torch.distributed as dist
 from tqdm.auto import tqdm
 
 from lego_min.errors import UserError
+from lego_min.interrupts import Interrupted, StopAtStepEnd
 from lego_min.policy.checkpoint import (
     TRAINING_STATE_FILE,
     CheckpointMismatchError,
@@ -545,44 +546,52 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     last_step = config.steps
     bar = tqdm(range(start_step, config.steps), initial=start_step, total=config.steps,
                disable=not config.progress or not dist_info.main)
-    for step in bar:
-        indices = batch_indices(step, len(dataset), config.batch_size, config.seed)
-        indices = indices[dist_info.rank :: dist_info.world_size]  # this rank's share of the batch
-        if windows is None:
-            batch = {k: v.to(device, non_blocking=True) for k, v in dataset.batch(indices).items()}
-        else:
-            picked = torch.from_numpy(indices).to(device)
-            batch = {k: v[picked] for k, v in windows.items()}
-        if config.history_noise > 0:
-            batch["state"] = noisy_history(batch["state"], config.history_noise)
-        pred = trained(batch["vision"], batch["state"])
-        loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        lr = optimizer.param_groups[0]["lr"]
-        optimizer.step()
-        scheduler.step()
-        rows.append(
-            {
-                "step": step + 1,
-                "epoch": round((step + 1) * config.batch_size / len(dataset), 3),
-                "loss": _mean_over_ranks(loss.detach(), dist_info),
-                "val_loss": "",
-                "lr": lr,
-                "grad_norm": grad_norm.item(),
-                "elapsed_s": round(time.perf_counter() - started, 3),
-            }
-        )
-        if val_set is not None and dist_info.main and ((step + 1) % config.eval_every == 0 or step + 1 == config.steps):
-            rows[-1]["val_loss"] = validation_loss(model, val_set, device)
-        if step % 10 == 0:
-            bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
-        if deadline is not None and step + 1 < config.steps and _on_any_rank(time.perf_counter() > deadline, dist_info, device):
-            last_step = step + 1
-            break
-        if config.save_every and (step + 1) % config.save_every == 0 and step + 1 < config.steps:
-            save(step + 1)
+    # Ctrl-C or SIGTERM ends the step under way, saves it and stops (in one process; torchrun's ranks are stopped by
+    # torchrun): a half-applied optimizer step would break --resume's bit-exact continuation
+    with StopAtStepEnd(enabled=dist_info.world_size == 1) as signals:
+        for step in bar:
+            indices = batch_indices(step, len(dataset), config.batch_size, config.seed)
+            indices = indices[dist_info.rank :: dist_info.world_size]  # this rank's share of the batch
+            if windows is None:
+                batch = {k: v.to(device, non_blocking=True) for k, v in dataset.batch(indices).items()}
+            else:
+                picked = torch.from_numpy(indices).to(device)
+                batch = {k: v[picked] for k, v in windows.items()}
+            if config.history_noise > 0:
+                batch["state"] = noisy_history(batch["state"], config.history_noise)
+            pred = trained(batch["vision"], batch["state"])
+            loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            lr = optimizer.param_groups[0]["lr"]
+            optimizer.step()
+            scheduler.step()
+            rows.append(
+                {
+                    "step": step + 1,
+                    "epoch": round((step + 1) * config.batch_size / len(dataset), 3),
+                    "loss": _mean_over_ranks(loss.detach(), dist_info),
+                    "val_loss": "",
+                    "lr": lr,
+                    "grad_norm": grad_norm.item(),
+                    "elapsed_s": round(time.perf_counter() - started, 3),
+                }
+            )
+            if val_set is not None and dist_info.main and ((step + 1) % config.eval_every == 0 or step + 1 == config.steps):
+                rows[-1]["val_loss"] = validation_loss(model, val_set, device)
+            if step % 10 == 0:
+                bar.set_postfix(loss=f"{rows[-1]['loss']:.4f}")
+            if deadline is not None and step + 1 < config.steps and _on_any_rank(time.perf_counter() > deadline, dist_info, device):
+                last_step = step + 1
+                break
+            if signals.signum is not None and step + 1 < config.steps:  # saved with signals still deferred
+                bar.close()
+                path = save(step + 1)
+                raise Interrupted(f"stopped at step {step + 1} of {config.steps} (loss {rows[-1]['loss']:.4f}); checkpoint "
+                                  f"{path}: the same command with --resume continues it", signals.signum)
+            if config.save_every and (step + 1) % config.save_every == 0 and step + 1 < config.steps:
+                save(step + 1)
     path = save(last_step)
     bar.close()
     if not dist_info.main:

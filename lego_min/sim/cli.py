@@ -19,6 +19,7 @@ class RenderArgs:
     image_size: int = 128
     cameras: tuple[str, ...] = POLICY_CAMERAS  # add "wrist" for the hand camera
     workers: int = 1
+    replace: bool = False  # render every episode again, replacing observations_<size>.h5 (ours: render wrote it)
 
 
 def run_collect(argv: list[str], prog: str) -> int:
@@ -43,6 +44,7 @@ def run_render(argv: list[str], prog: str) -> int:
     from lego_min.sim.replay import render_observations
 
     args = tyro.cli(RenderArgs, args=argv, prog=prog)
-    path = render_observations(args.dataset, image_size=args.image_size, cameras=args.cameras, workers=args.workers)
+    path = render_observations(args.dataset, image_size=args.image_size, cameras=args.cameras, workers=args.workers,
+                               replace=args.replace)
     print(f"observations: {path}")
     return 0

@@ -125,8 +125,23 @@ class DemoDataset:
             raise DatasetError(f"{self.observations_path}: {key} is truncated or corrupt ({error}); re-run `lego-min render`") from error
         length = self._by_id[episode_id]["length"]
         if out["action"].shape != (length, self._action_dim) or any(v.shape[0] != length for v in out["rgb"].values()):
-            raise DatasetError(f"{self.observations_path}: {key} has {out['action'].shape[0]} steps, index.json says {length}; re-run `lego-min render`")
+            raise DatasetError(self._length_mismatch(key, episode_id, out["action"].shape[0], length))
         return out
+
+    def _length_mismatch(self, key: str, episode_id: int, rendered: int, indexed: int) -> str:
+        """Which file is wrong, judged by the recorded trajectories (the collection's own record), and its fix."""
+        said = f"{self.observations_path}: {key} has {rendered} steps, {self.dataset_dir / 'index.json'} says {indexed}"
+        recorded = None
+        try:
+            episodes = read_json(self.dataset_dir / "trajectories.json")["episodes"]
+            recorded = next((int(e["length"]) for e in episodes if int(e["episode_id"]) == int(episode_id)), None)
+        except (OSError, ValueError, KeyError):
+            pass
+        if recorded == rendered:  # the observations follow the recording: the index is what is wrong
+            return (f"{said}, the recording {recorded}: `lego-min collect --out {self.dataset_dir}` with the "
+                    "collection's options rewrites the index from the recording (and collects nothing it has)")
+        return (f"{said}: the observations are older than the recording; render them again (`lego-min render "
+                f"{self.dataset_dir} --image-size {self.image_size} --replace`)")
 
     def close(self) -> None:
         if self._handle is not None:

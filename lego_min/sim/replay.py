@@ -125,21 +125,38 @@ def _render_worker(args) -> RenderTiming:
 
 
 def render_observations(dataset_dir, image_size: int = 128, cameras=DEFAULT_CAMERAS, workers: int = 1,
-                        scene_overrides: dict | None = None, progress: bool = True) -> Path:
-    """Render (or resume rendering) observations_<image_size>.h5 for every episode of a dataset."""
-    from tqdm.auto import tqdm
+                        scene_overrides: dict | None = None, progress: bool = True, replace: bool = False) -> Path:
+    """Render (or resume rendering) observations_<image_size>.h5 for every episode of a dataset. An existing file
+    rendered without one of `cameras`, or any with `replace`, is rendered again from the start. One render per
+    dataset and image size at a time: a second one would delete the first's unfinished parts."""
+    from lego_min.locks import FolderLock
 
     dataset_dir = Path(dataset_dir)
     _, records = recording.load_trajectories(dataset_dir)
+    with FolderLock(dataset_dir, f"lego-min render {image_size}px"):
+        return _render_observations(dataset_dir, records, image_size, cameras, workers, scene_overrides, progress,
+                                    replace)
+
+
+def _render_observations(dataset_dir: Path, records: dict, image_size: int, cameras, workers: int,
+                         scene_overrides: dict | None, progress: bool, replace: bool) -> Path:
+    from tqdm.auto import tqdm
+
     parts = dataset_dir / f"obs_parts_{image_size}"
-    parts.mkdir(exist_ok=True)
-    for tmp in parts.glob("*.tmp*"):
-        tmp.unlink()
     out = observations_path(dataset_dir, image_size)
     merged_before: set[int] = set()
+    stale = replace
     if out.exists():  # episodes rendered by an earlier run are reused (a dataset that grew renders only the new ones)
         with recording.open_h5(out) as old:
             merged_before = {int(k.split("_")[1]) for k in old.keys()} & set(records)
+            rendered_with = [str(c) for c in old.attrs.get("cameras", [])]
+        stale = stale or not set(cameras) <= set(rendered_with)
+    if stale:  # every episode again; the parts of an earlier run may lack the cameras too
+        merged_before = set()
+        shutil.rmtree(parts, ignore_errors=True)
+    parts.mkdir(exist_ok=True)
+    for tmp in parts.glob("*.tmp*"):
+        tmp.unlink()
     done = {int(p.stem.split("_")[1]) for p in parts.glob("ep_*.h5")} | merged_before
     todo = sorted(set(records) - done)
     if not todo and merged_before == set(records):

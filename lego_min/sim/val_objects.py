@@ -75,11 +75,22 @@ def _read_from(source: Path | None, wheel: Path | None):
     """A function name -> bytes reading pybullet_data files from a folder or from a wheel."""
     if source is not None:
         source = Path(source)
+        if not source.is_dir():
+            raise UserError(f"--source {source}: no such folder; pass a pybullet_data folder (an installed pybullet's, "
+                            "e.g. `python -c 'import pybullet_data; print(pybullet_data.getDataPath())'`)")
         missing = sorted(n for n in _files_needed() if not (source / n).is_file())
         if missing:
             raise UserError(f"{source} is not a pybullet_data folder: it lacks {missing}.")
         return lambda name: (source / name).read_bytes()
-    archive = zipfile.ZipFile(wheel)
+    wheel = Path(wheel)
+    if not wheel.is_file():
+        raise UserError(f"--wheel {wheel}: no such file; pass the path of a downloaded {PYBULLET_WHEEL} (or leave "
+                        "--wheel out to use an installed pybullet, or let pip download it)")
+    try:
+        archive = zipfile.ZipFile(wheel)
+    except zipfile.BadZipFile:
+        raise UserError(f"--wheel {wheel} is not a wheel (not a zip archive): download {PYBULLET_WHEEL} again "
+                        "and pass that file") from None
     names = set(archive.namelist())
     missing = sorted(n for n in _files_needed() if f"pybullet_data/{n}" not in names)
     if missing:

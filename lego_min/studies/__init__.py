@@ -28,6 +28,7 @@ absolute against delta) train a policy per cell on nested subsets of one collect
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,7 @@ from typing import Literal
 import tyro
 
 from lego_min.errors import UserError
-from lego_min.paths import REPO_ROOT, SHIPPED_POLICY, data_dir
+from lego_min.paths import PAPER_POLICY, REPO_ROOT, data_dir
 from lego_min.studies.evaluation import evaluate_sets
 
 RESULTS = REPO_ROOT / "results" / "studies"
@@ -65,8 +66,9 @@ class StudyConfig:
     cells: tuple[str, ...] = ()
     """run only these cells (default: all)"""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"
-    checkpoint: Path = SHIPPED_POLICY
-    """the policy the evaluation-only studies test (default: the shipped course policy)"""
+    checkpoint: Path = PAPER_POLICY
+    """the policy the evaluation-only studies test (default: the paper's policy, checkpoints/course-detpool-paper,
+    which the committed cells measured)"""
     run: Path | None = None
     """training studies: the collection, a pipeline run past its features step (default: runs/course at the cpu
     scale, runs/smoke at smoke, runs/paper at paper)"""
@@ -89,8 +91,11 @@ def robustness_cell(config: StudyConfig, cell: str) -> dict:
     settings, paper = ROBUSTNESS_CELLS[cell]
     work = (config.work or data_dir() / "studies") / "robustness" / config.scale / cell
     t0 = time.perf_counter()
+    from lego_min.policy.checkpoint import weights_digest
+
     result = {"study": "robustness", "cell": cell, "scale": config.scale, "settings": settings,
-              "checkpoint": checkpoint_label(config.checkpoint), "paper_pc_success_250_demos": paper}
+              "checkpoint": checkpoint_label(config.checkpoint), "weights": weights_digest(Path(config.checkpoint)),
+              "paper_pc_success_250_demos": paper}
     result.update(evaluate_sets(config.checkpoint, config.scale, work, workers=2 if config.workers == 1 else 1, **settings))
     result["seconds"] = round(time.perf_counter() - t0, 1)
     path = config.out / "robustness" / config.scale / "cells" / f"{cell}.json"
@@ -113,7 +118,13 @@ def _finished(path: Path, config: StudyConfig) -> bool:
         recorded = json.loads(path.read_text())
     except ValueError:
         return False  # cut by a kill: run the cell again (its evaluation resumes)
-    return recorded.get("checkpoint") == checkpoint_label(config.checkpoint)
+    if recorded.get("checkpoint") != checkpoint_label(config.checkpoint):
+        return False
+    if recorded.get("weights") is None:  # a cell from before the weights were recorded
+        return True
+    from lego_min.policy.checkpoint import weights_digest
+
+    return recorded["weights"] == weights_digest(Path(config.checkpoint))  # other weights in the same folder: rerun
 
 
 def run_robustness(config: StudyConfig) -> list[dict]:
@@ -130,7 +141,10 @@ def run_robustness(config: StudyConfig) -> list[dict]:
     if config.workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(min(config.workers, len(todo))) as pool:
+        from lego_min.locks import die_with_parent
+
+        with ProcessPoolExecutor(min(config.workers, len(todo)), initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for cell, _ in zip(todo, pool.map(robustness_cell, [config] * len(todo), todo)):
                 print(f"robustness/{cell}: written", flush=True)
     else:

@@ -55,7 +55,7 @@ def recoloured_trajectories(trajectories: dict, colour: str) -> dict:
 
 def recoloured_collection(source: Path, colour: str, poolings=("detpool",), workers: int = 2) -> Path:
     """Build (or resume, or find finished) the one-colour copy of a collection; returns its run folder."""
-    from lego_min.pipeline import Run
+    from lego_min.pipeline import Run, pipeline_until_features
     from lego_min.sim.replay import render_observations
     from lego_min.toys.primitives import TOY_COLORS
     from lego_min.vision import build_feature_caches
@@ -66,7 +66,7 @@ def recoloured_collection(source: Path, colour: str, poolings=("detpool",), work
     src = Run(source.name, source)
     if src.record("features") is None:
         raise UserError(f"{source} is not a pipeline run past its features step: make it first "
-                        "(`lego-min pipeline --profile course --poolings detpool --until features`)")
+                        f"({pipeline_until_features(source, 'detpool')})")
     root = recoloured_root(source, colour)
     run = Run(root.name, root)
     built = (run.record("features") or {}).get("outputs", {}).get("caches", {})

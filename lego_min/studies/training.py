@@ -29,6 +29,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,15 +232,14 @@ class Collection:
     """A pipeline run past its features step, seen as the material of a training study."""
 
     def __init__(self, root: Path):
-        from lego_min.pipeline import Run
+        from lego_min.pipeline import Run, pipeline_until_features
         from lego_min.sim.dataset import DemoDataset
 
         self.root = Path(root)
         run = Run(self.root.name, self.root)
         if run.record("features") is None:
-            raise UserError(f"{self.root} is not a pipeline run past its features step: make one with "
-                            "`lego-min pipeline --profile course --poolings detpool mean --until features` "
-                            "(or pass --run <a run folder>)")
+            raise UserError(f"{self.root} is not a pipeline run past its features step: make it with "
+                            f"{pipeline_until_features(self.root)} (or pass --run <a run folder>)")
         self.demos = DemoDataset(run.outputs("demos")["dataset"])
         self.toys = {t["toy_id"]: t for t in json.loads(Path(run.outputs("toys")["toys_json"]).read_text())}
         features = run.outputs("features")
@@ -383,7 +383,9 @@ def run_training_study(study: str, cells: tuple[str, ...], scale: str, root: Pat
         groups: dict[str, list[Cell]] = {}
         for cell in todo:
             groups.setdefault(policy_key(cell, episodes[cell.name], collection, scale), []).append(cell)
-        with ProcessPoolExecutor(min(workers, len(groups))) as pool:
+        from lego_min.locks import die_with_parent
+
+        with ProcessPoolExecutor(min(workers, len(groups)), initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
             futures = [pool.submit(_cells_in_turn, study, group, root, scale, out, work, workers, device)
                        for group in groups.values()]
             for group, future in zip(groups.values(), futures):

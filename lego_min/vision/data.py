@@ -56,8 +56,11 @@ def sample_frames(ds, cameras=None, stride: int = 1, max_frames: int | None = No
         for camera in wanted:
             if camera not in rgb:
                 what = "--cameras names" if cameras else "the dataset's first episode has"
+                size = getattr(ds, "image_size", 128)
                 raise UserError(f"episode {ids[i]} has no camera {camera!r} ({what} it; this one has {sorted(rgb)}): "
-                                 "render the dataset again (`lego-min render`) or pick the cameras with --cameras")
+                                f"render the dataset again with it (`lego-min render {getattr(ds, 'dataset_dir', 'DATASET')} --image-size "
+                                f"{size} --cameras {' '.join(dict.fromkeys([*sorted(rgb), camera]))}` renders a file "
+                                "that lacks a camera anew) or pick the cameras with --cameras")
             chunk = np.asarray(rgb[camera][::stride])
             if max_frames is not None:
                 chunk = chunk[: max_frames - total]

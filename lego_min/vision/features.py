@@ -207,7 +207,9 @@ def _merge_parts(folder: Path) -> None:
 def _frame_masks(source: MaskSource, rgb: np.ndarray, gt: np.ndarray | None, episode_id, camera) -> np.ndarray:
     if isinstance(source, GroundTruthMask):
         if gt is None:
-            raise UserError(f"episode {episode_id} has no mask for camera {camera!r}; pick another mask source.")
+            raise UserError(f"episode {episode_id} has no ground-truth mask for camera {camera!r} (every mask source "
+                            "reads it, the box prompt included): render the observations again with their masks "
+                            "(`lego-min render DATASET --image-size SIZE --replace`)")
         return np.asarray(gt, dtype=bool)
     return np.stack([source(rgb[t], gt_mask=None if gt is None else gt[t],
                             frame_key=zlib.crc32(f"{episode_id}/{camera}/{t}".encode())) for t in range(len(rgb))])
@@ -284,12 +286,10 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
             "mask_source": source.name,
         }
         folder = dataset_root(ds) / "features" / f"{pooling}-{cache_key(spec)}"
-        folder.mkdir(parents=True, exist_ok=True)
         meta = {"spec": spec, "kind": "tokens" if pooling == "attn" else "features", "dim": vit.config.width,
                 "tokens_per_frame": 1 + vit.config.num_patches, "encoder_checkpoint": str(encoder_checkpoint),
                 "encoder_load": report.summary(), "embodiment": body}
-        (folder / META_FILE).write_text(json.dumps(meta, indent=2))
-        folders[pooling] = (folder, meta["kind"])
+        folders[pooling] = (folder, meta["kind"], meta)  # written with its first episode: a refused build leaves none
 
     # (encoder, poolings it serves, whether they are derived from the output tokens)
     passes = [(VisionEncoder(vit, "detpool", patch_threshold), ["detpool"], False)] if "detpool" in poolings else []
@@ -301,14 +301,26 @@ def build_feature_caches(dataset, encoder_checkpoint, poolings=POOLINGS, cameras
     with FolderLock(dataset_root(ds), "feature build"):  # one build per dataset at a time
         _build_passes(ds, passes, folders, cameras, source, batch_size, device, progress)
         for pooling in poolings:
+            _start_cache(*folders[pooling][::2])  # a dataset of no episodes still gets its (empty) cache
             _merge_parts(folders[pooling][0])
     return {pooling: FeatureCache(folders[pooling][0]) for pooling in poolings}
+
+
+def _start_cache(folder: Path, meta: dict) -> None:
+    """The cache's folder and meta.json (this build's: the encoder's path may have moved), before its first episode
+    is written."""
+    text = json.dumps(meta, indent=2)
+    path = folder / META_FILE
+    if not path.exists() or path.read_text() != text:
+        folder.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
 
 
 def _build_passes(ds, passes, folders, cameras, source, batch_size, device, progress) -> None:
     from tqdm.auto import tqdm
 
     lengths = {r["episode_id"]: r.get("length") for r in ds.records}
+    started: set[str] = set()
     for encoder, group, from_tokens in passes:
         encoder = encoder.to(device).eval()
         # what is already done: complete episodes of the merged file, and parts a cut-short build left
@@ -333,6 +345,9 @@ def _build_passes(ds, passes, folders, cameras, source, batch_size, device, prog
             out, visible = encode_frames(encoder, rgb, masks, batch_size, tokens=from_tokens)
             visible = visible.reshape(len(cameras), T).T
             for pooling in group:
+                if pooling not in started:  # once per build, before the cache's first episode
+                    _start_cache(folders[pooling][0], folders[pooling][2])
+                    started.add(pooling)
                 values = _FROM_TOKENS[pooling](out) if from_tokens else out
                 values = values.reshape(len(cameras), T, *values.shape[1:]).swapaxes(0, 1)  # (T, n_cams, ...)
                 _write_part(folders[pooling][0], episode_id, {

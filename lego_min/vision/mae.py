@@ -273,7 +273,17 @@ def pretrain(config: PretrainConfig) -> Path:
                               "or another --out")
     frames = load_training_frames(config)
     model, note = build_model(config)
-    out.mkdir(parents=True, exist_ok=True)  # only now: a refused run (bad data, bad --init) leaves no empty folder
+    from lego_min.locks import FolderLock
+
+    # only now (a refused run, bad data or a bad --init, leaves no folder behind), and held for the whole run: a
+    # second pretraining into the same --out, --overwrite or not, is refused instead of mixing two encoders' files
+    with FolderLock(out, "lego-min pretrain"):
+        return _pretrain_locked(config, out, frames, model, note)
+
+
+def _pretrain_locked(config: PretrainConfig, out: Path, frames: np.ndarray, model, note: str) -> Path:
+    from tqdm.auto import tqdm
+
     model.to(config.device).train()
     optimizer = make_optimizer(model, config)
     rng = np.random.default_rng(config.seed)

@@ -4,6 +4,7 @@ it stopped."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -165,7 +166,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     from lego_min.locks import FolderLock
 
     # one evaluation per folder: two appending to one episodes.jsonl would run every trial twice and mix the copies
-    with FolderLock(out, "lego-min eval"):
+    with FolderLock(out, "lego-min eval"):  # refused before its first trial, the folder it made goes too
         return _evaluate_into(cfg, checkpoint, out)
 
 
@@ -189,7 +190,6 @@ def _evaluate_into(cfg: EvalConfig, checkpoint: Path, out: Path) -> dict:
             raise UserError(
                 f"{out} holds an evaluation with a different {', '.join(changed)}: pass another --out or delete it"
             )
-    config_path.write_text(json.dumps({"fingerprint": stamp, "config": config_dict(cfg)}, indent=2))
 
     plan = episode_plan(object_ids, cfg.episodes_per_object, cfg.seed, stagger=VALIDATION_OBJECTS in cfg.objects)
     episodes_path = out / EPISODES_FILE
@@ -199,11 +199,20 @@ def _evaluate_into(cfg: EvalConfig, checkpoint: Path, out: Path) -> dict:
         print(f"resuming {out}: {len(plan) - len(todo)} of {len(plan)} episodes already done")
     worker_config = WorkerConfig(cfg, str(checkpoint), str(out), str(toys_path) if toys_path else None)
     t0 = time.perf_counter()
+    record = json.dumps({"fingerprint": stamp, "config": config_dict(cfg)}, indent=2)
+    if not todo:
+        config_path.write_text(record)
     if todo:
-        with episodes_path.open("a") as sink:
-            if episodes_path.stat().st_size and not episodes_path.read_bytes().endswith(b"\n"):
-                sink.write("\n")  # close a line cut by an interruption, so the next record starts clean
+        with contextlib.ExitStack() as files:
+            sink = None
             for episode in _run_all(todo, worker_config, min(cfg.workers, len(todo))):
+                if sink is None:  # the settings and the episodes file come with the first finished trial: an
+                    # evaluation refused before it (a mask source that fails in the workers) leaves nothing to refuse
+                    # its corrected rerun
+                    config_path.write_text(record)
+                    sink = files.enter_context(episodes_path.open("a"))
+                    if episodes_path.stat().st_size and not episodes_path.read_bytes().endswith(b"\n"):
+                        sink.write("\n")  # close a line cut by an interruption, so the next record starts clean
                 sink.write(json.dumps(episode) + "\n")
                 sink.flush()
                 done[(episode["object_id"], episode["episode_ix"])] = episode
