@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-REFERENCE_EVAL = REPO / "results" / "course" / "eval-val" / "detpool" / "eval_info.json"  # the trials' seeds and cells
+REFERENCE_EVAL = REPO / "results" / "course-paper" / "eval-val" / "detpool" / "eval_info.json"  # the trials' seeds and cells
 
 
 def main(argv: list[str] | None = None) -> int:

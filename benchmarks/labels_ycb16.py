@@ -7,7 +7,9 @@ against mean pooling paired, and how much two training seeds share (results/labe
         ... --pair detpool-anchored-s0,mean-anchored-s0 --seeds detpool-anchored-s0,detpool-anchored-s1
 
 A policy is NAME=EVAL:DEMONSTRATOR, EVAL an eval_info.json or the folder holding it, DEMONSTRATOR a `lego-min
-demonstrator` folder over the same trials. Measured once, for the final choice: ycb16 is the test set.
+demonstrator` folder over the same trials or its demonstrator_info.json (a committed one: results/labels/). Measured
+once, for the final choice: ycb16 is the test set. The same table serves a validation set (any objects: the
+trials are paired by object and index).
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ def main(argv: list[str] | None = None) -> None:
         evaluation, _, demonstrator = paths.partition(":")
         episodes = read_eval(Path(evaluation))["per_episode"]
         policies[name] = episodes
-        trials = json.loads((Path(demonstrator) / INFO_FILE).read_text())["trials"]
+        demonstrator_file = Path(demonstrator) / INFO_FILE if Path(demonstrator).is_dir() else Path(demonstrator)
+        trials = json.loads(demonstrator_file.read_text())["trials"]
         summary = {k: v for k, v in summarize(trials, successes(episodes))["summary"].items() if k != "first_failures"}
         low, high = wilson_interval(summary["policy"], summary["trials"])
         rows.append({"name": name, "eval": evaluation, "demonstrator": demonstrator, **summary,

@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     from lego_min.experiments.anchor import AnchoredCodec, first_frame_features, object_positions
     from lego_min.policy.checkpoint import read_config
     from lego_min.policy.oracle import OracleFeatures
-    from lego_min.experiments.tcp_actions import joints_to_tcp, tcp_to_joints
+    from lego_min.policy.hand_poses import joints_to_tcp, tcp_to_joints
     from lego_min.vision import FeatureCache
 
     run = Run(args.run.name, args.run.resolve())

@@ -109,6 +109,13 @@ def fit_offset_scale(x: np.ndarray, minmax_dims: tuple[int, ...] = (GRIPPER_DIM,
 # every data scale (56.6% vs 29.7% at 250 demos, 80.0% vs 37.0% at 2500). The gripper stays absolute in both:
 # "open" and "closed" are positions, not motions. Every action of a chunk is relative to the state at the
 # chunk's first step, the only state the robot knows when it receives the chunk.
+#
+# A third frame, beyond the paper, is the one this course's own run ends up with (chapter 5, "The course's
+# recipe"): hand poses relative to where the two cameras' masks put the target (`--action-mode
+# tcp-anchored-mask`, `lego_min.policy.anchored_actions`). At course scale a network fed 500 demos learns where
+# the training toys were, not that the hand goes to the object; anchoring the targets on the object builds that
+# in, and the runner turns the hand poses back into absolute joint targets by inverse kinematics. The policy,
+# its loss and this chapter's exercises are the same in every frame: only what the targets mean changes.
 
 
 # %%

@@ -214,10 +214,10 @@ if __name__ == "__main__":
 
     from lego_min.policy.stats import wilson_interval
 
-    # (policy, unique toys, demos) -> the cell's file; 500 demos of 243 toys is the course run itself
+    # (policy, unique toys, demos) -> the cell's file; 500 demos of 243 toys is the course run the ladder used
     cells = {
         ("DetPool", 243, 250): "ladder/detpool-c16-best-half.json",
-        ("DetPool", 243, 500): "course/eval-val/detpool/eval_info.json",
+        ("DetPool", 243, 500): "course-paper/eval-val/detpool/eval_info.json",  # the course run before issue 39
         ("DetPool", 243, 1000): "ladder/detpool-c16-demos4.json",
         ("DetPool", 483, 500): "ladder/detpool-c16-toys500.json",
         ("oracle", 243, 250): "ladder/oracle-c16-best-half.json",
@@ -319,10 +319,11 @@ if __name__ == "__main__":
 #
 # ## Robustness, evaluation only
 #
-# `lego-min study robustness --scale cpu` evaluates one policy (the shipped course DetPool policy) under dimmer
-# light, with distractor toys beside the target, and with masks cut from the ground-truth box shifted to an IoU
-# of 0.8 or 0.6 (chapter 3's box perturbation), each on a ycb16 transversal (4 placements per object) and the 48
-# validation toys. Every cell's trials are the baseline's trials under one change, so each is compared paired.
+# `lego-min study robustness --scale cpu` evaluates one policy (the paper's DetPool policy, as the course shipped
+# it before issue 39: `checkpoints/course-detpool-paper`) under dimmer light, with distractor toys beside the
+# target, and with masks cut from the ground-truth box shifted to an IoU of 0.8 or 0.6 (chapter 3's box
+# perturbation), each on a ycb16 transversal (4 placements per object) and the 48 validation toys. Every cell's
+# trials are the baseline's trials under one change, so each is compared paired.
 
 # %%
 if __name__ == "__main__":
@@ -345,7 +346,7 @@ if __name__ == "__main__":
         print(f"no robustness study yet: `lego-min study robustness --scale cpu` writes {cells_dir}")
 
 # %% [markdown]
-# What the committed cells say (`results/studies/robustness/cpu/`, the shipped course DetPool policy; ycb16 at 4
+# What the committed cells say (`results/studies/robustness/cpu/`, that policy; ycb16 at 4
 # placements per object, 64 trials, and the 48 validation toys, each cell paired with the baseline's trials):
 # - *Dim light* is where this kit and the paper part ways. At 40 % light the paper's policy keeps 55.0 % of its
 #   56.6 %; ours falls from 14 to 5 of 64 on ycb16 (-14.1 points, 95 % CI -26.6 to -1.6) and from 14 to 2 of 48 on

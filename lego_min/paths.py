@@ -17,8 +17,12 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
-# The trained course policy the repository ships (`lego-min package`; `lego-min quickstart` shows it grasping)
+# The trained course policy the repository ships (`lego-min package`; `lego-min quickstart` shows it grasping): the
+# course profile's DetPool policy, rule demos and hand poses anchored on the cameras' masks (issue 39)
 SHIPPED_POLICY = REPO_ROOT / "checkpoints" / "course-detpool"
+# The paper's policy as the course shipped it before issue 39 (best demos, absolute joint targets): the policy a
+# real robot's deploy path runs today, and the one chapter 6's committed robustness cells measured
+PAPER_POLICY = REPO_ROOT / "checkpoints" / "course-detpool-paper"
 
 
 def data_dir() -> Path:

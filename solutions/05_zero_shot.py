@@ -397,6 +397,38 @@ if __name__ == "__main__":
                   f"{s['policy']} | {s['kept']} | {100 * (s['kept_share'] or 0):.0f} % | {s['policy_only']} |")
 
 # %% [markdown]
+# ## The course's recipe, measured once on ycb16
+#
+# What the rungs above adopted, the course profile now runs: the `rule` grasp's demos, and a policy that predicts
+# hand poses relative to where the two cameras' masks put the target (`--action-mode tcp-anchored-mask`,
+# `lego_min.policy.anchored_actions`; beyond the paper, which predicts joint targets). The anchor is the
+# triangulated centroid of the target's silhouettes at the first frame, the same function of the masks in
+# training and in the closed loop, so "go to the object" becomes the zero of the problem instead of a map the
+# network must learn from 500 demos. The table is the committed course run (`lego-min pipeline --profile course
+# --poolings detpool mean`), each policy beside its demonstrator on the same 256 trials, the paper's policy as
+# the course shipped it before as a row (`results/course/README.md` has every command).
+
+# %%
+if __name__ == "__main__":
+    from lego_min.paths import REPO_ROOT
+
+    course_file = REPO_ROOT / "results" / "course" / "ycb16-paired.json"
+    if course_file.exists():
+        course = json.loads(course_file.read_text())
+        print("| policy (ycb16) | success | 95% CI | demonstrator lifts | kept | share kept | lifts the demonstrator fails |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for row in course["rows"]:
+            print(f"| {row['name']} | {row['policy']}/{row['trials']} ({row['pc_success']:.1f}%) | {row['ci'][0]:.1f}-"
+                  f"{row['ci'][1]:.1f} | {row['demonstrator_first']} | {row['kept']} | {100 * row['kept_share']:.0f} % | "
+                  f"{row['policy_only']} |")
+        for pair in course["pairs"]:
+            print(f"{pair['a']} - {pair['b']}: {pair['diff']:+.1f} points (95% CI {pair['ci_low']:+.1f} to "
+                  f"{pair['ci_high']:+.1f}; {pair['a_only']} trials only the first, {pair['b_only']} only the second)")
+        for seeds in course["seeds"]:
+            print(f"{seeds['a']} and {seeds['b']} share {seeds['shared']} of their {seeds['a_successes']} and "
+                  f"{seeds['b_successes']} successes ({100 * seeds['shared_of_smaller']:.0f} % of the smaller)")
+
+# %% [markdown]
 # ## A figure: success per pooling with intervals
 
 # %%
@@ -454,7 +486,7 @@ if __name__ == "__main__":
         print(f"| {rung['rung']} | {rung['note']} | {v['n_success']}/{v['n_trials']} ({v['pc_success']:.1f}%) | "
               f"{v['ci_low']:.0f}-{v['ci_high']:.0f} | {ended['close_offset_horizontal_median_cm']} | "
               f"{rung['train_l1_final']:.3f} / {'-' if rung['val_l1_final'] is None else format(rung['val_l1_final'], '.3f')} |")
-    course_dir = REPO_ROOT / "results" / "course"  # the course run: best-grasp demos, 10 epochs
+    course_dir = REPO_ROOT / "results" / "course-paper"  # the course run before issue 39: best-grasp demos, joint targets
     for pooling_dir in sorted((course_dir / "eval-val").glob("*")):
         info = json.loads((pooling_dir / "eval_info.json").read_text())
         agg = info["aggregated"]

@@ -435,6 +435,14 @@ if __name__ == "__main__":
             print(f"  served-sim deploy {a['deploy_success']}/{a['n_trials']} vs eval {a['eval_success']}/{a['n_trials']}; "
                   f"same outcome on {a['same_success']} of {a['n_trials']} trials, same outcome and length on "
                   f"{a['same_success_and_steps']}; safety limits fired: {a['safety_limits_fired'] or 'none'}")
+    soak_file = REPO_ROOT / "results" / "deploy" / "soak" / "serve_soak.json"
+    if soak_file.exists():  # two robots' clients against one server, 1,000 requests each (benchmarks/serve_soak.py)
+        soak = json.loads(soak_file.read_text())
+        print(f"soak: {soak['clients']} clients x {soak['requests_per_client']} requests, {soak['answered']} answered, "
+              f"{soak['busy_refusals']} busy refusals, {soak['other_failures']} other failures; round trip p50 "
+              f"{soak['round_trip_ms']['p50']} ms, p99 {soak['round_trip_ms']['p99']} ms; server memory "
+              f"{soak['server_rss_mb']['start']} -> {soak['server_rss_mb']['end']} MB")
+
 
 # %% [markdown]
 # ## What to take away

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from lego_min.paths import SHIPPED_POLICY
+from lego_min.paths import REPO_ROOT, SHIPPED_POLICY
 from lego_min.quickstart import OBJECTS
 
 MAX_PACKAGE_MB = 15
@@ -21,8 +21,31 @@ def test_the_shipped_policy_is_a_small_self_contained_package():
     assert config["features"]["encoder_checkpoint"] == "encoder" and config["features"]["pooling"] == "detpool"
     runner = load_policy_runner(SHIPPED_POLICY)  # the digest check inside: the encoder is the one it was trained on
     assert runner.policy_config.history == 16 and runner.policy_config.chunk == 16
+    # the course profile's recipe (issue 39): hand poses anchored on the target's masks, measured on ycb16
+    assert runner.codec.name == "tcp-anchored-mask" and config["train"]["action_mode"] == "tcp-anchored-mask"
+    # its ycb16 grid is the course table (results/course/; outside the package, which its float32 encoder fills)
+    ycb16 = json.loads((REPO_ROOT / "results" / "course" / "eval" / "detpool" / "eval_info.json").read_text())
+    assert len(ycb16["per_episode"]) == 256 and ycb16["fingerprint"]["weights"] == runner_weights(SHIPPED_POLICY)
     quickstart = json.loads((SHIPPED_POLICY / "quickstart_eval_info.json").read_text())
     assert {e["object_id"] for e in quickstart["per_episode"]} == set(OBJECTS)
+
+
+def runner_weights(checkpoint) -> str:
+    from lego_min.policy.checkpoint import weights_digest
+
+    return weights_digest(checkpoint)
+
+
+def test_the_papers_policy_beside_it_predicts_joint_targets_and_keeps_its_table():
+    """The policy the course shipped before issue 39 (best demos, the paper's absolute joint targets): what a real
+    robot's deploy path runs today, with its ycb16 grid."""
+    from lego_min.paths import PAPER_POLICY
+    from lego_min.policy.runner import load_policy_runner
+
+    runner = load_policy_runner(PAPER_POLICY)
+    assert runner.codec.name == "absolute" and not runner.codec.needs_simulator_cameras
+    ycb16 = json.loads((PAPER_POLICY / "eval_info_ycb16.json").read_text())
+    assert len(ycb16["per_episode"]) == 256 and sum(e["success"] for e in ycb16["per_episode"]) == 60
 
 
 @pytest.mark.sim

@@ -25,7 +25,7 @@ def test_a_disk_mask_has_its_centre_as_centroid_and_an_empty_one_none():
 
 
 def test_the_mask_anchored_codec_takes_its_anchor_once_per_episode():
-    from lego_min.experiments.anchor import MaskAnchoredCodec
+    from lego_min.policy.anchored_actions import MaskAnchoredCodec
     from lego_min.sim.env import ROBOT_BASE_XYZ
 
     cameras = tabletop_cameras(64)
@@ -70,7 +70,7 @@ def test_the_camera_model_is_maniskills_and_a_ball_is_found_where_it_lies():
 
 
 def test_until_both_cameras_see_the_target_the_anchor_is_where_they_aim():
-    from lego_min.experiments.anchor import MaskAnchoredCodec
+    from lego_min.policy.anchored_actions import MaskAnchoredCodec
     from lego_min.sim.env import ROBOT_BASE_XYZ
     from lego_min.sim.panda import REST_QPOS
     from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT

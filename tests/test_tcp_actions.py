@@ -12,7 +12,8 @@ from lego_min.sim.panda import PANDA_JOINT_MAX, PANDA_JOINT_MIN, panda_ik, panda
 from lego_min.errors import UserError
 from lego_min.policy import PolicyRunner, WindowDataset, synthetic_features, train
 from lego_min.policy.checkpoint import load_policy
-from lego_min.experiments.tcp_actions import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
+from lego_min.policy.hand_poses import REST_JOINTS, REST_QUATERNION, joints_to_tcp, tcp_to_joints
+import lego_min.experiments  # noqa: E402,F401  (registers the ladder's hand-pose codecs: tcp, tcp-anchored, -true)
 from helpers import tiny_train_config
 
 REST = np.asarray(REST_JOINTS)
@@ -105,7 +106,8 @@ def test_anchor_probe_recovers_a_linear_position_code():
 
 
 def test_anchored_dataset_is_relative_to_the_object():
-    from lego_min.experiments.anchor import AnchoredCodec, anchored_states
+    from lego_min.experiments.anchor import AnchoredCodec
+    from lego_min.policy.anchored_actions import anchored_states
 
     source = synthetic_features(n_episodes=2, length=12, feature_dim=16)
     anchors = {e: np.array([0.5, 0.0, 0.1]) for e in source.episode_ids}
@@ -124,7 +126,8 @@ def test_anchored_dataset_is_relative_to_the_object():
 
 
 def test_anchored_policy_estimates_the_anchor_once_per_episode(tmp_path):
-    from lego_min.experiments.anchor import AnchoredCodec, shift_positions
+    from lego_min.experiments.anchor import AnchoredCodec
+    from lego_min.policy.anchored_actions import shift_positions
 
     source = synthetic_features(n_episodes=6, length=12, feature_dim=16)
     checkpoint = train(tiny_train_config(tmp_path, action_mode="tcp-anchored", val_episodes=1), source=source)

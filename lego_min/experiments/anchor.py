@@ -18,7 +18,9 @@ The training episodes' anchors are the probe's *cross-fitted* estimates (each fo
 that did not see it), so the policy learns to trust the anchor as much as it deserves on new objects.
 
 Measured on chapter 5's ladder (validation toys): the oracle 31.2 % (joint angles: 22.9 %), DetPool 29.2 %
-(33.3 %); no gain beyond the noise of 48 trials, so no profile uses it.
+(33.3 %); no gain beyond the noise of 48 trials, so no profile uses it. The anchor that did pan out, the masks'
+triangulated centroid, is the course's action frame: lego_min.policy.anchored_actions (issue 39); this module
+keeps the probe's anchor and the oracle's true one (`tcp-anchored-true`, the decisive check of the frame).
 """
 
 from __future__ import annotations
@@ -30,8 +32,17 @@ from pathlib import Path
 import numpy as np
 
 from lego_min.errors import UserError
-from lego_min.experiments.tcp_actions import joints_to_tcp, tcp_to_joints
-from lego_min.policy.actions import ROBOT_STATE_DIM, ActionCodec, register_codec
+from lego_min.policy.actions import ActionCodec, register_codec
+# the frame itself is the course's; importing it here also registers its codec for checkpoints that name this module
+from lego_min.policy.anchored_actions import (  # noqa: F401
+    MASK_ANCHORED_MODE,
+    AnchorFrameCodec,
+    MaskAnchoredCodec,
+    anchored_states,
+    dataset_of,
+    first_frame_mask_anchors,
+    shift_positions,
+)
 
 ANCHORED_MODE = "tcp-anchored"
 PROBE_RIDGE = 1.0  # ridge penalty on standardised features (chapter 5's probe)
@@ -93,29 +104,6 @@ def cross_fitted(features: np.ndarray, positions: np.ndarray, folds: int = PROBE
     return estimates
 
 
-def anchored_states(states, anchor) -> np.ndarray:
-    """(T, 8) robot states -> (T, 11): the states plus the hand's position (FK of the joints) minus the anchor."""
-    from lego_min.sim.panda import panda_tcp_poses
-
-    states = np.asarray(states, np.float32).reshape(-1, ROBOT_STATE_DIM)
-    hand = panda_tcp_poses(states[:, :7])[:, :3, 3] - np.asarray(anchor, np.float64)
-    return np.concatenate([states, hand], axis=1).astype(np.float32)
-
-
-def shift_positions(tcp_actions, offset) -> np.ndarray:
-    """TCP actions (..., 8) with `offset` (3,) added to their positions (subtract the anchor: pass -anchor)."""
-    shifted = np.array(tcp_actions, dtype=np.float32, copy=True)
-    shifted[..., :3] += np.asarray(offset, np.float32)
-    return shifted
-
-
-def dataset_of(source) -> Path | None:
-    """The demo dataset a feature source was built from: its own `dataset_dir`, or two folders above a cache."""
-    if getattr(source, "dataset_dir", None):
-        return Path(source.dataset_dir)
-    return Path(source.path).parent.parent if getattr(source, "path", None) else None
-
-
 def object_positions(source, episode_ids) -> dict:
     """{episode_id: the target object's centre of mass at the first frame, robot base frame (3,)}.
 
@@ -153,8 +141,8 @@ def first_frame_features(source, episode_ids) -> np.ndarray:
 
 
 @register_codec
-class AnchoredCodec(ActionCodec):
-    """Hand poses relative to the anchor; the state gets the hand's position relative to it (11 numbers).
+class AnchoredCodec(AnchorFrameCodec):
+    """Hand poses relative to the probe's anchor (lego_min.policy.anchored_actions.AnchorFrameCodec).
 
     Training: fit() learns the probe on the training episodes' first frames and keeps every episode's anchor
     (cross-fitted for the training episodes, the probe's estimate for the held-out ones). Running: the first
@@ -163,9 +151,8 @@ class AnchoredCodec(ActionCodec):
     name = ANCHORED_MODE
 
     def __init__(self, probe: AnchorProbe | None = None):
+        super().__init__()
         self.probe = probe
-        self._anchors: dict = {}  # (id(source), episode_id) -> (3,) anchor, for training
-        self.anchor = None  # the running episode's
 
     def fit(self, source, train_ids, held_out_source=None, held_out_ids=()):
         features = first_frame_features(source, train_ids)
@@ -184,18 +171,6 @@ class AnchoredCodec(ActionCodec):
             error = np.linalg.norm(np.stack([a - truth[e] for e, a in zip(held_out_ids, predicted)])[:, :2], axis=1)
             print(f"anchor probe: {100 * np.median(error):.2f} cm on the validation demos")
 
-    def set_anchors(self, source, anchors: dict) -> None:
-        """{episode_id: (3,) anchor} for the episodes of `source` (what fit() sets; tests set their own)."""
-        self._anchors.update({(id(source), e): np.asarray(a, np.float64) for e, a in anchors.items()})
-
-    def episode(self, source, episode_id, state, action):
-        key = (id(source), episode_id)
-        if key not in self._anchors:
-            raise UserError("the tcp-anchored action mode needs each episode's anchor: fit() the codec on the "
-                            "training (and held-out) episodes first.")
-        anchor = self._anchors[key]
-        return anchored_states(state, anchor), shift_positions(joints_to_tcp(action), -anchor)
-
     def to_dict(self):
         return {**super().to_dict(), "probe": self.probe.to_dict()}
 
@@ -206,21 +181,12 @@ class AnchoredCodec(ActionCodec):
             raise UserError("the checkpoint predicts tcp-anchored actions but its config.json has no anchor probe.")
         return cls(AnchorProbe.from_dict(recorded))
 
-    def robot_state_dim(self, model_state_dim):
-        return ROBOT_STATE_DIM
-
-    def start_episode(self):
-        self.anchor = None
-
     def policy_state(self, state, vision):
         if self.anchor is None:
             import torch
 
             self.anchor = self.probe.predict(probe_input(torch.as_tensor(vision).cpu().numpy()))
         return anchored_states(state, self.anchor)[0]
-
-    def decode(self, chunk, state):
-        return tcp_to_joints(shift_positions(chunk, self.anchor), state[:7])
 
 
 TRUE_ANCHORED_MODE = "tcp-anchored-true"
@@ -268,85 +234,3 @@ class TrueAnchoredCodec(AnchoredCodec):
 
             self.anchor = oracle_com(torch.as_tensor(vision).cpu().numpy(), self.octaves) - np.asarray(ROBOT_BASE_XYZ)
         return anchored_states(state, self.anchor)[0]
-
-
-MASK_ANCHORED_MODE = "tcp-anchored-mask"
-
-
-def first_frame_mask_anchors(source, episode_ids, image_size: int) -> dict:
-    """{episode_id: the target's triangulated silhouette centroid at its first frame, robot base frame (3,)}, read
-    from the masks the demo dataset recorded (observations_<size>.h5 beside the feature cache's dataset)."""
-    import h5py
-
-    from lego_min.sim.env import ROBOT_BASE_XYZ
-    from lego_min.sim.stereo import mask_anchor
-
-    path = Path(dataset_of(source) or ".") / f"observations_{image_size}.h5"
-    if not path.exists():
-        raise UserError(f"tcp-anchored-mask actions read the demos' first-frame masks from {path}, which does not "
-                        f"exist: train from a feature cache of a rendered demo dataset (`lego-min render`)")
-    anchors = {}
-    with h5py.File(path, "r") as handle:
-        for e in episode_ids:
-            masks = handle[f"traj_{int(str(e))}"]["mask"]
-            for t in range(len(masks["left"])):  # the first frame in which both cameras see the target
-                anchor = mask_anchor({c: masks[c][t] for c in masks}, image_size)
-                if anchor is not None:
-                    break
-            if anchor is None:
-                raise UserError(f"episode {e} of {path}: no frame where both cameras see the target")
-            anchors[e] = anchor - np.asarray(ROBOT_BASE_XYZ)
-    return anchors
-
-
-@register_codec
-class MaskAnchoredCodec(AnchoredCodec):
-    """Hand poses relative to where the cameras' masks put the target (issue 39 §4): the anchor is the triangulated
-    centroid of its silhouettes in the two tabletop cameras at the episode's first frame (lego_min.sim.stereo), the
-    same function of the masks in training (the recorded ones) and in the closed loop (the live ones). No probe:
-    the camera policy gets an anchor as exact as the masks, which the oracle's true anchor showed to be the lever."""
-
-    name = MASK_ANCHORED_MODE
-    needs_simulator_cameras = True  # the triangulation assumes lego_min.sim.cameras' placement
-
-    def __init__(self, image_size: int | None = None):
-        super().__init__(None)
-        self.image_size = image_size
-
-    def fit(self, source, train_ids, held_out_source=None, held_out_ids=()):
-        meta = getattr(source, "meta", None) or {}
-        self.image_size = int((meta.get("spec") or meta).get("image_size") or 128)
-        self.set_anchors(source, first_frame_mask_anchors(source, train_ids, self.image_size))
-        if held_out_ids:
-            self.set_anchors(held_out_source, first_frame_mask_anchors(held_out_source, list(held_out_ids), self.image_size))
-
-    def to_dict(self):
-        return {**ActionCodec.to_dict(self), "image_size": self.image_size}
-
-    @classmethod
-    def from_config(cls, config):
-        return cls(int((config.get("action_codec") or {}).get("image_size") or 128))
-
-    def see_masks(self, mask: dict) -> None:
-        if self.anchor is None:
-            from lego_min.sim.env import ROBOT_BASE_XYZ
-            from lego_min.sim.stereo import mask_anchor
-
-            anchor = mask_anchor(mask, self.image_size)
-            if anchor is not None:  # not yet seen by both cameras: the next step tries again
-                self.anchor = anchor - np.asarray(ROBOT_BASE_XYZ)
-
-    def _anchor_now(self) -> np.ndarray:
-        """The episode's anchor; until both cameras have seen the target, the point they aim at."""
-        if self.anchor is not None:
-            return self.anchor
-        from lego_min.sim.env import ROBOT_BASE_XYZ
-        from lego_min.sim.stereo import CAMERA_TARGET_HEIGHT
-
-        return np.array([0.0, 0.0, CAMERA_TARGET_HEIGHT]) - np.asarray(ROBOT_BASE_XYZ)
-
-    def policy_state(self, state, vision):
-        return anchored_states(state, self._anchor_now())[0]
-
-    def decode(self, chunk, state):
-        return tcp_to_joints(shift_positions(chunk, self._anchor_now()), state[:7])

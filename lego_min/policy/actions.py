@@ -99,6 +99,13 @@ class DeltaCodec(ActionCodec):
 
 
 _CODECS: dict[str, type[ActionCodec]] = {"absolute": ActionCodec, "delta": DeltaCodec}
+# the library's codecs that live beside what they need (they import this module, so they register on first use)
+_LIBRARY_CODECS = {"tcp-anchored-mask": "lego_min.policy.anchored_actions"}
+
+
+def _import_library_codec(name: str) -> None:
+    if name not in _CODECS and name in _LIBRARY_CODECS:
+        importlib.import_module(_LIBRARY_CODECS[name])
 
 
 def register_codec(codec: type[ActionCodec]) -> type[ActionCodec]:
@@ -108,11 +115,12 @@ def register_codec(codec: type[ActionCodec]) -> type[ActionCodec]:
 
 
 def codec_names() -> tuple[str, ...]:
-    return tuple(_CODECS)
+    return tuple(dict.fromkeys([*_CODECS, *_LIBRARY_CODECS]))
 
 
 def make_codec(name: str, body: Embodiment = PANDA) -> ActionCodec:
     """A new codec by name, for training the actions of `body`."""
+    _import_library_codec(name)
     if name not in _CODECS:
         raise UserError(f"action_mode={name!r}: choose one of {codec_names()} (experiments register more: "
                         "import lego_min.experiments first for its hand-pose modes)")
@@ -129,6 +137,7 @@ def codec_from_checkpoint(config: dict, action_mode: str) -> ActionCodec:
     checkpoints written before codecs were recorded), importing the module that defines it."""
     recorded = config.get("action_codec") or {"name": action_mode}
     name, module = recorded["name"], recorded.get("module")
+    _import_library_codec(name)
     if name not in _CODECS and module:
         importlib.import_module(module)  # registers it
     if name not in _CODECS:

@@ -7,7 +7,7 @@ and a scale floor keeps a dimension that never moves in the data (std = 0) from 
 (lego_min.sim.embodiment) names its own closing numbers: a dexterous hand's six drives get min/max, its base
 joints mean/std.
 
-In tcp mode the first seven action numbers are a hand pose (position, quaternion; lego_min.experiments.tcp_actions)
+In tcp mode the first seven action numbers are a hand pose (position, quaternion; lego_min.policy.hand_poses)
 and get mean/std like the joints. In delta mode the action statistics are those of the delta targets (joint target minus current joint
 position, gripper absolute), so they are fitted on what the policy actually predicts.
 """

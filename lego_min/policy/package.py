@@ -27,7 +27,7 @@ import torch
 
 from lego_min.errors import UserError
 from lego_min.policy.checkpoint import CONFIG_FILE, NORMALIZATION_FILE, WEIGHTS_FILE, read_config, resolve_encoder_path
-from lego_min.staging import publish, start_staging
+from lego_min.staging import publish, staged
 
 ENCODER_FOLDER = "encoder"
 
@@ -72,8 +72,7 @@ def package_policy(config: PackageConfig) -> Path:
             raise UserError(f"{out} is not a package written by `lego-min package`, so --overwrite will not remove it: "
                             "pass another --out")
     vit, _ = load_encoder(features["encoder_checkpoint"], image_size=features.get("image_size"))
-    staging = start_staging(out, "lego-min package")
-    try:
+    with staged(out, "lego-min package") as staging:  # an error removes the staging folder; out is untouched
         for name in (WEIGHTS_FILE, NORMALIZATION_FILE):
             shutil.copy2(source / name, staging / name)
         original = PolicyRunner(source)
@@ -88,10 +87,7 @@ def package_policy(config: PackageConfig) -> Path:
         # the runner above needed config.json; the measured difference joins it once measured
         packaged_meta["packaged_from"]["largest_action_difference_rad"] = float(difference)
         (staging / CONFIG_FILE).write_text(json.dumps(packaged_meta, indent=2))
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)  # ours: nothing half-written stays beside the package
-        raise
-    return publish(staging, out)  # out is empty or a package of ours (checked above)
+        return publish(staging, out)  # out is empty or a package of ours (checked above)
 
 
 def _stage_encoder(vit, staging: Path, dtype: torch.dtype, meta: dict, features: dict, source: Path) -> dict:

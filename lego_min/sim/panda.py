@@ -3,7 +3,7 @@ TCP in the robot's base frame). The one definition the simulator, the policy and
 
 The safety layer checks every command's TCP against a workspace box *before* it is sent, on a robot
 computer that has neither the simulator nor a planner; a policy that predicts TCP poses instead of joint
-angles (`lego_min.experiments.tcp_actions`) turns them back into joint targets with `panda_ik`. The parameters
+angles (`lego_min.policy.hand_poses`) turns them back into joint targets with `panda_ik`. The parameters
 are Franka's published modified Denavit-Hartenberg table (Craig's convention: each link is RotX(alpha) TransX(a) RotZ(theta) TransZ(d)),
 then the flange, the hand (turned -45 deg about z) and the TCP between the fingertips, 10.34 cm past the
 flange (ManiSkill's `panda_hand_tcp`).
