@@ -46,12 +46,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", required=True, help="rung name: results/ladder/<name>.json")
     parser.add_argument("--pooling", default="detpool", help="detpool, mean, cls, attn or oracle (the true object state)")
     parser.add_argument("--history", type=int, default=16, help="C: steps of history the policy sees (paper: 16)")
+    parser.add_argument("--chunk", type=int, default=16, help="K: future actions predicted at once (paper: 16; its ablation: 4, 8)")
     parser.add_argument("--epochs", type=float, default=10.0)
     parser.add_argument("--preset", default="mini")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--dropout", type=float, default=0.0)
     parser.add_argument("--history-noise", type=float, default=0.0, help="std of noise on past states (TrainConfig.history_noise)")
+    parser.add_argument("--state-noise", type=float, default=0.0,
+                        help="std in radians of noise on every state's joints (TrainConfig.state_noise; arm4r: 0.005)")
     parser.add_argument("--episodes-every", type=int, default=1,
                         help="train on every n-th demo (2: one demo per toy, half the data; the epochs stay the same)")
     parser.add_argument("--oracle-octaves", type=int, default=6, help="octaves of the oracle's encoding (pooling oracle)")
@@ -89,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--val-objects-episodes", type=int, default=8,
                         help="trials per validation object (--objects val-objects, scripts/prepare_val_objects.py); 0 skips")
     args = parser.parse_args(argv)
+    if args.execute_steps > args.chunk:
+        raise SystemExit(f"--execute-steps {args.execute_steps} exceeds --chunk {args.chunk}: a policy executes at most "
+                         "the actions it predicts")
 
     sys.path.insert(0, str(REPO))
     from lego_min.pipeline import ORACLE, Run
@@ -151,9 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint = train(
             TrainConfig(
                 features=cache, out=folder / "policy", preset=args.preset, oracle=args.pooling == ORACLE,
-                policy=PolicyConfig(history=args.history, chunk=16, dropout=args.dropout), steps=steps,
+                policy=PolicyConfig(history=args.history, chunk=args.chunk, dropout=args.dropout), steps=steps,
                 action_mode=args.action_mode, seed=args.seed,
-                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
+                batch_size=args.batch_size, lr=args.lr, history_noise=args.history_noise, state_noise=args.state_noise, episodes_every=args.episodes_every, oracle_octaves=args.oracle_octaves, num_threads=args.threads, val_features=val_cache,
                 eval_every=max(1, steps // 20), save_every=2000, resume=saved, overwrite=not saved,
                 progress=False, episodes=episodes_file,
             ),
@@ -182,9 +188,9 @@ def main(argv: list[str] | None = None) -> int:
         "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"),
         "note": args.note,
         "command": "python benchmarks/ladder.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
-        "settings": {"pooling": args.pooling, "history": args.history, "epochs": args.epochs, "steps": steps,
+        "settings": {"pooling": args.pooling, "history": args.history, "chunk": args.chunk, "epochs": args.epochs, "steps": steps,
                      "preset": args.preset, "batch_size": args.batch_size, "lr": args.lr, "dropout": args.dropout,
-                     "history_noise": args.history_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
+                     "history_noise": args.history_noise, "state_noise": args.state_noise, "oracle_octaves": args.oracle_octaves if args.pooling == ORACLE else None,
                      "execute_steps": args.execute_steps, "max_steps": args.max_steps, "n_train_frames": n_frames,
                      "binarize_gripper": not args.raw_gripper, "episodes_every": args.episodes_every,
                      "action_mode": args.action_mode, "seed": args.seed, "without": args.without,

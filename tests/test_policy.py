@@ -33,6 +33,7 @@ from lego_min.policy import (
     window_indices,
 )
 
+from lego_min.errors import UserError
 from lego_min.policy.train import windows_tensors
 
 from helpers import TINY, tiny_train_config  # noqa: E402
@@ -215,6 +216,39 @@ def test_history_noise_changes_training_and_stays_seeded(tmp_path):
     train(tiny_train_config(tmp_path / "b", history_noise=0.2), source=source)
     assert losses(tmp_path / "a") == losses(tmp_path / "b")
     assert losses(tmp_path / "a") != losses(tmp_path / "plain")
+
+
+def test_state_noise_is_radians_on_the_joints_of_every_step():
+    from lego_min.policy.normalize import Normalizer
+    from lego_min.policy.train import joint_noise_std, noisy_joints
+    from lego_min.sim.embodiment import PANDA
+
+    scale = np.array([0.5, 1, 2, 1, 1, 1, 1, 0.04, 3.0], np.float32)  # 7 joints, the gripper, one codec-appended number
+    normalizer = Normalizer(np.zeros(9, np.float32), scale, np.zeros(8, np.float32), np.ones(8, np.float32))
+    std = joint_noise_std(normalizer, PANDA, 0.005)
+    assert torch.allclose(std[:7], torch.tensor(0.005 / scale[:7]))  # radians converted into normalised units
+    assert std[7] == 0 and std[8] == 0  # neither the gripper's opening nor an appended number
+
+    torch.manual_seed(0)
+    state = torch.zeros(4000, 3, 9)
+    noisy = noisy_joints(state, std)
+    assert (noisy[:, -1, :7] != 0).all()  # the current step too: it is what the robot reports, noise and all
+    assert torch.equal(noisy[..., 7:], state[..., 7:])
+    measured = (noisy[..., :7] * torch.tensor(scale[:7])).std().item()  # back in radians
+    assert 0.0045 < measured < 0.0055
+    assert torch.equal(state, torch.zeros(4000, 3, 9))  # the batch itself is left alone
+
+
+def test_state_noise_changes_training_stays_seeded_and_refuses_a_negative(tmp_path):
+    source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
+    train(tiny_train_config(tmp_path / "plain"), source=source)
+    train(tiny_train_config(tmp_path / "a", state_noise=0.05), source=source)
+    train(tiny_train_config(tmp_path / "b", state_noise=0.05), source=source)
+    assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    assert losses(tmp_path / "a") != losses(tmp_path / "plain")
+    with pytest.raises(UserError, match="--state-noise"):
+        train(tiny_train_config(tmp_path / "negative", state_noise=-0.1), source=source)
+    assert not (tmp_path / "negative").exists()
 
 
 def test_windows_on_device_draws_the_same_batches(tmp_path):

@@ -89,6 +89,10 @@ class TrainConfig:
     # the current one: the policy cannot then extrapolate the demo's own joint path and must read the scene
     # (the copycat problem of behaviour cloning with state history). 0 = the paper's plain training.
     history_noise: float = 0.0
+    # Gaussian noise (std in radians) on the joint angles of every state the policy reads, the current one
+    # included, converted into each joint's normalised units: the state augmentation of the authors' earlier
+    # codebase (arm4r, 0.005 rad), one of the paper's cheap settings measured in issue 39. 0 = off.
+    state_noise: float = 0.0
     # Train on every n-th episode of the cache (by episode id): 2 keeps one demo per toy of a collection with two
     # per toy (toy i's demos are episodes 2i and 2i + 1), for a data-scaling study. 1 = every episode.
     episodes_every: int = 1
@@ -165,6 +169,23 @@ def noisy_history(state: torch.Tensor, std: float) -> torch.Tensor:
     noise = torch.randn_like(state) * std
     noise[:, -1] = 0.0
     return state + noise
+
+
+def noisy_joints(state: torch.Tensor, std_normalised: torch.Tensor) -> torch.Tensor:
+    """state (B, C, S) with N(0, std_normalised[d]) added to every step of dimension d (0 where none is wanted)."""
+    return state + torch.randn_like(state) * std_normalised
+
+
+def joint_noise_std(normalizer: Normalizer, body, std_rad: float) -> torch.Tensor:
+    """Per state dimension, `std_rad` joint units (radians; metres on the H1-2 root's prismatic joints) in normalised
+    units on the body's state joints: none on the closing numbers (a gripper opening, finger drive targets) nor on
+    any dimension a codec appends (e.g. an anchor)."""
+    scale = torch.as_tensor(normalizer.state_scale, dtype=torch.float32)
+    std = torch.zeros_like(scale)
+    for d in range(len(body.state_joints)):
+        if d not in body.closing_dims:
+            std[d] = std_rad / scale[d]
+    return std
 
 
 def split_episodes(episode_ids: list, val_episodes: int) -> tuple[list, list]:
@@ -398,6 +419,7 @@ def _check_numbers(config: TrainConfig) -> None:
         (config.warmup_steps is None or 0 <= config.warmup_steps <= config.steps,
          f"--warmup-steps must lie in [0, --steps = {config.steps}], got {config.warmup_steps}"),
         (config.history_noise >= 0, f"--history-noise must be 0 or more, got {config.history_noise}"),
+        (config.state_noise >= 0, f"--state-noise must be 0 or more (radians), got {config.state_noise}"),
         (config.eval_every >= 1, f"--eval-every must be at least 1, got {config.eval_every}"),
         (config.save_every >= 0, f"--save-every must be 0 (only at the end) or more, got {config.save_every}"),
         (config.val_episodes >= 0, f"--val-episodes must be 0 or more, got {config.val_episodes}"),
@@ -492,6 +514,7 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
     if val_set is not None:
         val_set.normalizer = normalizer  # held-out episodes are normalised with the training statistics
     windows = windows_tensors(dataset, device) if config.windows_on_device else None
+    joint_noise = joint_noise_std(normalizer, codec.body, config.state_noise).to(device) if config.state_noise > 0 else None
 
     run_config = {
         "embodiment": codec.body.name,  # the runner, evaluation and server read the state and action layout from it
@@ -559,6 +582,8 @@ def _train(config: TrainConfig, source: FeatureSource, out: Path, resume_from: P
                 batch = {k: v[picked] for k, v in windows.items()}
             if config.history_noise > 0:
                 batch["state"] = noisy_history(batch["state"], config.history_noise)
+            if joint_noise is not None:
+                batch["state"] = noisy_joints(batch["state"], joint_noise)
             pred = trained(batch["vision"], batch["state"])
             loss = chunked_l1_loss(pred, batch["action"], batch["mask"])
             optimizer.zero_grad(set_to_none=True)
