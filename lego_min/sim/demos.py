@@ -78,6 +78,7 @@ class DemoResult:
     failures: dict = field(default_factory=dict)  # reason -> count for the candidates rejected before it
     plan_seconds: float = 0.0
     sim_seconds: float = 0.0
+    steps: int = 0  # control steps executed in physics (0: nothing was executed)
 
 
 def gripper_targets(env) -> tuple[float, float]:
@@ -207,7 +208,8 @@ def pregrasp_distance_from(hand_position, grasp_pose: np.ndarray, longest: float
 
 
 def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: DemoConfig,
-                     rng: np.random.Generator | None = None, hand_position: np.ndarray | None = None) -> DemoResult:
+                     rng: np.random.Generator | None = None, hand_position: np.ndarray | None = None,
+                     obstacle_mesh=None) -> DemoResult:
     """Plan the first feasible candidate(s), execute in physics, return the first that lifts the object.
 
     The env must be freshly reset; a failed execution leaves it dirty, so at most one execution is done
@@ -215,17 +217,18 @@ def plan_and_execute(env, planner: ArmPlanner, candidates: list[Grasp], config: 
     hand_position: the TCP's world position when planning starts near the object (a DAgger takeover): the
     pre-grasp then lies no further back along the approach than the hand already is (at least
     MIN_PREGRASP_DISTANCE), so the plan corrects sideways and descends instead of backing off first.
+    obstacle_mesh: the world-frame surface the planner avoids (default: the target's true mesh); the depth-grasp
+    baseline passes what the cameras saw, so nothing of the true geometry reaches its plan.
     """
     base = env.unwrapped
     open_value, _ = gripper_targets(env)
     failures: dict[str, int] = {}
     t0 = time.perf_counter()
     start = _current_qpos(env)
+    mesh = object_world_mesh(env)[0] if obstacle_mesh is None else obstacle_mesh
+    cloud = mesh.sample(400)
     if config.table_obstacle:
-        mesh, _ = object_world_mesh(env)
-        cloud = np.concatenate([mesh.sample(400), table_points(base.scene_config.workspace_center)])
-    else:
-        cloud = object_world_mesh(env)[0].sample(400)
+        cloud = np.concatenate([cloud, table_points(base.scene_config.workspace_center)])
     planner.set_obstacles(cloud)
     chosen = None
     for grasp in candidates[: config.max_candidates]:
@@ -297,20 +300,23 @@ def _close_and_lift(env, planner: ArmPlanner, rec: "_Recorder", hold: np.ndarray
     plan_seconds += time.perf_counter() - t2
     if not lift.ok:
         failures["lift_plan_fail"] = failures.get("lift_plan_fail", 0) + 1
-        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds,
+                          steps=len(rec.actions))
     if len(rec.actions) + len(lift.positions) + config.hold_steps > config.max_episode_steps:
         failures["lift_plan_fail"] = failures.get("lift_plan_fail", 0) + 1
-        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+        return DemoResult(False, "lift_plan_fail", grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds,
+                          steps=len(rec.actions))
     t3 = time.perf_counter()
     info = rec.follow(lift.positions, closed_value, config.hold_steps)
     sim_seconds += time.perf_counter() - t3
     if bool(np.asarray(info["success"]).reshape(-1)[0]):  # the env's rule: lifted and held for 5 steps
         return DemoResult(True, "ok", np.stack(rec.actions), recording.stack_states(rec.states), np.array(rec.success),
-                          np.array(rec.grasped), grasp, failures, plan_seconds, sim_seconds)
+                          np.array(rec.grasped), grasp, failures, plan_seconds, sim_seconds, len(rec.actions))
     lifted = float(np.asarray(info["lifted_height"]).reshape(-1)[0])
     reason = "slipped" if lifted > 0.02 else "missed"
     failures[reason] = failures.get(reason, 0) + 1
-    return DemoResult(False, reason, grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds)
+    return DemoResult(False, reason, grasp=grasp, failures=failures, plan_seconds=plan_seconds, sim_seconds=sim_seconds,
+                      steps=len(rec.actions))
 
 
 @dataclass

@@ -15,6 +15,7 @@ class Observation:
     mask: dict[str, np.ndarray]  # camera -> bool (H, W), the target object only
     state: np.ndarray  # float32 (8,): 7 arm joint positions + gripper opening (sum of both fingers, m)
     camera_params: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # intrinsic_cv, extrinsic_cv, cam2world_gl
+    depth: dict[str, np.ndarray] = field(default_factory=dict)  # camera -> float32 (H, W) m along the optical axis, 0: none
 
 
 def robot_state(env) -> np.ndarray:
@@ -50,7 +51,7 @@ def observe(env, obs: dict | None = None) -> Observation:
         obs = base.get_obs()
     if "sensor_data" not in obs:
         raise UserError(f"observe() needs camera images: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
-    rgb, mask, params = {}, {}, {}
+    rgb, mask, params, depth = {}, {}, {}, {}
     for name, data in obs["sensor_data"].items():
         if "rgb" not in data:
             continue
@@ -58,9 +59,11 @@ def observe(env, obs: dict | None = None) -> Observation:
             raise UserError(f"observe() needs the target masks: make the env with obs_mode='rgb+segmentation' (it has {base.obs_mode!r})")
         rgb[name] = first_env_numpy(data["rgb"])[..., :3].astype(np.uint8)
         mask[name] = first_env_numpy(data["segmentation"])[..., 0] == base.target_seg_id
+        if "depth" in data:  # obs_mode with "+depth": ManiSkill's int16 millimetres
+            depth[name] = first_env_numpy(data["depth"])[..., 0].astype(np.float32) / 1000.0
         if "sensor_param" in obs and name in obs["sensor_param"]:
             params[name] = {k: first_env_numpy(v) for k, v in obs["sensor_param"][name].items()}
-    return Observation(rgb=rgb, mask=mask, state=robot_state(env), camera_params=params)
+    return Observation(rgb=rgb, mask=mask, state=robot_state(env), camera_params=params, depth=depth)
 
 
 def render_camera_grid(env, observation: Observation | None = None, show_mask: bool = True) -> np.ndarray:

@@ -18,7 +18,8 @@ TABLE_FILE = "eval_table.md"
 HIGHLIGHTS_FILE = "highlights.mp4"
 FILMSTRIP_FILE = "filmstrip.png"
 # Per-episode diagnostics beside lerobot-eval's fields (see rollout.GraspTrace)
-DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m", "diverged")
+DIAGNOSTIC_FIELDS = ("min_tcp_distance_m", "max_lift_m", "close_step", "close_offset_m", "diverged",
+                     "outcome", "grasp_center", "cloud_points")  # the last three: the depth-grasp baseline's
 
 
 def write_video(folder: Path, task: dict, success: bool, frames: list[np.ndarray]) -> str:
@@ -54,6 +55,9 @@ def build_info(episodes: list[dict], cfg: EvalConfig, fingerprint: dict, eval_s:
     aggregated = stats.aggregate(per_episode, seed=cfg.seed) if per_episode else {"pc_success": None}
     total_steps = sum(e["steps"] for e in episodes)
     split = {k: sum(e.get(k, 0.0) for e in episodes) for k in ("env_s", "encoder_s", "policy_s")}
+    outcomes = [e["outcome"] for e in episodes if "outcome" in e]
+    if outcomes:  # a scripted policy says how each trial ended (the depth-grasp baseline: the demos' reasons)
+        aggregated["outcomes"] = {k: outcomes.count(k) for k in sorted(set(outcomes))}
     aggregated.update(
         {
             "eval_s": eval_s,

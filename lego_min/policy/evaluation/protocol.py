@@ -9,6 +9,7 @@ from __future__ import annotations
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -26,8 +27,15 @@ EVERYDAY_PREFIX = "val:"
 class EvalConfig:
     """Closed-loop evaluation of one policy checkpoint."""
 
-    checkpoint: Path
-    """policy checkpoint folder written by `lego-min train` (config.json, model.safetensors, normalization.json)"""
+    checkpoint: Path | None = None
+    """policy checkpoint folder written by `lego-min train` (config.json, model.safetensors, normalization.json);
+    required unless --policy depth-grasp"""
+    policy: Literal["checkpoint", "depth-grasp"] = "checkpoint"
+    """'checkpoint': the trained policy at --checkpoint. 'depth-grasp': no learning, the classical baseline (grasp
+    planning on the cameras' depth of the target, executed once by the demos' planner:
+    lego_min.policy.evaluation.depth_grasp); it needs --out and records no videos"""
+    depth_grasp_choice: str = "rule"
+    """the demos' grasp choice the depth-grasp baseline ranks its grasps with (lego_min.sim.demos.GRASP_CHOICES)"""
     objects: tuple[str, ...] = ("ycb16",)
     """'ycb16' (the 16 YCB objects: the test set), 'val-toys' (48 toys never trained on: tune on these),
     'val-objects' (everyday objects, neither toys nor ycb16: tune on these too; scripts/prepare_val_objects.py),
