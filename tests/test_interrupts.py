@@ -60,3 +60,46 @@ def test_a_signal_while_deploy_waits_for_its_server_ends_in_one_line(tmp_path, s
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith("lego-min deploy: interrupted") and "run the same command again" in lines[0]
     assert not (tmp_path / "deploy").exists()  # it had not started: nothing written
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_ctrl_c_during_eval_keeps_the_finished_trials_and_the_rerun_resumes(tmp_path):
+    """The case of the issue: Ctrl-C during `eval` ended in a 20-frame traceback."""
+    import subprocess
+    import sys
+    import time
+
+    from helpers import make_tiny_checkpoint
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "policy")
+    out = tmp_path / "eval"
+    command = [sys.executable, "-m", "lego_min.cli", "eval", "--checkpoint", str(checkpoint), "--objects",
+               "056_tennis_ball", "--episodes-per-object", "4", "--max-steps", "40", "--record-per-object", "0",
+               "--out", str(out)]
+    # as from a terminal: a background job of a non-interactive shell (CI's) inherits an ignored SIGINT
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    episodes = out / "episodes.jsonl"
+    deadline = time.monotonic() + 240
+    while not (episodes.exists() and episodes.read_text().count("\n") >= 1) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert process.poll() is None, "the evaluation ended before it could be interrupted"
+    for _ in range(10):  # a signal that lands inside a third-party import's bare `except:` is lost: press again
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=4)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    lines = [line for line in err.strip().splitlines() if line.strip() and "WARNING" not in line]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("lego-min eval: interrupted (Ctrl-C)") and "run the same command again" in lines[0]
+    finished = [line for line in episodes.read_text().splitlines() if line.endswith("}")]
+    assert 1 <= len(finished) < 4
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"resuming {out}: {len(finished)} of 4 episodes already done" in rerun.stdout
+    assert episodes.read_text().splitlines()[: len(finished)] == finished  # kept as they were
