@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -59,6 +60,42 @@ def main() -> None:
     print("Each is run here as described; the test named beside it pins the behaviour.\n")
     print("| fault | what happens | exit | what it prints (stderr, last line) | test |\n|---|---|---:|---|---|")
     print("\n".join(fault_rows(checkpoint)))
+    print("\n## Hints, followed (issue 40 §3)\n")
+    print("A hint is a promise: each test below makes the error, runs the command the hint names, and checks that "
+          "the error is gone. Run here with pytest.\n")
+    print("| the error | the hint names | followed by | result |\n|---|---|---|---|")
+    print("\n".join(hint_rows()))
+
+
+# (the error, the command its hint names, the test that follows the hint)
+HINTS = (
+    ("pretrain / features on a dataset rendered without a camera they read",
+     "`lego-min render DATASET --image-size N --cameras ...` (a file that lacks a camera is rendered anew)",
+     "tests/test_demos.py::test_the_render_and_collect_hints_fix_what_they_name"),
+    ("features on observations that lost a camera's mask",
+     "`lego-min render DATASET --replace` (every episode rendered again)",
+     "tests/test_demos.py::test_the_render_and_collect_hints_fix_what_they_name"),
+    ("an index.json whose length disagrees with the recording",
+     "`lego-min collect --out DATASET` (rewrites the index)",
+     "tests/test_demos.py::test_the_render_and_collect_hints_fix_what_they_name"),
+    ("`study` on a run without a collection",
+     "the pipeline of the study's own scale with its `--root`",
+     "tests/test_studies.py::test_the_hint_of_a_study_without_a_collection_names_its_scale_and_folder_and_works"),
+    ("`deploy --robot h12` without Unitree's SDK",
+     "`lego-min eval` of the hand policy in simulation",
+     "tests/test_h12.py::test_the_hint_without_unitrees_sdk_runs_the_hand_policy"),
+)
+
+
+def hint_rows() -> list[str]:
+    import subprocess
+
+    results: dict[str, str] = {}
+    for test in dict.fromkeys(t for _, _, t in HINTS):
+        run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", test],
+                             cwd=TESTS.parent, capture_output=True, text=True)
+        results[test] = "passed" if run.returncode == 0 else f"FAILED (exit {run.returncode})"
+    return [f"| {error} | {named} | `{test}` | {results[test]} |" for error, named, test in HINTS]
 
 
 def _last_line(text: str, *hide: tuple[str, str]) -> str:
@@ -98,6 +135,21 @@ def fault_rows(checkpoint: Path) -> list[str]:
         before = "nothing of the first run's removed or written"
         rows.append(f"| a second `{command}` into a folder another run is writing | refused; {before} | {code} | "
                     f"{_last_line(err, *hide)} | tests/test_locks.py, test_evaluate.py (train: test_policy.py) |")
+    # §1: a deploy resumed into a folder of trials run under other settings (each changes a trial's outcome)
+    from lego_min.deploy.loop import POLICY_FILE, DeployConfig, _check_same_run, _run_record
+    from lego_min.errors import UserError
+
+    served = {"weights": "0" * 64}  # what a server says it runs: the same policy both times
+    folder = tmp / "deployed"
+    (folder / "episodes").mkdir(parents=True)
+    (folder / POLICY_FILE).write_text(json.dumps(_run_record(DeployConfig(), served)))
+    try:
+        _check_same_run(folder, _run_record(DeployConfig(seed=1), served))
+        code, message = 0, "resumed"
+    except UserError as error:
+        code, message = 2, f"lego-min deploy: error: {error}"
+    rows.append(f"| `deploy --seed 1` into a folder of trials run with `--seed 0` | refused before its first trial, nothing written | {code} | "
+                f"{_last_line(message, *hide)} | tests/test_deploy.py |")
     # §2: an evaluation refused before its first trial leaves nothing, so its corrected rerun is not refused
     code, err = run(["eval", "--checkpoint", checkpoint, "--objects", "012_pineapple", "--out", tmp / "refused"])
     left = sorted(p.name for p in (tmp / "refused").iterdir()) if (tmp / "refused").exists() else []

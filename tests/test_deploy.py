@@ -12,6 +12,8 @@ import urllib.request
 import numpy as np
 import pytest
 
+from helpers import free_port
+
 from lego_min.deploy import wire
 from lego_min.sim.panda import panda_tcp_position
 from lego_min.deploy.safety import PANDA_JOINT_MAX, SafetyLayer, SafetyLimits
@@ -243,18 +245,10 @@ def test_a_second_robot_is_told_the_server_is_busy(served):
             PolicyClient(url)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def test_deploy_without_a_server_says_so_within_seconds(tmp_path, capsys):
     from lego_min.cli import main
 
-    url = f"ws://127.0.0.1:{_free_port()}"
+    url = f"ws://127.0.0.1:{free_port()}"
     t0 = time.monotonic()
     code = main(["deploy", "--server", url, "--objects", "061_foam_brick", "--connect-timeout", "1",
                  "--out", str(tmp_path / "deploy")])
