@@ -30,6 +30,7 @@ def read_eval(path: Path) -> dict:
 def main(argv: list[str] | None = None) -> None:
     from lego_min.policy.evaluation.demonstrator import INFO_FILE, successes, summarize
     from lego_min.policy.stats import paired_difference, wilson_interval
+    from lego_min.report import ENDINGS, ending_counts
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--policy", action="append", required=True, help="NAME=EVAL:DEMONSTRATOR")
@@ -50,7 +51,9 @@ def main(argv: list[str] | None = None) -> None:
         low, high = wilson_interval(summary["policy"], summary["trials"])
         rows.append({"name": name, "eval": evaluation, "demonstrator": demonstrator, **summary,
                      "pc_success": round(100 * summary["policy"] / summary["trials"], 1),
-                     "ci": [round(100 * low, 1), round(100 * high, 1)]})
+                     "ci": [round(100 * low, 1), round(100 * high, 1)],
+                     # how each trial ended, the policy's and its demonstrator's (lego_min.report.ending)
+                     "endings": ending_counts(episodes), "demonstrator_endings": ending_counts(trials)})
     pairs = []
     for spec in args.pair:
         a, b = spec.split(",")
@@ -71,6 +74,12 @@ def main(argv: list[str] | None = None) -> None:
     for r in rows:
         print(f"| {r['name']} | {r['policy']}/{r['trials']} ({r['pc_success']} %) | {r['ci'][0]}-{r['ci'][1]} | "
               f"{r['demonstrator_first']} | {r['kept']} | {100 * (r['kept_share'] or 0):.0f} % | {r['policy_only']} |")
+    print("\n| trials ended | " + " | ".join(ENDINGS) + " |\n|---|" + "---:|" * len(ENDINGS))
+    for r in rows:
+        print(f"| {r['name']} | " + " | ".join(str(r["endings"][k]) for k in ENDINGS) + " |")
+    for path, r in {Path(spec.partition("=")[2].partition(":")[2]).name: r
+                    for spec, r in zip(args.policy, rows)}.items():  # each demonstrator once, at its first execution
+        print(f"| demonstrator {path} | " + " | ".join(str(r["demonstrator_endings"][k]) for k in ENDINGS) + " |")
     for p in pairs:
         print(f"{p['a']} - {p['b']}: {p['diff']:+.1f} points (95 % CI {p['ci_low']:+.1f} to {p['ci_high']:+.1f}; "
               f"{p['a_only']} trials only {p['a']}, {p['b_only']} only {p['b']})")

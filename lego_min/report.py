@@ -95,6 +95,36 @@ def trial_endings(episodes: list[dict]) -> dict:
     }
 
 
+# How a trial ended, in words shared by a learned policy's episode, the depth-grasp baseline's and a demonstrator trial
+ENDINGS = ("lifted", "no candidate", "blocked", "never closed", "missed", "slipped")
+_REASONS = {"ok": "lifted", "no_grasp": "no candidate", "no_cloud": "no candidate", "missed": "missed",
+            "slipped": "slipped"}  # the demos' failure reasons (lego_min.sim.demos); any other is a plan that failed
+
+
+def ending(trial: dict) -> str:
+    """One of ENDINGS: "no candidate" (no grasp on what was seen), "blocked" (no motion plan to any), "never closed"
+    (a policy that never commanded the gripper shut), "missed" (closed, nothing lifted), "slipped" (lifted, then
+    lost). A demonstrator trial (`lego-min demonstrator`) is read at its first execution, a scripted policy's
+    episode by its `outcome`, a learned policy's by its grasp trace."""
+    if "outcomes" in trial:
+        return _REASONS.get((trial["outcomes"] or ["no_grasp"])[0], "blocked")
+    if "outcome" in trial:
+        return _REASONS.get(trial["outcome"], "blocked")
+    if trial["success"]:
+        return "lifted"
+    if "close_step" not in trial:
+        raise ValueError("the episode has no grasp trace (close_step, max_lift_m): evaluate it with LegoPick-v1")
+    if trial["close_step"] is None:
+        return "never closed"
+    return "slipped" if trial["max_lift_m"] >= LIFTED_M else "missed"
+
+
+def ending_counts(trials: list[dict]) -> dict[str, int]:
+    """How many trials ended each way (every one of ENDINGS, zeros included)."""
+    ended = [ending(t) for t in trials]
+    return {kind: ended.count(kind) for kind in ENDINGS}
+
+
 def failure_table(results: dict[str, dict]) -> str:
     """How the trials ended, per pooling (see trial_endings)."""
     lines = [

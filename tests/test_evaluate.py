@@ -27,6 +27,26 @@ def test_wilson_matches_hand_computed_values():
     assert np.diff(stats.wilson_interval(80, 160)) < np.diff(stats.wilson_interval(8, 16))
 
 
+def test_a_policy_the_baseline_and_the_demonstrator_end_their_trials_in_the_same_words():
+    from lego_min.report import ENDINGS, ending, ending_counts
+
+    policy = [  # a learned policy's episodes, read from their grasp trace
+        {"success": True, "close_step": 40, "max_lift_m": 0.35},
+        {"success": False, "close_step": None, "max_lift_m": 0.0},
+        {"success": False, "close_step": 52, "max_lift_m": 0.001},
+        {"success": False, "close_step": 48, "max_lift_m": 0.12},
+    ]
+    assert [ending(e) for e in policy] == ["lifted", "never closed", "missed", "slipped"]
+    baseline = [{"success": False, "outcome": o} for o in ("no_cloud", "no_grasp", "approach_fail", "slipped")]
+    assert [ending(e) for e in baseline] == ["no candidate", "no candidate", "blocked", "slipped"]
+    demonstrator = [{"outcomes": []}, {"outcomes": ["plan_fail", "ok"]}, {"outcomes": ["ok"]}]  # the first execution
+    assert [ending(t) for t in demonstrator] == ["no candidate", "blocked", "lifted"]
+    counts = ending_counts(policy + baseline)
+    assert list(counts) == list(ENDINGS) and sum(counts.values()) == 8 and counts["no candidate"] == 2
+    with pytest.raises(ValueError, match="no grasp trace"):
+        ending({"success": False})
+
+
 @pytest.mark.parametrize("k, n", [(-1, 4), (5, 4), (0, 0)])
 def test_wilson_rejects_bad_counts(k, n):
     with pytest.raises(ValueError):
