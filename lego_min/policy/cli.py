@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 import tyro
 
 from lego_min.policy.train import TrainConfig, train
@@ -12,11 +10,7 @@ from lego_min.policy.train import TrainConfig, train
 def run_train(argv: list[str], prog: str) -> int:
     """lego-min train --features DIR --out DIR [--steps N --preset vit-b --action-mode delta --resume ...]"""
     config = tyro.cli(TrainConfig, args=argv, prog=prog)
-    try:
-        train(config)
-    except (FileNotFoundError, FileExistsError, KeyError, ValueError) as error:  # bad input: say what and how
-        print(f"{prog}: error: {error}", file=sys.stderr)
-        return 2
+    train(config)  # bad input raises UserError, which lego_min.cli.main prints in one line; a bug keeps its traceback
     return 0
 
 

@@ -146,7 +146,8 @@ class WindowDataset:
             ep = source.load_episode(eid)
             key = "tokens" if "tokens" in ep else "features"
             if key not in ep:
-                raise KeyError(f"episode {eid!r} has neither 'features' nor 'tokens' (keys: {sorted(ep)}).")
+                raise UserError(f"episode {eid!r} of the feature source has neither 'features' nor 'tokens' (keys: "
+                                f"{sorted(ep)}): build the cache again with `lego-min features`")
             T = len(ep["state"])
             if len(ep[key]) != T or len(ep["action"]) != T:
                 raise UserError(f"episode {eid!r}: {key}, state and action lengths differ.")
