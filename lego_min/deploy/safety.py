@@ -96,7 +96,7 @@ class SafetyLayer:
         measured = np.asarray(measured, dtype=float).reshape(-1)
         events: list[SafetyEvent] = []
         if command.shape != (8,):
-            raise UserError(f"a command is 7 joint targets + a gripper command, got {command.shape[0]} values")
+            raise ValueError(f"a command is 7 joint targets + a gripper command, got {command.shape[0]} values")
         if not np.all(np.isfinite(command)):
             events.append(SafetyEvent(step, "nonfinite", "the policy's command holds NaN or infinity; holding"))
             return self.hold(measured), events

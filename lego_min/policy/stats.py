@@ -28,16 +28,16 @@ from lego_min.errors import UserError
 
 def _z(confidence: float) -> float:
     if not 0.0 < confidence < 1.0:
-        raise UserError(f"confidence must lie in (0, 1), got {confidence}")
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
     return NormalDist().inv_cdf(0.5 + confidence / 2.0)
 
 
 def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion successes / trials."""
     if trials <= 0:
-        raise UserError(f"need at least one trial for an interval, got trials={trials}")
+        raise ValueError(f"need at least one trial for an interval, got trials={trials}")
     if not 0 <= successes <= trials:
-        raise UserError(f"successes must lie in [0, trials={trials}], got {successes}")
+        raise ValueError(f"successes must lie in [0, trials={trials}], got {successes}")
     z = _z(confidence)
     p = successes / trials
     denom = 1.0 + z * z / trials
@@ -74,7 +74,7 @@ def per_object_summary(episodes: Iterable[Mapping], confidence: float = 0.95) ->
 def mean_over_objects(per_object: Mapping[str, Sequence[bool]]) -> float:
     """Mean of the per-object success rates, in [0, 1] (equals the episode mean when counts are equal)."""
     if not per_object:
-        raise UserError("no objects to average over")
+        raise ValueError("no objects to average over")
     return float(np.mean([np.mean(np.asarray(v, dtype=float)) for v in per_object.values()]))
 
 
@@ -91,7 +91,7 @@ def bootstrap_mean_ci(
     for j, outcomes in enumerate(per_object.values()):
         outcomes = np.asarray(outcomes, dtype=float)
         if outcomes.size == 0:
-            raise UserError("an object with no episodes cannot be averaged")
+            raise ValueError("an object with no episodes cannot be averaged")
         draws = rng.integers(0, outcomes.size, size=(n_resamples, outcomes.size))
         rates[:, j] = outcomes[draws].mean(axis=1)
     means = rates.mean(axis=1)
@@ -111,7 +111,7 @@ def normal_mean_ci(per_object: Mapping[str, Sequence[bool]], confidence: float =
 def aggregate(episodes: Sequence[Mapping], confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> dict:
     """The `aggregated` block of eval_info.json: pc_success (mean over objects) with its intervals, in percent."""
     if not episodes:
-        raise UserError("no finished episodes to aggregate")
+        raise ValueError("no finished episodes to aggregate")
     groups = group_by_object(episodes)
     mean = mean_over_objects(groups)
     wilson = wilson_interval(round(mean * len(episodes)), len(episodes), confidence)

@@ -105,19 +105,19 @@ def preprocess_images(images, image_size: int | None = None) -> torch.Tensor:
     if x.ndim == 3:
         x = x[None]
     if x.ndim != 4:
-        raise UserError(f"images must be (B,H,W,3) uint8 or (B,3,H,W) float, got shape {tuple(x.shape)}.")
+        raise ValueError(f"images must be (B,H,W,3) uint8 or (B,3,H,W) float, got shape {tuple(x.shape)}.")
     if x.dtype == torch.uint8:
         if x.shape[-1] != 3:
-            raise UserError(f"uint8 images must be (B,H,W,3) RGB, got shape {tuple(x.shape)}.")
+            raise ValueError(f"uint8 images must be (B,H,W,3) RGB, got shape {tuple(x.shape)}.")
         x = x.permute(0, 3, 1, 2).float() / 255.0
     elif x.is_floating_point():
         if x.shape[1] != 3:
-            raise UserError(f"float images must be (B,3,H,W) in [0,1], got shape {tuple(x.shape)}.")
+            raise ValueError(f"float images must be (B,3,H,W) in [0,1], got shape {tuple(x.shape)}.")
         x = x.float()
     else:
-        raise UserError(f"images must be uint8 or float, got {x.dtype}.")
+        raise ValueError(f"images must be uint8 or float, got {x.dtype}.")
     if image_size is not None and tuple(x.shape[-2:]) != (image_size, image_size):
-        raise UserError(
+        raise UserError(  # reachable from a --image-size a user picks
             f"images are {tuple(x.shape[-2:])} but the encoder expects {image_size}x{image_size}: render at that "
             "size, or load the encoder with load_encoder(path, image_size=...) to interpolate its position embedding."
         )
@@ -210,7 +210,7 @@ class ViT(nn.Module):
         """Normalised pixels (B,3,H,W) -> patch tokens with position embedding (B, N, D), no CLS."""
         size = self.config.image_size
         if tuple(pixels.shape[-2:]) != (size, size):
-            raise UserError(f"ViT expects {size}x{size} images, got {tuple(pixels.shape[-2:])}.")
+            raise ValueError(f"ViT expects {size}x{size} images, got {tuple(pixels.shape[-2:])}.")
         return self.patch_embed(pixels) + self.pos_embed[:, 1:]
 
     def cls_with_pos(self, batch: int) -> torch.Tensor:
