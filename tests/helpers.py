@@ -95,6 +95,13 @@ def interrupt_deploy_waiting_for_a_server(signum: int, out: Path, objects: str =
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(4)  # importing, then retrying the connection
+    return signal_until_it_ends(process, signum)
+
+
+def signal_until_it_ends(process, signum: int) -> tuple[int, str]:
+    """Send `signum` to a running `lego-min` subprocess (stderr piped) until it exits: (exit status, stderr)."""
+    import subprocess
+
     for _ in range(10):  # a signal that lands inside a third-party import's bare `except:` is lost: press again
         process.send_signal(signum)
         try:

@@ -70,7 +70,7 @@ def test_ctrl_c_during_eval_keeps_the_finished_trials_and_the_rerun_resumes(tmp_
     import sys
     import time
 
-    from helpers import make_tiny_checkpoint
+    from helpers import make_tiny_checkpoint, signal_until_it_ends
 
     checkpoint = make_tiny_checkpoint(tmp_path / "policy")
     out = tmp_path / "eval"
@@ -85,15 +85,8 @@ def test_ctrl_c_during_eval_keeps_the_finished_trials_and_the_rerun_resumes(tmp_
     while not (episodes.exists() and episodes.read_text().count("\n") >= 1) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert process.poll() is None, "the evaluation ended before it could be interrupted"
-    for _ in range(10):  # a signal that lands inside a third-party import's bare `except:` is lost: press again
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=4)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
+    status, err = signal_until_it_ends(process, signal.SIGINT)
+    assert status == 130, err
     lines = [line for line in err.strip().splitlines() if line.strip() and "WARNING" not in line]
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith("lego-min eval: interrupted (Ctrl-C)") and "run the same command again" in lines[0]
