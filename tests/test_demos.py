@@ -50,6 +50,29 @@ def test_ray_caster_finds_the_opposite_wall():
     assert face[1] == -1 and np.isinf(dist[1])
 
 
+def test_short_rays_on_a_large_mesh_hit_what_every_pair_tested_would():
+    """first_hits tests only the triangles a finite ray's box meets once rays x triangles is large: the same
+    distances and faces (ties to the lowest index) as the test of every pair, axis-aligned rays included."""
+    from lego_min.sim import grasps
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)  # 5120 triangles
+    box = trimesh.creation.box((0.04, 0.06, 0.02))  # axis-aligned faces: rays in their planes
+    rng = np.random.default_rng(0)
+    origins = rng.uniform(-0.04, 0.04, (120, 3))
+    directions = rng.normal(size=(120, 3))
+    directions[:20] = [1.0, 0.0, 0.0]
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    for mesh in (sphere, trimesh.util.concatenate([box] * 200)):  # 2400 triangles, 200 coincident copies: ties
+        assert len(origins) * len(mesh.triangles) >= grasps.DENSE_PAIRS  # the culled path
+        dist, face = first_hits(origins, directions, mesh, 0.06)
+        every = grasps.ray_mesh_hits(origins, directions, mesh.triangles, 0.06)
+        expected_face = np.argmin(every, axis=1)
+        expected = every[np.arange(len(every)), expected_face]
+        assert 10 < (face >= 0).sum() < len(face)
+        np.testing.assert_array_equal(dist, expected)
+        np.testing.assert_array_equal(face, np.where(np.isfinite(expected), expected_face, -1))
+
+
 def test_box_grasps_fit_the_gripper_and_come_from_above():
     box = trimesh.creation.box((0.05, 0.03, 0.08))
     box.apply_translation([0.0, 0.0, 0.04])  # standing on the table z=0

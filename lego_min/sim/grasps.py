@@ -79,14 +79,9 @@ class Grasp:
 # --------------------------------------------------------------------------------------------------
 
 
-def ray_mesh_hits(origins, directions, triangles, max_distance=np.inf):
-    """Möller-Trumbore for many rays against all triangles (numpy, no rtree needed).
-
-    Returns (t (R, F) distances with inf where a ray misses a triangle). Small meshes only: R x F floats.
-    """
-    origins = np.asarray(origins, float)[:, None, :]
-    directions = np.asarray(directions, float)[:, None, :]
-    v0, v1, v2 = (triangles[None, :, i, :] for i in range(3))
+def _moller_trumbore(origins, directions, v0, v1, v2, max_distance) -> np.ndarray:
+    """Distances along the rays to the triangles (v0, v1, v2), inf where a ray misses; any broadcastable shapes
+    (..., 3): all rays x all triangles, or one (ray, triangle) pair per row."""
     edge1, edge2 = v1 - v0, v2 - v0
     pvec = np.cross(directions, edge2)
     det = np.sum(edge1 * pvec, axis=-1)
@@ -101,13 +96,51 @@ def ray_mesh_hits(origins, directions, triangles, max_distance=np.inf):
     return np.where(valid, t, np.inf)
 
 
+def ray_mesh_hits(origins, directions, triangles, max_distance=np.inf):
+    """Möller-Trumbore for many rays against all triangles (numpy, no rtree needed).
+
+    Returns (t (R, F) distances with inf where a ray misses a triangle). Small meshes only: R x F floats.
+    """
+    origins = np.asarray(origins, float)[:, None, :]
+    directions = np.asarray(directions, float)[:, None, :]
+    v0, v1, v2 = (triangles[None, :, i, :] for i in range(3))
+    return _moller_trumbore(origins, directions, v0, v1, v2, max_distance)
+
+
+DENSE_PAIRS = 200_000  # rays x triangles below which every pair is tested: culling would cost more than it saves
+
+
 def first_hits(origins, directions, mesh: trimesh.Trimesh, max_distance=np.inf):
-    """First hit of each ray: (distance (R,), face index (R,), -1 where it misses)."""
-    t = ray_mesh_hits(origins, directions, mesh.triangles, max_distance)
-    face = np.argmin(t, axis=1)
-    dist = t[np.arange(len(t)), face]
-    face = np.where(np.isfinite(dist), face, -1)
-    return dist, face
+    """First hit of each ray: (distance (R,), face index (R,), -1 where it misses).
+
+    Rays of a finite length can only hit a triangle whose bounding box meets their own, so on a large mesh (the
+    depth-grasp baseline's extruded surface: ~10,000 triangles) only those pairs are tested: the same hits, the
+    same face on a tie (the lowest index, as argmin's), at a fraction of the cost."""
+    origins, directions = np.asarray(origins, float), np.asarray(directions, float)
+    triangles = mesh.triangles
+    if not np.isfinite(max_distance) or len(origins) * len(triangles) < DENSE_PAIRS:
+        t = ray_mesh_hits(origins, directions, triangles, max_distance)
+        face = np.argmin(t, axis=1)
+        dist = t[np.arange(len(t)), face]
+        return dist, np.where(np.isfinite(dist), face, -1)
+    ends = origins + max_distance * directions
+    low, high = np.minimum(origins, ends), np.maximum(origins, ends)
+    margin = 1e-9  # a triangle in the plane of an axis-aligned ray still counts as met
+    box_low, box_high = triangles.min(axis=1) - margin, triangles.max(axis=1) + margin  # (F, 3)
+    near = np.ones((len(origins), len(triangles)), bool)
+    for axis in range(3):  # one axis at a time keeps the temporary (R, F) arrays boolean
+        near &= (low[:, None, axis] <= box_high[None, :, axis]) & (high[:, None, axis] >= box_low[None, :, axis])
+    ray, face = np.nonzero(near)
+    tri = triangles[face]
+    t = _moller_trumbore(origins[ray], directions[ray], tri[:, 0], tri[:, 1], tri[:, 2], max_distance)
+    hit = np.isfinite(t)
+    ray, face, t = ray[hit], face[hit], t[hit]
+    order = np.lexsort((face, t, ray))  # by ray, then distance, then face index
+    ray, face, t = ray[order], face[order], t[order]
+    first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, bool)
+    dist, faces = np.full(len(origins), np.inf), np.full(len(origins), -1)
+    dist[ray[first]], faces[ray[first]] = t[first], face[first]
+    return dist, faces
 
 
 def outer_surface(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
