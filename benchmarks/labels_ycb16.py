@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     command = "python benchmarks/labels_ycb16.py " + " ".join(argv if argv is not None else sys.argv[1:])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"command": command, "rows": rows, "pairs": pairs, "seeds": lotteries}, indent=1) + "\n")
-    print("| policy | ycb16 success | 95 % CI | demonstrator lifts (1 execution) | kept | share kept | policy alone |")
+    print("| policy | success | 95 % CI | demonstrator lifts (1 execution) | kept | share kept | policy alone |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['name']} | {r['policy']}/{r['trials']} ({r['pc_success']} %) | {r['ci'][0]}-{r['ci'][1]} | "

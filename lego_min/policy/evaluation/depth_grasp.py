@@ -28,6 +28,8 @@ from lego_min.sim.cameras import POLICY_CAMERAS
 
 DEPTH_GRASP = "depth-grasp"  # EvalConfig.policy: this baseline; "checkpoint": a trained policy
 OBS_MODE = "rgb+depth+segmentation"  # the colour is for a box-prompted mask, the depth for the cloud
+# the camera env and its twin must hold the object where the other does: a wrong scene is centimetres off
+POSE_TOLERANCE_M, POSE_TOLERANCE_DEG = 0.002, 2.0
 
 
 def demo_config(grasp_choice: str, max_steps: int):
@@ -84,8 +86,9 @@ def run_depth_grasp_episode(env, twin, planner, placement, seed: int, demo, mask
     twin.reset(seed=seed, options={"placement": placement})
     seen, acted = object_pose_matrix(env), object_pose_matrix(twin)
     # the cameras' scene and the acting scene must be one scene: the object settles on reset, and the two settle
-    # alike to a few hundredths of a millimetre, not to the last bit
-    if not np.allclose(seen, acted, atol=1e-3):
+    # alike to a few hundredths of a millimetre and a fraction of a degree, not to the last bit
+    turned = np.degrees(np.arccos(np.clip((np.trace(seen[:3, :3].T @ acted[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    if np.linalg.norm(seen[:3, 3] - acted[:3, 3]) > POSE_TOLERANCE_M or turned > POSE_TOLERANCE_DEG:
         raise RuntimeError(f"the acting env placed the object at {acted[:3, 3]}, the cameras' env at {seen[:3, 3]}: "
                            "the two envs of the depth-grasp baseline disagree (a scene option not passed to both?)")
     observation = observe(env, obs)
