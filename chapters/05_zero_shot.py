@@ -379,6 +379,66 @@ if __name__ == "__main__":
                   f"{seeds['b_successes']} successes ({100 * seeds['shared_of_smaller']:.0f} % of the smaller)")
 
 # %% [markdown]
+# ## No learning at all: grasp planning on the cameras' depth
+#
+# A roboticist handed this kit asks first how a learned policy compares with the classical pipeline, which needs
+# no demos: look at the object, plan a grasp on what you see, execute it with a motion planner (GPD, Dex-Net and
+# Contact-GraspNet are its learned successors; the paper's baselines include ShapeGrasp, an analytic grasp on a
+# shape decomposition). `lego-min eval --policy depth-grasp` (`lego_min.policy.evaluation.depth_grasp`) is that
+# pipeline built from the kit's own parts. At the first step of a trial it renders the two fixed cameras' depth,
+# lifts the target's masked pixels to the world with each camera's intrinsics and pose, drops the table plane,
+# and turns the cloud into a surface the grasp tools can cast rays on: a height map, extruded down to the table
+# (`lego_min.sim.depth_cloud`; what the cameras cannot see is assumed solid, the usual guess for a partial
+# view). The demos' own rule ranks grasps on that surface and the demos' planner executes the first it can
+# plan, once. Nothing of the true mesh or pose is read: the planner's obstacles are the observed surface too.
+#
+# Set beside the demonstrator, which runs the same rule and planner from the *true* mesh, the baseline says what
+# seeing the object through two 128-pixel cameras costs; set beside the policies, what learning from 500 toy
+# demos buys over no learning. Every row is on the same 256 trials, and each trial's ending is read in the same
+# words for all of them (`lego_min.report.ending`): no candidate (no grasp on what was seen), blocked (no motion
+# plan), never closed, missed (closed, nothing lifted), slipped (lifted, then lost).
+#
+# What the committed run shows (`results/course/depth-grasp/README.md` has the commands): the depth planner lifts
+# **204 of the 256 ycb16 trials (79.7 %)**, as many as the demonstrator from the true mesh (205), and keeps 201
+# of its lifts; the course's DetPool policy lifts 99, mean pooling 115, so no learning at all is ahead by 41 and
+# 35 points (paired). Two things explain it. The cameras see enough: two 128-pixel views put 1,000-7,000 points
+# on a ycb16 object, within a millimetre of its surface, and the rule only needs the top of the material and the
+# sides the fingers meet. And the planner is closed-loop in the one way that matters here: it starts from where
+# the object *is*, measured, while the policy must regress a grasp from 500 toy demos and lands 2-5 cm off, the
+# "missed" column. Where the baseline loses (52 trials; 50 of them on four objects: the cracker, gelatin and
+# potted-meat boxes, on which the demonstrator from the true mesh finds no feasible grasp in 37 trials at all,
+# and the mustard bottle), the extruded surface offers a grasp the real shape does not hold: the price of
+# guessing what the cameras cannot see. On the validation toys it lifts 72 of 96 (the demonstrator 73) and on the
+# validation objects 47 of 48 (the demonstrator 46, the shipped DetPool 35). With the robustness study's box
+# prompt instead of the simulator's mask it lifts the same 204: the box only adds table, which the cloud drops. Read it as the bar this kit's learned
+# policies have not reached: the paper's own claim is about generalisation from toys in a model that must also
+# work where no depth camera and no motion planner are at hand, not about beating a planner in simulation.
+
+# %%
+if __name__ == "__main__":
+    from lego_min.paths import REPO_ROOT
+    from lego_min.report import ENDINGS
+
+    depth_dir = REPO_ROOT / "results" / "course" / "depth-grasp"
+    for set_name in ("ycb16", "val-objects", "val-toys"):
+        paired_file = depth_dir / f"{set_name}-paired.json"
+        if not paired_file.exists():
+            continue
+        paired = json.loads(paired_file.read_text())
+        print(f"\n{set_name}, the same trials:\n")
+        print("| policy | success | 95% CI | demonstrator lifts | kept | share kept | " + " | ".join(ENDINGS) + " |")
+        print("|---|---:|---:|---:|---:|---:|" + "---:|" * len(ENDINGS))
+        for row in paired["rows"]:
+            print(f"| {row['name']} | {row['policy']}/{row['trials']} ({row['pc_success']:.1f}%) | {row['ci'][0]:.1f}-"
+                  f"{row['ci'][1]:.1f} | {row['demonstrator_first']} | {row['kept']} | {100 * row['kept_share']:.0f} % | "
+                  + " | ".join(str(row["endings"][k]) for k in ENDINGS) + " |")
+        demonstrator = paired["rows"][0]["demonstrator_endings"]
+        print("| the demonstrator (true mesh) | | | | | | " + " | ".join(str(demonstrator[k]) for k in ENDINGS) + " |")
+        for pair in paired["pairs"]:
+            print(f"{pair['a']} - {pair['b']}: {pair['diff']:+.1f} points (95% CI {pair['ci_low']:+.1f} to "
+                  f"{pair['ci_high']:+.1f}; {pair['a_only']} trials only the first, {pair['b_only']} only the second)")
+
+# %% [markdown]
 # ## A figure: success per pooling with intervals
 
 # %%

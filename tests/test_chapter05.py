@@ -20,5 +20,13 @@ def test_chapter05_quick_run_prints_the_table(tmp_path_factory):
     assert "DetPool - Mean Pooling" in out
     assert "| oracle-c16 |" in out and "probe detpool" in out  # the ladder's committed rungs
     assert "trace-detpool-c16-val-exec8: demos replayed" in out  # and where the closed loop leaves the demos
+    # the depth-grasp baseline beside the policies: every row of the committed paired tables, with its numbers
+    import json
+
+    for set_name in ("ycb16", "val-objects", "val-toys"):
+        paired = json.loads((REPO_ROOT / "results" / "course" / "depth-grasp" / f"{set_name}-paired.json").read_text())
+        assert f"{set_name}, the same trials:" in out
+        for row in paired["rows"]:
+            assert f"| {row['name']} | {row['policy']}/{row['trials']} ({row['pc_success']:.1f}%) |" in out
     ch05 = Path(env["LEGO_DATA"]) / "ch05"
     assert (ch05 / "sim_table.md").exists() and (ch05 / "poolings.png").exists()
