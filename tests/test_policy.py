@@ -209,11 +209,12 @@ def test_history_noise_perturbs_the_past_states_only():
     assert torch.equal(state, torch.zeros(5, 4, 8))  # the batch itself is left alone
 
 
-def test_history_noise_changes_training_and_stays_seeded(tmp_path):
+@pytest.mark.parametrize("noise", [dict(history_noise=0.2), dict(state_noise=0.05)])
+def test_a_noise_option_changes_training_and_stays_seeded(tmp_path, noise):
     source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
     train(tiny_train_config(tmp_path / "plain"), source=source)
-    train(tiny_train_config(tmp_path / "a", history_noise=0.2), source=source)
-    train(tiny_train_config(tmp_path / "b", history_noise=0.2), source=source)
+    train(tiny_train_config(tmp_path / "a", **noise), source=source)
+    train(tiny_train_config(tmp_path / "b", **noise), source=source)
     assert losses(tmp_path / "a") == losses(tmp_path / "b")
     assert losses(tmp_path / "a") != losses(tmp_path / "plain")
 
@@ -239,13 +240,8 @@ def test_state_noise_is_radians_on_the_joints_of_every_step():
     assert torch.equal(state, torch.zeros(4000, 3, 9))  # the batch itself is left alone
 
 
-def test_state_noise_changes_training_stays_seeded_and_refuses_a_negative(tmp_path):
+def test_a_negative_state_noise_is_refused(tmp_path):
     source = synthetic_features(n_episodes=3, length=16, feature_dim=16)
-    train(tiny_train_config(tmp_path / "plain"), source=source)
-    train(tiny_train_config(tmp_path / "a", state_noise=0.05), source=source)
-    train(tiny_train_config(tmp_path / "b", state_noise=0.05), source=source)
-    assert losses(tmp_path / "a") == losses(tmp_path / "b")
-    assert losses(tmp_path / "a") != losses(tmp_path / "plain")
     with pytest.raises(UserError, match="--state-noise"):
         train(tiny_train_config(tmp_path / "negative", state_noise=-0.1), source=source)
     assert not (tmp_path / "negative").exists()
